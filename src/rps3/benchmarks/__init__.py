@@ -1,0 +1,1 @@
+"""Benchmarks behind ``rps3 bench``: each prints measured figures."""

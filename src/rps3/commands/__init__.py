@@ -1,0 +1,1 @@
+"""Subcommands of the ``rps3`` CLI; each module provides ``register(subparsers)``."""

@@ -1,0 +1,264 @@
+"""Configuration of the physical platform: geometry, cylinders, valves, friction, sensors, loads.
+
+Two kinds of numbers live here and must not be confused:
+
+* ``nominal`` values are what a controller is allowed to know (datasheets, Table 1 of the paper);
+* ``plant`` values are the simulated platform's truth, deliberately different from the nominal
+  ones (another null voltage and dead zone, another area curve, LuGre friction instead of the
+  controller's viscous + smooth-Coulomb model). Only the plant and ground-truth analysis read them.
+
+All values are SI (Pa, not bar; m, not mm); ``platform.yaml`` says where each number comes from.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .schema import ConfigError, choice, load_section, quantity, read_yaml
+
+DEFAULT_PLATFORM_YAML = Path(__file__).with_name("platform.yaml")
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """3-RPS geometry (Fig. 1). Leg i sits at ``leg_angles[i]`` about z; A_1 and B_1 on the x axis."""
+    base_radius: float = quantity(unit="m", lo=0.05, hi=2.0, lo_open=True, doc="r_A = |O_A A_i|")
+    platform_radius: float = quantity(unit="m", lo=0.05, hi=2.0, lo_open=True, doc="r_B = |O_B B_i|")
+    mid_stroke_length: float = quantity(unit="m", lo=0.1, hi=3.0, doc="L_0i: |A_i B_i| at l_i = 0")
+    leg_angles: tuple[float, ...] = quantity(unit="rad", lo=-7.0, hi=7.0, doc="0, 120, 240 deg")
+    stroke_margin: float = quantity(unit="m", lo=0.0, hi=0.05,
+                                    doc="IK refuses |l_i| > L/2 - margin (keeps off the end stops)")
+    max_tilt: float = quantity(unit="rad", lo=0.0, hi=1.2, lo_open=True,
+                               doc="|roll|, |pitch| beyond this are outside the workspace")
+
+    def validate(self, where: str) -> None:
+        if len(self.leg_angles) != 3:
+            raise ConfigError(f"{where}.leg_angles: expected 3 angles, got {len(self.leg_angles)}")
+
+
+@dataclass(frozen=True)
+class CylinderConfig:
+    """ISO 15552 double-acting cylinder (Table 1). x = 0 at mid-stroke, |x| <= stroke/2."""
+    bore_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="A_a, cap side")
+    annulus_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="A_b, rod side")
+    bore_diameter: float = quantity(unit="m", lo=0.0, lo_open=True, doc="D (heat-exchange area)")
+    stroke: float = quantity(unit="m", lo=0.0, lo_open=True, doc="L")
+    dead_volume: float = quantity(unit="m^3", lo=0.0, lo_open=True, doc="V_0a = V_0b")
+    moving_mass: float = quantity(unit="kg", lo=0.0, doc="piston + rod, moving along the leg")
+
+    def validate(self, where: str) -> None:
+        if self.annulus_area >= self.bore_area:
+            raise ConfigError(f"{where}.annulus_area = {self.annulus_area:g} m^2: must be < "
+                              f"bore_area = {self.bore_area:g} m^2")
+
+    @property
+    def area_ratio(self) -> float:
+        """k_area = A_b / A_a (Eq. 6, note on Eqs. 6-7)."""
+        return self.annulus_area / self.bore_area
+
+
+@dataclass(frozen=True)
+class AirConfig:
+    """Air and supply (Table 1; p_s is not in the paper)."""
+    gas_constant: float = quantity(unit="J/(kg*K)", lo=0.0, lo_open=True, doc="R")
+    heat_capacity_ratio: float = quantity(unit="1", lo=1.0, hi=2.0, lo_open=True, doc="gamma_a")
+    supply_temperature: float = quantity(unit="K", lo=200.0, hi=400.0, doc="T_s")
+    supply_pressure: float = quantity(unit="Pa", lo=1.5e5, hi=1.2e6, doc="p_s, absolute")
+    atmospheric_pressure: float = quantity(unit="Pa", lo=5e4, hi=1.2e5, doc="p_0, absolute")
+    heat_transfer_coefficient: float = quantity(unit="W/(m^2*K)", lo=0.0, doc="h")
+
+
+@dataclass(frozen=True)
+class OrificeConfig:
+    """Eq. (5) flow law, ISO 6358 form with the corrected laminar branch (notes, Eq. 5)."""
+    critical_ratio: float = quantity(unit="1", lo=0.05, hi=0.95, doc="p_r")
+    laminar_ratio: float = quantity(unit="1", lo=0.9, hi=0.99999, doc="lambda")
+    discharge_offset: float = quantity(unit="1", lo=0.0, hi=2.0, doc="C_d = offset - slope * P_d/P_u")
+    discharge_slope: float = quantity(unit="1", lo=-1.0, hi=1.0, doc="C_d slope")
+
+    def validate(self, where: str) -> None:
+        if self.laminar_ratio <= self.critical_ratio:
+            raise ConfigError(f"{where}.laminar_ratio = {self.laminar_ratio:g}: must be > "
+                              f"critical_ratio = {self.critical_ratio:g}")
+
+
+@dataclass(frozen=True)
+class ValveNominalConfig:
+    """What the controller is told about its valves (datasheet + Table 1 + Eq. 48)."""
+    null_voltage: float = quantity(unit="V", lo=0.0, hi=10.0, doc="u_m (Table 1 'u_c' = 5.02 V)")
+    dead_zone: float = quantity(unit="V", lo=0.0, hi=2.0, doc="u_dz, compared with |u - u_m|")
+    max_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="effective area at full opening")
+    voltage_min: float = quantity(unit="V", lo=0.0, hi=10.0, doc="command range lower rail")
+    voltage_max: float = quantity(unit="V", lo=0.0, hi=10.0, doc="command range upper rail")
+    bandwidth: float = quantity(unit="Hz", lo=1.0, hi=2000.0, doc="spool bandwidth (datasheet)")
+
+    def validate(self, where: str) -> None:
+        if not self.voltage_min < self.null_voltage < self.voltage_max:
+            raise ConfigError(f"{where}.null_voltage = {self.null_voltage:g} V: must lie inside "
+                              f"({self.voltage_min:g}, {self.voltage_max:g}) V")
+
+
+@dataclass(frozen=True)
+class ValvePlantConfig:
+    """The simulated valves' truth: differs from ValveNominalConfig on purpose."""
+    null_voltage: tuple[float, ...] = quantity(unit="V", lo=0.0, hi=10.0, doc="per valve")
+    dead_zone: tuple[float, ...] = quantity(unit="V", lo=0.0, hi=2.0, doc="per valve")
+    max_area: tuple[float, ...] = quantity(unit="m^2", lo=0.0, lo_open=True, doc="per valve")
+    area_exponent: float = quantity(unit="1", lo=0.5, hi=3.0,
+                                    doc="A = A_max * opening^exponent (the controller fits a quadratic)")
+    leakage_area: float = quantity(unit="m^2", lo=0.0, doc="null leakage, each of the four paths")
+    natural_frequency: float = quantity(unit="Hz", lo=1.0, hi=2000.0, doc="spool omega_v / 2 pi")
+    damping_ratio: float = quantity(unit="1", lo=0.05, hi=3.0, doc="spool zeta")
+
+    def validate(self, where: str) -> None:
+        for name in ("null_voltage", "dead_zone", "max_area"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{where}.{name}: expected 3 values (one per valve)")
+
+
+@dataclass(frozen=True)
+class FrictionPlantConfig:
+    """LuGre friction of each cylinder (Canudas de Wit 1995); not the controller's model."""
+    coulomb: tuple[float, ...] = quantity(unit="N", lo=0.0, doc="F_c per cylinder")
+    static: tuple[float, ...] = quantity(unit="N", lo=0.0, doc="F_s per cylinder (>= F_c)")
+    stribeck_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True, doc="v_s")
+    viscous: tuple[float, ...] = quantity(unit="N*s/m", lo=0.0, doc="sigma_2 per cylinder")
+    bristle_stiffness: float = quantity(unit="N/m", lo=0.0, lo_open=True, doc="sigma_0")
+    bristle_damping: float = quantity(unit="N*s/m", lo=0.0, doc="sigma_1")
+    smoothing_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True,
+                                         doc="tanh width of sign(v) in the stribeck model")
+    model: str = choice("lugre", ("lugre", "stribeck"),
+                        doc="lugre: bristle state; stribeck: static Stribeck + viscous")
+
+    def validate(self, where: str) -> None:
+        for name in ("coulomb", "static", "viscous"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{where}.{name}: expected 3 values (one per cylinder)")
+        for i, (fc, fs) in enumerate(zip(self.coulomb, self.static)):
+            if fs < fc:
+                raise ConfigError(f"{where}.static[{i}] = {fs:g} N: must be >= coulomb[{i}] = {fc:g} N")
+
+
+@dataclass(frozen=True)
+class EndStopConfig:
+    """Cushioned end stops at x = +-L/2 (spring-damper acting only beyond the stop)."""
+    stiffness: float = quantity(unit="N/m", lo=0.0, lo_open=True)
+    damping: float = quantity(unit="N*s/m", lo=0.0)
+
+
+@dataclass(frozen=True)
+class RigidBodyConfig:
+    """Mass properties of a rigid body in the platform frame O_B (Table 2 for the empty board)."""
+    mass: float = quantity(unit="kg", lo=0.0)
+    first_moment: tuple[float, ...] = quantity(unit="kg*m", lo=-100.0, hi=100.0,
+                                               doc="m c = (mc_x, mc_y, mc_z) about O_B")
+    inertia: tuple[float, ...] = quantity(unit="kg*m^2", lo=-100.0, hi=100.0,
+                                          doc="(I11, I12, I13, I22, I23, I33) about O_B")
+
+    def validate(self, where: str) -> None:
+        if len(self.first_moment) != 3:
+            raise ConfigError(f"{where}.first_moment: expected 3 values")
+        if len(self.inertia) != 6:
+            raise ConfigError(f"{where}.inertia: expected 6 values (I11 I12 I13 I22 I23 I33)")
+
+
+@dataclass(frozen=True)
+class LoadConfig:
+    """A seat load (seat + person) fixed to the moving board: a point-like body."""
+    mass: float = quantity(unit="kg", lo=0.0, hi=300.0)
+    com_offset: tuple[float, ...] = quantity(unit="m", lo=-1.0, hi=1.0,
+                                             doc="load centre of mass in the O_B frame")
+    radius_of_gyration: tuple[float, ...] = quantity(unit="m", lo=0.0, hi=1.0,
+                                                     doc="about the load's own COM, x y z")
+
+    def validate(self, where: str) -> None:
+        if len(self.com_offset) != 3 or len(self.radius_of_gyration) != 3:
+            raise ConfigError(f"{where}: com_offset and radius_of_gyration need 3 values each")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Sensors of the real platform (velocity is not measured)."""
+    position_resolution: float = quantity(unit="m", lo=0.0, doc="quantisation step of l_i")
+    position_noise: float = quantity(unit="m", lo=0.0, doc="standard deviation")
+    pressure_resolution: float = quantity(unit="Pa", lo=0.0)
+    pressure_noise: float = quantity(unit="Pa", lo=0.0, doc="standard deviation")
+    pressure_range: float = quantity(unit="Pa", lo=1e5, doc="transducer full scale, absolute")
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Fixed-step integration inside each control period."""
+    control_period: float = quantity(unit="s", lo=1e-4, hi=0.1, doc="1 ms")
+    substeps: int = quantity(unit="1", lo=1, hi=1000, doc="RK4 steps per control period")
+    gravity: float = quantity(unit="m/s", lo=0.0, hi=20.0, doc="|g| in m/s^2")
+    constraint_stabilisation: float = quantity(unit="1/s", lo=0.0,
+                                               doc="Baumgarte rate for the leg-plane constraints")
+
+
+@dataclass(frozen=True)
+class PlatformConfig:
+    """Everything physical about one platform."""
+    geometry: GeometryConfig
+    cylinder: CylinderConfig
+    air: AirConfig
+    orifice: OrificeConfig
+    valve: ValveNominalConfig
+    valve_plant: ValvePlantConfig
+    friction_plant: FrictionPlantConfig
+    end_stop: EndStopConfig
+    board: RigidBodyConfig
+    loads: dict
+    sensors: SensorConfig
+    simulation: SimulationConfig
+
+    def load(self, name: str) -> LoadConfig:
+        """The named seat load (``loads`` in platform.yaml), e.g. ``"50kg"``."""
+        try:
+            return self.loads[name]
+        except KeyError:
+            raise ConfigError(f"loads.{name}: unknown load (known: {', '.join(self.loads)})") from None
+
+
+def _load_platform(data: dict, where: str = "") -> PlatformConfig:
+    data = dict(data)
+    loads_raw = data.pop("loads", None)
+    if not isinstance(loads_raw, dict) or not loads_raw:
+        raise ConfigError("loads: required mapping of named seat loads is missing")
+    loads = {str(name): load_section(LoadConfig, spec, f"loads.{name}")
+             for name, spec in loads_raw.items()}
+    sections = {}
+    hints = {"geometry": GeometryConfig, "cylinder": CylinderConfig, "air": AirConfig,
+             "orifice": OrificeConfig, "valve": ValveNominalConfig, "valve_plant": ValvePlantConfig,
+             "friction_plant": FrictionPlantConfig, "end_stop": EndStopConfig,
+             "board": RigidBodyConfig, "sensors": SensorConfig, "simulation": SimulationConfig}
+    unknown = sorted(set(data) - set(hints))
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(hints)}, loads)")
+    for name, cls in hints.items():
+        if name not in data:
+            raise ConfigError(f"{name}: required section is missing")
+        sections[name] = load_section(cls, data[name], name)
+    return PlatformConfig(loads=loads, **sections)
+
+
+def load_platform_config(path: str | Path | None = None, overrides: dict | None = None) -> PlatformConfig:
+    """Read and validate ``platform.yaml`` (the packaged default when ``path`` is None).
+
+    ``overrides`` is a nested mapping merged over the file (for scenarios and tests).
+    """
+    data = read_yaml(path or DEFAULT_PLATFORM_YAML)
+    if overrides:
+        data = merge(data, overrides)
+    return _load_platform(data)
+
+
+def merge(base: dict, overrides: dict) -> dict:
+    """Nested dict merge: ``overrides`` wins, sub-mappings merge recursively."""
+    out = dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
