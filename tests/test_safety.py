@@ -1,0 +1,86 @@
+"""Safety core: rejected input never passes, the valve guard holds null until a clean restart."""
+import math
+
+import pytest
+
+from rps3.safety import InputRejected, RejectionLog, StampGuard, ValveGuard, Watchdog, check_names, check_vector
+
+NULL = [5.02, 5.02, 5.02]
+
+
+@pytest.mark.parametrize("values, field, reason", [
+    ([1.0, 2.0], "valve_voltage", "expected 3 values, got 2"),
+    ([1.0, math.nan, 2.0], "valve_voltage[1]", "must be finite"),
+    ([1.0, 2.0, math.inf], "valve_voltage[2]", "must be finite"),
+    ([1.0, -0.1, 2.0], "valve_voltage[1]", "below the limit 0 V"),
+    ([10.5, 2.0, 2.0], "valve_voltage[0]", "above the limit 10 V"),
+    (None, "valve_voltage", "expected 3 values"),
+])
+def test_bad_vectors_are_rejected_with_field_and_limit(values, field, reason):
+    with pytest.raises(InputRejected) as info:
+        check_vector(values, "valve_voltage", 3, 0.0, 10.0, "V")
+    assert info.value.field == field
+    assert reason in str(info.value)
+
+
+def test_good_vector_passes_unchanged():
+    assert check_vector([0.0, 5.0, 10.0], "valve_voltage", 3, 0.0, 10.0) == [0.0, 5.0, 10.0]
+
+
+def test_names_and_stamps():
+    check_names(["leg1", "leg2", "leg3"], ["leg1", "leg2", "leg3"])
+    with pytest.raises(InputRejected, match="unknown"):
+        check_names(["leg1", "legX", "leg3"], ["leg1", "leg2", "leg3"])
+    guard = StampGuard()
+    guard.check(1.0)
+    guard.check(1.0)
+    with pytest.raises(InputRejected, match="goes backwards"):
+        guard.check(0.999)
+
+
+def test_rejection_log_counts_per_field():
+    log = RejectionLog()
+    for _ in range(3):
+        log.record(InputRejected("a[0]", "x"))
+    log.record(InputRejected("b", "y"))
+    assert log.counts == {"a[0]": 3, "b": 1} and log.total == 4 and log.last_reason == "b: y"
+
+
+def test_watchdog_trips_once_per_outage():
+    dog = Watchdog(0.05)
+    assert dog.expired(0.0)              # never fed
+    dog.feed(0.0)
+    assert not dog.expired(0.04)
+    assert dog.expired(0.06) and dog.expired(0.07)
+    dog.feed(0.08)
+    assert not dog.expired(0.09)
+    assert dog.trips == 2
+
+
+def test_valve_guard_holds_null_until_commands_return_and_controller_reinitialises():
+    guard = ValveGuard(NULL, timeout=0.02)
+    cmd = [7.0, 3.0, 5.5]
+    assert guard.output(0.0, cmd) == NULL                 # nothing received yet
+    guard.accept(0.001, controller_epoch=0)
+    assert guard.output(0.001, cmd) == cmd
+    # Outage: commands stop for longer than the timeout.
+    assert guard.output(0.030, cmd) == NULL and guard.safe
+    assert "no valid command" in guard.reason
+    # Commands come back from the same (stale) controller epoch: still null.
+    guard.accept(0.031, controller_epoch=0)
+    assert guard.output(0.031, cmd) == NULL
+    # The controller re-initialised (new epoch): resume.
+    guard.accept(0.032, controller_epoch=1)
+    assert guard.output(0.032, cmd) == cmd
+
+
+def test_estop_latches_until_reset():
+    guard = ValveGuard(NULL, timeout=0.02)
+    guard.accept(0.0, 0)
+    guard.trigger_estop("operator")
+    for t in (0.001, 0.002, 0.003):
+        guard.accept(t, 0)
+        assert guard.output(t, [9.0, 9.0, 9.0]) == NULL
+    guard.reset_estop()
+    guard.accept(0.004, 1)
+    assert guard.output(0.004, [9.0, 9.0, 9.0]) == [9.0, 9.0, 9.0]
