@@ -1,0 +1,223 @@
+"""Constrained rigid-body dynamics of the moving board (+ seat load) of the 3-RPS platform.
+
+Model (the plant's, deliberately richer than the controller's Eq. 6):
+
+* the board with its load is one rigid body with 6 coordinates: the position P of O_B and the
+  Tait-Bryan angles (alpha, beta, gamma) of Eq. (1); velocities are v = dP/dt and the angular
+  velocity omega, both in the base frame;
+* each leg's revolute joint at A_i (axis u_i, horizontal and tangential) with the spherical joint at
+  B_i leaves one scalar holonomic constraint per leg, u_i . (P + R b_i) = 0 (B_i stays in its leg's
+  vertical plane through O_A; u_i . A_i = 0). The three constraints are enforced by Lagrange
+  multipliers in a 9x9 KKT solve with Baumgarte stabilisation, so the parasitic x, y and yaw of
+  Eq. (2) are not imposed but *emerge* from the constraint forces (a test compares them with Eq. 2);
+* Newton-Euler about O_B with the centre of mass at c = R c_b (Eqs. 25-26 of the paper, which
+  the identification inverts):
+  ``[[m I, -m[c]x], [m[c]x, I_P]] [a; omega_dot] = W - [m omega x (omega x c); omega x (I_P omega)]``;
+* the leg forces act along n_i at B_i (wrench columns [n_i; r_i x n_i], r_i = R b_i); each leg's
+  piston and rod (``cylinder.moving_mass``) is an axial inertia with kinetic energy
+  1/2 m_rod l_dot_i^2, l_dot_i = n_i . v_Bi, whose acceleration
+  l_ddot_i = n_i . a_Bi + (|v_Bi|^2 - l_dot_i^2)/|L_i| is eliminated into the board's equations
+  (adds m_rod J_i^T J_i to the mass matrix), so the total energy is conserved exactly; the rod's
+  weight is lumped at B_i (a conservative choice: in reality part of it rests on the barrel).
+
+The numba kernels below work on preallocated arrays (no allocation on the 1 kHz path).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .config.platform import LoadConfig, RigidBodyConfig
+
+
+def combined_mass_properties(board: RigidBodyConfig, load: LoadConfig):
+    """Mass, first moment (3,) and inertia (3, 3) about O_B (board frame) of board + seat load.
+
+    The board is Table 2's (first moment and inertia about O_B); the load is a body of mass m_L at
+    ``com_offset`` with radii of gyration k about its own centre (inertia diag(m_L k^2)), moved to
+    O_B with the parallel-axis theorem m_L (|c|^2 I - c c^T).
+    """
+    i11, i12, i13, i22, i23, i33 = board.inertia
+    inertia = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]], dtype=float)
+    c = np.asarray(load.com_offset, dtype=float)
+    k = np.asarray(load.radius_of_gyration, dtype=float)
+    inertia = inertia + load.mass * np.diag(k * k) + load.mass * (c @ c * np.eye(3) - np.outer(c, c))
+    first_moment = np.asarray(board.first_moment, dtype=float) + load.mass * c
+    mass = board.mass + load.mass
+    if not np.all(np.linalg.eigvalsh(inertia) > 0.0):
+        raise ValueError("board.inertia with the load: the inertia tensor about O_B is not positive "
+                         "definite")
+    return mass, first_moment, inertia
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_into(alpha: float, beta: float, gamma: float, out) -> None:
+    """Eq. (1) R = Rx(alpha) Ry(beta) Rz(gamma), written into ``out`` (3, 3)."""
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cb, sb = math.cos(beta), math.sin(beta)
+    cg, sg = math.cos(gamma), math.sin(gamma)
+    out[0, 0] = cb * cg
+    out[0, 1] = -cb * sg
+    out[0, 2] = sb
+    out[1, 0] = ca * sg + sa * sb * cg
+    out[1, 1] = ca * cg - sa * sb * sg
+    out[1, 2] = -sa * cb
+    out[2, 0] = sa * sg - ca * sb * cg
+    out[2, 1] = cg * sa + ca * sb * sg
+    out[2, 2] = ca * cb
+
+
+@njit(cache=True, error_model="numpy")
+def angle_rates(alpha: float, beta: float, wx: float, wy: float, wz: float) -> tuple:
+    """Tait-Bryan rates from the base-frame angular velocity.
+
+    omega = alpha_dot e_x + beta_dot Rx e_y + gamma_dot Rx Ry e_z, inverted (singular at
+    |beta| = 90 deg, far outside the workspace).
+    """
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    gamma_rate = (-sa * wy + ca * wz) / math.cos(beta)
+    beta_rate = ca * wy + sa * wz
+    alpha_rate = wx - math.sin(beta) * gamma_rate
+    return alpha_rate, beta_rate, gamma_rate
+
+
+@njit(cache=True, error_model="numpy")
+def solve_augmented(aug) -> None:
+    """Gaussian elimination with partial pivoting on an n x (n+1) augmented matrix, in place.
+
+    The solution ends up in the last column.
+    """
+    n = aug.shape[0]
+    for col in range(n):
+        pivot = col
+        best = abs(aug[col, col])
+        for row in range(col + 1, n):
+            value = abs(aug[row, col])
+            if value > best:
+                best, pivot = value, row
+        if pivot != col:
+            for k in range(col, n + 1):
+                aug[col, k], aug[pivot, k] = aug[pivot, k], aug[col, k]
+        inv = 1.0 / aug[col, col]
+        for row in range(col + 1, n):
+            factor = aug[row, col] * inv
+            if factor != 0.0:
+                for k in range(col + 1, n + 1):
+                    aug[row, k] -= factor * aug[col, k]
+    for row in range(n - 1, -1, -1):
+        acc = aug[row, n]
+        for k in range(row + 1, n):
+            acc -= aug[row, k] * aug[k, n]
+        aug[row, n] = acc / aug[row, row]
+
+
+@njit(cache=True, error_model="numpy")
+def rigid_body_block(kkt, rot, mass: float, first_moment_b, inertia_b, omega, gravity: float) -> None:
+    """Fill rows 0-5 of the KKT system: mass matrix about O_B and gravity minus bias (Eqs. 25-26).
+
+    Columns 0-5 get M6 = [[m I, -[s]x], [[s]x, I_P]] (s = R m c_b, I_P = R I_b R^T); the last
+    column gets [m g; s x g] - [omega x (omega x s); omega x (I_P omega)], g = (0, 0, -gravity).
+    Rows 6.. are left untouched; columns 6-8 of rows 0-5 are zeroed for the constraints.
+    """
+    n = kkt.shape[1] - 1
+    s0 = rot[0, 0] * first_moment_b[0] + rot[0, 1] * first_moment_b[1] + rot[0, 2] * first_moment_b[2]
+    s1 = rot[1, 0] * first_moment_b[0] + rot[1, 1] * first_moment_b[1] + rot[1, 2] * first_moment_b[2]
+    s2 = rot[2, 0] * first_moment_b[0] + rot[2, 1] * first_moment_b[1] + rot[2, 2] * first_moment_b[2]
+    for row in range(6):
+        for col in range(n + 1):
+            kkt[row, col] = 0.0
+    for k in range(3):
+        kkt[k, k] = mass
+    # -[s]x in the upper right, [s]x in the lower left
+    kkt[0, 4], kkt[0, 5] = s2, -s1
+    kkt[1, 3], kkt[1, 5] = -s2, s0
+    kkt[2, 3], kkt[2, 4] = s1, -s0
+    kkt[3, 1], kkt[3, 2] = -s2, s1
+    kkt[4, 0], kkt[4, 2] = s2, -s0
+    kkt[5, 0], kkt[5, 1] = -s1, s0
+    # I_P = R I_b R^T
+    for a in range(3):
+        for b in range(3):
+            acc = 0.0
+            for p in range(3):
+                rp = rot[a, p]
+                for q in range(3):
+                    acc += rp * inertia_b[p, q] * rot[b, q]
+            kkt[3 + a, 3 + b] = acc
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    w_dot_s = wx * s0 + wy * s1 + wz * s2
+    w2 = wx * wx + wy * wy + wz * wz
+    iw0 = kkt[3, 3] * wx + kkt[3, 4] * wy + kkt[3, 5] * wz
+    iw1 = kkt[4, 3] * wx + kkt[4, 4] * wy + kkt[4, 5] * wz
+    iw2 = kkt[5, 3] * wx + kkt[5, 4] * wy + kkt[5, 5] * wz
+    g = -gravity
+    kkt[0, n] = -(wx * w_dot_s - s0 * w2)
+    kkt[1, n] = -(wy * w_dot_s - s1 * w2)
+    kkt[2, n] = mass * g - (wz * w_dot_s - s2 * w2)
+    # s x g with g = (0, 0, g): (s1 g, -s0 g, 0)
+    kkt[3, n] = s1 * g - (wy * iw2 - wz * iw1)
+    kkt[4, n] = -s0 * g - (wz * iw0 - wx * iw2)
+    kkt[5, n] = -(wx * iw1 - wy * iw0)
+
+
+@njit(cache=True, error_model="numpy")
+def add_point_force(kkt, arm, fx: float, fy: float, fz: float) -> None:
+    """Add a force applied at O_B + arm to the right-hand side (force and its moment about O_B)."""
+    n = kkt.shape[1] - 1
+    kkt[0, n] += fx
+    kkt[1, n] += fy
+    kkt[2, n] += fz
+    kkt[3, n] += arm[1] * fz - arm[2] * fy
+    kkt[4, n] += arm[2] * fx - arm[0] * fz
+    kkt[5, n] += arm[0] * fy - arm[1] * fx
+
+
+@njit(cache=True, error_model="numpy")
+def add_leg(kkt, arm, direction, axial_force: float, rod_mass: float, rod_bias: float) -> None:
+    """Add one leg: the axial force along n_i at B_i and the rod's axial inertia.
+
+    With J_i = [n_i; r_i x n_i] and l_ddot_i = J_i . [a; omega_dot] + rod_bias, the rod's equation
+    m_rod l_ddot_i = F_i - F_transmitted gives M += m_rod J_i J_i^T, rhs += J_i (F_i - m_rod rod_bias).
+    """
+    n = kkt.shape[1] - 1
+    j0, j1, j2 = direction[0], direction[1], direction[2]
+    j3 = arm[1] * j2 - arm[2] * j1
+    j4 = arm[2] * j0 - arm[0] * j2
+    j5 = arm[0] * j1 - arm[1] * j0
+    jac = (j0, j1, j2, j3, j4, j5)
+    net = axial_force - rod_mass * rod_bias
+    for a in range(6):
+        kkt[a, n] += jac[a] * net
+        if rod_mass != 0.0:
+            scaled = rod_mass * jac[a]
+            for b in range(6):
+                kkt[a, b] += scaled * jac[b]
+
+
+@njit(cache=True, error_model="numpy")
+def add_plane_constraint(kkt, index: int, arm, axis, rhs: float) -> None:
+    """Constraint row 6+index: [u_i; r_i x u_i] . [a; omega_dot] = rhs, and its transpose column."""
+    n = kkt.shape[1] - 1
+    row = 6 + index
+    c0, c1, c2 = axis[0], axis[1], axis[2]
+    c3 = arm[1] * c2 - arm[2] * c1
+    c4 = arm[2] * c0 - arm[0] * c2
+    c5 = arm[0] * c1 - arm[1] * c0
+    coeffs = (c0, c1, c2, c3, c4, c5)
+    for a in range(6):
+        kkt[row, a] = coeffs[a]
+        kkt[a, row] = coeffs[a]
+    for b in range(6, n):
+        kkt[row, b] = 0.0
+    kkt[row, n] = rhs
+
+
+def kinetic_energy(rot: np.ndarray, mass: float, first_moment_b: np.ndarray, inertia_b: np.ndarray,
+                   velocity: np.ndarray, omega: np.ndarray) -> float:
+    """1/2 [v; omega]^T M6 [v; omega] of the board + load (reference quantity for tests)."""
+    s = rot @ first_moment_b
+    inertia = rot @ inertia_b @ rot.T
+    return float(0.5 * mass * velocity @ velocity + velocity @ np.cross(omega, s)
+                 + 0.5 * omega @ inertia @ omega)

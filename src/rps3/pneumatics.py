@@ -1,0 +1,181 @@
+"""Pneumatics of the simulated plant: valve mass flow (Eq. 5), chamber thermodynamics (Eq. 4), spool.
+
+Every function here is a scalar ``numba.njit`` kernel: the plant's RK4 loop calls them ~10^5 times a
+second, and plain NumPy on scalars is two orders of magnitude too slow (notes, "Cost of one 1 ms plant
+step"). They are ordinary callables from Python too, which is how the tests exercise them.
+
+Departures from the print (paper-notes, "Pneumatics"):
+
+* Eq. (5)'s laminar factor C_c is replaced by the ISO 6358 / Simscape form
+  ``C_c = (1 - r)/(1 - lambda) * sqrt(1 - ((lambda - p_r)/(1 - p_r))^2)``, so that the flow is
+  continuous at ``r = lambda`` and vanishes at ``r = P_d/P_u = 1``;
+* the flow is bidirectional: when the chamber is above the supply (or below the atmosphere) the air
+  flows back, with the upstream side's pressure and temperature;
+* Eq. (4) is used with the chamber's own temperature ``T = p V / (m R)`` carried by the state
+  (pressure and mass), not the polytropic shortcut ``T_s (p / p_bal)^((gamma-1)/gamma)``: the
+  energy balance with heat exchange ``Q = h S (T_s - T)`` is the physics that shortcut stands for;
+  chamber b uses ``V_b = V_0 + A_b (L/2 - x)`` and ``S_hb = 2 A_b + pi D (L/2 - x)``;
+* the valve's spool is a second-order system (the paper neglects it; notes: it matters).
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def sonic_flow_constant(gamma: float, gas_constant: float) -> float:
+    """Eq. (5) C_a = sqrt(gamma/R (2/(gamma+1))^((gamma+1)/(gamma-1))) (choked-flow constant)."""
+    return math.sqrt(gamma / gas_constant * (2.0 / (gamma + 1.0)) ** ((gamma + 1.0) / (gamma - 1.0)))
+
+
+@njit(cache=True, error_model="numpy")
+def discharge_coefficient(ratio: float, offset: float, slope: float) -> float:
+    """Eq. (5) C_d = 1.099 - 0.1075 P_d/P_u (config ``orifice.discharge_offset/slope``)."""
+    return offset - slope * ratio
+
+
+@njit(cache=True, error_model="numpy")
+def flow_factor(ratio: float, critical_ratio: float, laminar_ratio: float) -> float:
+    """The regime factor of Eq. (5): 1 (choked), C_b (subsonic) or the corrected C_c (laminar).
+
+    ``ratio`` = P_d/P_u in [0, 1]. Continuous at p_r and at lambda, zero at 1 (notes, Eq. 5).
+    """
+    if ratio <= critical_ratio:
+        return 1.0
+    span = 1.0 - critical_ratio
+    if ratio < laminar_ratio:
+        s = (ratio - critical_ratio) / span
+        return math.sqrt(1.0 - s * s)
+    s = (laminar_ratio - critical_ratio) / span
+    return (1.0 - ratio) / (1.0 - laminar_ratio) * math.sqrt(1.0 - s * s)
+
+
+@njit(cache=True, error_model="numpy")
+def orifice_mass_flow(p_1: float, temperature_1: float, p_2: float, temperature_2: float,
+                      area: float, critical_ratio: float, laminar_ratio: float,
+                      cd_offset: float, cd_slope: float, sonic_constant: float) -> float:
+    """Eq. (5): mass flow (kg/s) through an orifice of effective area ``area`` from side 1 to side 2.
+
+    Negative when side 2 is at the higher pressure (reverse flow); the upstream side's temperature
+    enters as sqrt(T_u).
+    """
+    if area <= 0.0:
+        return 0.0
+    if p_1 >= p_2:
+        upstream, downstream, t_up, sign = p_1, p_2, temperature_1, 1.0
+    else:
+        upstream, downstream, t_up, sign = p_2, p_1, temperature_2, -1.0
+    if upstream <= 0.0:
+        return 0.0
+    ratio = downstream / upstream
+    return sign * (area * discharge_coefficient(ratio, cd_offset, cd_slope) * sonic_constant
+                   * upstream / math.sqrt(t_up) * flow_factor(ratio, critical_ratio, laminar_ratio))
+
+
+@njit(cache=True, error_model="numpy")
+def chamber_pressure_rate(pressure: float, volume: float, volume_rate: float,
+                          enthalpy_flow_in: float, mass_flow_out: float, temperature: float,
+                          heat_flow: float, gamma: float, gas_constant: float) -> float:
+    """Eq. (4): dp/dt of one chamber.
+
+    ``enthalpy_flow_in`` = sum of (inflow * upstream temperature) in kg K/s; ``mass_flow_out`` leaves at
+    the chamber temperature; ``heat_flow`` = Q = h S (T_s - T) in W.
+    """
+    return (gamma * gas_constant / volume * (enthalpy_flow_in - mass_flow_out * temperature)
+            - gamma * pressure / volume * volume_rate + (gamma - 1.0) / volume * heat_flow)
+
+
+@njit(cache=True, error_model="numpy")
+def chamber_volumes(x: float, bore_area: float, annulus_area: float, half_stroke: float,
+                    dead_volume: float) -> tuple:
+    """Eq. (4): V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (notes: chamber b's sign)."""
+    return (dead_volume + bore_area * (half_stroke + x),
+            dead_volume + annulus_area * (half_stroke - x))
+
+
+@njit(cache=True, error_model="numpy")
+def heat_exchange_areas(x: float, bore_area: float, annulus_area: float, half_stroke: float,
+                        bore_diameter: float) -> tuple:
+    """Eq. (4): S_ha = 2 A_a + pi D (L/2 + x), S_hb = 2 A_b + pi D (L/2 - x); wall length >= 0."""
+    length_a = max(half_stroke + x, 0.0)
+    length_b = max(half_stroke - x, 0.0)
+    return (2.0 * bore_area + math.pi * bore_diameter * length_a,
+            2.0 * annulus_area + math.pi * bore_diameter * length_b)
+
+
+@njit(cache=True, error_model="numpy")
+def spool_opening(spool: float, null_voltage: float, dead_zone: float, voltage_min: float,
+                  voltage_max: float) -> float:
+    """Signed normalised opening in [-1, 1] of a 5/3 proportional valve whose spool sits at ``spool`` V.
+
+    Zero inside the dead zone |spool - null| <= dead_zone; +1 at the upper rail, -1 at the lower rail
+    (each side scaled to its own distance from the null, so 0 V and 10 V both open fully). Positive
+    opens P->A and B->R (the rod extends).
+    """
+    offset = spool - null_voltage
+    if offset > dead_zone:
+        opening = (offset - dead_zone) / (voltage_max - null_voltage - dead_zone)
+        return min(opening, 1.0)
+    if offset < -dead_zone:
+        opening = (-offset - dead_zone) / (null_voltage - voltage_min - dead_zone)
+        return -min(opening, 1.0)
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def metering_area(opening: float, max_area: float, exponent: float) -> float:
+    """Effective metering area of the opened path: max_area * |opening|^exponent (Fig. 4's convex curve)."""
+    magnitude = abs(opening)
+    if magnitude <= 0.0:
+        return 0.0
+    return max_area * magnitude ** exponent
+
+
+@njit(cache=True, error_model="numpy")
+def closing_leakage(spool: float, null_voltage: float, dead_zone: float, leakage_area: float,
+                    direction: float) -> float:
+    """Leakage area of a path that the spool closes when it moves in ``direction`` (+1 or -1).
+
+    At the null every path leaks ``leakage_area``; the overlap grows as the spool moves away, so a
+    closing path's leakage falls linearly to zero over the dead zone. This is what gives a real valve
+    its high pressure gain around the null while its flow gain there is nil.
+    """
+    travel = direction * (spool - null_voltage)
+    if travel <= 0.0:
+        return leakage_area
+    if dead_zone <= 0.0 or travel >= dead_zone:
+        return 0.0
+    return leakage_area * (1.0 - travel / dead_zone)
+
+
+@njit(cache=True, error_model="numpy")
+def spool_acceleration(spool: float, spool_rate: float, command: float, natural_frequency: float,
+                       damping_ratio: float) -> float:
+    """Second-order spool: s'' = w^2 (u - s) - 2 zeta w s' (w in rad/s, s and u in volts)."""
+    return natural_frequency * natural_frequency * (command - spool) - 2.0 * damping_ratio * natural_frequency * spool_rate
+
+
+def balance_pressure(supply_pressure: float, atmospheric_pressure: float, temperature: float,
+                     critical_ratio: float, laminar_ratio: float, cd_offset: float,
+                     cd_slope: float, sonic_constant: float, tol: float = 1e-3) -> float:
+    """Pressure (Pa) of a chamber fed and drained by two equal orifices (valve at null), T = T_s.
+
+    The paper's p_bal = 0.8077 p_s (Eq. 4); here it is computed from Eq. (5) by bisection.
+    """
+    def net_inflow(p: float) -> float:
+        inflow = orifice_mass_flow(supply_pressure, temperature, p, temperature, 1.0, critical_ratio,
+                                   laminar_ratio, cd_offset, cd_slope, sonic_constant)
+        outflow = orifice_mass_flow(p, temperature, atmospheric_pressure, temperature, 1.0,
+                                    critical_ratio, laminar_ratio, cd_offset, cd_slope, sonic_constant)
+        return inflow - outflow
+
+    low, high = atmospheric_pressure, supply_pressure
+    while high - low > tol:
+        middle = 0.5 * (low + high)
+        if net_inflow(middle) > 0.0:
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
