@@ -1,0 +1,138 @@
+"""Configuration of the online estimator (Sec. 3.1, Eqs. 13-21) and the one-shot identification
+(Sec. 3.2, Eqs. 22-33, 50-51).
+
+Sections: ``filter`` (G_f of Eq. 14), ``rls`` (the adaptation law of Eqs. 16-21), ``bounds`` (the
+set B_theta of Eq. 12 for theta_a and theta_b) and ``identification``. ``estimation.yaml`` says
+where each number comes from (Table 1, Sec. 3.4, or a documented choice where the paper is silent).
+
+Units: theta_a = [b, A_f, theta_3] is in N s/m, N, N (SI). theta_b and the pressure quantities of
+Eq. (6) live in the paper's H_p-scaled units (p_L in bar, theta_b in bar/s), because the estimator's
+interface is Eq. (6) itself; their fields are declared dimensionless and say so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .schema import ConfigError, choice, load_section, quantity, read_yaml
+
+DEFAULT_ESTIMATION_YAML = Path(__file__).with_name("estimation.yaml")
+
+PARAMETER_NAMES = ("viscous", "coulomb", "load")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """G_f = omega_f^2 / ((tau_f s + 1)(s^2 + 2 xi omega_f s + omega_f^2)) (Eq. 14, Table 1)."""
+    time_constant: float = quantity(unit="s", lo=1e-4, hi=100.0, doc="tau_f")
+    natural_frequency: float = quantity(unit="rad/s", lo=0.1, hi=2000.0, doc="omega_f")
+    damping_ratio: float = quantity(unit="1", lo=0.01, hi=10.0, doc="xi")
+
+
+@dataclass(frozen=True)
+class RlsConfig:
+    """Eqs. (16)-(21): recursive least squares with fading, normalisation and bounds."""
+    fading_factor: float = quantity(unit="1/s", lo=0.0, hi=1.0, doc="alpha (Eq. 20)")
+    normalisation: float = quantity(unit="1", lo=0.0, doc="nu (Eqs. 20-21)")
+    initial_covariance: tuple[float, ...] = quantity(unit="1", lo=0.0, lo_open=True,
+                                                     doc="Psi_i(0)_jj for [b, A_f, theta_3]")
+    covariance_bound: tuple[float, ...] = quantity(unit="1", lo=0.0, lo_open=True,
+                                                   doc="rho_M per parameter: Psi <= diag(rho_M)")
+    rate_bound: tuple[float, ...] = quantity(unit="1/s", lo=0.0, lo_open=True,
+                                             doc="theta_M per parameter, units of theta per s")
+    coulomb_velocity: float = quantity(unit="m/s", lo=1e-5, hi=1.0,
+                                       doc="v_eps of S_f(v) = tanh(v / v_eps)")
+    pressure_initial_covariance: float = quantity(unit="1", lo=0.0, lo_open=True,
+                                                  doc="Psi_b(0) for theta_b")
+    pressure_covariance_bound: float = quantity(unit="1", lo=0.0, lo_open=True,
+                                                doc="rho_M for theta_b")
+    pressure_rate_bound: float = quantity(unit="1/s", lo=0.0, lo_open=True,
+                                          doc="theta_Mb, bar/s per s")
+    health_time_constant: float = quantity(unit="s", lo=1e-3, hi=1000.0,
+                                           doc="window of the health() running averages")
+    adaptation_sign: str = choice("corrected", ("corrected", "printed"),
+                                  doc="corrected: tau = -phi eps/(...) (notes Eq. 21); printed: "
+                                      "the paper's sign, kept only to demonstrate that it diverges")
+
+    def validate(self, where: str) -> None:
+        for name in ("initial_covariance", "covariance_bound", "rate_bound"):
+            if len(getattr(self, name)) != 3:
+                raise ConfigError(f"{where}.{name}: expected 3 values (b, A_f, theta_3)")
+        for j, (psi0, rho) in enumerate(zip(self.initial_covariance, self.covariance_bound)):
+            if psi0 > rho:
+                raise ConfigError(f"{where}.initial_covariance[{j}] = {psi0:g}: must be <= "
+                                  f"covariance_bound[{j}] = {rho:g}")
+        if self.pressure_initial_covariance > self.pressure_covariance_bound:
+            raise ConfigError(f"{where}.pressure_initial_covariance = "
+                              f"{self.pressure_initial_covariance:g}: must be <= "
+                              f"pressure_covariance_bound = {self.pressure_covariance_bound:g}")
+
+
+@dataclass(frozen=True)
+class BoundsConfig:
+    """B_theta (Eq. 12, Theorem 1): theta_min <= theta_hat <= theta_max, the same on every axis."""
+    viscous_min: float = quantity(unit="N*s/m", lo=0.0)
+    viscous_max: float = quantity(unit="N*s/m", lo=0.0)
+    coulomb_min: float = quantity(unit="N", lo=0.0)
+    coulomb_max: float = quantity(unit="N", lo=0.0)
+    load_min: float = quantity(unit="N", lo=-1e5, hi=1e5, doc="theta_3 = -F_L + f_n")
+    load_max: float = quantity(unit="N", lo=-1e5, hi=1e5)
+    pressure_min: float = quantity(unit="1", lo=-1e4, hi=1e4, doc="theta_b lower bound, bar/s")
+    pressure_max: float = quantity(unit="1", lo=-1e4, hi=1e4, doc="theta_b upper bound, bar/s")
+
+    def validate(self, where: str) -> None:
+        for name in (*PARAMETER_NAMES, "pressure"):
+            lo, hi = getattr(self, f"{name}_min"), getattr(self, f"{name}_max")
+            if not lo < hi:
+                raise ConfigError(f"{where}.{name}_min = {lo:g}: must be < {name}_max = {hi:g}")
+
+    @property
+    def theta_min(self) -> tuple[float, float, float]:
+        """Lower bounds of [b, A_f, theta_3]."""
+        return (self.viscous_min, self.coulomb_min, self.load_min)
+
+    @property
+    def theta_max(self) -> tuple[float, float, float]:
+        """Upper bounds of [b, A_f, theta_3]."""
+        return (self.viscous_max, self.coulomb_max, self.load_max)
+
+
+@dataclass(frozen=True)
+class IdentificationConfig:
+    """Sec. 3.2 / 4: least squares on excitation data, and its refusal limits."""
+    smoothing_window: float = quantity(unit="s", lo=0.005, hi=2.0,
+                                       doc="Savitzky-Golay window (odd number of samples)")
+    polynomial_order: int = quantity(unit="1", lo=2, hi=7, doc="Savitzky-Golay polynomial order")
+    sample_stride: int = quantity(unit="1", lo=1, hi=1000, doc="use every k-th smoothed sample")
+    min_rod_speed: float = quantity(unit="m/s", lo=0.0, hi=1.0,
+                                    doc="rows with |l_dot_i| below this are left out (pre-sliding)")
+    min_rows: int = quantity(unit="1", lo=16, doc="fewest equations accepted")
+    max_condition_number: float = quantity(unit="1", lo=1.0, doc="of the column-scaled regressor")
+    min_roll_range: float = quantity(unit="rad", lo=0.0, doc="peak-to-peak roll required")
+    min_pitch_range: float = quantity(unit="rad", lo=0.0, doc="peak-to-peak pitch required")
+    min_heave_range: float = quantity(unit="m", lo=0.0, doc="peak-to-peak heave required")
+    max_sample_jitter: float = quantity(unit="1", lo=0.0, hi=0.5,
+                                        doc="allowed relative deviation of the sample interval")
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    """All constants of the online estimator and the identification."""
+    filter: FilterConfig
+    rls: RlsConfig
+    bounds: BoundsConfig
+    identification: IdentificationConfig
+
+
+def load_estimation_config(path: str | Path | None = None,
+                           overrides: dict | None = None) -> EstimationConfig:
+    """Read and validate ``estimation.yaml`` (the packaged default when ``path`` is None).
+
+    ``overrides`` is a nested mapping merged over the file (tests and scenarios).
+    """
+    from .platform import merge
+
+    data = read_yaml(path or DEFAULT_ESTIMATION_YAML)
+    if overrides:
+        data = merge(data, overrides)
+    return load_section(EstimationConfig, data)

@@ -1,0 +1,64 @@
+# rps3 estimation configuration: online estimator (Sec. 3.1) and parameter identification (Sec. 3.2).
+# "Table N" / "Eq. N" / "Sec. N" refer to Tao et al. 2017; "notes" to shared/reference/paper-notes.md.
+# theta_a = [b (N s/m), A_f (N), theta_3 = -F_L + f_n (N)] per axis; theta_b in bar/s (Eq. 6 uses
+# p_L in bar, H_p = 1e5).
+
+filter:
+  # G_f of Eq. (14), Table 1 "tau_f, omega_f, xi_f = 1, 50, 0.1". With xi = 0.1 it peaks (Q ~ 5) near
+  # 8 Hz (notes); kept as printed.
+  time_constant: 1.0
+  natural_frequency: 50.0
+  damping_ratio: 0.1
+
+rls:
+  fading_factor: 0.1           # alpha_i (Table 1)
+  normalisation: 0.1           # nu_i (Table 1)
+  initial_covariance: [100.0, 100.0, 100.0]   # Psi_i(0)_jj = 100 (Table 1)
+  covariance_bound: [1000.0, 100.0, 100.0]    # rho_Mi (Sec. 3.4, notes: per axis [1000, 100, 100])
+  rate_bound: [10.0, 10.0, 10.0]              # theta_hat_M = 10 per s (Sec. 3.4, notes Eqs. 16-18)
+  # S_f(v) = tanh(v / v_eps) (notes Eq. 9: S_f is not specified). 5 mm/s: below the plant's Stribeck
+  # velocity (8 mm/s) and above the velocity estimator's noise at 10 um / 1 ms resolution.
+  coulomb_velocity: "5 mm/s"
+  # theta_b (Eq. 10): the paper gives only theta_Mb = 10 (Sec. 3.4). Same Psi(0) as theta_a (Table 1's
+  # value for every diagonal entry) and rho_M equal to it (choice).
+  pressure_initial_covariance: 100.0
+  pressure_covariance_bound: 100.0
+  pressure_rate_bound: 10.0    # theta_hat_Mb = 10 bar/s per s (Sec. 3.4)
+  health_time_constant: "1 s"  # running averages in health() (choice)
+  adaptation_sign: corrected   # notes Eq. 21; "printed" only demonstrates the divergence
+
+bounds:
+  # B_theta is not given in the paper (notes: "parameter bounds"). It must contain Sec. 3.4's
+  # initial estimate [100, 20, 10] and every load of the brief, and it is what the ARC robust term
+  # (Eq. 39, theta_M = theta_max - theta_min) has to cover, so it is not made wider than needed.
+  viscous_min: 20.0            # N s/m; Table 2: 327-412; a lubricated 63 mm seal is never below ~50
+  viscous_max: 2000.0          # N s/m; ~5x Table 2 (cold seals)
+  coulomb_min: 0.0             # N; A_f >= 0 keeps S_f a dissipative term (Eq. 6)
+  coulomb_max: 150.0           # N; ~7x Table 2's 20 N (dry seals after a long stop)
+  # theta_3: static share of board + load weight, rod weight and -(A_a - A_b) p_atm ~ -32 N (notes).
+  # 24.5 kg board + 300 kg load is about -1100 N per leg; the pneumatic force at 6 bar gauge is
+  # A_a (p_s - p_atm) ~ 1870 N, so a static share beyond -1500 N leaves no room to accelerate.
+  load_min: -1500.0            # N
+  load_max: 300.0              # N; a hanging (pulling) share is bounded by the board's lift-off
+  # theta_b = d_n (Eq. 8): unmodelled flow in bar/s. A fully open MPYE-5-1/4 moves p_L of a 0.2 L +
+  # half-stroke chamber at roughly 30-60 bar/s; a model error of a third of that is the bound.
+  pressure_min: -20.0
+  pressure_max: 20.0
+
+identification:
+  # Savitzky-Golay (cubic, 81 ms) for posture and pressures: zero phase, derivatives from the local
+  # polynomial, and the same smoothing on both sides of Eq. (28). The compound sine's highest
+  # component (~1 Hz) loses < 0.3 % of acceleration amplitude; position noise of 3 um becomes
+  # ~1e-3 m/s^2 of acceleration noise.
+  smoothing_window: "81 ms"
+  polynomial_order: 3
+  sample_stride: 5             # 200 Hz of equations: neighbouring 1 kHz samples are not independent
+  # Rows (one leg, one instant) with |l_dot| below 10 mm/s are left out: pre-sliding and Stribeck
+  # friction are not in the regressor of Eq. (27) (notes; paper Sec. 4 "smoothing moving status").
+  min_rod_speed: "10 mm/s"
+  min_rows: 600                # 16 unknowns: at least a few seconds of moving data
+  max_condition_number: 1.0e4  # column-scaled observation matrix; poorly exciting data is refused
+  min_roll_range: "0.04 rad"   # peak-to-peak: tilts drive the inertia and first-moment columns
+  min_pitch_range: "0.04 rad"
+  min_heave_range: "10 mm"
+  max_sample_jitter: 0.05      # savgol assumes a uniform grid

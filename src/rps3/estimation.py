@@ -1,0 +1,558 @@
+"""Online parameter estimation of Sec. 3.1 (Tao et al. 2017, Eqs. 13-21).
+
+Model per axis i (Eq. 6 with the regressor of Eq. 9 as corrected in the notes, "Estimation"):
+
+    M_e,i x_ddot_i = Abar_a p_L,i + phi_i^T theta_i,   phi_i = [-x_dot_i, -S_f(x_dot_i), 1],
+    theta_i = [b_i, A_f,i, theta_i3],                   theta_i3 = -F_L,i + f_n,i,
+    p_L,i_dot = q_L,i + F_p,i + theta_b,i               (Eq. 10: phi_b = I).
+
+p_L = (p_a - k_area p_b) / H_p is in bar (H_p = 1e5), Abar_a = H_p A_a in N/bar, so Abar_a p_L =
+A_a p_a - A_b p_b in N with absolute pressures; theta_i3 then also carries the rod side's
+atmospheric force -(A_a - A_b) p_atm (notes, Eqs. 6-7). q_L, F_p and theta_b are in bar/s.
+
+Both sides are filtered by G_f (Eq. 14, :class:`FilterGf`): the estimator is given the rod position
+x and never differentiates a measurement; M_e x_ddot is M_e s^2 G_f x, the viscous regressor is
+-s G_f x and p_L_dot is s G_f p_L, all read from the filter's states (relative degree 3). Only the
+Coulomb regressor uses the caller's velocity estimate, through S_f(x_dot_hat).
+
+Adaptation (Eqs. 16-21), per axis, Euler-integrated over one control period dt (1 ms):
+
+* eps = phi_f^T theta_hat - y_f (Eq. 15); tau = -phi_f eps / (1 + nu phi_f^T Psi phi_f): the notes'
+  sign correction of Eq. 21 (the printed +phi eps diverges; ``adaptation_sign: printed`` keeps it
+  only to demonstrate that);
+* theta_hat_dot = sat(Pr(Psi tau)) (Eq. 16): Pr is the discontinuous projection of Eq. 17 onto the
+  faces of the box B_theta that are active (the estimate on a bound and the rate pointing out; the
+  notes' reading "interior ... and ..."), sat the rate saturation of Eq. 18;
+* Psi_dot of Eq. 20, with Psi frozen while the rate bound is active (notes, single-cylinder
+  prototype) and bounded by diag(rho_M).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy.linalg import expm
+
+from .config.estimation import BoundsConfig, EstimationConfig, FilterConfig
+
+PASCAL_PER_BAR = 1e5
+"""H_p of Eq. (6): converts Pa to bar, so p_L is in bar and Abar_a = H_p A_a in N/bar."""
+
+AXES = 3
+
+
+class EstimatorInputError(ValueError):
+    """An input of the estimator was refused (shape, NaN or infinity); names the field."""
+
+
+# --------------------------------------------------------------------------------------------
+# Model quantities shared with the controller
+# --------------------------------------------------------------------------------------------
+
+def coulomb_shape(velocity, coulomb_velocity: float):
+    """S_f(v) = tanh(v / v_eps): the smooth sign of the Coulomb term (notes, Eq. 9).
+
+    The paper does not define S_f; a smooth sign keeps dp_Ld/dt defined for the backstepping.
+    """
+    return np.tanh(np.asarray(velocity, dtype=float) / coulomb_velocity)
+
+
+def regressor(velocity, coulomb_velocity: float) -> np.ndarray:
+    """phi_a of Eq. (9), as the notes correct it: row i is [-x_dot_i, -S_f(x_dot_i), 1].
+
+    Eq. (9) prints 8 rows (axis 2 lacks its S_f row) and positive signs; with positive b_i and A_f,i
+    (Table 2, Eq. 6) the block must be [-x_dot, -S_f, 1]. phi_a^T theta_a of Eq. (11) is then
+    ``np.sum(regressor(v) * theta_a, axis=1)``.
+    """
+    velocity = np.asarray(velocity, dtype=float)
+    phi = np.empty((velocity.shape[0], 3))
+    phi[:, 0] = -velocity
+    phi[:, 1] = -coulomb_shape(velocity, coulomb_velocity)
+    phi[:, 2] = 1.0
+    return phi
+
+
+def load_pressure(pressure_a, pressure_b, area_ratio: float) -> np.ndarray:
+    """p_L = (p_a - k_area p_b) / H_p in bar from absolute chamber pressures in Pa (Eq. 6, notes)."""
+    return (np.asarray(pressure_a, dtype=float) - area_ratio * np.asarray(pressure_b, dtype=float)) \
+        / PASCAL_PER_BAR
+
+
+# --------------------------------------------------------------------------------------------
+# G_f (Eq. 14) in state space
+# --------------------------------------------------------------------------------------------
+
+def filter_state_space(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, float]:
+    """Continuous controllable-canonical realisation of G_f (Eq. 14).
+
+    G_f = omega^2 / ((tau s + 1)(s^2 + 2 xi omega s + omega^2)) = b0 / (s^3 + a2 s^2 + a1 s + a0),
+    with states z = [w, w_dot, w_ddot] of w = u / (s^3 + a2 s^2 + a1 s + a0). Then
+    G_f u = b0 w, s G_f u = b0 w_dot and s^2 G_f u = b0 w_ddot: the derivatives are states, not
+    differences (relative degree 3). Returns (A, B, b0).
+    """
+    tau, omega, xi = cfg.time_constant, cfg.natural_frequency, cfg.damping_ratio
+    a2 = (1.0 + 2.0 * xi * omega * tau) / tau
+    a1 = (2.0 * xi * omega + tau * omega ** 2) / tau
+    a0 = omega ** 2 / tau
+    a = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-a0, -a1, -a2]])
+    b = np.array([0.0, 0.0, 1.0])
+    return a, b, a0  # b0 = omega^2 / tau = a0: unit DC gain
+
+
+class FilterGf:
+    """G_f of Eq. (14) on a vector of channels, discretised exactly for a zero-order-hold input.
+
+    The discrete matrices come once from the matrix exponential of [[A, B], [0, 0]] dt, so the
+    discrete filter equals the continuous one at the sample instants for an input held over each
+    period (ZOH; every channel sees the same half-sample lag, which the linear regression of Eq. 13
+    does not mind). :meth:`step` takes the input u_k held over [t_k, t_k + dt] and leaves the state
+    at t_k + dt; :attr:`filtered`, :attr:`first_derivative` and :attr:`second_derivative` are then
+    G_f u, s G_f u and s^2 G_f u at that instant.
+    """
+
+    def __init__(self, cfg: FilterConfig, dt: float, n_channels: int):
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt = {dt}: the filter's sample time must be > 0 s")
+        a, b, self.gain = filter_state_space(cfg)
+        augmented = np.zeros((4, 4))
+        augmented[:3, :3] = a
+        augmented[:3, 3] = b
+        discrete = expm(augmented * dt)
+        self.dt = dt
+        self.a_d = np.ascontiguousarray(discrete[:3, :3])
+        self.b_d = np.ascontiguousarray(discrete[:3, 3])
+        self.state = np.zeros((3, n_channels))
+
+    def reset(self, value=0.0) -> None:
+        """Steady state for an input that has been constant at ``value`` forever (w = u / a0)."""
+        self.state[:] = 0.0
+        self.state[0] = np.asarray(value, dtype=float) / self.gain
+
+    def step(self, u) -> None:
+        """Advance one sample with input ``u`` (n_channels,) held over the period."""
+        _filter_step(self.state, self.a_d, self.b_d, np.asarray(u, dtype=float))
+
+    @property
+    def filtered(self) -> np.ndarray:
+        """G_f u."""
+        return self.gain * self.state[0]
+
+    @property
+    def first_derivative(self) -> np.ndarray:
+        """s G_f u (no measurement differentiated)."""
+        return self.gain * self.state[1]
+
+    @property
+    def second_derivative(self) -> np.ndarray:
+        """s^2 G_f u."""
+        return self.gain * self.state[2]
+
+
+@njit(cache=True)
+def _filter_step(state, a_d, b_d, u):
+    n = state.shape[1]
+    for c in range(n):
+        z0, z1, z2 = state[0, c], state[1, c], state[2, c]
+        for r in range(3):
+            state[r, c] = a_d[r, 0] * z0 + a_d[r, 1] * z1 + a_d[r, 2] * z2 + b_d[r] * u[c]
+
+
+# --------------------------------------------------------------------------------------------
+# The adaptation law (Eqs. 15-21), one axis, numba kernels
+# --------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def adaptation_function(phi, eps, psi_phi, normalisation, sign):
+    """Eq. (21) with the notes' sign: tau = -phi eps / (1 + nu phi^T Psi phi).
+
+    Returns (tau, the normaliser 1 + nu phi^T Psi phi). ``sign`` = +1 is the correction, -1 the print.
+    """
+    s = 0.0
+    for j in range(phi.shape[0]):
+        s += phi[j] * psi_phi[j]
+    norm = 1.0 + normalisation * s
+    return -sign * phi * (eps / norm), norm
+
+
+@njit(cache=True)
+def projected_rate(raw, theta, psi, theta_min, theta_max):
+    """Pr of Eq. (17) for the box B_theta, applied to the update rate Psi tau.
+
+    A face is active when the estimate sits on its bound and the rate points outward (notes: "in
+    B_theta" is the interior and the "or" is an "and"). For one active face n this is Eq. (17),
+    (I - Psi n n^T / (n^T Psi n)) Psi tau; for several (an edge or corner of the box) the rate is
+    projected, in the Psi metric, onto the subspace where every active component is zero. A face
+    that the projection turns outward joins the active set. Returns (rate, any face active).
+    """
+    n = raw.shape[0]
+    active = np.zeros(n, dtype=np.bool_)
+    rate = raw.copy()
+    changed = True
+    any_active = False
+    while changed:
+        changed = False
+        for j in range(n):
+            if not active[j] and ((theta[j] <= theta_min[j] and rate[j] < 0.0)
+                                  or (theta[j] >= theta_max[j] and rate[j] > 0.0)):
+                active[j] = True
+                changed = True
+        if not changed:
+            break
+        any_active = True
+        idx = np.nonzero(active)[0]
+        k = idx.shape[0]
+        sub = np.empty((k, k))
+        rhs = np.empty(k)
+        cols = np.empty((n, k))
+        for a in range(k):
+            rhs[a] = raw[idx[a]]
+            for b in range(k):
+                sub[a, b] = psi[idx[a], idx[b]]
+            for r in range(n):
+                cols[r, a] = psi[r, idx[a]]
+        rate = raw - cols @ np.linalg.solve(sub, rhs)
+        for a in range(k):
+            rate[idx[a]] = 0.0  # exact zero on the active faces (round-off would leak outward)
+    return rate, any_active
+
+
+@njit(cache=True)
+def saturated_rate(rate, rate_bound):
+    """sat of Eq. (18): scale the rate vector down so that ||rate ./ theta_M|| <= 1.
+
+    With equal theta_M (Sec. 3.4: 10 for every parameter) this is Eq. (18) exactly; per-parameter
+    bounds weight the norm. The direction is kept. Returns (rate, saturation active).
+    """
+    total = 0.0
+    for j in range(rate.shape[0]):
+        total += (rate[j] / rate_bound[j]) ** 2
+    size = math.sqrt(total)
+    if size > 1.0:
+        return rate / size, True
+    return rate, False
+
+
+@njit(cache=True)
+def scaled_max_eigenvalue(psi, inv_sqrt_bound):
+    """lambda_max(D^-1/2 Psi D^-1/2) with D = diag(rho_M): <= 1 means Psi <= diag(rho_M).
+
+    Eq. (20) bounds lambda_max(Psi) by a scalar rho_M; Sec. 3.4 / Table 1 give one value per
+    parameter ([1000, 100, 100]). Psi <= diag(rho_M) in the matrix order is the reading that
+    covers both (it is Eq. 20 when all rho_M are equal) and implies Psi_jj <= rho_M,j.
+    """
+    n = psi.shape[0]
+    scaled = np.empty((n, n))
+    for a in range(n):
+        for b in range(n):
+            scaled[a, b] = psi[a, b] * inv_sqrt_bound[a] * inv_sqrt_bound[b]
+    return np.linalg.eigvalsh(scaled)[-1]
+
+
+@njit(cache=True)
+def covariance_step(psi, phi, psi_phi, norm, fading, dt, inv_sqrt_bound):
+    """Eq. (20), one step of dt, in place: Psi_dot = alpha Psi - Psi phi phi^T Psi / (1 + nu s).
+
+    The information part is integrated in information form, Psi^-1 += dt phi phi^T / (1 + nu s),
+    with Sherman-Morrison (Psi stays symmetric positive definite for any data); the fading part
+    multiplies by (1 + alpha dt). The switch of Eq. (20) is evaluated on the end-of-step value: a
+    step that would leave Psi <= diag(rho_M) keeps only its information part, which is what the
+    continuous law does when it chatters on the boundary lambda_max = rho_M. Returns whether the
+    fading part was suppressed by the bound.
+    """
+    n = psi.shape[0]
+    g = dt / norm
+    s = 0.0
+    for j in range(n):
+        s += phi[j] * psi_phi[j]
+    shrink = g / (1.0 + g * s)
+    for a in range(n):
+        for b in range(n):
+            psi[a, b] -= shrink * psi_phi[a] * psi_phi[b]
+    for a in range(n):
+        for b in range(a + 1, n):
+            mean = 0.5 * (psi[a, b] + psi[b, a])
+            psi[a, b] = mean
+            psi[b, a] = mean
+    grown = psi * (1.0 + fading * dt)
+    if scaled_max_eigenvalue(grown, inv_sqrt_bound) <= 1.0:
+        psi[:, :] = grown
+        return False
+    return True
+
+
+@njit(cache=True)
+def rls_step(theta, psi, phi, y, dt, fading, normalisation, sign, inv_sqrt_bound, rate_bound,
+             theta_min, theta_max):
+    """One axis, one period: Eqs. (15), (21), (17), (18), (16), (20), in place.
+
+    Returns (eps, rate-bound active, projection active, covariance bound active). If the data are so
+    large that the step is not finite, nothing is changed and eps is returned as NaN.
+    """
+    eps = 0.0
+    for j in range(phi.shape[0]):
+        eps += phi[j] * theta[j]
+    eps -= y                                              # Eq. (15): y_hat - y
+    psi_phi = psi @ phi
+    tau, norm = adaptation_function(phi, eps, psi_phi, normalisation, sign)   # Eq. (21)
+    raw = psi @ tau
+    for j in range(raw.shape[0]):
+        if not math.isfinite(raw[j]) or not math.isfinite(norm):
+            return math.nan, False, False, False
+    rate, projecting = projected_rate(raw, theta, psi, theta_min, theta_max)   # Eq. (17)
+    rate, saturating = saturated_rate(rate, rate_bound)                        # Eq. (18)
+    for j in range(theta.shape[0]):
+        # Euler step of Eq. (16); the clip only acts when a step from the interior would cross
+        # a bound within dt (the continuous law would stop on the face).
+        value = theta[j] + dt * rate[j]
+        theta[j] = min(max(value, theta_min[j]), theta_max[j])
+    bounded = False
+    if not saturating:                                    # Eq. (20), notes: frozen while saturated
+        bounded = covariance_step(psi, phi, psi_phi, norm, fading, dt, inv_sqrt_bound)
+    return eps, saturating, projecting, bounded
+
+
+@njit(cache=True)
+def _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation, sign, weight,
+                    theta, psi, inv_sqrt_bound, rate_bound, theta_min, theta_max,
+                    theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min, b_max,
+                    eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information):
+    """One period of :class:`OnlineEstimator`: G_f step, then Eq. (13)'s regressions per axis.
+
+    y_af = M_e s^2 G_f x - Abar_a G_f p_L and phi_af = [-s G_f x, -G_f S_f(x_dot_hat), G_f 1]
+    (G_f x_dot = s G_f x; G_f 1 = 1 because the filter starts at steady state);
+    y_bf = s G_f p_L - G_f (q_L + F_p) and phi_bf = 1. Returns the number of axes whose step was
+    skipped because the data made it non-finite.
+    """
+    _filter_step(state, a_d, b_d, u)
+    phi = np.empty(3)
+    phi_b = np.ones(1)
+    rejected = 0
+    for i in range(theta.shape[0]):
+        y = mass[i] * gain * state[2, i] - abar * gain * state[0, 3 + i]
+        phi[0] = -gain * state[1, i]
+        phi[1] = -gain * state[0, 6 + i]
+        phi[2] = 1.0
+        y_b = gain * state[1, 3 + i] - gain * state[0, 9 + i]
+        if not (math.isfinite(y) and math.isfinite(y_b) and math.isfinite(phi[0])
+                and math.isfinite(phi[1])):
+            rejected += 1
+            continue
+        eps, sat, proj, bounded = rls_step(theta[i], psi[i], phi, y, dt, fading, normalisation,
+                                           sign, inv_sqrt_bound, rate_bound, theta_min[i],
+                                           theta_max[i])
+        eps_b, sat_b, _, _ = rls_step(theta_b[i], psi_b[i], phi_b, y_b, dt, fading, normalisation,
+                                      sign, b_inv_sqrt_bound, b_rate_bound, b_min[i], b_max[i])
+        if math.isnan(eps) or math.isnan(eps_b):
+            rejected += 1
+            continue
+        eps_out[i] = eps
+        eps_b_out[i] = eps_b
+        flags[0, i] = sat
+        flags[1, i] = proj
+        flags[2, i] = bounded
+        flags[3, i] = sat_b
+        mean_sq[i] += weight * (eps * eps - mean_sq[i])
+        mean_sq_b[i] += weight * (eps_b * eps_b - mean_sq_b[i])
+        for a in range(3):
+            for b in range(3):
+                information[i, a, b] += weight * (phi[a] * phi[b] - information[i, a, b])
+    return rejected
+
+
+# --------------------------------------------------------------------------------------------
+# The estimator
+# --------------------------------------------------------------------------------------------
+
+_CHANNEL_POSITION = slice(0, 3)
+_CHANNEL_PRESSURE = slice(3, 6)
+_CHANNEL_COULOMB = slice(6, 9)
+_CHANNEL_FLOW = slice(9, 12)
+
+
+class OnlineEstimator:
+    """Per-axis RLS estimator of theta_a (Eqs. 13, 15-21) and theta_b (Eqs. 10, 13), three axes.
+
+    Built from :class:`EstimationConfig`, the equivalent masses M_e (kg, taken as known: notes,
+    "Controller"), Abar_a = H_p A_a (N/bar) and initial estimates (theta0 rows [b, A_f, theta3];
+    theta_b0 in bar/s), which must lie inside B_theta (Eq. 16: theta_hat(0) in B_theta).
+    Call :meth:`update` once per control period.
+    """
+
+    def __init__(self, cfg: EstimationConfig, equivalent_mass, bore_area_bar: float, theta0,
+                 theta_b0, dt: float | None = None):
+        self.cfg = cfg
+        rls, bounds = cfg.rls, cfg.bounds
+        if not (math.isfinite(bore_area_bar) and bore_area_bar > 0.0):
+            raise ValueError(f"bore_area_bar = {bore_area_bar}: Abar_a must be > 0 N/bar")
+        self.bore_area_bar = float(bore_area_bar)
+        self.mass = np.empty(AXES)
+        self.set_equivalent_mass(equivalent_mass)
+        self._sign = 1.0 if rls.adaptation_sign == "corrected" else -1.0
+        self._theta_min = np.array([bounds.theta_min] * AXES, dtype=float)
+        self._theta_max = np.array([bounds.theta_max] * AXES, dtype=float)
+        self._b_min = np.full((AXES, 1), bounds.pressure_min)
+        self._b_max = np.full((AXES, 1), bounds.pressure_max)
+        self._inv_sqrt_bound = 1.0 / np.sqrt(np.array(rls.covariance_bound, dtype=float))
+        self._b_inv_sqrt_bound = np.array([1.0 / math.sqrt(rls.pressure_covariance_bound)])
+        self._rate_bound = np.array(rls.rate_bound, dtype=float)
+        self._b_rate_bound = np.array([rls.pressure_rate_bound])
+        self._range = self._theta_max[0] - self._theta_min[0]
+        self._filter: FilterGf | None = None
+        self._dt = dt
+        self.theta = np.empty((AXES, 3))
+        self.psi = np.empty((AXES, 3, 3))
+        self.theta_b_state = np.empty((AXES, 1))
+        self.psi_b = np.empty((AXES, 1, 1))
+        self._u = np.empty(12)
+        self._eps = np.zeros(AXES)
+        self._eps_b = np.zeros(AXES)
+        self._mean_sq_eps = np.zeros(AXES)
+        self._mean_sq_eps_b = np.zeros(AXES)
+        self._information = np.zeros((AXES, 3, 3))
+        # rows: rate bound active, projection active, covariance bound active, theta_b rate bound
+        self._flags = np.zeros((4, AXES), dtype=np.bool_)
+        self._rejected = 0
+        self.updates = 0
+        self.reset(theta0, theta_b0)
+
+    # ---- configuration-time operations -------------------------------------------------------
+    def reset(self, theta0, theta_b0) -> None:
+        """Restart from new initial estimates (e.g. the identification's theta_0 of Eq. 8)."""
+        theta0 = self._checked(theta0, (AXES, 3), "theta0")
+        theta_b0 = self._checked(theta_b0, (AXES,), "theta_b0")
+        names = ("b", "A_f", "theta3")
+        for i in range(AXES):
+            for j in range(3):
+                lo, hi = self._theta_min[i, j], self._theta_max[i, j]
+                if not lo <= theta0[i, j] <= hi:
+                    raise ValueError(f"theta0[{i}][{j}] ({names[j]}) = {theta0[i, j]:g}: outside "
+                                     f"B_theta [{lo:g}, {hi:g}] (Eq. 16 needs theta_hat(0) in it)")
+            if not self._b_min[i, 0] <= theta_b0[i] <= self._b_max[i, 0]:
+                raise ValueError(f"theta_b0[{i}] = {theta_b0[i]:g} bar/s: outside "
+                                 f"[{self._b_min[i, 0]:g}, {self._b_max[i, 0]:g}]")
+        self.theta[:] = theta0
+        self.theta_b_state[:, 0] = theta_b0
+        self.psi[:] = np.diag(np.array(self.cfg.rls.initial_covariance, dtype=float))
+        self.psi_b[:] = self.cfg.rls.pressure_initial_covariance
+        self._mean_sq_eps[:] = 0.0
+        self._mean_sq_eps_b[:] = 0.0
+        self._information[:] = 0.0
+        self._flags[:] = False
+        self._rejected = 0
+        self.updates = 0
+        self._filter_started = False
+
+    def set_equivalent_mass(self, equivalent_mass) -> None:
+        """Replace M_e (kg per axis); y_af = M_e s^2 G_f x - Abar_a G_f p_L uses it from now on."""
+        mass = self._checked(equivalent_mass, (AXES,), "equivalent_mass")
+        for i, value in enumerate(mass):
+            if not value > 0.0:
+                raise ValueError(f"equivalent_mass[{i}] = {value:g} kg: must be > 0")
+        self.mass[:] = mass
+
+    # ---- the 1 kHz path ------------------------------------------------------------------------
+    def update(self, x, xdot_hat, p_L, q_L, F_p, dt: float) -> None:
+        """One control period: filter the new samples (Eq. 13) and adapt (Eqs. 15-21).
+
+        x rod positions (m), xdot_hat estimated rod velocities (m/s), p_L (bar), q_L and F_p (bar/s),
+        dt the period (s). NaN or infinity is refused with :class:`EstimatorInputError`.
+        """
+        u = self._u
+        u[_CHANNEL_POSITION] = self._checked(x, (AXES,), "x")
+        velocity = self._checked(xdot_hat, (AXES,), "xdot_hat")
+        u[_CHANNEL_PRESSURE] = self._checked(p_L, (AXES,), "p_L")
+        u[_CHANNEL_COULOMB] = np.tanh(velocity / self.cfg.rls.coulomb_velocity)
+        u[_CHANNEL_FLOW] = self._checked(q_L, (AXES,), "q_L") + self._checked(F_p, (AXES,), "F_p")
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise EstimatorInputError(f"dt = {dt}: must be a finite period > 0 s")
+        self._ensure_filter(dt)
+        gf = self._filter
+        if not self._filter_started:
+            gf.reset(u)     # start as if at rest with the first sample: no artificial transient
+            self._filter_started = True
+        rls = self.cfg.rls
+        self._rejected += _estimator_step(
+            gf.state, gf.a_d, gf.b_d, gf.gain, u, self.mass, self.bore_area_bar, dt,
+            rls.fading_factor, rls.normalisation, self._sign, min(1.0, dt / rls.health_time_constant),
+            self.theta, self.psi, self._inv_sqrt_bound, self._rate_bound, self._theta_min,
+            self._theta_max, self.theta_b_state, self.psi_b, self._b_inv_sqrt_bound,
+            self._b_rate_bound, self._b_min, self._b_max, self._eps, self._eps_b, self._flags,
+            self._mean_sq_eps, self._mean_sq_eps_b, self._information)
+        if not np.isfinite(gf.state).all():
+            self._filter_started = False   # absurd input overflowed G_f: restart it at the next sample
+        self.updates += 1
+
+    # ---- outputs -------------------------------------------------------------------------------
+    @property
+    def theta_a(self) -> np.ndarray:
+        """(3, 3) rows [b_i (N s/m), A_f,i (N), theta_i3 (N)] (a copy)."""
+        return self.theta.copy()
+
+    @property
+    def theta_b(self) -> np.ndarray:
+        """(3,) theta_b,i in bar/s (a copy)."""
+        return self.theta_b_state[:, 0].copy()
+
+    @property
+    def prediction_error(self) -> np.ndarray:
+        """Latest eps_i of Eq. (15) (N)."""
+        return self._eps.copy()
+
+    def health(self) -> dict:
+        """Diagnostics (not on the 1 kHz path).
+
+        * ``covariance_max_eigenvalue``: lambda_max(Psi_i) per axis (Eq. 20's monitored quantity);
+          ``covariance_bound_ratio``: lambda_max(D^-1/2 Psi_i D^-1/2), <= 1 by construction;
+        * ``excitation``: sqrt(lambda_min) of the running mean of phi_f phi_f^T after scaling each
+          parameter by its bound range (N): the smallest rms change of y_hat that moving one
+          parameter combination across its whole range would make. Near 0 means not persistently
+          exciting (e.g. at rest only theta_3 is observable);
+        * ``rate_limited`` / ``projection_active`` / ``covariance_bounded`` per axis for theta_a,
+          ``pressure_rate_limited`` for theta_b;
+        * ``prediction_error_rms`` (N) and ``pressure_prediction_error_rms`` (bar/s), running rms
+          over ``rls.health_time_constant``; ``rejected_updates``: updates skipped because the data
+          made a step non-finite.
+        """
+        scale = np.diag(self._range)
+        excitation = np.array([math.sqrt(max(np.linalg.eigvalsh(scale @ info @ scale)[0], 0.0))
+                               if np.isfinite(info).all() else math.inf
+                               for info in self._information])
+        return {
+            "covariance_max_eigenvalue": np.array([np.linalg.eigvalsh(p)[-1] for p in self.psi]),
+            "covariance_bound_ratio": np.array([scaled_max_eigenvalue(p, self._inv_sqrt_bound)
+                                                for p in self.psi]),
+            "excitation": excitation,
+            "rate_limited": self._flags[0].copy(),
+            "projection_active": self._flags[1].copy(),
+            "covariance_bounded": self._flags[2].copy(),
+            "pressure_rate_limited": self._flags[3].copy(),
+            "prediction_error_rms": np.sqrt(self._mean_sq_eps),
+            "pressure_prediction_error_rms": np.sqrt(self._mean_sq_eps_b),
+            "rejected_updates": self._rejected,
+            "updates": self.updates,
+        }
+
+    # ---- helpers -------------------------------------------------------------------------------
+    def _ensure_filter(self, dt: float) -> None:
+        """G_f is discretised once, for the nominal period (``dt`` at construction or the first
+        update's); a period more than 10 % away from it is refused, a smaller jitter is tolerated
+        (the filter then lags or leads by the jitter, the adaptation integrates the true dt)."""
+        if self._filter is None:
+            self._filter = FilterGf(self.cfg.filter, self._dt if self._dt else dt, 12)
+            self._filter_started = False
+        nominal = self._filter.dt
+        if abs(dt - nominal) > 0.1 * nominal:
+            raise EstimatorInputError(f"dt = {dt:g} s: the estimator's filter was discretised for "
+                                      f"{nominal:g} s (tolerance 10 %)")
+
+    @staticmethod
+    def _checked(value, shape, name) -> np.ndarray:
+        array = np.asarray(value, dtype=float)
+        if array.shape != shape:
+            raise EstimatorInputError(f"{name}: expected shape {shape}, got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            bad = np.argwhere(~np.isfinite(array))[0]
+            index = "][".join(str(int(k)) for k in bad)
+            raise EstimatorInputError(f"{name}[{index}] = {array[tuple(bad)]}: must be finite")
+        return array
