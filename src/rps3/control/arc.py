@@ -1,0 +1,209 @@
+"""ARC / ARCPI: the adaptive robust backstepping controller of Sec. 3.3 (Eqs. 34-49).
+
+Step 1, force level (Eqs. 34-39), per axis with e = x - x_d, e_s = e_dot + K_x e:
+
+    A_a_bar p_Ld = -phi^T theta_hat + F_ff - M_e K_x e_dot - (K_p + H_1^2/(4 eta_1)) e_s - d_c1_hat
+
+* -phi^T theta_hat + F_ff - M_e K_x e_dot is p_Lda1 (Eq. 36) with the notes' correction: the model
+  compensation cancels M_e K_x e_dot, not M_e K_x e. F_ff is the model's force for the desired
+  motion: M_e x_d'' in the paper; with ``rigid_body`` the board's joint-space inverse dynamics
+  (posture-dependent M_e, gravity moments of an off-centre load, velocity products), see
+  nominal.ReferenceDynamics. M_e is the full 3x3 joint-space mass matrix (the paper's diagonal is
+  its special case; with a seated load the off-diagonal terms are a third of the diagonal).
+* -d_c1_hat is the fast dynamic compensator p_Lda2 (Eqs. 37-38): d_c1_hat_dot = gamma_1 e_s, held
+  when |d_c1_hat| = d_c1M and the rate points outward (the printed "or" read as "and").
+* -H_1^2/(4 eta_1) e_s is the robust feedback p_Lds2 (Eq. 39).
+
+Step 2, flow level (Eqs. 40-46), e_p = p_L - p_Ld (bar):
+
+    q_Ld = -w A_a_bar e_s - F_p - theta_b_hat + dp_Ld/dt|_c - (K_q + H_2^2/(4 eta_2)) e_p - d_c2_hat
+
+* the -A_a_bar e_s term of Eq. (42) mixes units (N/bar times m/s, an implicit weight); it is
+  kept as printed (w = ``es_weight`` = 1), as the notes ask.
+* dp_Ld/dt is split (notes, as in Yao's designs): the computable part differentiates p_Ld along
+  the model, with x_ddot replaced by the model's acceleration x_ddot_c = x_d'' + M_e^-1 (A_a_bar
+  p_L - F_model), and F_ff' (containing M_e x_d''') from the reference; the rest (x_ddot -
+  x_ddot_c times the step-1 gains, the theta_hat rates, the Coulomb term's derivative, whose
+  smooth sign has a slope of A_f / v_eps at rest and would turn velocity noise into flow spikes)
+  is what the robust term q_Lds2 covers.
+* d_c2_hat_dot = gamma_2 e_p with the same projection (Eqs. 43-44).
+
+Valve: q_Ld -> signed area (Eq. 47, notes' temperatures and signed area) -> voltage (Eqs. 48-49,
+nominal map with its linear band), clipped to the 0-10 V rails.
+
+Tuning (control.yaml): Table 1 except H_2 = 100 (notes: H_2 = 200 limit-cycles against a 100 Hz
+valve). ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the
+rigid-body model (M_e, gravity) come from identification; ARC starts from theta_hat(0) =
+[100, 20, 10] (Sec. 3.4) and knows only the empty board.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..config.control import ControlConfig
+from ..config.platform import PlatformConfig
+from ..kinematics import PlatformGeometry
+from .nominal import H_P, P_AA, P_K, ReferenceDynamics, RigidBodyModel, load_pressure_rate_terms
+from .valve_model import invert_flow, pack_model
+
+# Gains vector layout.
+G_KX, G_KS, G_KQ, G_G1, G_G2 = 0, 3, 6, 9, 12
+G_DC1M, G_DC2M, G_VEPS, G_WES, G_JERK = 15, 16, 17, 18, 19
+N_GAINS = 20
+
+# Rows of the terms matrix (analysis output).
+TERM_NAMES = ("p_Ld", "q_Ld", "e_s", "e_p", "d_c1", "d_c2", "p_L", "dp_Ld_dt")
+
+
+@numba.njit(cache=True)
+def _project(value, rate, bound):
+    """Eqs. (38)/(44): no update when on the bound and pushing outward."""
+    if abs(value) >= bound and value * rate > 0.0:
+        return 0.0
+    return rate
+
+
+@numba.njit(cache=True)
+def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
+               theta, theta_b, dt, u_out, terms):
+    """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place."""
+    abar = H_P * m[P_AA]
+    k = m[P_K]
+    veps = gains[G_VEPS]
+    es = np.empty(3)
+    ed = np.empty(3)
+    model_force = np.empty(3)
+    force_err = np.empty(3)
+    for i in range(3):
+        ed[i] = v[i] - xd1[i]
+        es[i] = ed[i] + gains[G_KX + i] * (x[i] - xd[i])
+        model_force[i] = (theta[i, 0] * v[i] + theta[i, 1] * math.tanh(v[i] / veps) - theta[i, 2]
+                          + ff[i])
+        terms[6, i] = (pa[i] - k * pb[i]) / H_P
+        force_err[i] = abar * terms[6, i] - model_force[i]
+    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model)
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += mass_inv[i, j] * force_err[j]
+        acc_errv[i] = acc
+    for i in range(3):
+        acc_err = acc_errv[i]
+        mkx_ed = 0.0             # (M_e K_x e_dot)_i
+        mkx_acc = 0.0            # (M_e K_x (x_ddot_c - x_d''))_i
+        for j in range(3):
+            mkx_ed += mass[i, j] * gains[G_KX + j] * ed[j]
+            mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
+        ks, kx = gains[G_KS + i], gains[G_KX + i]
+        d1 = state[i]
+        fd = model_force[i] - mkx_ed - ks * es[i] - d1
+        p_ld = fd / abar
+        d1_rate = _project(d1, gains[G_G1 + i] * es[i], gains[G_DC1M])
+        fd_dot = (theta[i, 0] * (xd2[i] + acc_err) + gains[G_JERK] * ff_dot[i] - mkx_acc
+                  - ks * (acc_err + kx * ed[i]) - d1_rate)
+        p_ld_dot = fd_dot / abar
+        e_p = terms[6, i] - p_ld
+        d2 = state[3 + i]
+        d2_rate = _project(d2, gains[G_G2 + i] * e_p, gains[G_DC2M])
+        f_p = load_pressure_rate_terms(m, x[i], v[i], pa[i], pb[i])
+        q_ld = (-gains[G_WES] * abar * es[i] - f_p - theta_b[i] + p_ld_dot
+                - gains[G_KQ + i] * e_p - d2)
+        u_out[i] = invert_flow(m, q_ld, x[i], pa[i], pb[i])
+        bound1, bound2 = gains[G_DC1M], gains[G_DC2M]
+        state[i] = min(max(d1 + dt * d1_rate, -bound1), bound1)
+        state[3 + i] = min(max(d2 + dt * d2_rate, -bound2), bound2)
+        terms[0, i] = p_ld
+        terms[1, i] = q_ld
+        terms[2, i] = es[i]
+        terms[3, i] = e_p
+        terms[4, i] = state[i]
+        terms[5, i] = state[3 + i]
+        terms[7, i] = p_ld_dot
+
+
+class ReferenceModelCache:
+    """Shared by the model-based controllers: ReferenceDynamics per trajectory, built on demand."""
+
+    def __init__(self, platform: PlatformConfig, geometry: PlatformGeometry, body: RigidBodyModel,
+                 rigid_body: bool):
+        self.platform, self.geometry, self.body, self.rigid_body = platform, geometry, body, rigid_body
+        self._source = None
+        self.dynamics: ReferenceDynamics | None = None
+
+    def for_reference(self, ref) -> tuple[ReferenceDynamics, int]:
+        source = ref.source
+        if source is None:
+            raise ValueError("reference: the model-based controllers need a JointReference from a "
+                             "JointTrajectory (ref.source) to evaluate their rigid-body model")
+        if source is not self._source:
+            self.dynamics = ReferenceDynamics(
+                self.geometry, self.body, self.platform.simulation.gravity,
+                self.platform.cylinder.moving_mass, source, rigid_body=self.rigid_body)
+            self._source = source
+        return self.dynamics, ref.index
+
+    def prepare(self, trajectory) -> ReferenceDynamics:
+        return self.for_reference(trajectory.reference(0))[0]
+
+
+def _gains(cfg) -> np.ndarray:
+    g = np.zeros(N_GAINS)
+    g[G_KX:G_KX + 3] = cfg.position_gain
+    g[G_KS:G_KS + 3] = np.asarray(cfg.force_gain) + cfg.robust_h1 ** 2 / (4.0 * cfg.robust_eta1)
+    g[G_KQ:G_KQ + 3] = np.asarray(cfg.pressure_gain) + cfg.robust_h2 ** 2 / (4.0 * cfg.robust_eta2)
+    g[G_G1:G_G1 + 3] = cfg.gamma1
+    g[G_G2:G_G2 + 3] = cfg.gamma2
+    g[G_DC1M], g[G_DC2M] = cfg.dc1_max, cfg.dc2_max
+    g[G_VEPS], g[G_WES] = cfg.friction_velocity, cfg.es_weight
+    g[G_JERK] = 1.0 if cfg.jerk_feedforward else 0.0
+    return g
+
+
+class ArcController:
+    """ARC (theta_hat(0) = [100, 20, 10], board-only model) or ARCPI (identified model).
+
+    ``body`` is the rigid-body model the controller believes in (default: the empty board of
+    Table 2, ``RigidBodyModel.board_only``); ARCPI passes the identified one. ``rigid_body``
+    selects the posture-dependent model (default) or the paper's constant diagonal M_e.
+    """
+
+    name = "ARC"
+
+    def __init__(self, control_cfg: ControlConfig, platform_cfg: PlatformConfig,
+                 geometry: PlatformGeometry, body: RigidBodyModel | None = None,
+                 rigid_body: bool = True):
+        self.cfg = control_cfg.arc
+        self.platform = platform_cfg
+        self.model = pack_model(platform_cfg, control_cfg.valve_map)
+        self.gains = _gains(self.cfg)
+        body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
+        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body)
+        self.state = np.zeros(6)
+        self.u = np.full(3, platform_cfg.valve.null_voltage)
+        self.terms = np.zeros((len(TERM_NAMES), 3))
+
+    @property
+    def initial_theta(self) -> np.ndarray:
+        """theta_hat(0) without initialisation (Sec. 3.4), rows per axis."""
+        return np.tile(np.asarray(self.cfg.initial_theta, float), (3, 1))
+
+    def reset(self, measurement=None) -> None:
+        self.state[:] = 0.0
+        self.terms[:] = 0.0
+        self.u[:] = self.platform.valve.null_voltage
+
+    def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float) -> np.ndarray:
+        """Valve voltages (3,) for measurement(k), desired(k) and the estimate of step k-1."""
+        dyn, k = self.reference_model.for_reference(ref)
+        arc_kernel(self.model, self.gains, self.state, measurement.rod_position,
+                   measurement.pressure_a, measurement.pressure_b, xdot_hat, ref.position,
+                   ref.velocity, ref.acceleration, dyn.force[k], dyn.force_rate[k], dyn.mass[k],
+                   dyn.mass_inverse[k], theta_a, theta_b, dt, self.u, self.terms)
+        return self.u
+
+    @property
+    def last_terms(self) -> dict:
+        return {name: self.terms[i].copy() for i, name in enumerate(TERM_NAMES)}

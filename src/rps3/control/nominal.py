@@ -1,0 +1,289 @@
+"""The controller's nominal model of the pneumatics (Eqs. 4-7) and of the moving board.
+
+Everything here is what the *controller* believes: the nominal valve (platform.yaml ``valve``,
+never ``valve_plant``), the nominal orifice law, the polytropic temperatures of Eq. (4) and a rigid
+board whose mass properties are either the empty board of Table 2 or the identified ones.
+
+The pneumatic constants are packed into one float64 vector (indices ``P_*`` below, the valve map
+appends ``V_*`` in valve_model.py) so that the 1 kHz kernels are plain numba functions of arrays.
+Pressures in these kernels are Pa (absolute), flows and pressure rates come out in bar/s: the
+paper's p_L is in bar (H_p = 1e5, notes on Eqs. 6-7).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..config.platform import PlatformConfig, RigidBodyConfig, LoadConfig
+from ..kinematics import (PlatformGeometry, platform_pose, twist_jacobian, velocity_jacobian)
+
+H_P = 1.0e5          # Pa per bar (Eq. 6: "H_p is constant at 10^5")
+P_BAL_RATIO = 0.8077  # p_bal = 0.8077 p_s (Eq. 4, notes)
+
+# Indices into the packed pneumatic model.
+P_AA, P_AB, P_K, P_V0, P_HALF_L, P_D, P_GAMMA, P_R, P_TS, P_PS, P_P0, P_PBAL, P_H, P_HP, \
+    P_CA, P_PR, P_LAMBDA, P_CD0, P_CD1, P_TEXP, P_CLAM = range(21)
+N_PNEUMATIC = 21
+
+
+def pack_pneumatics(platform: PlatformConfig) -> np.ndarray:
+    """The nominal pneumatic constants as a float64 vector (indices P_*)."""
+    cyl, air, ori = platform.cylinder, platform.air, platform.orifice
+    gamma, r = air.heat_capacity_ratio, air.gas_constant
+    pr, lam = ori.critical_ratio, ori.laminar_ratio
+    out = np.zeros(N_PNEUMATIC)
+    out[P_AA], out[P_AB] = cyl.bore_area, cyl.annulus_area
+    out[P_K] = cyl.annulus_area / cyl.bore_area
+    out[P_V0], out[P_HALF_L], out[P_D] = cyl.dead_volume, cyl.stroke / 2.0, cyl.bore_diameter
+    out[P_GAMMA], out[P_R], out[P_TS] = gamma, r, air.supply_temperature
+    out[P_PS], out[P_P0] = air.supply_pressure, air.atmospheric_pressure
+    out[P_PBAL] = P_BAL_RATIO * air.supply_pressure
+    out[P_H], out[P_HP] = air.heat_transfer_coefficient, H_P
+    out[P_CA] = math.sqrt(gamma / r * (2.0 / (gamma + 1.0)) ** ((gamma + 1.0) / (gamma - 1.0)))
+    out[P_PR], out[P_LAMBDA] = pr, lam
+    out[P_CD0], out[P_CD1] = ori.discharge_offset, ori.discharge_slope
+    out[P_TEXP] = (gamma - 1.0) / gamma
+    out[P_CLAM] = math.sqrt(1.0 - ((lam - pr) / (1.0 - pr)) ** 2) / (1.0 - lam)
+    return out
+
+
+@numba.njit(cache=True)
+def chamber_temperature(m, p):
+    """Eq. (4): T = T_s (p / p_bal)^((gamma - 1) / gamma), the polytropic law the paper uses."""
+    return m[P_TS] * (max(p, 1.0) / m[P_PBAL]) ** m[P_TEXP]
+
+
+@numba.njit(cache=True)
+def mass_flow_per_area(m, p_up, p_down, t_up):
+    """Eq. (5) per unit area (K_q of Eq. 47), kg/(s m^2), with the ISO 6358 laminar branch (notes).
+
+    Zero when the pressure ratio is at or above 1 (no flow against the drop in this direction).
+    """
+    if p_up <= 0.0:
+        return 0.0
+    ratio = p_down / p_up
+    if ratio >= 1.0:
+        return 0.0
+    pr, lam = m[P_PR], m[P_LAMBDA]
+    if ratio < pr:
+        shape = 1.0
+    elif ratio < lam:
+        z = (ratio - pr) / (1.0 - pr)
+        shape = math.sqrt(1.0 - z * z)
+    else:
+        shape = (1.0 - ratio) * m[P_CLAM]
+    c_d = m[P_CD0] - m[P_CD1] * ratio
+    return c_d * m[P_CA] * shape * p_up / math.sqrt(t_up)
+
+
+@numba.njit(cache=True)
+def chamber_volumes(m, x):
+    """V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (Eq. 4 with the notes' chamber b)."""
+    half = m[P_HALF_L]
+    xc = min(max(x, -half), half)
+    return m[P_V0] + m[P_AA] * (half + xc), m[P_V0] + m[P_AB] * (half - xc)
+
+
+@numba.njit(cache=True)
+def flow_coefficients(m, x, pa, pb):
+    """Eq. (7) q_L per unit of signed valve area, for each direction (bar/s per m^2).
+
+    Positive area (u > u_m): supply -> a and b -> exhaust; negative: a -> exhaust, supply -> b,
+    upstream temperatures T_a and T_s (the notes' correction of Eq. 47). Both returned >= 0, so
+    q_L = A c_pos for A > 0 and q_L = A c_neg for A < 0. Chamber b carries k_area (notes).
+    """
+    va, vb = chamber_volumes(m, x)
+    ta, tb, ts = chamber_temperature(m, pa), chamber_temperature(m, pb), m[P_TS]
+    ps, p0, k = m[P_PS], m[P_P0], m[P_K]
+    g_r = m[P_GAMMA] * m[P_R] / m[P_HP]
+    c_pos = g_r * (ts * mass_flow_per_area(m, ps, pa, ts) / va
+                   + k * tb * mass_flow_per_area(m, pb, p0, tb) / vb)
+    c_neg = g_r * (ta * mass_flow_per_area(m, pa, p0, ta) / va
+                   + k * ts * mass_flow_per_area(m, ps, pb, ts) / vb)
+    return c_pos, c_neg
+
+
+@numba.njit(cache=True)
+def load_pressure_rate_terms(m, x, xdot, pa, pb):
+    """Eq. (7) F_p in bar/s: compression by the rod's motion and heat exchange, k_area on chamber b.
+
+    F_p = [-g A_a xdot p_a / V_a - k g A_b xdot p_b / V_b + (g-1) Q_a / V_a - k (g-1) Q_b / V_b] / H_p
+    with Q_i = h S_i (T_s - T_i), S_a = 2 A_a + pi D (L/2 + x), S_b = 2 A_b + pi D (L/2 - x).
+    """
+    va, vb = chamber_volumes(m, x)
+    g, k, half = m[P_GAMMA], m[P_K], m[P_HALF_L]
+    ta, tb = chamber_temperature(m, pa), chamber_temperature(m, pb)
+    sa = 2.0 * m[P_AA] + math.pi * m[P_D] * (half + x)
+    sb = 2.0 * m[P_AB] + math.pi * m[P_D] * (half - x)
+    qa = m[P_H] * sa * (m[P_TS] - ta)
+    qb = m[P_H] * sb * (m[P_TS] - tb)
+    rate = (-g * m[P_AA] * xdot * pa / va - k * g * m[P_AB] * xdot * pb / vb
+            + (g - 1.0) * qa / va - k * (g - 1.0) * qb / vb)
+    return rate / m[P_HP]
+
+
+def load_pressure(platform: PlatformConfig, pressure_a, pressure_b) -> np.ndarray:
+    """Eq. (6): p_L = (p_a - k_area p_b) / H_p in bar (absolute chamber pressures in Pa)."""
+    k = platform.cylinder.annulus_area / platform.cylinder.bore_area
+    return (np.asarray(pressure_a, float) - k * np.asarray(pressure_b, float)) / H_P
+
+
+# --------------------------------------------------------------------------------------------
+# The moving board as the controller models it (joint-space rigid-body dynamics).
+
+@dataclass(frozen=True)
+class RigidBodyModel:
+    """Mass properties of board + load about O_B in the board frame (Eq. 23's M_Phi and I_Phi)."""
+    mass: float
+    first_moment: np.ndarray      # m c (3,)
+    inertia: np.ndarray           # I11 I12 I13 I22 I23 I33 about O_B
+
+    @classmethod
+    def board_only(cls, platform: PlatformConfig) -> "RigidBodyModel":
+        """The empty board of Table 2: all the designer knows without identification."""
+        return cls.from_config(platform.board)
+
+    @classmethod
+    def from_config(cls, board: RigidBodyConfig, load: LoadConfig | None = None) -> "RigidBodyModel":
+        """Board plus an optional point-like load with its radii of gyration (about O_B)."""
+        mass = board.mass
+        first = np.array(board.first_moment, float)
+        inertia = _inertia_matrix(board.inertia)
+        if load is not None and load.mass > 0.0:
+            c = np.array(load.com_offset, float)
+            rg = np.array(load.radius_of_gyration, float) ** 2
+            own = load.mass * np.diag([rg[1] + rg[2], rg[0] + rg[2], rg[0] + rg[1]])
+            inertia = inertia + own + load.mass * (c @ c * np.eye(3) - np.outer(c, c))
+            mass += load.mass
+            first = first + load.mass * c
+        return cls(mass, first, _inertia_vector(inertia))
+
+    @property
+    def inertia_matrix(self) -> np.ndarray:
+        return _inertia_matrix(self.inertia)
+
+
+def _inertia_matrix(six) -> np.ndarray:
+    i11, i12, i13, i22, i23, i33 = six
+    return np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]], float)
+
+
+def _inertia_vector(mat) -> np.ndarray:
+    return np.array([mat[0, 0], mat[0, 1], mat[0, 2], mat[1, 1], mat[1, 2], mat[2, 2]])
+
+
+def _skew(a) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gravity: float, posture,
+                         posture_dot, posture_ddot, twist_dot=None, rod_mass: float = 0.0,
+                         rod_acceleration=None):
+    """Joint-space mass matrix M_e(q) (3x3) and the leg force that produces the motion (3,).
+
+    Newton-Euler of the board about O_B (Eqs. 25-26 in the base frame), mapped onto the legs by
+    virtual power: J^T F = T^T W, so F = J^-T T^T W. The paper's M_e = diag(m_i) is the diagonal
+    of M_e(q); with a seat load whose centre of mass sits 0.25 m above O_B the off-diagonal terms
+    are a third of the diagonal ones, so the full matrix is kept. ``twist_dot`` (6,) is
+    d/dt [v_OB; omega]; without it T_dot q_dot is neglected (velocity-product terms).
+    ``rod_mass`` (piston + rod, moving along leg i with l_ddot_i = ``rod_acceleration``) adds
+    m_r to the diagonal and m_r (l_ddot + g n_z) to the force. Returns (M_e, F) with F including
+    gravity: the force the legs must supply.
+    """
+    q = np.asarray(posture, float)
+    qd = np.asarray(posture_dot, float)
+    tj = twist_jacobian(geom, q)
+    jac = velocity_jacobian(geom, q)
+    _, rot = platform_pose(geom, q)
+    mc = rot @ body.first_moment
+    inertia = rot @ body.inertia_matrix @ rot.T
+    m6 = np.zeros((6, 6))
+    m6[:3, :3] = body.mass * np.eye(3)
+    m6[:3, 3:] = -_skew(mc)
+    m6[3:, :3] = _skew(mc)
+    m6[3:, 3:] = inertia
+    twist = tj @ qd
+    accel = tj @ np.asarray(posture_ddot, float) if twist_dot is None else np.asarray(twist_dot, float)
+    omega = twist[3:]
+    bias = np.concatenate([np.cross(omega, np.cross(omega, mc)),
+                           np.cross(omega, inertia @ omega)])
+    g_vec = np.array([0.0, 0.0, -gravity])
+    wrench = m6 @ accel + bias - np.concatenate([body.mass * g_vec, np.cross(mc, g_vec)])
+    jinv = np.linalg.inv(jac)
+    kin = tj @ jinv
+    mass_matrix = kin.T @ m6 @ kin
+    force = jinv.T @ (tj.T @ wrench)
+    if rod_mass > 0.0:
+        mass_matrix = mass_matrix + rod_mass * np.eye(3)
+        legs = (geom.platform_joints @ rot.T + platform_pose(geom, q)[0] - geom.base_joints)
+        n_z = legs[:, 2] / np.linalg.norm(legs, axis=1)
+        rod_acc = jac @ np.asarray(posture_ddot, float) if rod_acceleration is None else rod_acceleration
+        force = force + rod_mass * (np.asarray(rod_acc, float) + gravity * n_z)
+    return mass_matrix, force
+
+
+class ReferenceDynamics:
+    """The controller's rigid-body model evaluated along one desired trajectory (precomputed).
+
+    For every sample k of a :class:`rps3.trajectory.JointTrajectory` it holds M_e(q_d) (3x3) and
+    its inverse, the leg force F_ff that the model says produces the desired motion (inertia,
+    velocity products, gravity, rod masses: :func:`joint_space_dynamics`), its time derivative
+    (which contains the M_e x_d''' jerk term the backstepping's dp_Ld/dt needs) and the static part
+    F_static (gravity only, at q_d). Evaluated on a coarse grid (``stride`` samples) and
+    interpolated with cubic splines: the trajectories are below 2 Hz, so a 10 ms grid is exact to
+    far below the sensor resolution, at a tenth of the cost.
+
+    With ``rigid_body=False`` it reduces to the paper's model: constant diagonal M_e (the diagonal
+    of M_e at home), F_ff = M_e x_d'', F_static = 0 (theta_3 carries the whole constant load).
+    """
+
+    def __init__(self, geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
+                 rod_mass: float, trajectory, rigid_body: bool = True, stride: int = 10):
+        from scipy.interpolate import CubicSpline
+
+        n = len(trajectory)
+        t = trajectory.time
+        home_mass, _ = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
+                                            np.zeros(3), rod_mass=rod_mass)
+        self.home_mass = home_mass
+        self.rigid_body = rigid_body
+        if not rigid_body:
+            diag = np.diag(np.diag(home_mass))
+            self.mass = np.broadcast_to(diag, (n, 3, 3)).copy()
+            self.mass_inverse = np.broadcast_to(np.linalg.inv(diag), (n, 3, 3)).copy()
+            self.force = trajectory.acceleration @ diag.T
+            self.force_rate = trajectory.jerk @ diag.T
+            self.static_force = np.zeros((n, 3))
+            return
+        grid = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
+        twist = np.array([twist_jacobian(geom, trajectory.posture[k]) @ trajectory.posture_dot[k]
+                          for k in grid])
+        twist_dot = CubicSpline(t[grid], twist, axis=0)(t[grid], 1)
+        masses, forces, statics = [], [], []
+        zero = np.zeros(3)
+        for j, k in enumerate(grid):
+            q = trajectory.posture[k]
+            mk, fk = joint_space_dynamics(geom, body, gravity, q, trajectory.posture_dot[k],
+                                          trajectory.posture_ddot[k], twist_dot=twist_dot[j],
+                                          rod_mass=rod_mass,
+                                          rod_acceleration=trajectory.acceleration[k])
+            _, sk = joint_space_dynamics(geom, body, gravity, q, zero, zero, rod_mass=rod_mass,
+                                         rod_acceleration=zero)
+            masses.append(mk)
+            forces.append(fk)
+            statics.append(sk)
+        mass_spline = CubicSpline(t[grid], np.array(masses), axis=0)
+        force_spline = CubicSpline(t[grid], np.array(forces), axis=0)
+        self.mass = mass_spline(t)
+        self.mass_inverse = np.linalg.inv(self.mass)
+        self.force = force_spline(t)
+        self.force_rate = force_spline(t, 1)
+        self.static_force = CubicSpline(t[grid], np.array(statics), axis=0)(t)
+
+    @property
+    def equivalent_mass(self) -> np.ndarray:
+        """The paper's M_e = diag(m_i) (the diagonal of M_e at home), kg: for the estimator."""
+        return np.diag(self.home_mass).copy()

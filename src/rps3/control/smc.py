@@ -1,0 +1,125 @@
+"""Sliding-mode baseline: a pressure-level SMC with boundary layers and the ARC's valve inversion.
+
+A fair comparison for Tables 3-4: same measurements, same velocity observer, same nominal
+rigid-body model (the empty board, nominal_load), same Eq. (47)-(49) valve inversion; what it
+lacks is the adaptation (no online estimator, no d_c compensators): the unknown load, friction
+and valve errors are covered by switching gains.
+
+    s = e_dot + lambda e
+    A_a_bar p_Ld = F_model - M_e lambda e_dot - K_1 sat(s / phi_1),
+        F_model = b_n x_dot + A_fn tanh(x_dot / v_eps) - theta_3n + F_ff     (fixed nominal theta)
+    q_Ld = dp_Ld/dt|_c - F_p - K_2 sat(e_p / phi_2),   e_p = p_L - p_Ld
+
+dp_Ld/dt|_c is computed along the model as in ARC (arc.py). The boundary layers make the
+switching terms linear gains K_1/phi_1 and K_2/phi_2 near the surfaces; they are chosen (control.yaml)
+close to ARC's effective gains, so that the SMC does not chatter against the 100 Hz valve (a
+chattering controller would not be a fair baseline: its tracking error hides a limit cycle).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from ..config.control import ControlConfig
+from ..config.platform import PlatformConfig
+from ..kinematics import PlatformGeometry
+from .arc import ReferenceModelCache
+from .nominal import H_P, P_AA, P_K, RigidBodyModel, load_pressure_rate_terms
+from .valve_model import invert_flow, pack_model
+
+TERM_NAMES = ("p_Ld", "q_Ld", "s", "e_p", "p_L")
+
+S_LAMBDA, S_K1, S_THETA = 0, 3, 6
+S_PHI1, S_K2, S_PHI2, S_VEPS = 15, 16, 17, 18
+N_SMC = 19
+
+
+@numba.njit(cache=True)
+def _sat(z):
+    return min(max(z, -1.0), 1.0)
+
+
+@numba.njit(cache=True)
+def smc_kernel(m, g, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_out, terms):
+    abar = H_P * m[P_AA]
+    k = m[P_K]
+    s = np.empty(3)
+    ed = np.empty(3)
+    force_err = np.empty(3)
+    model_force = np.empty(3)
+    for i in range(3):
+        ed[i] = v[i] - xd1[i]
+        s[i] = ed[i] + g[S_LAMBDA + i] * (x[i] - xd[i])
+        th = S_THETA + 3 * i
+        model_force[i] = g[th] * v[i] + g[th + 1] * math.tanh(v[i] / g[S_VEPS]) - g[th + 2] + ff[i]
+        terms[4, i] = (pa[i] - k * pb[i]) / H_P
+        force_err[i] = abar * terms[4, i] - model_force[i]
+    acc_err = np.empty(3)
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += mass_inv[i, j] * force_err[j]
+        acc_err[i] = acc
+    for i in range(3):
+        ml_ed = 0.0
+        ml_acc = 0.0
+        for j in range(3):
+            ml_ed += mass[i, j] * g[S_LAMBDA + j] * ed[j]
+            ml_acc += mass[i, j] * g[S_LAMBDA + j] * acc_err[j]
+        z = s[i] / g[S_PHI1]
+        fd = model_force[i] - ml_ed - g[S_K1 + i] * _sat(z)
+        # d/dt of K_1 sat(s/phi_1): K_1/phi_1 s_dot inside the layer, 0 outside
+        slope = g[S_K1 + i] / g[S_PHI1] if abs(z) < 1.0 else 0.0
+        fd_dot = (g[S_THETA + 3 * i] * (xd2[i] + acc_err[i]) + ff_dot[i] - ml_acc
+                  - slope * (acc_err[i] + g[S_LAMBDA + i] * ed[i]))
+        p_ld = fd / abar
+        e_p = terms[4, i] - p_ld
+        f_p = load_pressure_rate_terms(m, x[i], v[i], pa[i], pb[i])
+        q_ld = fd_dot / abar - f_p - g[S_K2] * _sat(e_p / g[S_PHI2])
+        u_out[i] = invert_flow(m, q_ld, x[i], pa[i], pb[i])
+        terms[0, i] = p_ld
+        terms[1, i] = q_ld
+        terms[2, i] = s[i]
+        terms[3, i] = e_p
+
+
+class SmcController:
+    """``SmcController(control_cfg, platform_cfg, geometry)``; same step interface as ARC (theta ignored)."""
+
+    name = "SMC"
+
+    def __init__(self, control_cfg: ControlConfig, platform_cfg: PlatformConfig,
+                 geometry: PlatformGeometry, body: RigidBodyModel | None = None,
+                 rigid_body: bool = True):
+        cfg = control_cfg.smc
+        self.platform = platform_cfg
+        self.model = pack_model(platform_cfg, control_cfg.valve_map)
+        g = np.zeros(N_SMC)
+        g[S_LAMBDA:S_LAMBDA + 3] = cfg.surface_slope
+        g[S_K1:S_K1 + 3] = cfg.switching_gain
+        g[S_THETA:S_THETA + 9] = np.tile(np.asarray(cfg.nominal_theta, float), 3)
+        g[S_PHI1], g[S_K2], g[S_PHI2] = cfg.boundary_layer, cfg.pressure_switching_gain, cfg.pressure_boundary_layer
+        g[S_VEPS] = control_cfg.arc.friction_velocity
+        self.gains = g
+        body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
+        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body)
+        self.u = np.full(3, platform_cfg.valve.null_voltage)
+        self.terms = np.zeros((len(TERM_NAMES), 3))
+
+    def reset(self, measurement=None) -> None:
+        self.terms[:] = 0.0
+        self.u[:] = self.platform.valve.null_voltage
+
+    def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3) -> np.ndarray:
+        dyn, k = self.reference_model.for_reference(ref)
+        smc_kernel(self.model, self.gains, measurement.rod_position, measurement.pressure_a,
+                   measurement.pressure_b, xdot_hat, ref.position, ref.velocity, ref.acceleration,
+                   dyn.force[k], dyn.force_rate[k], dyn.mass[k], dyn.mass_inverse[k], self.u,
+                   self.terms)
+        return self.u
+
+    @property
+    def last_terms(self) -> dict:
+        return {name: self.terms[i].copy() for i, name in enumerate(TERM_NAMES)}

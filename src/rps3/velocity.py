@@ -1,0 +1,104 @@
+"""Rod velocity from the position sensor (the plant measures positions and pressures, not velocity).
+
+Why a Kalman filter: the position is quantised (10 um) and noisy (3 um), sampled at 1 kHz, so a raw
+difference has about 10 mm/s of noise. The noise statistics are known from the sensor datasheet
+(variance q^2/12 + sigma^2), so a steady-state Kalman filter gives the least lag for a given noise
+with one design number, its bandwidth. A Levant differentiator would need its Lipschitz constant
+of the acceleration and chatters on quantised input unless filtered again; a plain low-pass plus
+difference lags more for the same noise.
+
+Model per rod, states [x, v, a_d]: x' = v, v' = a_force + a_d, a_d' = white jerk. With
+``force_input`` the acceleration the measured chamber pressures cause, a_force = M^-1 (A_a p_a -
+A_b p_b), enters as a known input (M = the controller's nominal joint-space mass matrix), so a
+change of pressure moves the velocity estimate at once instead of after the filter's lag; a_d
+absorbs gravity, friction and the mass error. The jerk density follows from the bandwidth,
+q = (2 pi f)^6 R dt (the classic tracking-filter rule), and the gain is the solution of the
+discrete Riccati equation, computed once.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from .config.control import VelocityConfig
+from .config.platform import PlatformConfig
+
+
+def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> np.ndarray:
+    """Steady-state gain (3,) of the [x, v, a_d] filter with white jerk (see module doc)."""
+    f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+    omega = 2.0 * np.pi * bandwidth_hz
+    q = omega ** 6 * measurement_variance * dt
+    qm = q * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6],
+                       [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
+                       [dt ** 3 / 6, dt ** 2 / 2, dt]])
+    h = np.array([[1.0, 0.0, 0.0]])
+    p = solve_discrete_are(f.T, h.T, qm, np.array([[measurement_variance]]))
+    gain = p @ h.T / (h @ p @ h.T + measurement_variance)
+    return gain.ravel()
+
+
+@numba.njit(cache=True)
+def _observer_step(state, gain, dt, z, a_force):
+    """One predict/correct step for three rods; state rows [x, v, a_d] are updated in place."""
+    half_dt2 = 0.5 * dt * dt
+    for i in range(3):
+        x, v, a = state[i, 0], state[i, 1], state[i, 2]
+        acc = a + a_force[i]
+        x_p = x + dt * v + half_dt2 * acc
+        v_p = v + dt * acc
+        innovation = z[i] - x_p
+        state[i, 0] = x_p + gain[0] * innovation
+        state[i, 1] = v_p + gain[1] * innovation
+        state[i, 2] = a + gain[2] * innovation
+
+
+class RodVelocityObserver:
+    """Velocity of the three rods from measured positions (and pressures with force_input)."""
+
+    def __init__(self, platform: PlatformConfig, cfg: VelocityConfig, mass_matrix=None):
+        self.dt = platform.simulation.control_period
+        sensors = platform.sensors
+        variance = sensors.position_resolution ** 2 / 12.0 + sensors.position_noise ** 2
+        if variance <= 0.0:
+            variance = 1e-14   # an ideal sensor: keep the Riccati equation well posed
+        self.gain = kalman_gain(self.dt, variance, cfg.bandwidth)
+        self.use_force = bool(cfg.force_input) and mass_matrix is not None
+        self.area_a = platform.cylinder.bore_area
+        self.area_b = platform.cylinder.annulus_area
+        self.mass_inverse = (np.linalg.inv(np.asarray(mass_matrix, float)) if mass_matrix is not None
+                             else np.zeros((3, 3)))
+        self.state = np.zeros((3, 3))
+        self._a_force = np.zeros(3)
+        self._a_force_prev = np.zeros(3)
+
+    def reset(self, measurement) -> None:
+        """At rest at the measured positions; the disturbance state starts at -a_force (balance)."""
+        self.state[:] = 0.0
+        self.state[:, 0] = measurement.rod_position
+        if self.use_force:
+            self._a_force_prev = self._force_acceleration(measurement)
+            self.state[:, 2] = -self._a_force_prev
+
+    def _force_acceleration(self, measurement) -> np.ndarray:
+        force = self.area_a * measurement.pressure_a - self.area_b * measurement.pressure_b
+        return self.mass_inverse @ force
+
+    def update(self, measurement) -> np.ndarray:
+        """Fold in measurement k; returns the velocity estimate (3,) at its time (a view)."""
+        # The prediction from k-1 to k uses the force acting over that interval, i.e. the
+        # pressures measured at k-1 (held).
+        a_prev = self._a_force_prev if self.use_force else self._a_force
+        _observer_step(self.state, self.gain, self.dt, measurement.rod_position, a_prev)
+        if self.use_force:
+            self._a_force_prev = self._force_acceleration(measurement)
+        return self.state[:, 1]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.state[:, 1]
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.state[:, 0]
