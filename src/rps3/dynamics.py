@@ -32,22 +32,25 @@ from numba import njit
 from .config.platform import LoadConfig, RigidBodyConfig
 
 
-def combined_mass_properties(board: RigidBodyConfig, load: LoadConfig):
-    """Mass, first moment (3,) and inertia (3, 3) about O_B (board frame) of board + seat load.
+def combined_mass_properties(board: RigidBodyConfig, *loads: LoadConfig):
+    """Mass, first moment (3,) and inertia (3, 3) about O_B (board frame) of the board + seat loads.
 
-    The board is Table 2's (first moment and inertia about O_B); the load is a body of mass m_L at
+    The board is Table 2's (first moment and inertia about O_B); each load is a body of mass m_L at
     ``com_offset`` with radii of gyration k about its own centre (inertia diag(m_L k^2)), moved to
     O_B with the parallel-axis theorem m_L (|c|^2 I - c c^T).
     """
     i11, i12, i13, i22, i23, i33 = board.inertia
     inertia = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]], dtype=float)
-    c = np.asarray(load.com_offset, dtype=float)
-    k = np.asarray(load.radius_of_gyration, dtype=float)
-    inertia = inertia + load.mass * np.diag(k * k) + load.mass * (c @ c * np.eye(3) - np.outer(c, c))
-    first_moment = np.asarray(board.first_moment, dtype=float) + load.mass * c
-    mass = board.mass + load.mass
+    first_moment = np.asarray(board.first_moment, dtype=float)
+    mass = board.mass
+    for load in loads:
+        c = np.asarray(load.com_offset, dtype=float)
+        k = np.asarray(load.radius_of_gyration, dtype=float)
+        inertia = inertia + load.mass * np.diag(k * k) + load.mass * (c @ c * np.eye(3) - np.outer(c, c))
+        first_moment = first_moment + load.mass * c
+        mass += load.mass
     if not np.all(np.linalg.eigvalsh(inertia) > 0.0):
-        raise ValueError("board.inertia with the load: the inertia tensor about O_B is not positive "
+        raise ValueError("board.inertia with the loads: the inertia tensor about O_B is not positive "
                          "definite")
     return mass, first_moment, inertia
 

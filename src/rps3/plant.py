@@ -75,11 +75,13 @@ class GroundTruth:
 class PlantModel:
     """Immutable constants of one simulated platform with one seat load, built from configuration."""
 
-    def __init__(self, platform: PlatformConfig, load: LoadConfig):
+    def __init__(self, platform: PlatformConfig, load: LoadConfig, extra_loads: tuple = ()):
         self.platform = platform
         self.load = load
+        self.extra_loads = tuple(extra_loads)
         self.geometry = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
-        self.mass, self.first_moment, self.inertia = combined_mass_properties(platform.board, load)
+        self.mass, self.first_moment, self.inertia = combined_mass_properties(
+            platform.board, load, *self.extra_loads)
         air, orifice, cyl = platform.air, platform.orifice, platform.cylinder
         vp, fp, sim = platform.valve_plant, platform.friction_plant, platform.simulation
         self.sonic_constant = sonic_flow_constant(air.heat_capacity_ratio, air.gas_constant)
@@ -295,6 +297,37 @@ class Plant:
                                      f"(last valve voltages {command.tolist()} V)")
         self._measurement = self._read()
         return self._measurement
+
+    # --- fault seam (issue 5): the physics a fault layer may change while running ----------------
+    def set_supply_pressure(self, pressure: float) -> None:
+        """Absolute supply pressure (Pa) from now on (a supply drop)."""
+        if not np.isfinite(pressure) or not 0.0 <= pressure <= 1.2e6:
+            raise ValueError(f"supply_pressure = {pressure!r} Pa: must be within 0-1.2e6 Pa")
+        self.state.supply_pressure = float(pressure)
+
+    def set_chamber_leak(self, cylinder: int, chamber: str, area: float) -> None:
+        """Leak area (m^2) from chamber ``"a"`` or ``"b"`` of ``cylinder`` (0-2) to the atmosphere."""
+        if cylinder not in (0, 1, 2):
+            raise ValueError(f"cylinder = {cylinder!r}: must be 0, 1 or 2")
+        if chamber not in ("a", "b"):
+            raise ValueError(f"chamber = {chamber!r}: must be 'a' or 'b'")
+        if not np.isfinite(area) or not 0.0 <= area <= 1e-4:
+            raise ValueError(f"leak area = {area!r} m^2: must be within 0-1e-4 m^2")
+        target = self.state.leak_area_a if chamber == "a" else self.state.leak_area_b
+        target[cylinder] = area
+
+    def set_valve_stuck(self, valve: int, stuck: bool) -> None:
+        """Freeze (or release) the spool of ``valve`` (0-2) where it is."""
+        if valve not in (0, 1, 2):
+            raise ValueError(f"valve = {valve!r}: must be 0, 1 or 2")
+        self.state.valve_stuck[valve] = 1.0 if stuck else 0.0
+        if stuck:
+            self.state.spool_rate[valve] = 0.0
+
+    def add_load(self, load: LoadConfig) -> None:
+        """Fix another load to the board from now on (the state carries on; the model is rebuilt)."""
+        self.model = PlantModel(self.model.platform, self.model.load, self.model.extra_loads + (load,))
+        self._evaluate()
 
     def _evaluate(self) -> None:
         w, st = self._work, self.state

@@ -1,0 +1,16 @@
+# Joint-space PID baseline (src/rps3/control/pid.py): one loop per cylinder on rod position,
+# u = u_m (nominal null, platform.yaml valve.null_voltage) + PID, saturated to 0-10 V.
+# Our own tuning on the simulated plant (rps3 simulate --controller pid, 50 kg); not from the paper.
+# The position gain is capped by the pneumatic mode: with stiffness ~2.7e4 N/m per leg, ~30 kg per
+# leg and viscous friction ~400 N s/m (zeta ~0.2, omega ~30 rad/s) a valve-driven cylinder tolerates
+# a loop gain of about 2 zeta omega = 13 1/s; at ~0.4 m/s per volt that is K_p ~ 30 V/m, and 30
+# already limit-cycles on the demo trajectory. The velocity feed-forward does the tracking.
+joint_pid:
+  proportional: 20.0            # V/m
+  integral: 20.0                # V/(m s)
+  derivative: 2.0               # V s/m, on (desired - filtered measured) rod velocity
+  velocity_feedforward: 2.5     # V s/m: ~1/(rod speed per volt beyond the dead zone, ~0.4 m/s/V)
+  velocity_cutoff: "30 Hz"      # first-order filter of the differenced position (10 um steps)
+  integral_limit: 1.5           # V: largest integral contribution
+  dead_zone_compensation: 0.64  # V: the nominal u_dz (valve.dead_zone), added with the output's sign
+  compensation_width: 0.03      # V: tanh width of that sign, so sensor noise does not toggle it

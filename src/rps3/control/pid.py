@@ -1,0 +1,80 @@
+"""Joint-space PID baseline: one loop per cylinder on the measured rod position.
+
+``u_i = sat(u_m + pid_i + u_dc tanh(pid_i / w))``,
+``pid_i = K_p e_i + K_i int e_i + K_d (xdot_d,i - v_i) + K_ff xdot_d,i``, with
+``e = x_d - x`` (m), the velocity ``v`` estimated by differencing the measured position and
+low-pass filtering it (velocity is not measured), the output saturated to the valve's 0-10 V range.
+
+* The integrator is clamped to ``integral_limit`` volts and frozen while the output sits on a rail
+  in the direction the error pushes (conditional integration: no wind-up on the rails).
+* ``dead_zone_compensation`` adds the nominal dead-zone width with the sign of the PID output,
+  smoothed by tanh over ``compensation_width`` volts, so small errors already open the valve (a plain
+  PID would sit in the dead zone until its integral crossed 0.64 V).
+* ``K_ff`` (velocity feed-forward, V per m/s): a valve-driven cylinder is close to an integrator
+  (the valve opening sets the rod velocity), so the desired velocity maps to a voltage directly; the
+  position loop only has to correct what is left. Without it the loop lags the sine by its own
+  time constant.
+* The paper runs identification under a PID (Sec. 4); the control helper tunes this one as the
+  baseline. It is given only nominal valve data (``u_m``), never the plant's truth.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config.pid import JointPIDConfig
+
+
+class JointPID:
+    """``JointPID(cfg, nominal_null_voltage).reset()``; ``.step(x, x_d, xdot_d, dt) -> u (3,)``."""
+
+    def __init__(self, cfg: JointPIDConfig, nominal_null_voltage: float, voltage_min: float = 0.0,
+                 voltage_max: float = 10.0):
+        if not voltage_min < nominal_null_voltage < voltage_max:
+            raise ValueError(f"nominal_null_voltage = {nominal_null_voltage:g} V: must lie inside "
+                             f"({voltage_min:g}, {voltage_max:g}) V")
+        self.cfg = cfg
+        self.null = float(nominal_null_voltage)
+        self.voltage_min, self.voltage_max = float(voltage_min), float(voltage_max)
+        self.integral = np.zeros(3)      # V (already multiplied by K_i)
+        self.velocity = np.zeros(3)      # filtered rod velocity estimate, m/s
+        self._previous: np.ndarray | None = None
+
+    def reset(self) -> "JointPID":
+        """Forget the integral, the velocity estimate and the previous sample."""
+        self.integral[:] = 0.0
+        self.velocity[:] = 0.0
+        self._previous = None
+        return self
+
+    def step(self, x_measured, x_desired, xdot_desired, dt: float) -> np.ndarray:
+        """Valve voltages (3,) for one control period ``dt`` (s)."""
+        if not dt > 0.0:
+            raise ValueError(f"dt = {dt!r} s: must be > 0")
+        cfg = self.cfg
+        x = np.asarray(x_measured, dtype=float)
+        x_d = np.asarray(x_desired, dtype=float)
+        v_d = np.asarray(xdot_desired, dtype=float)
+        if self._previous is None:
+            self._previous = x.copy()
+        raw = (x - self._previous) / dt
+        self._previous = x.copy()
+        tau = 1.0 / (2.0 * math.pi * cfg.velocity_cutoff)
+        self.velocity += dt / (tau + dt) * (raw - self.velocity)
+
+        error = x_d - x
+        pd = (cfg.proportional * error + cfg.derivative * (v_d - self.velocity)
+              + cfg.velocity_feedforward * v_d)
+        trial = np.clip(self.integral + cfg.integral * error * dt, -cfg.integral_limit,
+                        cfg.integral_limit)
+        pid = pd + trial
+        u = self.null + pid + cfg.dead_zone_compensation * np.tanh(pid / cfg.compensation_width)
+        saturated = np.clip(u, self.voltage_min, self.voltage_max)
+        # conditional integration: keep the new integral unless the output is on the rail that the
+        # error is pushing towards
+        pushing_high = (u > self.voltage_max) & (error > 0.0)
+        pushing_low = (u < self.voltage_min) & (error < 0.0)
+        keep = ~(pushing_high | pushing_low)
+        self.integral = np.where(keep, trial, self.integral)
+        return saturated
