@@ -52,7 +52,6 @@ class IdentificationConfig:
     enabled: bool = True
     duration: float = quantity(30.0, unit="s", lo=1.0, hi=600.0)
     settle_time: float = quantity(3.0, unit="s", lo=0.0, hi=60.0, doc="samples before this are not used")
-    decimation: int = quantity(10, unit="1", lo=1, hi=1000, doc="use every n-th control sample")
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
 
 

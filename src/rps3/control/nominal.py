@@ -211,18 +211,21 @@ def joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gravity: 
     bias = np.concatenate([np.cross(omega, np.cross(omega, mc)),
                            np.cross(omega, inertia @ omega)])
     g_vec = np.array([0.0, 0.0, -gravity])
-    wrench = m6 @ accel + bias - np.concatenate([body.mass * g_vec, np.cross(mc, g_vec)])
+    gravity_wrench = np.concatenate([body.mass * g_vec, np.cross(mc, g_vec)])
+    wrench = m6 @ accel + bias - gravity_wrench
     jinv = np.linalg.inv(jac)
     kin = tj @ jinv
     mass_matrix = kin.T @ m6 @ kin
     force = jinv.T @ (tj.T @ wrench)
+    static = -(jinv.T @ (tj.T @ gravity_wrench))
     if rod_mass > 0.0:
         mass_matrix = mass_matrix + rod_mass * np.eye(3)
         legs = (geom.platform_joints @ rot.T + platform_pose(geom, q)[0] - geom.base_joints)
         n_z = legs[:, 2] / np.linalg.norm(legs, axis=1)
         rod_acc = jac @ np.asarray(posture_ddot, float) if rod_acceleration is None else rod_acceleration
         force = force + rod_mass * (np.asarray(rod_acc, float) + gravity * n_z)
-    return mass_matrix, force
+        static = static + rod_mass * gravity * n_z
+    return mass_matrix, force, static
 
 
 class ReferenceDynamics:
@@ -233,20 +236,20 @@ class ReferenceDynamics:
     velocity products, gravity, rod masses: :func:`joint_space_dynamics`), its time derivative
     (which contains the M_e x_d''' jerk term the backstepping's dp_Ld/dt needs) and the static part
     F_static (gravity only, at q_d). Evaluated on a coarse grid (``stride`` samples) and
-    interpolated with cubic splines: the trajectories are below 2 Hz, so a 10 ms grid is exact to
-    far below the sensor resolution, at a tenth of the cost.
+    interpolated with cubic splines: the trajectories are below 2 Hz, so a 20 ms grid is exact to
+    about 1e-5 of the signal (cubic-spline error (omega h)^4 / 384), at a twentieth of the cost.
 
     With ``rigid_body=False`` it reduces to the paper's model: constant diagonal M_e (the diagonal
     of M_e at home), F_ff = M_e x_d'', F_static = 0 (theta_3 carries the whole constant load).
     """
 
     def __init__(self, geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
-                 rod_mass: float, trajectory, rigid_body: bool = True, stride: int = 10):
+                 rod_mass: float, trajectory, rigid_body: bool = True, stride: int = 20):
         from scipy.interpolate import CubicSpline
 
         n = len(trajectory)
         t = trajectory.time
-        home_mass, _ = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
+        home_mass, _, _ = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
                                             np.zeros(3), rod_mass=rod_mass)
         self.home_mass = home_mass
         self.rigid_body = rigid_body
@@ -263,15 +266,12 @@ class ReferenceDynamics:
                           for k in grid])
         twist_dot = CubicSpline(t[grid], twist, axis=0)(t[grid], 1)
         masses, forces, statics = [], [], []
-        zero = np.zeros(3)
         for j, k in enumerate(grid):
             q = trajectory.posture[k]
-            mk, fk = joint_space_dynamics(geom, body, gravity, q, trajectory.posture_dot[k],
-                                          trajectory.posture_ddot[k], twist_dot=twist_dot[j],
-                                          rod_mass=rod_mass,
-                                          rod_acceleration=trajectory.acceleration[k])
-            _, sk = joint_space_dynamics(geom, body, gravity, q, zero, zero, rod_mass=rod_mass,
-                                         rod_acceleration=zero)
+            mk, fk, sk = joint_space_dynamics(geom, body, gravity, q, trajectory.posture_dot[k],
+                                              trajectory.posture_ddot[k], twist_dot=twist_dot[j],
+                                              rod_mass=rod_mass,
+                                              rod_acceleration=trajectory.acceleration[k])
             masses.append(mk)
             forces.append(fk)
             statics.append(sk)

@@ -8,7 +8,6 @@ identification:
   enabled: true
   duration: "30 s"
   settle_time: "4 s"
-  decimation: 5
   # Excitation under PID (Sec. 4): two sines per axis at unrelated frequencies, so that
   # velocity (friction), acceleration (mass, first moments) and posture (gravity moments) vary
   # independently; about half of the benchmark amplitudes.
