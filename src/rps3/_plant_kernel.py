@@ -22,7 +22,7 @@ import math
 from numba import njit
 
 from .dynamics import (add_leg, add_plane_constraint, add_point_force, angle_rates,
-                       rigid_body_block, rotation_into, solve_augmented)
+                       rigid_body_block, rotation_into, solve_kkt)
 from .friction import end_stop_force, lugre_bristle_rate, lugre_force, stribeck_force
 from .pneumatics import (chamber_pressure_rate, chamber_volumes, closing_leakage,
                          heat_exchange_areas, metering_area, orifice_mass_flow, spool_acceleration,
@@ -255,7 +255,7 @@ def derivative(x, u, k, env, dx, rot, arm, direction, legs, kkt):
         legs[L_PLANE, i] = plane
         legs[L_PLANE_RATE, i] = plane_rate
 
-    solve_augmented(kkt)
+    solve_kkt(kkt)
     dx[X_POS], dx[X_POS + 1], dx[X_POS + 2] = vx, vy, vz
     rates = angle_rates(x[X_ANG], x[X_ANG + 1], wx, wy, wz)
     dx[X_ANG], dx[X_ANG + 1], dx[X_ANG + 2] = rates[0], rates[1], rates[2]

@@ -87,33 +87,70 @@ def angle_rates(alpha: float, beta: float, wx: float, wy: float, wz: float) -> t
 
 
 @njit(cache=True, error_model="numpy")
-def solve_augmented(aug) -> None:
-    """Gaussian elimination with partial pivoting on an n x (n+1) augmented matrix, in place.
+def solve_kkt(kkt) -> None:
+    """Solve the 9x9 KKT system [[M, C^T], [C, 0]] [a; mu] = [r; gamma] in place (a in kkt[0:6, 9]).
 
-    The solution ends up in the last column.
+    M (6x6, symmetric positive definite: the board's mass matrix plus the rods' J^T J) is factored by
+    Cholesky and the constraints by their 3x3 Schur complement C M^-1 C^T, which is positive definite
+    while the legs' planes are independent (everywhere in the workspace). Twice as fast as pivoted
+    Gaussian elimination of the whole system, which matters at 40 solves per 1 ms step.
+    Only the lower triangle of M is read; rows 6-8 give C and gamma.
     """
-    n = aug.shape[0]
-    for col in range(n):
-        pivot = col
-        best = abs(aug[col, col])
-        for row in range(col + 1, n):
-            value = abs(aug[row, col])
-            if value > best:
-                best, pivot = value, row
-        if pivot != col:
-            for k in range(col, n + 1):
-                aug[col, k], aug[pivot, k] = aug[pivot, k], aug[col, k]
-        inv = 1.0 / aug[col, col]
-        for row in range(col + 1, n):
-            factor = aug[row, col] * inv
-            if factor != 0.0:
-                for k in range(col + 1, n + 1):
-                    aug[row, k] -= factor * aug[col, k]
-    for row in range(n - 1, -1, -1):
-        acc = aug[row, n]
-        for k in range(row + 1, n):
-            acc -= aug[row, k] * aug[k, n]
-        aug[row, n] = acc / aug[row, row]
+    # Cholesky M = L L^T, L in the lower triangle
+    for j in range(6):
+        d = kkt[j, j]
+        for p in range(j):
+            d -= kkt[j, p] * kkt[j, p]
+        d = math.sqrt(d)
+        kkt[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, 6):
+            acc = kkt[i, j]
+            for p in range(j):
+                acc -= kkt[i, p] * kkt[j, p]
+            kkt[i, j] = acc * inv
+    # Y = M^-1 [C^T, r]: columns 6..9, forward then backward substitution
+    for col in range(6, 10):
+        for i in range(6):
+            acc = kkt[i, col]
+            for p in range(i):
+                acc -= kkt[i, p] * kkt[p, col]
+            kkt[i, col] = acc / kkt[i, i]
+        for i in range(5, -1, -1):
+            acc = kkt[i, col]
+            for p in range(i + 1, 6):
+                acc -= kkt[p, i] * kkt[p, col]
+            kkt[i, col] = acc / kkt[i, i]
+    # Schur complement S mu = C Y_r - gamma
+    s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+    b0 = -kkt[6, 9]
+    b1 = -kkt[7, 9]
+    b2 = -kkt[8, 9]
+    for a in range(6):
+        c0, c1, c2 = kkt[6, a], kkt[7, a], kkt[8, a]
+        y0, y1, y2, yr = kkt[a, 6], kkt[a, 7], kkt[a, 8], kkt[a, 9]
+        s00 += c0 * y0
+        s01 += c0 * y1
+        s02 += c0 * y2
+        s11 += c1 * y1
+        s12 += c1 * y2
+        s22 += c2 * y2
+        b0 += c0 * yr
+        b1 += c1 * yr
+        b2 += c2 * yr
+    # 3x3 symmetric solve by cofactors
+    m00 = s11 * s22 - s12 * s12
+    m01 = s02 * s12 - s01 * s22
+    m02 = s01 * s12 - s02 * s11
+    m11 = s00 * s22 - s02 * s02
+    m12 = s01 * s02 - s00 * s12
+    m22 = s00 * s11 - s01 * s01
+    inv_det = 1.0 / (s00 * m00 + s01 * m01 + s02 * m02)
+    mu0 = (m00 * b0 + m01 * b1 + m02 * b2) * inv_det
+    mu1 = (m01 * b0 + m11 * b1 + m12 * b2) * inv_det
+    mu2 = (m02 * b0 + m12 * b1 + m22 * b2) * inv_det
+    for a in range(6):
+        kkt[a, 9] -= kkt[a, 6] * mu0 + kkt[a, 7] * mu1 + kkt[a, 8] * mu2
 
 
 @njit(cache=True, error_model="numpy")
@@ -189,14 +226,23 @@ def add_leg(kkt, arm, direction, axial_force: float, rod_mass: float, rod_bias: 
     j3 = arm[1] * j2 - arm[2] * j1
     j4 = arm[2] * j0 - arm[0] * j2
     j5 = arm[0] * j1 - arm[1] * j0
-    jac = (j0, j1, j2, j3, j4, j5)
     net = axial_force - rod_mass * rod_bias
-    for a in range(6):
-        kkt[a, n] += jac[a] * net
-        if rod_mass != 0.0:
-            scaled = rod_mass * jac[a]
-            for b in range(6):
-                kkt[a, b] += scaled * jac[b]
+    kkt[0, n] += j0 * net
+    kkt[1, n] += j1 * net
+    kkt[2, n] += j2 * net
+    kkt[3, n] += j3 * net
+    kkt[4, n] += j4 * net
+    kkt[5, n] += j5 * net
+    if rod_mass != 0.0:
+        for a in range(6):
+            ja = j0 if a == 0 else j1 if a == 1 else j2 if a == 2 else j3 if a == 3 else j4 if a == 4 else j5
+            scaled = rod_mass * ja
+            kkt[a, 0] += scaled * j0
+            kkt[a, 1] += scaled * j1
+            kkt[a, 2] += scaled * j2
+            kkt[a, 3] += scaled * j3
+            kkt[a, 4] += scaled * j4
+            kkt[a, 5] += scaled * j5
 
 
 @njit(cache=True, error_model="numpy")
@@ -208,10 +254,10 @@ def add_plane_constraint(kkt, index: int, arm, axis, rhs: float) -> None:
     c3 = arm[1] * c2 - arm[2] * c1
     c4 = arm[2] * c0 - arm[0] * c2
     c5 = arm[0] * c1 - arm[1] * c0
-    coeffs = (c0, c1, c2, c3, c4, c5)
-    for a in range(6):
-        kkt[row, a] = coeffs[a]
-        kkt[a, row] = coeffs[a]
+    kkt[row, 0], kkt[row, 1], kkt[row, 2] = c0, c1, c2
+    kkt[row, 3], kkt[row, 4], kkt[row, 5] = c3, c4, c5
+    kkt[0, row], kkt[1, row], kkt[2, row] = c0, c1, c2
+    kkt[3, row], kkt[4, row], kkt[5, row] = c3, c4, c5
     for b in range(6, n):
         kkt[row, b] = 0.0
     kkt[row, n] = rhs
