@@ -151,3 +151,21 @@ def test_rail_commands_drive_the_spool_to_full_opening(plant):
         expected = 1.0 if rail > 5 else -1.0
         assert spool_opening(truth.spool_position[i], vp.null_voltage[i], vp.dead_zone[i], 0.0,
                              10.0) == pytest.approx(expected, abs=0.02)
+
+
+@pytest.mark.parametrize("velocity", [0.004, -0.004, 0.02, 0.3])
+def test_lugre_settles_on_the_stribeck_curve_during_steady_sliding(velocity):
+    """At constant sliding speed the bristle ODE settles and F = g(v) sign(v) + sigma_2 v, with
+    g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2): above F_c at low speed (Stribeck), F_c + viscous fast."""
+    from scipy.integrate import solve_ivp
+
+    from rps3.friction import lugre_bristle_rate, lugre_force
+    fp = CFG.friction_plant
+    fc, fs, fv = fp.coulomb[0], fp.static[0], fp.viscous[0]
+    rate = lambda t, z: [lugre_bristle_rate(z[0], velocity, fc, fs, fp.stribeck_velocity,
+                                            fp.bristle_stiffness)]
+    z = solve_ivp(rate, (0.0, 0.5), [0.0], method="LSODA", rtol=1e-10, atol=1e-14).y[0, -1]
+    force = lugre_force(z, rate(0.0, [z])[0], velocity, fp.bristle_stiffness, fp.bristle_damping,
+                        fv, fc, fs)
+    level = fc + (fs - fc) * math.exp(-(velocity / fp.stribeck_velocity) ** 2)
+    assert force == pytest.approx(math.copysign(level, velocity) + fv * velocity, rel=1e-6)

@@ -16,6 +16,13 @@ node can step and a test can inspect. Integration is fixed-step RK4 (``simulatio
 ``simulation.control_period``) in a numba kernel (``_plant_kernel``), the valve commands held over the
 period. The plant's truth (``ground_truth``, ``true_parameters``) is for tests and analysis only,
 never for a controller.
+
+Why numba: a 1 ms step is 40 evaluations of a 33-state derivative with a 9x9 KKT solve; NumPy on
+such small arrays costs ~1.7 ms per step (notes), scalar Python ~100x the budget. The scalar kernel
+costs ~35 us per step (``rps3 bench plant``), inside the 50 us target.
+
+Sign conventions: a valve voltage above its null opens P->A and B->R, so the rod extends (l grows)
+and the board rises; rod positions are 0 at mid-stroke.
 """
 from __future__ import annotations
 
