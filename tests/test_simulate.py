@@ -7,7 +7,6 @@ import pytest
 from rps3.cli import main
 from rps3.config.pid import load_pid_config
 from rps3.config.platform import load_platform_config
-from rps3.config.schema import ConfigError
 from rps3.config.simulate import load_demo_config
 from rps3.control.pid import JointPID
 
@@ -37,7 +36,7 @@ def test_pid_tracks_the_demo_far_better_than_open_loop(capsys):
 
 
 def test_simulate_refuses_an_unknown_load_and_an_out_of_range_voltage(capsys):
-    with pytest.raises(ConfigError, match="loads.heavy"):
+    with pytest.raises(SystemExit, match="loads.heavy"):
         main(["simulate", "--load", "heavy", "--duration", "0.01"])
     with pytest.raises(SystemExit, match="voltage"):
         main(["simulate", "--controller", "open", "--voltage", "11", "--duration", "0.01"])

@@ -57,7 +57,10 @@ def run(args) -> int:
         raise SystemExit(f"rps3 simulate: --duration = {args.duration}: must be > 0 s")
     platform = load_platform_config()
     demo = load_demo_config()
-    load = platform.load(args.load)
+    try:
+        load = platform.load(args.load)
+    except ValueError as exc:
+        raise SystemExit(f"rps3 simulate: --load {args.load}: {exc}") from None
     lo, hi = platform.valve.voltage_min, platform.valve.voltage_max
     hold = demo.open_loop_voltage if args.voltage is None else args.voltage
     if not lo <= hold <= hi:
