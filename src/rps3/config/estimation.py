@@ -107,7 +107,13 @@ class IdentificationConfig:
     min_rod_speed: float = quantity(unit="m/s", lo=0.0, hi=1.0,
                                     doc="rows with |l_dot_i| below this are left out (pre-sliding)")
     min_rows: int = quantity(unit="1", lo=16, doc="fewest equations accepted")
-    max_condition_number: float = quantity(unit="1", lo=1.0, doc="of the column-scaled regressor")
+    max_condition_number: float = quantity(unit="1", lo=1.0,
+                                           doc="of the column-scaled regressor of the observable set")
+    mass_scale: float = quantity(unit="kg", lo=0.0, lo_open=True, doc="typical m (column scaling)")
+    first_moment_scale: float = quantity(unit="kg*m", lo=0.0, lo_open=True, doc="typical m c")
+    inertia_scale: float = quantity(unit="kg*m^2", lo=0.0, lo_open=True, doc="typical I about O_B")
+    viscous_scale: float = quantity(unit="N*s/m", lo=0.0, lo_open=True, doc="typical b")
+    coulomb_scale: float = quantity(unit="N", lo=0.0, lo_open=True, doc="typical A_f")
     min_roll_range: float = quantity(unit="rad", lo=0.0, doc="peak-to-peak roll required")
     min_pitch_range: float = quantity(unit="rad", lo=0.0, doc="peak-to-peak pitch required")
     min_heave_range: float = quantity(unit="m", lo=0.0, doc="peak-to-peak heave required")

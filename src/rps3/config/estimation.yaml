@@ -52,12 +52,27 @@ identification:
   # ~1e-3 m/s^2 of acceleration noise.
   smoothing_window: "81 ms"
   polynomial_order: 3
-  sample_stride: 5             # 200 Hz of equations: neighbouring 1 kHz samples are not independent
-  # Rows (one leg, one instant) with |l_dot| below 10 mm/s are left out: pre-sliding and Stribeck
-  # friction are not in the regressor of Eq. (27) (notes; paper Sec. 4 "smoothing moving status").
-  min_rod_speed: "10 mm/s"
+  sample_stride: 10            # 100 Hz of equations: samples closer than the 81 ms window are not
+                               # independent anyway, and the solve stays ~1 s per 20 s of data
+  # Rows (one leg, one instant) with |l_dot| below 20 mm/s are left out: pre-sliding and Stribeck
+  # friction are not in the regressor of Eq. (27) (notes; paper Sec. 4 "smoothing moving status");
+  # the plant's Stribeck excess exp(-(v/v_s)^2) with v_s = 8 mm/s is 0.2 % of F_s - F_c there.
+  min_rod_speed: "20 mm/s"
   min_rows: 600                # 16 unknowns: at least a few seconds of moving data
-  max_condition_number: 1.0e4  # column-scaled observation matrix; poorly exciting data is refused
+  # Column scaling by TYPICAL PARAMETER SIZES (not by the data's column norms, which would make a
+  # column of pure sensor noise look well conditioned): a scaled column is the force (N) that a
+  # parameter of typical size produces along the data. Typical sizes: board + seated person.
+  mass_scale: 50.0             # kg
+  first_moment_scale: 5.0      # kg m (Table 2: |mc| ~ 4; 50 kg at 0.1 m)
+  inertia_scale: 5.0           # kg m^2 (Table 2: 1-1.7; a seated person adds ~4)
+  viscous_scale: 400.0         # N s/m (Table 2)
+  coulomb_scale: 20.0          # N (Table 2)
+  # Condition number of the scaled observation matrix restricted to the 13 parameters that roll,
+  # pitch and heave excite (I13, I23, I33 couple only through the parasitic yaw, second order in
+  # the tilt, and are reported with their standard deviation, not required). Measured on synthetic
+  # data: a three-axis two-tone compound sine 34; one tone per axis 1.4e3; heave with 0.04 rad of
+  # tilt 2.6e3; roll and pitch in lockstep 2e5; heave only 6e5.
+  max_condition_number: 300.0
   min_roll_range: "0.04 rad"   # peak-to-peak: tilts drive the inertia and first-moment columns
   min_pitch_range: "0.04 rad"
   min_heave_range: "10 mm"

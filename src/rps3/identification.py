@@ -1,0 +1,463 @@
+"""One-shot parameter identification of Sec. 3.2 and Sec. 4 (Tao et al. 2017, Eqs. 22-33, 50-51).
+
+The caller drives the platform under a PID on a compound sine and hands over what the sensors
+gave (:class:`IdentificationSamples`: time, rod positions, chamber pressures). :func:`identify`
+
+1. smooths and differentiates the rod positions and smooths the pressures with one zero-phase
+   Savitzky-Golay filter (a local polynomial fit: derivatives come from the polynomial, not from
+   differences of noisy samples, and the same smoothing on both sides of the equation keeps it
+   linear in the parameters; a zero-phase Butterworth would need differences afterwards and has
+   edge transients to cut);
+2. recovers the board's posture by forward kinematics at the retained samples, its rates by
+   q_dot = J^-1 l_dot and q_ddot = J^-1 (l_ddot - J_dot q_dot), and the twist and its derivative
+   by [v; omega] = T q_dot, [a; omega_dot] = T q_ddot + T_dot q_dot (J_dot, T_dot by central
+   differences of the analytic Jacobians along q_dot);
+3. builds the observation matrix of Eq. (29) with the notes' corrections, and PROJECTS the
+   Newton-Euler equations onto the three actuated directions (see :func:`actuated_projection`);
+4. solves the least-squares problem (Eq. 50 read as least squares, notes) with column scaling,
+   refusing poorly exciting data with :class:`IdentificationError`;
+5. turns Phi_c into theta_0 of Eq. (8) (Eq. 51 for theta_i3) and the equivalent masses M_e.
+
+Parameters Phi_c (16): m, m c_b (3), I_b (6: I11 I12 I13 I22 I23 I33 about O_B), b (3), A_f (3),
+with the first moment and inertia in the BOARD frame (constant; Table 2 and the plant's
+``true_parameters`` use the same frame). The paper writes Eqs. (25)-(26) with base-frame
+quantities, which is the same thing at R = I; at the paper's tilts R differs from I by up to 0.3 rad,
+so the regressor carries R explicitly.
+
+Leg force from the pressures (absolute, Pa): F_i = p_a A_a - p_b A_b - p_atm (A_a - A_b), minus
+the rod's axial inertia m_rod l_ddot_i (``cylinder.moving_mass``, datasheet). The rod's weight is
+lumped at B_i, as the plant's dynamics does (``rps3.dynamics``); it is known and moved to the
+measured side.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from .config.estimation import EstimationConfig, IdentificationConfig, load_estimation_config
+from .config.platform import PlatformConfig
+from .kinematics import (PlatformGeometry, forward_kinematics, leg_directions, platform_pose,
+                         twist_jacobian, velocity_jacobian)
+
+PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I11", "I12", "I13", "I22", "I23", "I33",
+                   "b_1", "b_2", "b_3", "A_f1", "A_f2", "A_f3")
+_DIFFERENCE_STEP = 1e-6      # s, along q_dot, for J_dot and T_dot (second-order central difference)
+
+
+class IdentificationError(ValueError):
+    """Data refused for identification; the message names the cause and the limit."""
+
+
+@dataclass(frozen=True)
+class IdentificationSamples:
+    """Excitation data as measured: time (N,) s on a uniform grid, rod_position (N, 3) m,
+    pressure_a / pressure_b (N, 3) Pa absolute (cap / rod side)."""
+    time: np.ndarray
+    rod_position: np.ndarray
+    pressure_a: np.ndarray
+    pressure_b: np.ndarray
+
+    def __post_init__(self):
+        time = np.asarray(self.time, dtype=float)
+        if time.ndim != 1:
+            raise IdentificationError(f"time: expected shape (N,), got {time.shape}")
+        object.__setattr__(self, "time", time)
+        for name in ("rod_position", "pressure_a", "pressure_b"):
+            array = np.asarray(getattr(self, name), dtype=float)
+            if array.shape != (time.shape[0], 3):
+                raise IdentificationError(f"{name}: expected shape ({time.shape[0]}, 3), "
+                                          f"got {array.shape}")
+            object.__setattr__(self, name, array)
+        for name in ("time", "rod_position", "pressure_a", "pressure_b"):
+            array = getattr(self, name)
+            if not np.all(np.isfinite(array)):
+                row = int(np.argwhere(~np.isfinite(array))[0][0])
+                raise IdentificationError(f"{name}: sample {row} is not finite")
+
+    @classmethod
+    def from_measurements(cls, measurements) -> "IdentificationSamples":
+        """From a sequence of :class:`rps3.plant.Measurement` (anything with those attributes)."""
+        return cls(time=np.array([m.time for m in measurements]),
+                   rod_position=np.array([m.rod_position for m in measurements]),
+                   pressure_a=np.array([m.pressure_a for m in measurements]),
+                   pressure_b=np.array([m.pressure_b for m in measurements]))
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """Phi_c and what the estimator and controller take from it (SI; theta_b0 in bar/s)."""
+    phi_c: np.ndarray            # (16,) in PARAMETER_NAMES order
+    mass: float                  # kg
+    first_moment: np.ndarray     # (3,) kg m, board frame, about O_B
+    inertia: np.ndarray          # (6,) kg m^2: I11 I12 I13 I22 I23 I33 about O_B, board frame
+    viscous: np.ndarray          # (3,) N s/m
+    coulomb: np.ndarray          # (3,) N
+    theta0: np.ndarray           # (3, 3) rows [b_i, A_f,i, theta_i3] (Eq. 8)
+    theta_b0: np.ndarray         # (3,) zeros (Sec. 3.4: theta_b(0) = 0)
+    equivalent_mass: np.ndarray  # (3,) kg at the home pose, rod included
+    condition_number: float      # scaled observation matrix, observable set (the refusal test)
+    residual_rms: float          # N, per equation (one leg, one instant)
+    n_samples: int               # instants used
+    n_rows: int = 0              # equations used (legs moving faster than min_rod_speed)
+    condition_number_all: float = math.nan   # all 16 columns (I13, I23, I33 included)
+    parameter_std: np.ndarray = field(default_factory=lambda: np.zeros(16))  # from the residual
+
+    def to_dict(self) -> dict:
+        """Plain floats and lists (JSON)."""
+        out = {}
+        for name, value in self.__dict__.items():
+            out[name] = value.tolist() if isinstance(value, np.ndarray) else value
+        out["parameter_names"] = list(PARAMETER_NAMES)
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Eqs. (29)-(33): the observation matrix
+# --------------------------------------------------------------------------------------------
+
+def skew(a) -> np.ndarray:
+    """C(a) of Eq. (31): C(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def inertia_operator(a) -> np.ndarray:
+    """D(a) of Eq. (32): I a = D(a) [I11, I12, I13, I22, I23, I33] for a symmetric I (Eq. 33)."""
+    return np.array([[a[0], a[1], a[2], 0.0, 0.0, 0.0],
+                     [0.0, a[0], 0.0, a[1], a[2], 0.0],
+                     [0.0, 0.0, a[0], 0.0, a[1], a[2]]])
+
+
+def body_regressor(acceleration, omega, omega_dot, rotation, gravity) -> np.ndarray:
+    """Inertial part of W_c^T (Eq. 29), 6 x 10: the wrench about O_B (base frame) that the legs
+    must apply, = Y [m, m c_b, I_b], for the board's motion (Eqs. 25-26).
+
+    Force rows:  m (a - g) + (C(omega_dot) + C(omega)^2) R m c_b                 (P_W, C_W1)
+    Torque rows: -C(a - g) R m c_b + (R D(R^T omega_dot) + C(omega) R D(R^T omega)) I_b
+    The torque row's C_W2 = -C(P_ddot - g) follows from m c x a = -C(a) m c (notes, Eq. 26); at
+    R = I the blocks are Eq. (29)'s C_W2 and C_WP. ``gravity`` is the vector g (0, 0, -9.81).
+    """
+    specific = np.asarray(acceleration, dtype=float) - gravity
+    w = np.asarray(omega, dtype=float)
+    w_skew = skew(w)
+    y = np.zeros((6, 10))
+    y[:3, 0] = specific
+    y[:3, 1:4] = (skew(omega_dot) + w_skew @ w_skew) @ rotation
+    y[3:, 1:4] = -skew(specific) @ rotation
+    y[3:, 4:] = (rotation @ inertia_operator(rotation.T @ omega_dot)
+                 + w_skew @ rotation @ inertia_operator(rotation.T @ w))
+    return y
+
+
+def spatial_inertia(rotation, mass: float, first_moment, inertia6) -> np.ndarray:
+    """M6 = [[m I, -C(s)], [C(s), R I_b R^T]] about O_B in the base frame, s = R m c_b."""
+    s = rotation @ np.asarray(first_moment, dtype=float)
+    i11, i12, i13, i22, i23, i33 = inertia6
+    inertia = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
+    m6 = np.zeros((6, 6))
+    m6[:3, :3] = mass * np.eye(3)
+    m6[:3, 3:] = -skew(s)
+    m6[3:, :3] = skew(s)
+    m6[3:, 3:] = rotation @ inertia @ rotation.T
+    return m6
+
+
+def actuated_projection(geom: PlatformGeometry, posture) -> np.ndarray:
+    """P = J^-T T^T (3 x 6): maps a wrench about O_B to the leg forces that balance it.
+
+    Why the projection rather than carrying the constraint forces as unknowns: each leg also
+    transmits a force along its revolute axis u_i (the pressure-derived U_c does not contain it;
+    notes, Eq. 26). B_i never moves along u_i, so that force does no work on any motion of the
+    mechanism and T^T [u_i; r_i x u_i] = 0: projecting with T removes all three constraint forces
+    exactly, without three extra unknowns per sample (which would grow with N). By virtual work
+    T^T G = J^T, so T^T W = J^T F; multiplying by J^-T gives equations in leg forces (N), one per
+    leg, all in the same unit, and the friction columns become diag(l_dot), diag(S_f(l_dot)).
+    The same P with W = -[m g; m c x g] is Eq. (51)'s "actuation rows of the inverse full
+    Jacobian" (notes).
+    """
+    jac = velocity_jacobian(geom, posture)
+    return np.linalg.solve(jac.T, twist_jacobian(geom, posture).T)
+
+
+def rod_weight_wrench(geom: PlatformGeometry, posture, rod_mass: float, gravity,
+                      rotation=None) -> np.ndarray:
+    """Wrench about O_B of the three rods' weight lumped at B_i (as the plant's dynamics does)."""
+    if rotation is None:
+        _, rotation = platform_pose(geom, posture)
+    arms = geom.platform_joints @ rotation.T
+    weight = rod_mass * np.asarray(gravity, dtype=float)
+    return np.concatenate([3.0 * weight, np.cross(arms, weight).sum(axis=0)])
+
+
+def observation_rows(geom: PlatformGeometry, posture, acceleration, omega, omega_dot,
+                     rod_velocity, coulomb_velocity: float, gravity) -> np.ndarray:
+    """Three rows of the projected observation matrix (3 x 16): P Y | diag(l_dot) | diag(S_f).
+
+    Row i is leg i's equation  (P Y Phi_inertial)_i + b_i l_dot_i + A_f,i S_f(l_dot_i)
+    = F_i - m_rod l_ddot_i + (P W_rods)_i. The friction enters along n_i (Eq. 27); in the full
+    wrench its torque r_i x f_si belongs in the torque rows too (notes), which P accounts for.
+    """
+    _, rotation = platform_pose(geom, posture)
+    return _observation_rows(actuated_projection(geom, posture), rotation, acceleration, omega,
+                             omega_dot, rod_velocity, coulomb_velocity, gravity)
+
+
+def _observation_rows(proj, rotation, acceleration, omega, omega_dot, rod_velocity,
+                      coulomb_velocity, gravity) -> np.ndarray:
+    rows = np.zeros((3, 16))
+    rows[:, :10] = proj @ body_regressor(acceleration, omega, omega_dot, rotation, gravity)
+    rows[:, 10:13] = np.diag(rod_velocity)
+    rows[:, 13:16] = np.diag(np.tanh(np.asarray(rod_velocity) / coulomb_velocity))
+    return rows
+
+
+def pressure_leg_force(pressure_a, pressure_b, platform_cfg: PlatformConfig) -> np.ndarray:
+    """F = p_a A_a - p_b A_b - p_atm (A_a - A_b) (N) from absolute pressures (notes, Eqs. 6-7)."""
+    cyl, p_atm = platform_cfg.cylinder, platform_cfg.air.atmospheric_pressure
+    return (np.asarray(pressure_a) * cyl.bore_area - np.asarray(pressure_b) * cyl.annulus_area
+            - p_atm * (cyl.bore_area - cyl.annulus_area))
+
+
+# --------------------------------------------------------------------------------------------
+# Eqs. (8), (51): what the online estimator and the controller take
+# --------------------------------------------------------------------------------------------
+
+def static_load_share(geom: PlatformGeometry, posture, mass: float, first_moment,
+                      platform_cfg: PlatformConfig) -> np.ndarray:
+    """theta_i3 = -F_L,i + f_n,i of Eq. (51) at ``posture`` (N per leg).
+
+    For Eq. (6) to hold at rest, 0 = Abar_a p_L + theta_3 with Abar_a p_L = A_a p_a - A_b p_b, so
+    theta_3 = -(A_a p_a - A_b p_b) at static equilibrium: the actuation share of the gravity wrench
+    [m g; m c x g] (P of :func:`actuated_projection`, the notes' reading of J_f^-1), plus that of the
+    rods' weight, minus the rod side's atmospheric force (A_a - A_b) p_atm (notes, Eqs. 6-7).
+    Negative for a board that rests on its legs (Table 2: -112, -63, -59 N).
+    """
+    gravity = np.array([0.0, 0.0, -platform_cfg.simulation.gravity])
+    _, rotation = platform_pose(geom, posture)
+    s = rotation @ np.asarray(first_moment, dtype=float)
+    wrench = np.concatenate([mass * gravity, np.cross(s, gravity)])
+    wrench += rod_weight_wrench(geom, posture, platform_cfg.cylinder.moving_mass, gravity)
+    cyl = platform_cfg.cylinder
+    atmospheric = platform_cfg.air.atmospheric_pressure * (cyl.bore_area - cyl.annulus_area)
+    return actuated_projection(geom, posture) @ wrench - atmospheric
+
+
+def equivalent_masses(geom: PlatformGeometry, posture, mass: float, first_moment, inertia6,
+                      rod_mass: float) -> np.ndarray:
+    """M_e,i = diag(J^-T T^T M6 T J^-1)_i + m_rod: the inertia leg i sees (Eq. 6's M_e).
+
+    The joint-space mass matrix of board + load at ``posture`` is J^-T T^T M6 T J^-1; Eq. (6)
+    keeps its diagonal (the coupling is left to the robust term), and each rod adds its own mass.
+    """
+    _, rotation = platform_pose(geom, posture)
+    to_twist = np.linalg.solve(velocity_jacobian(geom, posture).T,
+                               twist_jacobian(geom, posture).T).T     # T J^-1 (6 x 3)
+    joint = to_twist.T @ spatial_inertia(rotation, mass, first_moment, inertia6) @ to_twist
+    return np.diag(joint) + rod_mass
+
+
+# --------------------------------------------------------------------------------------------
+# Kinematic reconstruction from measured rod positions
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class BoardMotion:
+    """Smoothed motion at the retained instants (K of them)."""
+    index: np.ndarray          # (K,) sample indices into the input arrays
+    posture: np.ndarray        # (K, 3)
+    acceleration: np.ndarray   # (K, 3) of O_B, base frame
+    omega: np.ndarray          # (K, 3) base frame
+    omega_dot: np.ndarray      # (K, 3)
+    rod_velocity: np.ndarray   # (K, 3)
+    rod_acceleration: np.ndarray   # (K, 3)
+    pressure_a: np.ndarray     # (K, 3) smoothed
+    pressure_b: np.ndarray     # (K, 3) smoothed
+
+
+def smoothing_window_samples(cfg: IdentificationConfig, dt: float) -> int:
+    """The Savitzky-Golay window in samples (odd, > polynomial order)."""
+    n = int(round(cfg.smoothing_window / dt))
+    n += 1 - n % 2
+    return max(n, cfg.polynomial_order + 2 + (cfg.polynomial_order + 1) % 2)
+
+
+def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
+                 cfg: IdentificationConfig) -> BoardMotion:
+    """Steps 1-2 of the module docstring: zero-phase smoothing, then exact kinematics.
+
+    Raises :class:`IdentificationError` for a non-uniform time grid or too short a record.
+    """
+    time = samples.time
+    if time.shape[0] < 3:
+        raise IdentificationError(f"samples: {time.shape[0]} instants; identification needs "
+                                  f"at least {cfg.min_rows // 3 + 1}")
+    steps = np.diff(time)
+    dt = float(np.median(steps))
+    if not dt > 0.0:
+        raise IdentificationError("time: must increase")
+    jitter = float(np.max(np.abs(steps - dt)) / dt)
+    if jitter > cfg.max_sample_jitter:
+        raise IdentificationError(f"time: sample interval varies by {jitter:.1%} of {dt:g} s "
+                                  f"(limit {cfg.max_sample_jitter:.1%}); Savitzky-Golay needs a "
+                                  f"uniform grid")
+    window = smoothing_window_samples(cfg, dt)
+    half = window // 2
+    if time.shape[0] < window + 2 * half + 1:
+        raise IdentificationError(f"samples: {time.shape[0]} instants is shorter than the "
+                                  f"smoothing window's {window} plus its edges")
+
+    def smooth(values, derivative=0):
+        return savgol_filter(values, window, cfg.polynomial_order, deriv=derivative, delta=dt,
+                             axis=0, mode="interp")
+
+    rods = smooth(samples.rod_position)
+    rod_velocity = smooth(samples.rod_position, 1)
+    rod_acceleration = smooth(samples.rod_position, 2)
+    index = np.arange(half, time.shape[0] - half, cfg.sample_stride)
+    count = index.shape[0]
+    posture = np.empty((count, 3))
+    acceleration = np.empty((count, 3))
+    omega = np.empty((count, 3))
+    omega_dot = np.empty((count, 3))
+    guess = None
+    h = _DIFFERENCE_STEP
+    for row, k in enumerate(index):
+        q = forward_kinematics(geom, rods[k], guess=guess)
+        guess = q
+        jac = velocity_jacobian(geom, q)
+        q_dot = np.linalg.solve(jac, rod_velocity[k])
+        jac_dot = (velocity_jacobian(geom, q + h * q_dot) - velocity_jacobian(geom, q - h * q_dot)) / (2 * h)
+        q_ddot = np.linalg.solve(jac, rod_acceleration[k] - jac_dot @ q_dot)
+        twist_jac = twist_jacobian(geom, q)
+        twist_dot = (twist_jacobian(geom, q + h * q_dot) - twist_jacobian(geom, q - h * q_dot)) / (2 * h)
+        twist = twist_jac @ q_dot
+        twist_rate = twist_jac @ q_ddot + twist_dot @ q_dot
+        posture[row] = q
+        omega[row] = twist[3:]
+        acceleration[row] = twist_rate[:3]
+        omega_dot[row] = twist_rate[3:]
+    return BoardMotion(index=index, posture=posture, acceleration=acceleration, omega=omega,
+                       omega_dot=omega_dot, rod_velocity=rod_velocity[index],
+                       rod_acceleration=rod_acceleration[index],
+                       pressure_a=smooth(samples.pressure_a)[index],
+                       pressure_b=smooth(samples.pressure_b)[index])
+
+
+# --------------------------------------------------------------------------------------------
+# The solve
+# --------------------------------------------------------------------------------------------
+
+def _check_motion(posture: np.ndarray, cfg: IdentificationConfig) -> None:
+    limits = (("roll", cfg.min_roll_range, "rad"), ("pitch", cfg.min_pitch_range, "rad"),
+              ("heave", cfg.min_heave_range, "m"))
+    for axis, (name, limit, unit) in enumerate(limits):
+        spread = float(np.ptp(posture[:, axis]))
+        if spread < limit:
+            raise IdentificationError(f"too little motion: {name} moved {spread:.4g} {unit} peak "
+                                      f"to peak (min_{name}_range {limit:g} {unit}); the data "
+                                      f"cannot excite the parameters")
+
+
+OBSERVABLE = (0, 1, 2, 3, 4, 5, 7, 10, 11, 12, 13, 14, 15)
+"""Indices of the parameters roll, pitch and heave excite directly: all but I13, I23, I33, which
+only the parasitic yaw (Eq. 2, second order in the tilt) reaches."""
+
+
+def parameter_scale(cfg: IdentificationConfig) -> np.ndarray:
+    """Typical parameter sizes (16,) used to scale the columns of W_c."""
+    return np.array([cfg.mass_scale] + [cfg.first_moment_scale] * 3 + [cfg.inertia_scale] * 6
+                    + [cfg.viscous_scale] * 3 + [cfg.coulomb_scale] * 3)
+
+
+def least_squares(matrix: np.ndarray, rhs: np.ndarray, cfg: IdentificationConfig):
+    """Eq. (50) as least squares (notes): column-scaled lstsq; refuses an ill-conditioned problem.
+
+    Columns are scaled by typical parameter sizes (:func:`parameter_scale`): scaling by the data's
+    own column norms would make a column of sensor noise (the inertia columns of a pure heave)
+    look well conditioned. The refusal uses the condition number of the :data:`OBSERVABLE`
+    columns; all 16 are solved (I13, I23, I33 with whatever the parasitic yaw reveals; their
+    standard deviations say how little). Returns (Phi, condition number of the observable set,
+    condition number of all 16, residual rms, parameter standard deviations).
+    """
+    rows = matrix.shape[0]
+    if rows < cfg.min_rows:
+        raise IdentificationError(f"too few samples: {rows} equations with moving legs "
+                                  f"(min_rows {cfg.min_rows})")
+    scale = parameter_scale(cfg)
+    scaled = matrix * scale
+    observable = scaled[:, OBSERVABLE]
+    _, singular, right = np.linalg.svd(observable, full_matrices=False)
+    condition = float(singular[0] / singular[-1]) if singular[-1] > 0.0 else math.inf
+    if not condition <= cfg.max_condition_number:
+        weakest = right[-1]
+        order = np.argsort(-np.abs(weakest))[:3]
+        names = ", ".join(f"{PARAMETER_NAMES[OBSERVABLE[j]]} ({weakest[j]:+.2f})" for j in order)
+        raise IdentificationError(f"poorly exciting data: condition number {condition:.3g} of the "
+                                  f"scaled observation matrix exceeds max_condition_number "
+                                  f"{cfg.max_condition_number:g}; least determined combination: "
+                                  f"{names}")
+    _, singular_all, right_all = np.linalg.svd(scaled, full_matrices=False)
+    condition_all = float(singular_all[0] / singular_all[-1]) if singular_all[-1] > 0 else math.inf
+    solution, *_ = np.linalg.lstsq(scaled, rhs, rcond=None)
+    phi = solution * scale
+    residual = rhs - matrix @ phi
+    dof = max(rows - matrix.shape[1], 1)
+    sigma2 = float(residual @ residual) / dof
+    with np.errstate(divide="ignore"):
+        covariance = sigma2 * (right_all.T / singular_all ** 2) @ right_all
+    std = np.sqrt(np.abs(np.diag(covariance))) * scale
+    return phi, condition, condition_all, float(np.sqrt(np.mean(residual ** 2))), std
+
+
+def _resolve_config(cfg) -> tuple[IdentificationConfig, float]:
+    if isinstance(cfg, EstimationConfig):
+        return cfg.identification, cfg.rls.coulomb_velocity
+    if isinstance(cfg, IdentificationConfig):
+        return cfg, load_estimation_config().rls.coulomb_velocity
+    raise TypeError("cfg: expected an EstimationConfig (preferred: it carries S_f's v_eps) or "
+                    "an IdentificationConfig")
+
+
+def identify(samples: IdentificationSamples, geometry: PlatformGeometry,
+             platform_cfg: PlatformConfig, cfg) -> IdentificationResult:
+    """Sec. 3.2 / Sec. 4: Phi_c from excitation data, then theta_0 (Eqs. 8, 51) and M_e.
+
+    ``cfg`` is the :class:`EstimationConfig` (its ``identification`` section, and ``rls``'s
+    ``coulomb_velocity`` so that S_f is the estimator's), or an :class:`IdentificationConfig` (S_f
+    then from the packaged estimation.yaml). Raises :class:`IdentificationError` for data that is
+    too short, too still, or too poorly exciting, naming the cause and the limit.
+    """
+    id_cfg, coulomb_velocity = _resolve_config(cfg)
+    gravity = np.array([0.0, 0.0, -platform_cfg.simulation.gravity])
+    rod_mass = platform_cfg.cylinder.moving_mass
+    motion = board_motion(geometry, samples, id_cfg)
+    _check_motion(motion.posture, id_cfg)
+    forces = pressure_leg_force(motion.pressure_a, motion.pressure_b, platform_cfg)
+    rows, rhs = [], []
+    for k in range(motion.index.shape[0]):
+        q = motion.posture[k]
+        _, rotation = platform_pose(geometry, q)
+        proj = actuated_projection(geometry, q)
+        w = _observation_rows(proj, rotation, motion.acceleration[k], motion.omega[k],
+                              motion.omega_dot[k], motion.rod_velocity[k], coulomb_velocity, gravity)
+        u = (forces[k] - rod_mass * motion.rod_acceleration[k]
+             + proj @ rod_weight_wrench(geometry, q, rod_mass, gravity, rotation))
+        moving = np.abs(motion.rod_velocity[k]) >= id_cfg.min_rod_speed
+        rows.append(w[moving])
+        rhs.append(u[moving])
+    matrix = np.vstack(rows)
+    vector = np.concatenate(rhs)
+    phi, condition, condition_all, residual, std = least_squares(matrix, vector, id_cfg)
+    mass, first_moment, inertia = phi[0], phi[1:4], phi[4:10]
+    viscous, coulomb = phi[10:13], phi[13:16]
+    home = np.zeros(3)
+    theta3 = static_load_share(geometry, home, mass, first_moment, platform_cfg)
+    return IdentificationResult(
+        phi_c=phi, mass=float(mass), first_moment=first_moment.copy(), inertia=inertia.copy(),
+        viscous=viscous.copy(), coulomb=coulomb.copy(),
+        theta0=np.column_stack([viscous, coulomb, theta3]), theta_b0=np.zeros(3),
+        equivalent_mass=equivalent_masses(geometry, home, mass, first_moment, inertia, rod_mass),
+        condition_number=condition, condition_number_all=condition_all, residual_rms=residual, n_samples=int(motion.index.shape[0]),
+        n_rows=int(matrix.shape[0]), parameter_std=std)
