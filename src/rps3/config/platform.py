@@ -191,7 +191,7 @@ class SimulationConfig:
     """Fixed-step integration inside each control period."""
     control_period: float = quantity(unit="s", lo=1e-4, hi=0.1, doc="1 ms")
     substeps: int = quantity(unit="1", lo=1, hi=1000, doc="RK4 steps per control period")
-    gravity: float = quantity(unit="m/s", lo=0.0, hi=20.0, doc="|g| in m/s^2")
+    gravity: float = quantity(unit="m/s^2", lo=0.0, hi=20.0, doc="|g|")
     constraint_stabilisation: float = quantity(unit="1/s", lo=0.0,
                                                doc="Baumgarte rate for the leg-plane constraints")
 

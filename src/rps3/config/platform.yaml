@@ -33,7 +33,8 @@ air:
 
 orifice:
   # Eq. (5) with the ISO 6358 laminar branch (notes). p_r = 0.528 (critical ratio of air) makes a
-  # chamber between two equal orifices settle at 0.80 p_s, the paper's p_bal = 0.8077 p_s.
+  # chamber between two equal orifices settle at 0.806 p_s with a constant C_d (0.786 p_s with
+  # Eq. 5's ratio-dependent C_d), close to the paper's p_bal = 0.8077 p_s.
   critical_ratio: 0.528        # p_r
   laminar_ratio: 0.999         # lambda (notes: 0.995-0.999)
   discharge_offset: 1.099      # C_d = 1.099 - 0.1075 P_d/P_u (Eq. 5)

@@ -44,6 +44,7 @@ _UNITS: dict[str, dict[str, float]] = {
     "rad": {"rad": 1.0, "deg": math.pi / 180.0, "mrad": 1e-3},
     "rad/s": {"rad/s": 1.0},
     "m/s": {"m/s": 1.0, "mm/s": 1e-3},
+    "m/s^2": {"m/s^2": 1.0},
     "N": {"N": 1.0, "kN": 1e3},
     "N/m": {"N/m": 1.0, "N/mm": 1e3},
     "N*s/m": {"N*s/m": 1.0},
