@@ -6,8 +6,10 @@
 * The joint-space x_d = IK(q_d(t)) (kinematics.inverse_kinematics, parasitic motion included) is
   sampled at the control period; x_d', x_d'', x_d''' (the backstepping needs all three) come from
   9-point central differences of IK along the analytic posture (orders 8, 8 and 6: with
-  frequencies below 2 Hz and h = 1 ms truncation is below 1e-10 of the signal, round-off below
-  1e-8 m/s^3). The tests check them against the chain rule with the analytic Jacobian.
+  frequencies below 2 Hz and h = 1 ms truncation is below 1e-9 of the signal, round-off below
+  1e-8 m/s^3; within 4 ms of the ramp's ends, where its 4th derivative jumps, the jerk errs by
+  up to ~1e-4 m/s^3, 0.03 % of a typical peak). The tests check them against the chain rule with
+  the analytic Jacobian.
 * Before anything moves, :func:`build_joint_trajectory` checks every sample against the strokes
   (with margin) and the Jacobian's conditioning, and refuses with :class:`TrajectoryError`
   naming the time, the leg or axis and the limit.
