@@ -387,7 +387,12 @@ def run_matrix(scenarios, jobs: int = 1, rigid_body: bool = True, keep_record: b
     """run_experiment for each scenario (loads etc. already applied), with independent runs spread
     over ``jobs`` processes. Results do not depend on ``jobs`` (every run is seeded by its scenario).
     """
+    global _WORKER_SETTINGS
     scenarios = list(scenarios)
+    # Read the configuration once, before the workers fork (they inherit it): every run of the
+    # matrix sees the same settings even if a YAML file changes while it runs.
+    settings = _worker_settings(rigid_body)
+    _WORKER_SETTINGS = settings
     first = [("identify", sc, "", None, rigid_body, keep_record) for sc in scenarios
              if "ARCPI" in sc.controllers and sc.identification.enabled]
     first += [("track", sc, name, None, rigid_body, keep_record) for sc in scenarios
@@ -419,7 +424,6 @@ def run_matrix(scenarios, jobs: int = 1, rigid_body: bool = True, keep_record: b
               for sc in scenarios if "ARCPI" in sc.controllers]
     execute(second)
     out = []
-    settings = _worker_settings(rigid_body)
     for sc in scenarios:
         ptp = trajectory_for(settings, sc.trajectory, sc.duration).peak_to_peak
         controllers = {name: done[("track", id(sc), name)] for name in sc.controllers}
