@@ -17,7 +17,9 @@ from rps3.config.estimation import load_estimation_config
 from rps3.dynamics import combined_mass_properties, rigid_body_block
 from rps3.identification import (IdentificationError, IdentificationSamples, actuated_projection,
                                  body_regressor, equivalent_masses, identify, observation_rows,
-                                 pressure_leg_force, rod_weight_wrench, skew, static_load_share)
+                                 pressure_leg_force, rod_weight_wrench, skew, smoothing_kernels,
+                                 static_load_share)
+from scipy.ndimage import convolve1d
 from rps3.kinematics import (PlatformGeometry, force_jacobian, leg_vectors, platform_pose,
                              twist_jacobian, velocity_jacobian)
 
@@ -234,6 +236,35 @@ def test_equivalent_mass_is_the_kinetic_energy_of_one_leg_moving():
     assert np.all(m_e > 0.0)
 
 
+# ---- smoothing: the same filter on both sides of Eq. (28) ---------------------------------------
+
+def test_smoothing_kernels_reproduce_polynomials():
+    h0, h1, h2 = smoothing_kernels(10.0)
+    n = np.arange(400, dtype=float)
+    x = 3.0 + 2.0 * n + 0.5 * n ** 2
+    inner = slice(60, 340)
+    np.testing.assert_allclose(convolve1d(x, h0, mode="nearest")[inner], (x + 0.5 * np.sum(
+        np.arange(-50, 51) ** 2 * h0))[inner], rtol=1e-12)
+    np.testing.assert_allclose(convolve1d(x, h1, mode="nearest")[inner], (2.0 + n)[inner], rtol=1e-9)
+    np.testing.assert_allclose(convolve1d(x, h2, mode="nearest")[inner], 1.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize("frequency", [0.3, 1.0, 5.0])
+def test_smoothed_derivatives_are_derivatives_of_the_smoothed_signal(frequency):
+    """Every output has the same Gaussian gain exp(-(w sigma)^2 / 2): p_L and M x_ddot see one
+    filter (a sampled g'' without correction leaks the signal into x_ddot: 3.5x at 0.3 Hz)."""
+    dt, sigma = 1e-3, 0.01
+    t = np.arange(4000) * dt
+    w = 2 * np.pi * frequency
+    x, v, a = np.cos(w * t + 0.3), -w * np.sin(w * t + 0.3), -w * w * np.cos(w * t + 0.3)
+    gain = np.exp(-0.5 * (w * sigma) ** 2)
+    h0, h1, h2 = smoothing_kernels(sigma / dt)
+    inner = slice(100, 3900)
+    for kernel, order, exact in ((h0, 0, x), (h1, 1, v), (h2, 2, a)):
+        got = convolve1d(x, kernel, mode="nearest")[inner] / dt ** order
+        np.testing.assert_allclose(got, gain * exact[inner], atol=1e-4 * np.max(np.abs(exact)))
+
+
 # ---- the identification on synthetic measurements ------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -324,11 +355,14 @@ def test_bad_samples_are_refused_naming_the_field():
         identify(IdentificationSamples(jittery, good, good, good), GEOM, PLATFORM, EST)
 
 
-# ---- on the simulated plant under PID (about 10 s) ------------------------------------------
+# ---- on the simulated plant under PID (about 6 s each) ----------------------------------------
 
-def test_identification_on_the_plant_under_pid():
+@pytest.mark.parametrize("load", ["50kg", "75kg"])
+def test_identification_on_the_plant_under_pid(load):
     """Paper's protocol on our plant: JointPID on the compound scenario's excitation, sensors as
-    they read (noise, quantisation, LuGre friction, valve dynamics), against true_parameters()."""
+    they read (noise, quantisation, LuGre friction, valve dynamics), against true_parameters().
+    At 75 kg the PID loop oscillates at a few Hz (many velocity reversals): the rows are kept
+    only where S_f stays saturated over the smoothing kernel."""
     from rps3.config.control import load_control_config
     from rps3.config.pid import load_pid_config
     from rps3.config.scenario import load_scenario
@@ -341,7 +375,7 @@ def test_identification_on_the_plant_under_pid():
     dt = PLATFORM.simulation.control_period
     trajectory = build_joint_trajectory(GEOM, spec.trajectory, spec.duration, dt,
                                         load_control_config().trajectory)
-    plant = Plant(PLATFORM, scenario.told_load, seed=7)
+    plant = Plant(PLATFORM, load, seed=7)
     measurement = plant.reset(trajectory.posture[0])
     pid = JointPID(load_pid_config(), PLATFORM.valve.null_voltage).reset()
     log = []

@@ -3,11 +3,16 @@
 The caller drives the platform under a PID on a compound sine and hands over what the sensors
 gave (:class:`IdentificationSamples`: time, rod positions, chamber pressures). :func:`identify`
 
-1. smooths and differentiates the rod positions and smooths the pressures with one zero-phase
-   Savitzky-Golay filter (a local polynomial fit: derivatives come from the polynomial, not from
-   differences of noisy samples, and the same smoothing on both sides of the equation keeps it
-   linear in the parameters; a zero-phase Butterworth would need differences afterwards and has
-   edge transients to cut);
+1. smooths the rod positions and the pressures with one zero-phase Gaussian kernel and takes the
+   rod velocity and acceleration as the exact derivatives of the smoothed positions (convolution
+   with the kernel's first and second derivatives). Both sides of Eq. (28) therefore pass through
+   the same linear filter at every frequency, so the equation stays valid for the smoothed data
+   (up to its nonlinear terms); nothing noisy is differenced. A Savitzky-Golay set (cubic, 81 ms)
+   was tried first: its deriv-0 and deriv-2 fits have different frequency responses, and on the
+   plant the roll/pitch inertias came out ~0.3 kg m^2 high (5-14 %); at 75 kg, where the PID loop
+   oscillates at a few Hz, the Coulomb forces were off by up to 40 %. A zero-phase Butterworth
+   would need differences afterwards. Rows are kept only where the leg slides one way over the
+   whole kernel (``min_rod_speed``), where S_f is saturated and smoothing commutes with it;
 2. recovers the board's posture by forward kinematics at the retained samples, its rates by
    q_dot = J^-1 l_dot and q_ddot = J^-1 (l_ddot - J_dot q_dot), and the twist and its derivative
    by [v; omega] = T q_dot, [a; omega_dot] = T q_ddot + T_dot q_dot (J_dot, T_dot by central
@@ -35,7 +40,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.ndimage import convolve1d, maximum_filter1d, minimum_filter1d
 
 from .config.estimation import EstimationConfig, IdentificationConfig, load_estimation_config
 from .config.platform import PlatformConfig
@@ -101,7 +106,7 @@ class IdentificationResult:
     condition_number: float      # scaled observation matrix, observable set (the refusal test)
     residual_rms: float          # N, per equation (one leg, one instant)
     n_samples: int               # instants used
-    n_rows: int = 0              # equations used (legs moving faster than min_rod_speed)
+    n_rows: int = 0              # equations used (legs sliding one way faster than min_rod_speed)
     condition_number_all: float = math.nan   # all 16 columns (I13, I23, I33 included)
     parameter_std: np.ndarray = field(default_factory=lambda: np.zeros(16))  # from the residual
 
@@ -272,15 +277,31 @@ class BoardMotion:
     omega_dot: np.ndarray      # (K, 3)
     rod_velocity: np.ndarray   # (K, 3)
     rod_acceleration: np.ndarray   # (K, 3)
+    sliding: np.ndarray        # (K, 3) bool: leg slid one way at >= min_rod_speed over the kernel
     pressure_a: np.ndarray     # (K, 3) smoothed
     pressure_b: np.ndarray     # (K, 3) smoothed
 
 
-def smoothing_window_samples(cfg: IdentificationConfig, dt: float) -> int:
-    """The Savitzky-Golay window in samples (odd, > polynomial order)."""
-    n = int(round(cfg.smoothing_window / dt))
-    n += 1 - n % 2
-    return max(n, cfg.polynomial_order + 2 + (cfg.polynomial_order + 1) % 2)
+def smoothing_kernels(sigma: float, truncate: float = 5.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gaussian smoothing kernel and its first and second derivatives (sigma in samples).
+
+    Convolving with them gives the smoothed signal and the exact derivatives of that smoothed
+    signal (per sample; divide by dt, dt^2). The sampled, truncated derivative kernels are
+    corrected to reproduce polynomials exactly (sum h1 = 0, sum k h1 = -1; sum h2 = 0,
+    sum k^2 h2 = 2): a sampled g'' alone leaks a fraction of the signal itself into the
+    acceleration, which at 0.3 Hz and sigma = 10 ms is several times the true acceleration.
+    """
+    half = int(math.ceil(truncate * sigma))
+    k = np.arange(-half, half + 1, dtype=float)
+    g = np.exp(-0.5 * (k / sigma) ** 2)
+    h0 = g / g.sum()
+    h1 = -k / sigma ** 2 * h0
+    h1 *= -1.0 / np.sum(k * h1)
+    h2 = (k ** 2 / sigma ** 4 - 1.0 / sigma ** 2) * h0
+    moments = np.array([[h0.sum(), np.sum(k ** 2 * h0)], [np.sum(k ** 2 * h0), np.sum(k ** 4 * h0)]])
+    a, b = np.linalg.solve(moments, [-h2.sum(), 2.0 - np.sum(k ** 2 * h2)])
+    h2 = h2 + a * h0 + b * k ** 2 * h0
+    return h0, h1, h2
 
 
 def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
@@ -300,21 +321,27 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
     jitter = float(np.max(np.abs(steps - dt)) / dt)
     if jitter > cfg.max_sample_jitter:
         raise IdentificationError(f"time: sample interval varies by {jitter:.1%} of {dt:g} s "
-                                  f"(limit {cfg.max_sample_jitter:.1%}); Savitzky-Golay needs a "
-                                  f"uniform grid")
-    window = smoothing_window_samples(cfg, dt)
-    half = window // 2
-    if time.shape[0] < window + 2 * half + 1:
-        raise IdentificationError(f"samples: {time.shape[0]} instants is shorter than the "
-                                  f"smoothing window's {window} plus its edges")
+                                  f"(limit {cfg.max_sample_jitter:.1%}); the smoothing kernels "
+                                  f"need a uniform grid")
+    kernels = smoothing_kernels(cfg.smoothing_sigma / dt)
+    half = kernels[0].shape[0] // 2
+    if time.shape[0] < 4 * half + 1:
+        raise IdentificationError(f"samples: {time.shape[0]} instants is too short for the "
+                                  f"smoothing kernel ({2 * half + 1} samples) and its edges")
 
     def smooth(values, derivative=0):
-        return savgol_filter(values, window, cfg.polynomial_order, deriv=derivative, delta=dt,
-                             axis=0, mode="interp")
+        return convolve1d(values, kernels[derivative], axis=0, mode="nearest") / dt ** derivative
 
     rods = smooth(samples.rod_position)
     rod_velocity = smooth(samples.rod_position, 1)
     rod_acceleration = smooth(samples.rod_position, 2)
+    # S_f is nonlinear: "smoothed S_f(v) = S_f(smoothed v)" only holds where S_f is saturated over
+    # the kernel's support, i.e. the leg slides one way faster than min_rod_speed throughout it
+    # (+-3 sigma carries 99.7 % of the weight).
+    reach = 2 * int(math.ceil(3.0 * cfg.smoothing_sigma / dt)) + 1
+    slowest_up = minimum_filter1d(rod_velocity, reach, axis=0, mode="nearest")
+    slowest_down = maximum_filter1d(rod_velocity, reach, axis=0, mode="nearest")
+    sliding = (slowest_up >= cfg.min_rod_speed) | (slowest_down <= -cfg.min_rod_speed)
     index = np.arange(half, time.shape[0] - half, cfg.sample_stride)
     count = index.shape[0]
     posture = np.empty((count, 3))
@@ -340,7 +367,7 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
         omega_dot[row] = twist_rate[3:]
     return BoardMotion(index=index, posture=posture, acceleration=acceleration, omega=omega,
                        omega_dot=omega_dot, rod_velocity=rod_velocity[index],
-                       rod_acceleration=rod_acceleration[index],
+                       rod_acceleration=rod_acceleration[index], sliding=sliding[index],
                        pressure_a=smooth(samples.pressure_a)[index],
                        pressure_b=smooth(samples.pressure_b)[index])
 
@@ -383,7 +410,7 @@ def least_squares(matrix: np.ndarray, rhs: np.ndarray, cfg: IdentificationConfig
     """
     rows = matrix.shape[0]
     if rows < cfg.min_rows:
-        raise IdentificationError(f"too few samples: {rows} equations with moving legs "
+        raise IdentificationError(f"too few samples: {rows} equations with sliding legs "
                                   f"(min_rows {cfg.min_rows})")
     scale = parameter_scale(cfg)
     scaled = matrix * scale
@@ -444,7 +471,7 @@ def identify(samples: IdentificationSamples, geometry: PlatformGeometry,
                               motion.omega_dot[k], motion.rod_velocity[k], coulomb_velocity, gravity)
         u = (forces[k] - rod_mass * motion.rod_acceleration[k]
              + proj @ rod_weight_wrench(geometry, q, rod_mass, gravity, rotation))
-        moving = np.abs(motion.rod_velocity[k]) >= id_cfg.min_rod_speed
+        moving = motion.sliding[k]
         rows.append(w[moving])
         rhs.append(u[moving])
     matrix = np.vstack(rows)

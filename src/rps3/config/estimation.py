@@ -100,12 +100,11 @@ class BoundsConfig:
 @dataclass(frozen=True)
 class IdentificationConfig:
     """Sec. 3.2 / 4: least squares on excitation data, and its refusal limits."""
-    smoothing_window: float = quantity(unit="s", lo=0.005, hi=2.0,
-                                       doc="Savitzky-Golay window (odd number of samples)")
-    polynomial_order: int = quantity(unit="1", lo=2, hi=7, doc="Savitzky-Golay polynomial order")
+    smoothing_sigma: float = quantity(unit="s", lo=0.002, hi=0.5,
+                                      doc="standard deviation of the zero-phase Gaussian smoother")
     sample_stride: int = quantity(unit="1", lo=1, hi=1000, doc="use every k-th smoothed sample")
     min_rod_speed: float = quantity(unit="m/s", lo=0.0, hi=1.0,
-                                    doc="rows with |l_dot_i| below this are left out (pre-sliding)")
+                                    doc="rows whose leg is slower over the kernel are left out")
     min_rows: int = quantity(unit="1", lo=16, doc="fewest equations accepted")
     max_condition_number: float = quantity(unit="1", lo=1.0,
                                            doc="of the column-scaled regressor of the observable set")

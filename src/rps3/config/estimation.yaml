@@ -46,17 +46,22 @@ bounds:
   pressure_max: 20.0
 
 identification:
-  # Savitzky-Golay (cubic, 81 ms) for posture and pressures: zero phase, derivatives from the local
-  # polynomial, and the same smoothing on both sides of Eq. (28). The compound sine's highest
-  # component (~1 Hz) loses < 0.3 % of acceleration amplitude; position noise of 3 um becomes
-  # ~1e-3 m/s^2 of acceleration noise.
-  smoothing_window: "81 ms"
-  polynomial_order: 3
-  sample_stride: 10            # 100 Hz of equations: samples closer than the 81 ms window are not
-                               # independent anyway, and the solve stays ~1 s per 20 s of data
-  # Rows (one leg, one instant) with |l_dot| below 20 mm/s are left out: pre-sliding and Stribeck
-  # friction are not in the regressor of Eq. (27) (notes; paper Sec. 4 "smoothing moving status");
-  # the plant's Stribeck excess exp(-(v/v_s)^2) with v_s = 8 mm/s is 0.2 % of F_s - F_c there.
+  # Zero-phase Gaussian smoothing of rod positions AND pressures, with the rod velocity and
+  # acceleration taken as the exact derivatives of the smoothed signal (derivative-of-Gaussian
+  # kernels): both sides of Eq. (28) then pass through the same filter at every frequency, which a
+  # Savitzky-Golay set (different gains for its deriv-0 and deriv-2 fits) does not give. 10 ms
+  # keeps 99.8 % of a 1 Hz tone and 82 % of a 5 Hz pneumatic oscillation, on both sides alike;
+  # 4 um of position noise becomes ~6e-3 m/s^2, 3 mbar of pressure noise ~1.5 N per equation.
+  # Short, because S_f(l_dot) and the products of omega are nonlinear: the longer the kernel, the
+  # more a velocity reversal inside it breaks "filter of the product = product of the filters".
+  smoothing_sigma: "10 ms"
+  sample_stride: 10            # 100 Hz of equations: samples closer than the kernel are not
+                               # independent anyway, and the solve stays ~2 s per 25 s of data
+  # A row (one leg, one instant) is used only if that leg slid one way at >= 20 mm/s throughout
+  # +-3 sigma of the kernel: pre-sliding and Stribeck friction are not in the regressor of Eq. (27)
+  # (notes; paper Sec. 4 "smoothing moving status"), and S_f must be saturated over the kernel for
+  # the smoothed equation to stay linear. The plant's Stribeck excess exp(-(v/v_s)^2) with
+  # v_s = 8 mm/s is 0.2 % of F_s - F_c at 20 mm/s.
   min_rod_speed: "20 mm/s"
   min_rows: 600                # 16 unknowns: at least a few seconds of moving data
   # Column scaling by TYPICAL PARAMETER SIZES (not by the data's column norms, which would make a
@@ -69,11 +74,12 @@ identification:
   coulomb_scale: 20.0          # N (Table 2)
   # Condition number of the scaled observation matrix restricted to the 13 parameters that roll,
   # pitch and heave excite (I13, I23, I33 couple only through the parasitic yaw, second order in
-  # the tilt, and are reported with their standard deviation, not required). Measured on synthetic
-  # data: a three-axis two-tone compound sine 34; one tone per axis 1.4e3; heave with 0.04 rad of
-  # tilt 2.6e3; roll and pitch in lockstep 2e5; heave only 6e5.
+  # the tilt, and are reported with their standard deviation, not required). Measured: a
+  # three-axis two-tone compound sine 39 (synthetic) and 40-45 (plant under PID, 20-75 kg); one
+  # tone per axis 680; heave with 0.04 rad of tilt 950; heave only 5e5; roll = pitch in lockstep
+  # 1e22 (leg 1 hardly slides). 300 keeps a factor of 7 on the good case and refuses the others.
   max_condition_number: 300.0
   min_roll_range: "0.04 rad"   # peak-to-peak: tilts drive the inertia and first-moment columns
   min_pitch_range: "0.04 rad"
   min_heave_range: "10 mm"
-  max_sample_jitter: 0.05      # savgol assumes a uniform grid
+  max_sample_jitter: 0.05      # the smoothing kernels assume a uniform grid
