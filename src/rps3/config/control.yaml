@@ -54,10 +54,13 @@ smc:
   # Baseline: same nominal model (board only), same valve inversion, no adaptation; the unknown
   # load is covered by the switching gains inside boundary layers (no chattering by design).
   surface_slope: [45.0, 45.0, 45.0]    # lambda, same as ARC's K_x
-  switching_gain: [400.0, 400.0, 400.0]  # K_1 > the heaviest load's share per leg (about 330 N)
-  boundary_layer: "0.5 m/s"            # phi_1: K_1/phi_1 = 800 N s/m. 0.4 m/s already puts valves on
-                                       # their rails (1-2 %, 60-110 mbar ripple > 20 Hz), 0.1 m/s
-                                       # chatters (70-90 % rail share): measured, 50 kg compound
+  switching_gain: [800.0, 800.0, 800.0]  # K_1: must exceed the heaviest load's share per leg plus
+                                       # its posture-dependent part (75 kg: up to ~450 N); with
+                                       # K_1 = 400 N the 75 kg compound run lost the platform
+  boundary_layer: "1.0 m/s"            # phi_1: K_1/phi_1 = 800 N s/m inside the layer. A thinner
+                                       # layer chatters: K_1/phi_1 = 1000 puts valves on their rails
+                                       # (1-2 %, 60-110 mbar ripple > 20 Hz), 4000 gives 70-90 % rail
+                                       # share (measured, 50 kg compound)
   pressure_switching_gain: 300.0       # K_2 in bar/s
   pressure_boundary_layer: 1.0         # phi_2 in bar: K_2/phi_2 = 300 1/s, close to ARC's 310
   nominal_theta: [360.0, 20.0, -32.0]  # catalogue viscous and Coulomb friction; rod-side
