@@ -103,7 +103,12 @@ class ControlConfig:
     arc: ArcConfig
     smc: SmcConfig
     nominal_load: str = "none"
+    feedback_mass: str = "board"     # "board": M_e as a feedback gain is the empty board's (the
+                                     # lightest plant: a load only adds mass); "model": the
+                                     # controller's own model (Eq. 36's exact cancellation)
 
+
+FEEDBACK_MASS = ("board", "model")
 
 _SECTIONS = {"trajectory": TrajectoryCheckConfig, "velocity": VelocityConfig,
              "valve_map": ValveMapConfig, "arc": ArcConfig, "smc": SmcConfig}
@@ -120,12 +125,16 @@ def load_control_config(path: str | Path | None = None, overrides: dict | None =
     nominal_load = data.pop("nominal_load", "none")
     if not isinstance(nominal_load, str):
         raise ConfigError(f"nominal_load: expected a load name, got {nominal_load!r}")
+    feedback_mass = data.pop("feedback_mass", "board")
+    if feedback_mass not in FEEDBACK_MASS:
+        raise ConfigError(f"feedback_mass: {feedback_mass!r} unknown (known: {', '.join(FEEDBACK_MASS)})")
     unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(_SECTIONS)}, nominal_load)")
+        raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(_SECTIONS)}, "
+                          f"nominal_load, feedback_mass)")
     sections = {}
     for name, cls in _SECTIONS.items():
         if name not in data:
             raise ConfigError(f"{name}: required section is missing")
         sections[name] = load_section(cls, data[name], name)
-    return ControlConfig(nominal_load=nominal_load, **sections)
+    return ControlConfig(nominal_load=nominal_load, feedback_mass=feedback_mass, **sections)

@@ -7,6 +7,13 @@
 # Table 2 is known to the designer (ARC, SMC). ARCPI replaces it by the identified mass properties.
 nominal_load: none
 
+# M_e where it acts as a feedback gain (Eq. 36's M_e K_x e_dot, SMC's M_e lambda e_dot): the empty
+# board's, the lightest plant any load gives, so the mechanical loop gain (K_s + M_fb K_x)/m never
+# exceeds its empty-board value whatever the true load. "model" = the controller's own (identified)
+# model, the paper's exact cancellation: with ARCPI identified at 50 kg carrying 20 kg it
+# limit-cycles (valve 3 on its rails 92 % of the time, 720 mbar ripple; measured, arc.py).
+feedback_mass: board
+
 trajectory:
   ramp_time: "3 s"          # C3 ramp of every amplitude: x_d and three derivatives start at 0
   stroke_margin: "2 mm"     # on top of geometry.stroke_margin (4 mm): 6 mm from the end stops

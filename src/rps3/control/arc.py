@@ -28,6 +28,16 @@ Step 2, flow level (Eqs. 40-46), e_p = p_L - p_Ld (bar):
   is what the robust term q_Lds2 covers.
 * d_c2_hat_dot = gamma_2 e_p with the same projection (Eqs. 43-44).
 
+Feedback mass (our departure, measured): in M_e K_x e_dot, M_e is a velocity-feedback gain, not
+a model term. With p_L = p_Ld the error obeys m e'' + (K_s + M_fb K_x) e' + K_s K_x e = 0, stable
+for any true mass m, but the mechanical loop's gain (K_s + M_fb K_x)/m scales with M_fb/m. With
+M_fb = the identified 50 kg model and a true load of 20 kg, leg 3's ratio is 69.6/21.1 = 3.3 and
+the pressure loop limit-cycles (valve 3 on its rails 92 % of the time, 720 mbar ripple). So M_fb
+is the mass matrix of the lightest plant the controller can meet, the empty board (a load only
+adds mass): the loop gain is then at most its value on the empty board for every load, while the
+feed-forward F_ff, the model acceleration (M_e^-1) and the estimator keep the best model.
+control.yaml ``feedback_mass: model`` restores the exact cancellation of Eq. 36.
+
 Valve: q_Ld -> signed area (Eq. 47, notes' temperatures and signed area) -> voltage (Eqs. 48-49,
 nominal map with its linear band), clipped to the 0-10 V rails.
 
@@ -69,7 +79,11 @@ def _project(value, rate, bound):
 @numba.njit(cache=True)
 def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
                theta, theta_b, dt, u_out, terms):
-    """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place."""
+    """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place.
+
+    ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
+    (the model acceleration); see the module doc, "Feedback mass".
+    """
     abar = H_P * m[P_AA]
     k = m[P_K]
     veps = gains[G_VEPS]
@@ -95,7 +109,7 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         mkx_ed = 0.0             # (M_e K_x e_dot)_i
         mkx_acc = 0.0            # (M_e K_x (x_ddot_c - x_d''))_i
         for j in range(3):
-            mkx_ed += mass[i, j] * gains[G_KX + j] * ed[j]
+            mkx_ed += mass[i, j] * gains[G_KX + j] * ed[j]     # feedback mass
             mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
         ks, kx = gains[G_KS + i], gains[G_KX + i]
         d1 = state[i]
@@ -128,8 +142,9 @@ class ReferenceModelCache:
     """Shared by the model-based controllers: ReferenceDynamics per trajectory, built on demand."""
 
     def __init__(self, platform: PlatformConfig, geometry: PlatformGeometry, body: RigidBodyModel,
-                 rigid_body: bool):
+                 rigid_body: bool, feedback_body: RigidBodyModel | None = None):
         self.platform, self.geometry, self.body, self.rigid_body = platform, geometry, body, rigid_body
+        self.feedback_body = feedback_body
         self._source = None
         self.dynamics: ReferenceDynamics | None = None
 
@@ -141,12 +156,20 @@ class ReferenceModelCache:
         if source is not self._source:
             self.dynamics = ReferenceDynamics(
                 self.geometry, self.body, self.platform.simulation.gravity,
-                self.platform.cylinder.moving_mass, source, rigid_body=self.rigid_body)
+                self.platform.cylinder.moving_mass, source, rigid_body=self.rigid_body,
+                feedback_body=self.feedback_body)
             self._source = source
         return self.dynamics, ref.index
 
     def prepare(self, trajectory) -> ReferenceDynamics:
         return self.for_reference(trajectory.reference(0))[0]
+
+
+def feedback_body_for(control_cfg: ControlConfig, platform_cfg: PlatformConfig):
+    """The body whose mass matrix is the feedback gain of M_e K_x e_dot (None: the model's own)."""
+    if control_cfg.feedback_mass == "board":
+        return RigidBodyModel.board_only(platform_cfg)
+    return None
 
 
 def _gains(cfg) -> np.ndarray:
@@ -180,7 +203,8 @@ class ArcController:
         self.model = pack_model(platform_cfg, control_cfg.valve_map)
         self.gains = _gains(self.cfg)
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
-        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body)
+        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
+                                                   feedback_body_for(control_cfg, platform_cfg))
         self.state = np.zeros(6)
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
@@ -200,8 +224,9 @@ class ArcController:
         dyn, k = self.reference_model.for_reference(ref)
         arc_kernel(self.model, self.gains, self.state, measurement.rod_position,
                    measurement.pressure_a, measurement.pressure_b, xdot_hat, ref.position,
-                   ref.velocity, ref.acceleration, dyn.force[k], dyn.force_rate[k], dyn.mass[k],
-                   dyn.mass_inverse[k], theta_a, theta_b, dt, self.u, self.terms)
+                   ref.velocity, ref.acceleration, dyn.force[k], dyn.force_rate[k],
+                   dyn.feedback_mass[k], dyn.mass_inverse[k], theta_a, theta_b, dt, self.u,
+                   self.terms)
         return self.u
 
     @property

@@ -166,6 +166,12 @@ class RigidBodyModel:
         return _inertia_matrix(self.inertia)
 
 
+def same_body(a: RigidBodyModel, b: RigidBodyModel) -> bool:
+    """Equal mass properties (the dataclass holds arrays, so == is not usable)."""
+    return a is b or (a.mass == b.mass and np.array_equal(a.first_moment, b.first_moment)
+                      and np.array_equal(a.inertia, b.inertia))
+
+
 def _inertia_matrix(six) -> np.ndarray:
     i11, i12, i13, i22, i23, i33 = six
     return np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]], float)
@@ -241,10 +247,16 @@ class ReferenceDynamics:
 
     With ``rigid_body=False`` it reduces to the paper's model: constant diagonal M_e (the diagonal
     of M_e at home), F_ff = M_e x_d'', F_static = 0 (theta_3 carries the whole constant load).
+
+    ``feedback_mass`` is the mass matrix of ``feedback_body`` along the same trajectory (the same
+    as ``mass`` when it is None): the controllers use it where M_e acts as a feedback gain (Eq. 36's
+    M_e K_x e_dot), so that gain can be designed on the lightest plant of the load range while the
+    feed-forward and the model acceleration use the best model (arc.py, "Feedback mass").
     """
 
     def __init__(self, geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
-                 rod_mass: float, trajectory, rigid_body: bool = True, stride: int = 20):
+                 rod_mass: float, trajectory, rigid_body: bool = True, stride: int = 20,
+                 feedback_body: RigidBodyModel | None = None):
         from scipy.interpolate import CubicSpline
 
         n = len(trajectory)
@@ -253,6 +265,7 @@ class ReferenceDynamics:
                                             np.zeros(3), rod_mass=rod_mass)
         self.home_mass = home_mass
         self.rigid_body = rigid_body
+        separate = feedback_body is not None and not same_body(feedback_body, body)
         if not rigid_body:
             diag = np.diag(np.diag(home_mass))
             self.mass = np.broadcast_to(diag, (n, 3, 3)).copy()
@@ -260,6 +273,11 @@ class ReferenceDynamics:
             self.force = trajectory.acceleration @ diag.T
             self.force_rate = trajectory.jerk @ diag.T
             self.static_force = np.zeros((n, 3))
+            self.feedback_mass = self.mass
+            if separate:
+                fb_home, _, _ = joint_space_dynamics(geom, feedback_body, gravity, np.zeros(3),
+                                                     np.zeros(3), np.zeros(3), rod_mass=rod_mass)
+                self.feedback_mass = np.broadcast_to(np.diag(np.diag(fb_home)), (n, 3, 3)).copy()
             return
         grid = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
         twist = np.array([twist_jacobian(geom, trajectory.posture[k]) @ trajectory.posture_dot[k]
@@ -282,6 +300,11 @@ class ReferenceDynamics:
         self.force = force_spline(t)
         self.force_rate = force_spline(t, 1)
         self.static_force = CubicSpline(t[grid], np.array(statics), axis=0)(t)
+        self.feedback_mass = self.mass
+        if separate:
+            fb = [joint_space_dynamics(geom, feedback_body, gravity, trajectory.posture[k],
+                                       np.zeros(3), np.zeros(3), rod_mass=rod_mass)[0] for k in grid]
+            self.feedback_mass = CubicSpline(t[grid], np.array(fb), axis=0)(t)
 
     @property
     def equivalent_mass(self) -> np.ndarray:

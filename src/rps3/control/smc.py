@@ -25,7 +25,7 @@ import numpy as np
 from ..config.control import ControlConfig
 from ..config.platform import PlatformConfig
 from ..kinematics import PlatformGeometry
-from .arc import ReferenceModelCache
+from .arc import ReferenceModelCache, feedback_body_for
 from .nominal import H_P, P_AA, P_K, RigidBodyModel, load_pressure_rate_terms
 from .valve_model import invert_flow, pack_model
 
@@ -104,7 +104,8 @@ class SmcController:
         g[S_VEPS] = control_cfg.arc.friction_velocity
         self.gains = g
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
-        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body)
+        self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
+                                                   feedback_body_for(control_cfg, platform_cfg))
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
 
@@ -116,7 +117,7 @@ class SmcController:
         dyn, k = self.reference_model.for_reference(ref)
         smc_kernel(self.model, self.gains, measurement.rod_position, measurement.pressure_a,
                    measurement.pressure_b, xdot_hat, ref.position, ref.velocity, ref.acceleration,
-                   dyn.force[k], dyn.force_rate[k], dyn.mass[k], dyn.mass_inverse[k], self.u,
+                   dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k], self.u,
                    self.terms)
         return self.u
 
