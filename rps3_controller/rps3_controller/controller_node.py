@@ -1,0 +1,120 @@
+"""Controller node: valve_voltages(k) from measurement(k), desired(k) and estimates(k-1).
+
+PID, SMC, ARC or ARCPI, as the episode says. Lockstep: waits until every input of step k has
+arrived (matched by stamp), then publishes u(k) stamped t_k. Real time: computes on each
+measurement with the newest desired/estimate it holds (a late sample is not waited for).
+
+The controller also builds the episode's trajectory plan from the scenario, because the
+model-based controllers precompute their feedforward model along the whole trajectory
+(rps3.control.nominal.ReferenceDynamics); a desired(k) on the wire that differs from the plan is
+refused (it means the trajectory node and the controller were configured differently).
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+
+from .episode import ControllerCore
+from .nodes_common import EpisodeNode
+
+
+class ControllerNode(EpisodeNode):
+    def __init__(self):
+        super().__init__(c.CONTROLLER_NODE.node_name)
+        self.desired: dict[int, dict] = {}
+        self.estimates: dict[int, tuple] = {}
+        self.core: ControllerCore | None = None
+        self.k = 0
+        self.last_estimate = None
+        self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
+        self.msg_u = ros.named_state(c.VALVE_NAMES)
+        self.subscription(c.DESIRED, JointTrajectory, self.on_desired)
+        self.subscription(c.ESTIMATES, JointState, self.on_estimates)
+
+    def configure(self, episode: c.Episode) -> None:
+        self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
+        self.k = 0
+        self.last_estimate = None
+        for buffer in (self.desired, self.estimates):
+            self.prune(buffer, episode.stamp_ns(-1))
+        self.get_logger().info(f"episode {episode.index}: {episode.controller} on "
+                               f"{episode.phase} ({episode.samples} samples)")
+
+    def on_desired(self, msg: JointTrajectory) -> None:
+        try:
+            self.desired[convert.stamp_ns(msg)] = convert.desired(msg)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.advance()
+
+    def on_estimates(self, msg: JointState) -> None:
+        try:
+            self.estimates[convert.stamp_ns(msg)] = convert.estimates(msg)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.advance()
+
+    def advance(self) -> None:
+        episode, core = self.episode, self.core
+        if core is None:
+            return
+        lockstep = self.clock_mode == "lockstep"
+        while self.k < episode.samples:
+            stamp = episode.stamp_ns(self.k)
+            if not lockstep:
+                newest = max((s for s in self.rods if s in self.pressures), default=None)
+                if newest is None or episode.index_of(newest) is None:
+                    return
+                self.k = episode.index_of(newest)
+                stamp = newest
+            if stamp not in self.rods or stamp not in self.pressures:
+                return
+            want = self.desired.get(stamp)
+            if want is None and lockstep:
+                return
+            estimate = None
+            if core.adaptive:
+                estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS)
+                if estimate is None:
+                    if lockstep or self.last_estimate is None:
+                        return
+                    estimate = self.last_estimate
+                self.last_estimate = estimate
+            if want is not None and not self.matches_plan(want):
+                self.desired.pop(stamp)
+                return
+            measurement = self.measurement(stamp, self.k)
+            theta, theta_b = estimate if estimate is not None else (None, None)
+            u = core.step(self.k, measurement, theta, theta_b)
+            self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, u))
+            self.desired.pop(stamp, None)
+            self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
+            self.k += 1
+            if not lockstep:
+                for buffer in (self.rods, self.pressures, self.desired, self.estimates):
+                    self.prune(buffer, stamp)
+
+    def matches_plan(self, want: dict) -> bool:
+        k = want["time_from_start_ns"] // c.CONTROL_PERIOD_NS
+        traj = self.trajectory
+        if k != self.k or not (np.array_equal(want["position"], traj.position[k])
+                               and np.array_equal(want["velocity"], traj.velocity[k])):
+            self.reject(ValueError(f"desired at sample {self.k} differs from the controller's plan"))
+            return False
+        return True
+
+
+def main(args=None) -> int:
+    return ros.run(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""Per-episode core objects, built exactly as :func:`rps3.experiment.run_tracking` builds them.
+
+The controller node and the estimator node each hold one of these halves; given the same
+configuration, samples and order (controller at k: measurement(k), desired(k), estimate(k-1);
+estimator at k: measurement(k), u(k-1)), they compute what the in-process loop computes, to the
+last digit. No ROS here: the nodes only move the numbers.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from rps3.control.nominal import H_P, RigidBodyModel
+from rps3.control.pid import JointPID
+from rps3.control.valve_model import estimator_inputs
+from rps3.estimation import OnlineEstimator
+from rps3.experiment import (ADAPTIVE, build_controller, nominal_body, residual_theta0)
+from rps3.plant import Measurement
+from rps3.velocity import RodVelocityObserver
+
+from rps3_msgs_py import contract as c
+
+
+def measurement_of(k: int, dt: float, rods, p_a, p_b, p_s) -> Measurement:
+    return Measurement(k * dt, np.asarray(rods, float), np.asarray(p_a, float),
+                       np.asarray(p_b, float), float(p_s))
+
+
+def body_of(parameters: dict | None) -> RigidBodyModel | None:
+    if parameters is None:
+        return None
+    return RigidBodyModel(parameters["mass"], np.array(parameters["first_moment"], float),
+                          np.array(parameters["inertia"], float))
+
+
+def needs_identification(episode: c.Episode) -> bool:
+    return episode.controller == "ARCPI"
+
+
+class ControllerCore:
+    """The controller's side of one episode (PID, SMC, ARC or ARCPI)."""
+
+    def __init__(self, episode: c.Episode, settings, trajectory, identified: dict | None):
+        self.episode, self.settings, self.trajectory = episode, settings, trajectory
+        platform = settings.platform
+        self.dt = platform.simulation.control_period
+        self.name = episode.controller
+        self.pid = self.controller = self.observer = None
+        if self.name == "PID":
+            self.pid = JointPID(settings.pid, platform.valve.null_voltage, platform.valve.voltage_min,
+                                platform.valve.voltage_max).reset()
+        else:
+            body = body_of(identified) if self.name == "ARCPI" else nominal_body(settings)
+            self.controller = build_controller(self.name, settings, body)
+            self.dynamics = self.controller.reference_model.prepare(trajectory)
+            self.observer = RodVelocityObserver(platform, settings.control.velocity,
+                                                self.dynamics.home_mass)
+        self.adaptive = self.name in ADAPTIVE
+
+    def step(self, k: int, measurement: Measurement, theta=None, theta_b=None) -> np.ndarray:
+        """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1."""
+        if k == 0 and self.observer is not None:
+            self.observer.reset(measurement)
+            self.controller.reset(measurement)
+        traj = self.trajectory
+        if self.pid is not None:
+            u = self.pid.step(measurement.rod_position, traj.position[k], traj.velocity[k], self.dt)
+        else:
+            velocity = self.observer.update(measurement)
+            ref = traj.reference(k)
+            if self.adaptive:
+                u = self.controller.step(measurement, velocity, ref, theta, theta_b, self.dt)
+            else:
+                u = self.controller.step(measurement, velocity, ref, None, None, self.dt)
+        return np.array(u, dtype=float, copy=True)
+
+
+class EstimatorCore:
+    """The online estimator's side of one adaptive episode (ARC or ARCPI)."""
+
+    def __init__(self, episode: c.Episode, settings, trajectory, identified: dict | None):
+        platform = settings.platform
+        self.dt = platform.simulation.control_period
+        body = body_of(identified) if episode.controller == "ARCPI" else nominal_body(settings)
+        controller = build_controller(episode.controller, settings, body)
+        dynamics = controller.reference_model.prepare(trajectory)
+        self.observer = RodVelocityObserver(platform, settings.control.velocity, dynamics.home_mass)
+        if episode.controller == "ARCPI":
+            theta0 = np.asarray(identified["theta0"], float).reshape(3, 3)
+            if settings.rigid_body:
+                theta0 = residual_theta0(theta0, dynamics)
+        else:
+            theta0 = controller.initial_theta
+        self.estimator = OnlineEstimator(settings.estimation, dynamics.equivalent_mass,
+                                         H_P * platform.cylinder.bore_area, theta0, np.zeros(3),
+                                         dt=self.dt)
+        self.model = controller.model
+        self.static = (dynamics.static_force if settings.rigid_body
+                       else np.zeros((len(trajectory), 3)))
+        self.u_applied = np.full(3, platform.valve.null_voltage)
+        self.p_l, self.q_l, self.f_p = np.zeros(3), np.zeros(3), np.zeros(3)
+
+    def initial(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.estimator.theta.copy(), self.estimator.theta_b.copy()
+
+    def step(self, k: int, measurement: Measurement, u_previous) -> tuple[np.ndarray, np.ndarray]:
+        """Fold in sample k with the voltage applied over the last period, u(k-1)."""
+        if k == 0:
+            self.observer.reset(measurement)
+        else:
+            self.u_applied[:] = u_previous
+        velocity = self.observer.update(measurement)
+        estimator_inputs(self.model, self.u_applied, measurement.rod_position, velocity,
+                         measurement.pressure_a, measurement.pressure_b, self.static[k],
+                         self.p_l, self.q_l, self.f_p)
+        self.estimator.update(measurement.rod_position, velocity, self.p_l, self.q_l, self.f_p, self.dt)
+        return self.estimator.theta.copy(), self.estimator.theta_b.copy()

@@ -1,0 +1,98 @@
+"""Estimator node: the online RLS (Eqs. 13-21) on its own process, one sample behind the loop.
+
+For an adaptive episode (ARC, ARCPI) it publishes, stamped t_{-1}, its initial estimate (ARC:
+theta_hat(0) = [100, 20, 10]; ARCPI: the identification's theta_0), then for each sample k the
+estimate after folding in measurement(k) and u(k-1), stamped t_k, which the controller uses at
+step k+1. It runs its own copy of the controller's velocity observer (same inputs, same numbers)
+instead of putting a velocity stream on the wire.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+from rps3.experiment import ADAPTIVE
+
+from .episode import EstimatorCore
+from .nodes_common import EpisodeNode
+
+
+class EstimatorNode(EpisodeNode):
+    def __init__(self):
+        super().__init__(c.ESTIMATOR_NODE.node_name)
+        self.commands: dict[int, np.ndarray] = {}
+        self.core: EstimatorCore | None = None
+        self.k = 0
+        valve = self.settings.platform.valve
+        self.voltage_range = (valve.voltage_min, valve.voltage_max)
+        self.pub = self.publisher(c.ESTIMATES, JointState)
+        self.msg = ros.named_state(c.ESTIMATE_NAMES)
+        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+
+    def configure(self, episode: c.Episode) -> None:
+        self.prune(self.commands, episode.stamp_ns(0))
+        self.k = 0
+        if episode.controller not in ADAPTIVE:
+            self.core = None
+            return
+        self.core = EstimatorCore(episode, self.settings, self.trajectory, self.identified)
+        theta, theta_b = self.core.initial()
+        self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            self.commands[convert.stamp_ns(msg)] = convert.valve_voltages(msg, *self.voltage_range)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.advance()
+
+    def advance(self) -> None:
+        episode, core = self.episode, self.core
+        if episode is None:
+            return
+        if core is None:                 # not adaptive: keep the buffers from growing
+            self.rods.clear()
+            self.pressures.clear()
+            self.commands.clear()
+            return
+        lockstep = self.clock_mode == "lockstep"
+        while self.k < episode.samples:
+            stamp = episode.stamp_ns(self.k)
+            if not lockstep:
+                newest = max((s for s in self.rods if s in self.pressures), default=None)
+                if newest is None or episode.index_of(newest) is None:
+                    return
+                self.k, stamp = episode.index_of(newest), newest
+            previous = stamp - c.CONTROL_PERIOD_NS
+            u_previous = None
+            if self.k > 0:
+                u_previous = self.commands.get(previous)
+                if u_previous is None:
+                    if lockstep:
+                        return
+                    u_previous = self.commands[max(self.commands)] if self.commands else None
+                    if u_previous is None:
+                        return
+            measurement = self.measurement(stamp, self.k)
+            if measurement is None:
+                return
+            theta, theta_b = core.step(self.k, measurement, u_previous)
+            self.pub.publish(ros.fill_estimates(self.msg, stamp, theta, theta_b))
+            self.commands.pop(previous, None)
+            self.k += 1
+            if not lockstep:
+                for buffer in (self.rods, self.pressures, self.commands):
+                    self.prune(buffer, stamp - c.CONTROL_PERIOD_NS)
+
+
+def main(args=None) -> int:
+    return ros.run(EstimatorNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""What the controller-side nodes share: episode bookkeeping and stamp-matched sample buffers."""
+from __future__ import annotations
+
+from std_msgs.msg import String
+from sensor_msgs.msg import JointState
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+
+
+class EpisodeNode(ros.GraphNode):
+    """Follows ``episode`` (and ``initial_parameters`` for ARCPI) and collects measurement(k) =
+    joint_states(k) + pressures(k) by stamp. Subclasses implement :meth:`configure` and
+    :meth:`advance` (called whenever new samples may complete a step)."""
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.settings = settings_of(self.options)
+        self.scenario = scenario_of(self.options)
+        self.dt = self.settings.platform.simulation.control_period
+        self.episode: c.Episode | None = None
+        self.pending: c.Episode | None = None
+        self.identified: dict | None = None
+        self.rods: dict[int, object] = {}
+        self.pressures: dict[int, tuple] = {}
+        self.rejected = 0
+        self.subscription(c.EPISODE, String, self.on_episode)
+        self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
+        self.subscription(c.JOINT_STATES, JointState, self.on_rods)
+        self.subscription(c.PRESSURES, JointState, self.on_pressures)
+
+    # ---- episodes ----------------------------------------------------------------------------
+    def on_episode(self, msg: String) -> None:
+        episode = c.Episode.from_json(msg.data)
+        if self.episode is not None and episode.index <= self.episode.index:
+            return
+        self.pending = episode
+        self.try_configure()
+
+    def on_initial_parameters(self, msg: JointState) -> None:
+        try:
+            self.identified = convert.initial_parameters(msg)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.try_configure()
+
+    def try_configure(self) -> None:
+        episode = self.pending
+        if episode is None:
+            return
+        if episode.controller == "ARCPI" and self.identified is None:
+            return                      # wait for the identification result (latched)
+        self.pending = None
+        self.episode = episode
+        self.rods = {k: v for k, v in self.rods.items() if episode.index_of(k) is not None}
+        self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
+        self.trajectory = trajectory_of(episode, self.scenario, self.settings)
+        self.configure(episode)
+        self.advance()
+
+    def configure(self, episode: c.Episode) -> None:
+        raise NotImplementedError
+
+    def advance(self) -> None:
+        raise NotImplementedError
+
+    # ---- samples -----------------------------------------------------------------------------
+    def on_rods(self, msg: JointState) -> None:
+        try:
+            self.rods[convert.stamp_ns(msg)] = convert.rod_positions(msg)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.advance()
+
+    def on_pressures(self, msg: JointState) -> None:
+        try:
+            self.pressures[convert.stamp_ns(msg)] = convert.pressures(msg)
+        except convert.MessageLayoutError as exc:
+            self.reject(exc)
+            return
+        self.advance()
+
+    def measurement(self, stamp: int, k: int):
+        """measurement(k) once both halves arrived (None before), consumed from the buffers."""
+        if stamp not in self.rods or stamp not in self.pressures:
+            return None
+        from .episode import measurement_of
+        rods = self.rods.pop(stamp)
+        p_a, p_b, p_s = self.pressures.pop(stamp)
+        return measurement_of(k, self.dt, rods, p_a, p_b, p_s)
+
+    def reject(self, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
+
+    @staticmethod
+    def prune(buffer: dict, below: int) -> None:
+        """Drop entries stamped before ``below`` (replays, or samples skipped in real time)."""
+        for key in [k for k in buffer if k < below]:
+            del buffer[key]

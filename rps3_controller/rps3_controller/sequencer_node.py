@@ -1,0 +1,123 @@
+"""Sequencer node: runs the paper's protocol on the graph, episode by episode.
+
+1. announces the identification episode (PID on the excitation, carrying the told load);
+2. when the command for its last sample has been sent, calls the ``identify`` service (which
+   answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``;
+3. announces one tracking episode per controller (ARCPI starts from the identified model);
+4. finishes (exit code 0) after the last command of the last episode.
+
+Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
+The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+from rps3_msgs_py.run import episodes, scenario_of, settings_of
+
+CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
+
+
+class SequencerNode(ros.GraphNode):
+    def __init__(self):
+        super().__init__(c.SEQUENCER_NODE.node_name)
+        self.declare_parameter("controllers", ["ARCPI"], ros.describe(
+            "tracking episodes, in order (PID SMC ARC ARCPI); ARCPI adds the identification first"))
+        self.declare_parameter("progress_every", 0.05, ros.describe(
+            "progress line every this fraction of an episode", 0.001, 1.0))
+        controllers = list(self.get_parameter("controllers").value)
+        for name in controllers:
+            if name not in CONTROLLERS:
+                raise ValueError(f"parameter controllers: {name!r} unknown (known: {', '.join(CONTROLLERS)})")
+        self.progress_every = self.get_parameter("progress_every").value
+        settings, scenario = settings_of(self.options), scenario_of(self.options)
+        self.schedule = episodes(scenario, settings, controllers)
+        self.current = -1
+        self.waiting_identification = False
+        self.identified_seen = False
+        self.last_progress = -1
+        self.pub_episode = self.publisher(c.EPISODE, String)
+        self.pub_config = self.publisher(c.RUN_CONFIG, String)
+        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+        self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
+        self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
+        self.identify_due = False
+        # every timer exists before the executor sees the node (EventsExecutor registers entities then)
+        # (on the steady clock: under lockstep, sim time stands still until the first episode runs)
+        self.tick = self.create_timer(0.05, self.on_tick, clock=ros.steady_clock())
+        self.config = {"options": self.options.ros_parameters(), "controllers": controllers,
+                       "episodes": [json.loads(e.to_json()) for e in self.schedule],
+                       "namespace": self.get_namespace()}
+
+    def on_tick(self) -> None:
+        if self.current < 0:
+            self.pub_config.publish(String(data=json.dumps(self.config, sort_keys=True)))
+            self.announce(0)
+        elif self.identify_due:
+            self.call_identify()
+
+    def announce(self, index: int) -> None:
+        self.current = index
+        self.last_progress = -1
+        episode = self.schedule[index]
+        self.pub_episode.publish(String(data=episode.to_json()))
+        print(f"EPISODE {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
+
+    def on_command(self, msg: JointState) -> None:
+        if self.current < 0 or self.waiting_identification:
+            return
+        episode = self.schedule[self.current]
+        k = episode.index_of(convert.stamp_ns(msg))
+        if k is None:
+            return
+        step = max(1, int(self.progress_every * episode.samples))
+        if k // step > self.last_progress:
+            self.last_progress = k // step
+            print(f"PROGRESS {episode.index} {k} {episode.samples}", flush=True)
+        if k < episode.samples - 1:
+            return
+        if episode.phase == "identification":
+            self.waiting_identification = True
+            self.call_identify()
+        elif episode.final:
+            print(f"DONE {episode.index}", flush=True)
+            self.finish(0)
+        else:
+            self.announce(self.current + 1)
+
+    def call_identify(self) -> None:
+        if not self.client.service_is_ready():
+            self.identify_due = True          # on_tick retries
+            self.get_logger().info("waiting for the identify service", throttle_duration_sec=2.0)
+            return
+        self.identify_due = False
+        future = self.client.call_async(Trigger.Request())
+        future.add_done_callback(self.on_identify_response)
+
+    def on_identify_response(self, future) -> None:
+        response = future.result()
+        if not response.success:
+            self.get_logger().error(f"identification refused: {response.message}")
+            self.finish(3)
+
+    def on_initial_parameters(self, msg: JointState) -> None:
+        if not self.waiting_identification:
+            return
+        self.waiting_identification = False
+        print("IDENTIFIED", flush=True)
+        self.announce(self.current + 1)
+
+
+def main(args=None) -> int:
+    return ros.run(SequencerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

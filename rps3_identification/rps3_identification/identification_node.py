@@ -1,0 +1,153 @@
+"""Identification node: the paper's one-shot identification (Sec. 3.2, Eqs. 22-33, 50-51) as a service.
+
+During an identification episode it collects every measurement(k) (rod positions and chamber
+pressures, matched by stamp). The ``identify`` service (std_srvs/Trigger) answers at once ("solving")
+and hands the least-squares solve to a worker thread, so the node keeps collecting and answering
+while it runs; the worker waits until all samples of the episode are in, solves, and publishes
+``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets it) and
+``identification_report`` (JSON). A second request while a solve runs is refused with a message.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+
+
+class IdentificationNode(ros.GraphNode):
+    def __init__(self):
+        super().__init__(c.IDENTIFICATION_NODE.node_name)
+        self.declare_parameter("solve_timeout", 120.0, ros.describe(
+            "longest wait (wall s) for the episode's last samples before a solve gives up", 1.0, 3600.0))
+        self.solve_timeout = self.get_parameter("solve_timeout").value
+        self.settings = settings_of(self.options)
+        self.scenario = scenario_of(self.options)
+        self.episode: c.Episode | None = None
+        self.lock = threading.Lock()
+        self.complete = threading.Condition(self.lock)
+        self.rods: dict[int, np.ndarray] = {}
+        self.pressures: dict[int, tuple] = {}
+        self.worker: threading.Thread | None = None
+        self.rejected = 0
+        self.pub_params = self.publisher(c.INITIAL_PARAMETERS, JointState)
+        self.pub_report = self.publisher(c.IDENTIFICATION_REPORT, String)
+        self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
+        self.subscription(c.EPISODE, String, self.on_episode)
+        self.subscription(c.JOINT_STATES, JointState, self.on_rods)
+        self.subscription(c.PRESSURES, JointState, self.on_pressures)
+        self.create_service(Trigger, c.IDENTIFY_SERVICE, self.on_identify)
+
+    def on_episode(self, msg: String) -> None:
+        episode = c.Episode.from_json(msg.data)
+        if episode.phase != "identification":
+            return
+        with self.lock:
+            if self.episode is not None and episode.index <= self.episode.index:
+                return
+            self.episode = episode
+            self.trajectory = trajectory_of(episode, self.scenario, self.settings)
+            self.rods = {}
+            self.pressures = {}
+
+    def on_rods(self, msg: JointState) -> None:
+        self._collect(msg, self.rods, convert.rod_positions)
+
+    def on_pressures(self, msg: JointState) -> None:
+        self._collect(msg, self.pressures, convert.pressures)
+
+    def _collect(self, msg, buffer, read) -> None:
+        episode = self.episode
+        if episode is None:
+            return
+        stamp = convert.stamp_ns(msg)
+        if episode.index_of(stamp) is None:
+            return
+        try:
+            value = read(msg)
+        except convert.MessageLayoutError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
+            return
+        with self.lock:
+            buffer[stamp] = value
+            if len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples:
+                self.complete.notify_all()
+
+    # ---- the service -------------------------------------------------------------------------
+    def on_identify(self, request, response):
+        if self.episode is None:
+            response.success, response.message = False, "no identification episode has run"
+        elif self.worker is not None and self.worker.is_alive():
+            response.success, response.message = False, "a solve is already running"
+        else:
+            self.worker = threading.Thread(target=self.solve, args=(self.episode,), daemon=True)
+            self.worker.start()
+            response.success = True
+            response.message = (f"solving episode {self.episode.index}; the result is published "
+                                f"latched on {c.INITIAL_PARAMETERS.name}")
+        return response
+
+    def solve(self, episode: c.Episode) -> None:
+        from rps3.experiment import geometry_of
+        from rps3.identification import IdentificationSamples, identify
+        with self.lock:
+            ready = self.complete.wait_for(
+                lambda: len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples,
+                timeout=self.solve_timeout)
+            if not ready:
+                self.report({"episode": episode.index, "error": f"only {len(self.rods)} of "
+                             f"{episode.samples} samples arrived"})
+                return
+            stamps = [episode.stamp_ns(k) for k in range(episode.samples)]
+            rods = np.array([self.rods[s] for s in stamps])
+            p_a = np.array([self.pressures[s][0] for s in stamps])
+            p_b = np.array([self.pressures[s][1] for s in stamps])
+        time = self.trajectory.time
+        keep = time >= self.scenario.identification.settle_time
+        samples = IdentificationSamples(time=time[keep], rod_position=rods[keep],
+                                        pressure_a=p_a[keep], pressure_b=p_b[keep])
+        try:
+            result = identify(samples, geometry_of(self.settings.platform), self.settings.platform,
+                              self.settings.estimation)
+        except ValueError as exc:
+            self.report({"episode": episode.index, "error": str(exc)})
+            return
+        values = np.concatenate([result.theta0.ravel(), [result.mass], result.first_moment,
+                                 result.inertia, [result.condition_number]])
+        self.pub_report.publish(String(data=json.dumps({
+            "episode": episode.index,
+            "estimated": {"mass": result.mass, "first_moment": result.first_moment.tolist(),
+                          "inertia": result.inertia.tolist(), "viscous": result.viscous.tolist(),
+                          "coulomb": result.coulomb.tolist(), "theta0": result.theta0.tolist(),
+                          "equivalent_mass": result.equivalent_mass.tolist(),
+                          "condition_number": result.condition_number,
+                          "residual_rms": result.residual_rms, "n_rows": result.n_rows}},
+            sort_keys=True)))
+        self.pub_params.publish(ros.fill_vector(self.msg_params, episode.end_ns, values))
+        self.get_logger().info(f"identified: mass {result.mass:.2f} kg, condition number "
+                               f"{result.condition_number:.1f}")
+
+    def report(self, content: dict) -> None:
+        self.get_logger().error(f"identification failed: {content.get('error')}")
+        self.pub_report.publish(String(data=json.dumps(content, sort_keys=True)))
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.join(timeout=1.0)
+
+
+def main(args=None) -> int:
+    return ros.run(IdentificationNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,277 @@
+"""The graph's contract, written once: topic names, message types, field layouts, units, QoS.
+
+Pure Python (no rclpy import): the launcher, ``rps3 analyze`` and the bag tools read it on machines
+without a ROS graph; :mod:`rps3_msgs_py.ros` turns it into rclpy QoS profiles and messages.
+
+Names are relative so that a whole platform runs under a namespace (``/p1/joint_states``); only
+``/clock`` and ``/diagnostics`` are absolute by ROS convention (a namespaced platform in lockstep
+remaps its ``/clock`` into its namespace, see :func:`clock_remap`).
+
+Every 1 kHz stream carries the sample time t_k in ``header.stamp`` (sim time under lockstep):
+t_k = episode start + k * control period, and consumers match messages by this stamp, never by
+arrival order.
+
+Layouts (all standard common_interfaces types, so every ROS tool reads the streams):
+
+* ``joint_states`` (sensor_msgs/JointState): ``name`` = ROD_NAMES, ``position`` = rod positions
+  l_i (m, 0 at mid-stroke, positive extends). Velocity is not measured, so ``velocity`` and
+  ``effort`` are empty.
+* ``pressures`` (sensor_msgs/JointState): ``name`` = PRESSURE_NAMES (cap-side chambers a, rod-side
+  chambers b, supply), ``effort`` = absolute pressures (Pa). Pressure is the effort variable of the
+  pneumatic domain (bond graphs: effort x flow = power). One message per sample keeps the seven
+  channels of one instant under one stamp; sensor_msgs/FluidPressure would need seven topics
+  (7 kHz of messages, and samples of one instant could split across them).
+* ``desired`` (trajectory_msgs/JointTrajectory): ``joint_names`` = DESIRED_NAMES (three rods, then
+  roll, pitch, heave), one point with ``positions`` (m | rad, heave m above home), ``velocities``,
+  ``accelerations`` and, in ``effort``, the third derivative (jerk, m/s^3 | rad/s^3):
+  JointTrajectoryPoint has no jerk field and the ARC's second step needs x_d'''.
+  ``time_from_start`` = k * period (time within the episode), so index k = time_from_start / period.
+* ``estimates`` (sensor_msgs/JointState): ``name`` = ESTIMATE_NAMES, ``position`` = theta_hat after
+  folding in sample k (rows per axis: b_i N s/m, A_f,i N, theta_i3 N; then theta_b,i bar/s).
+  Stamped t_k; the controller at step k+1 uses it (one sample behind, as on hardware). At the start
+  of an episode the estimator publishes its initial estimate stamped t_{-1}.
+* ``valve_voltages`` (sensor_msgs/JointState): ``name`` = VALVE_NAMES, ``effort`` = voltage (V,
+  0-10; null about 5 V is the valve's centre, NOT 0 V). Stamped t_k: the command computed from
+  measurement(k), to be held from t_k to t_{k+1}.
+* ``ground_truth`` (sensor_msgs/JointState): ``name`` = GROUND_TRUTH_NAMES, ``position`` = values
+  (SI). For analysis only; no controller subscribes to it.
+* ``initial_parameters`` (sensor_msgs/JointState, latched): ``name`` = INITIAL_PARAMETER_NAMES,
+  ``position`` = identified theta_0 (Eq. 51) and rigid-body model (mass kg, first moment kg m,
+  inertia kg m^2 about O_B) and the condition number of the solve.
+* ``episode`` (std_msgs/String, latched): JSON, see :class:`Episode`. The sequencer announces each
+  run segment (identification under PID, tracking under a controller); every node configures
+  itself from it and the scenario.
+* ``identification_report``, ``true_parameters``, ``run_config`` (std_msgs/String, latched): JSON
+  documents for the analysis (the report of the solve, the plant's truth, the run's configuration).
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): health at about 1 Hz.
+* service ``identify`` (std_srvs/Trigger): solve the identification on the samples collected so far
+  and publish ``initial_parameters``; the response's message is the JSON report.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+
+CONTROL_PERIOD_NS = 1_000_000          # the graph's sample period (1 kHz); platform.yaml agrees
+
+ROD_NAMES = ("rod_1", "rod_2", "rod_3")
+VALVE_NAMES = ("valve_1", "valve_2", "valve_3")
+AXIS_NAMES = ("roll", "pitch", "heave")
+PRESSURE_NAMES = ("chamber_a_1", "chamber_a_2", "chamber_a_3",
+                  "chamber_b_1", "chamber_b_2", "chamber_b_3", "supply")
+DESIRED_NAMES = ROD_NAMES + AXIS_NAMES
+THETA_COLUMNS = ("b", "A_f", "theta3")
+THETA_NAMES = tuple(f"{col}_{i + 1}" for i in range(3) for col in THETA_COLUMNS)   # row-major (3,3)
+ESTIMATE_NAMES = THETA_NAMES + ("theta_b_1", "theta_b_2", "theta_b_3")
+BODY_NAMES = ("mass", "first_moment_x", "first_moment_y", "first_moment_z",
+              "inertia_11", "inertia_12", "inertia_13", "inertia_22", "inertia_23", "inertia_33")
+INITIAL_PARAMETER_NAMES = tuple("theta0_" + n for n in THETA_NAMES) + BODY_NAMES + ("condition_number",)
+
+
+def _triple(prefix: str) -> tuple[str, ...]:
+    return tuple(f"{prefix}_{i + 1}" for i in range(3))
+
+
+# name -> (GroundTruth attribute, index or None for a scalar)
+GROUND_TRUTH_FIELDS = (
+    [(f"posture_{a}", "posture", i) for i, a in enumerate(AXIS_NAMES)]
+    + [(f"pose_{c}", "pose", i) for i, c in enumerate(("x", "y", "z", "alpha", "beta", "gamma"))]
+    + [(n, attr, i) for attr in ("rod_position", "rod_velocity", "cylinder_force", "friction_force",
+                                 "pressure_a", "pressure_b", "temperature_a", "temperature_b",
+                                 "spool_position")
+       for i, n in enumerate(_triple(attr))]
+    + [("supply_pressure", "supply_pressure", None)])
+GROUND_TRUTH_NAMES = tuple(f[0] for f in GROUND_TRUTH_FIELDS)
+
+
+# ---- QoS as plain data (rps3_msgs_py.ros builds rclpy profiles from it) ---------------------------
+@dataclass(frozen=True)
+class QosSpec:
+    reliability: str      # "reliable" | "best_effort"
+    durability: str       # "volatile" | "transient_local"
+    depth: int            # keep_last depth
+
+
+# Lockstep: a lost sample stalls the loop, so reliable with depth; transient local so that a node
+# that matches late (startup) still receives the samples already sent. Real time: a late sample is
+# worthless, so best effort keep last 1. Configuration and results: latched.
+LOCKSTEP = QosSpec("reliable", "transient_local", 100)
+REAL_TIME = QosSpec("best_effort", "volatile", 1)
+LATCHED = QosSpec("reliable", "transient_local", 1)
+DIAGNOSTICS = QosSpec("reliable", "volatile", 10)
+# The recorder keeps more samples in its reader: it is never on the critical path.
+RECORDER_LOCKSTEP = QosSpec("reliable", "transient_local", 2000)
+RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 200)
+
+CLOCK_MODES = ("lockstep", "real_time")
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str             # relative unless it starts with "/"
+    type: str             # ROS 2 type name "pkg/msg/Type"
+    kind: str             # "stream" (1 kHz, QoS by clock mode) | "latched" | "diagnostics" | "clock"
+    doc: str
+
+    @property
+    def package(self) -> str:
+        return self.type.split("/")[0]
+
+    @property
+    def type_name(self) -> str:
+        return self.type.split("/")[-1]
+
+
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", "clock", "sim time (lockstep: plant, 1 kHz)")
+JOINT_STATES = Topic("joint_states", "sensor_msgs/msg/JointState", "stream", "rod positions (m)")
+PRESSURES = Topic("pressures", "sensor_msgs/msg/JointState", "stream", "chamber + supply pressures (Pa abs) in effort")
+DESIRED = Topic("desired", "trajectory_msgs/msg/JointTrajectory", "stream", "desired rods + posture with 3 derivatives")
+ESTIMATES = Topic("estimates", "sensor_msgs/msg/JointState", "stream", "theta_hat after sample k")
+VALVE_VOLTAGES = Topic("valve_voltages", "sensor_msgs/msg/JointState", "stream", "valve commands (V) in effort")
+GROUND_TRUTH = Topic("ground_truth", "sensor_msgs/msg/JointState", "stream", "plant truth (analysis only)")
+INITIAL_PARAMETERS = Topic("initial_parameters", "sensor_msgs/msg/JointState", "latched", "identified theta_0 + body")
+EPISODE = Topic("episode", "std_msgs/msg/String", "latched", "JSON Episode")
+IDENTIFICATION_REPORT = Topic("identification_report", "std_msgs/msg/String", "latched", "JSON report of the solve")
+TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JSON plant truth per episode")
+RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
+DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
+
+TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
+          INITIAL_PARAMETERS, EPISODE, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
+          DIAGNOSTICS_TOPIC)
+STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
+
+IDENTIFY_SERVICE = "identify"          # std_srvs/srv/Trigger
+IDENTIFY_SERVICE_TYPE = "std_srvs/srv/Trigger"
+
+
+def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
+    """The QoS a topic is offered (or, ``recorder=True``, requested by the recorder) with."""
+    if clock_mode not in CLOCK_MODES:
+        raise ValueError(f"clock_mode = {clock_mode!r}: must be one of {', '.join(CLOCK_MODES)}")
+    if topic.kind == "latched":
+        return LATCHED
+    if topic.kind == "diagnostics":
+        return DIAGNOSTICS
+    if topic.kind == "clock":
+        # rclpy's TimeSource subscribes best effort depth 1; a reliable writer matches it.
+        return RECORDER_REAL_TIME if recorder else QosSpec("reliable", "volatile", 10)
+    if clock_mode == "lockstep":
+        return RECORDER_LOCKSTEP if recorder else LOCKSTEP
+    return RECORDER_REAL_TIME if recorder else REAL_TIME
+
+
+def clock_remap(namespace: str) -> list[str]:
+    """--ros-args remapping that gives a namespaced platform its own /clock (lockstep, several platforms)."""
+    ns = namespace.strip("/")
+    return ["-r", f"/clock:=/{ns}/clock"] if ns else []
+
+
+def full_name(topic: Topic, namespace: str = "") -> str:
+    """The absolute name a relative topic gets under ``namespace``."""
+    if topic.name.startswith("/"):
+        return topic.name
+    ns = namespace.strip("/")
+    return f"/{ns}/{topic.name}" if ns else f"/{topic.name}"
+
+
+# ---- stamps --------------------------------------------------------------------------------------
+def sample_stamp_ns(episode_start_ns: int, k: int) -> int:
+    """t_k in integer nanoseconds (exact: no float accumulates along a run)."""
+    return int(episode_start_ns) + int(k) * CONTROL_PERIOD_NS
+
+
+def stamp_to_ns(stamp) -> int:
+    """builtin_interfaces/Time (rclpy or rosbags object) -> ns."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def sample_index(stamp_ns: int, episode_start_ns: int) -> int:
+    offset = int(stamp_ns) - int(episode_start_ns)
+    if offset % CONTROL_PERIOD_NS:
+        raise ValueError(f"header.stamp {stamp_ns} ns is not on the 1 ms grid of the episode "
+                         f"starting at {episode_start_ns} ns")
+    return offset // CONTROL_PERIOD_NS
+
+
+# ---- episodes ------------------------------------------------------------------------------------
+PHASES = ("identification", "tracking")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One segment of a run, announced on ``episode``.
+
+    ``index`` counts episodes from 0; ``phase`` picks the trajectory (the scenario's identification
+    excitation or its tracking trajectory); ``controller`` PID | SMC | ARC | ARCPI; ``load`` the
+    plant's load name; ``seed`` the plant's sensor-noise seed; ``samples`` N (the episode has
+    samples k = 0..N-1, the plant steps N-1 times); ``start_ns`` t_0 of the episode (sim time).
+    ``identification`` is the index of the identification episode whose result ARCPI uses (-1: none).
+    """
+    index: int
+    phase: str
+    controller: str
+    load: str
+    seed: int
+    samples: int
+    start_ns: int
+    identification: int = -1
+    final: bool = False            # the last episode of the run
+    initial_posture: tuple = (0.0, 0.0, 0.0)   # the trajectory's first sample (the plant starts at rest there)
+
+    def __post_init__(self):
+        if self.phase not in PHASES:
+            raise ValueError(f"episode.phase = {self.phase!r}: must be one of {', '.join(PHASES)}")
+        if self.samples < 2:
+            raise ValueError(f"episode.samples = {self.samples}: must be >= 2")
+        if self.start_ns < 0 or self.start_ns % CONTROL_PERIOD_NS:
+            raise ValueError(f"episode.start_ns = {self.start_ns}: must be >= 0 and on the 1 ms grid")
+
+    def stamp_ns(self, k: int) -> int:
+        return sample_stamp_ns(self.start_ns, k)
+
+    @property
+    def end_ns(self) -> int:
+        """Stamp of the last sample."""
+        return self.stamp_ns(self.samples - 1)
+
+    def index_of(self, stamp_ns: int) -> int | None:
+        """k of a stamp inside this episode (None outside it)."""
+        if not self.start_ns <= stamp_ns <= self.end_ns:
+            return None
+        return sample_index(stamp_ns, self.start_ns)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "Episode":
+        data = json.loads(text)
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"episode: unknown keys {sorted(unknown)}")
+        if "initial_posture" in data:
+            data["initial_posture"] = tuple(float(v) for v in data["initial_posture"])
+        return cls(**data)
+
+
+# ---- nodes of the graph (package, executable, python module, node name) ---------------------------
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str
+    executable: str
+    module: str
+    node_name: str
+
+
+PLANT_NODE = NodeSpec("rps3_plant", "plant", "rps3_plant.plant_node", "plant")
+TRAJECTORY_NODE = NodeSpec("rps3_controller", "trajectory", "rps3_controller.trajectory_node", "trajectory")
+ESTIMATOR_NODE = NodeSpec("rps3_controller", "estimator", "rps3_controller.estimator_node", "estimator")
+CONTROLLER_NODE = NodeSpec("rps3_controller", "controller", "rps3_controller.controller_node", "controller")
+SEQUENCER_NODE = NodeSpec("rps3_controller", "sequencer", "rps3_controller.sequencer_node", "sequencer")
+IDENTIFICATION_NODE = NodeSpec("rps3_identification", "identification",
+                               "rps3_identification.identification_node", "identification")
+RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder")
+GRAPH_NODES = (PLANT_NODE, TRAJECTORY_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, IDENTIFICATION_NODE,
+               SEQUENCER_NODE, RECORDER_NODE)

@@ -1,0 +1,226 @@
+"""The contract on rclpy: QoS profiles, message writers (NumPy -> message), node boilerplate.
+
+Writers fill a message built once per publisher (names set once), so the 1 kHz path only copies
+the stamp and the numbers.
+"""
+from __future__ import annotations
+
+import array
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+import rclpy
+import rclpy.node
+import rclpy.task
+from builtin_interfaces.msg import Duration, Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from . import contract as c
+
+_RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+def qos_profile(spec: c.QosSpec) -> QoSProfile:
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=spec.depth,
+                      reliability=_RELIABILITY[spec.reliability], durability=_DURABILITY[spec.durability])
+
+
+def topic_qos(topic: c.Topic, clock_mode: str, recorder: bool = False) -> QoSProfile:
+    return qos_profile(c.qos_for(topic, clock_mode, recorder))
+
+
+def doubles(values) -> array.array:
+    """A float64 buffer rclpy accepts for sequence<double> without per-element checks."""
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
+def set_stamp(header, stamp_ns: int) -> None:
+    header.stamp.sec, header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+
+
+def time_msg(stamp_ns: int) -> Time:
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+# ---- writers -------------------------------------------------------------------------------------
+def named_state(names) -> JointState:
+    msg = JointState()
+    msg.name = list(names)
+    return msg
+
+
+def fill_joint_states(msg: JointState, stamp_ns: int, rods) -> JointState:
+    set_stamp(msg.header, stamp_ns)
+    msg.position = doubles(rods)
+    return msg
+
+
+def fill_pressures(msg: JointState, stamp_ns: int, p_a, p_b, p_s: float) -> JointState:
+    set_stamp(msg.header, stamp_ns)
+    msg.effort = doubles(np.concatenate([p_a, p_b, [p_s]]))
+    return msg
+
+
+def fill_valve_voltages(msg: JointState, stamp_ns: int, u) -> JointState:
+    set_stamp(msg.header, stamp_ns)
+    msg.effort = doubles(u)
+    return msg
+
+
+def fill_estimates(msg: JointState, stamp_ns: int, theta, theta_b) -> JointState:
+    set_stamp(msg.header, stamp_ns)
+    msg.position = doubles(np.concatenate([np.ravel(theta), np.ravel(theta_b)]))
+    return msg
+
+
+def fill_vector(msg: JointState, stamp_ns: int, values) -> JointState:
+    set_stamp(msg.header, stamp_ns)
+    msg.position = doubles(values)
+    return msg
+
+
+def desired_message() -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.joint_names = list(c.DESIRED_NAMES)
+    msg.points = [JointTrajectoryPoint()]
+    return msg
+
+
+def fill_desired(msg: JointTrajectory, stamp_ns: int, k: int, ref) -> JointTrajectory:
+    """``ref``: a rps3.trajectory.JointReference (rods and posture with their derivatives)."""
+    set_stamp(msg.header, stamp_ns)
+    p = msg.points[0]
+    p.positions = doubles(np.concatenate([ref.position, ref.posture]))
+    p.velocities = doubles(np.concatenate([ref.velocity, ref.posture_dot]))
+    p.accelerations = doubles(np.concatenate([ref.acceleration, ref.posture_ddot]))
+    p.effort = doubles(np.concatenate([ref.jerk, ref.source.posture_dddot[ref.index]]))
+    sec, nsec = divmod(k * c.CONTROL_PERIOD_NS, 1_000_000_000)
+    p.time_from_start = Duration(sec=sec, nanosec=nsec)
+    return msg
+
+
+# ---- parameters ----------------------------------------------------------------------------------
+def describe(text: str, lo: float | None = None, hi: float | None = None, integer: bool = False,
+             read_only: bool = True) -> ParameterDescriptor:
+    """A parameter descriptor with its range (refused outside it, by rclpy)."""
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None and hi is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    return d
+
+
+def declare_common(node) -> dict:
+    """Parameters every rps3 node takes (the run's configuration). Returns their values."""
+    node.declare_parameter("scenario", "compound", describe(
+        "scenario name (packaged) or YAML path: trajectories, loads, seed, identification"))
+    node.declare_parameter("platform_config", "", describe("platform YAML path ('' = packaged platform.yaml)"))
+    node.declare_parameter("clock_mode", "lockstep", describe("lockstep | real_time"))
+    node.declare_parameter("duration", 0.0, describe("tracking duration override in s (0 = the scenario's)", 0.0, 3600.0))
+    node.declare_parameter("identification_duration", 0.0, describe(
+        "identification excitation duration override in s (0 = the scenario's)", 0.0, 600.0))
+    node.declare_parameter("rigid_body", True, describe("controllers' posture-dependent rigid-body model (False: the paper's)"))
+    node.declare_parameter("load", "", describe("plant load name override ('' = the scenario's)"))
+    node.declare_parameter("seed", -1, describe("sensor-noise seed override (-1 = the scenario's)", -1, 2**31 - 1, integer=True))
+    values = {name: node.get_parameter(name).value for name in
+              ("scenario", "platform_config", "clock_mode", "duration", "identification_duration",
+               "rigid_body", "load", "seed")}
+    if values["clock_mode"] not in c.CLOCK_MODES:
+        raise ValueError(f"parameter clock_mode = {values['clock_mode']!r}: must be one of "
+                         f"{', '.join(c.CLOCK_MODES)}")
+    return values
+
+
+# ---- node life cycle -----------------------------------------------------------------------------
+def run(factory: Callable, args=None) -> int:
+    """rclpy.init, build the node, spin an EventsExecutor until the node says it is done or the
+    process is interrupted (SIGINT/SIGTERM), then destroy and shut down.
+
+    EventsExecutor.spin() of this rclpy build stops dispatching after the first timer event, and
+    spin_until_future_complete() without a timeout busy-loops and never lets Python see SIGINT;
+    so the loop spins on the node's ``done`` future in 0.1 s slices.
+    """
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        node.on_executor(executor) if hasattr(node, "on_executor") else None
+        while not node.done.done():
+            executor.spin_until_future_complete(node.done, timeout_sec=0.1)
+        code = int(node.done.result() or 0) if node.done.done() else 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except Exception as exc:  # report, then exit non-zero so the launcher sees the crash
+        print(f"{getattr(node, 'get_name', lambda: 'rps3 node')()}: {type(exc).__name__}: {exc}",
+              file=sys.stderr, flush=True)
+        import traceback
+        traceback.print_exc()
+        code = 1
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except Exception as exc:
+                print(f"rps3 node close: {exc}", file=sys.stderr)
+                code = code or 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+class GraphNode(rclpy.node.Node):
+    """Base of the rps3 nodes: the run's common parameters, contract-typed pub/sub, a done future.
+
+    Subclasses create every entity in ``__init__`` (the EventsExecutor sees the entities a node has
+    when it is added) and call :meth:`finish` when their work is over.
+    """
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(name, **kwargs)
+        self.done = rclpy.task.Future()
+        from .run import RunOptions
+        self.common = declare_common(self)
+        self.options = RunOptions.from_parameters(self.common)
+        self.clock_mode = self.options.clock_mode
+
+    def publisher(self, topic: c.Topic, msg_type):
+        return self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))
+
+    def subscription(self, topic: c.Topic, msg_type, callback, raw: bool = False):
+        return self.create_subscription(msg_type, topic.name, callback,
+                                        topic_qos(topic, self.clock_mode), raw=raw)
+
+    def finish(self, code: int = 0) -> None:
+        if not self.done.done():
+            self.done.set_result(code)
+
+    def close(self) -> None:
+        """Release resources (files, threads); called once after spinning ends."""
+
+
+def steady_clock():
+    """For timers that must run whatever the ROS clock does (sim time stands still between steps)."""
+    from rclpy.clock import Clock
+    from rclpy.clock_type import ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def wall_ns() -> int:
+    return time.monotonic_ns()

@@ -1,0 +1,206 @@
+"""The plant node: the simulated platform on the graph, and the seam a hardware driver fills.
+
+What a driver for the real platform must do (the same topics and rules as this node):
+
+* publish, for every sample k of an episode, stamped with the sample time t_k (``header.stamp`` on
+  the episode's 1 ms grid, t_k = start + k ms; see rps3_msgs_py.contract):
+  ``joint_states`` (rod positions l_i in m, 0 at mid-stroke, names rod_1..3, in ``position``) and
+  ``pressures`` (absolute chamber pressures p_a,i (cap side), p_b,i (rod side) and the supply
+  pressure in Pa, names chamber_a_1..3, chamber_b_1..3, supply, in ``effort``);
+* accept ``valve_voltages`` (names valve_1..3, ``effort`` in V, 0-10 V) stamped t_k, the command
+  computed from sample k, and apply it until the next one; refuse (drop and count) a command
+  that is malformed, non-finite, out of range or stamped for another sample;
+* real time (hardware): sample at 1 kHz on its own clock and hold the last valid command;
+  lockstep (simulation only): advance one period only when the command for t_k has arrived,
+  and publish ``/clock``;
+* not publish ``ground_truth`` or ``true_parameters`` (the simulator's truth, analysis only).
+
+Issue 5's watchdog (no valid command for a while -> every valve at its null voltage, about 5 V, not
+0 V) belongs on this side of the seam, in the driver.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+
+import numpy as np
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py import convert, ros
+from rps3_msgs_py.run import settings_of
+
+
+class PlantNode(ros.GraphNode):
+    def __init__(self):
+        super().__init__(c.PLANT_NODE.node_name)
+        self.declare_parameter("expected_subscribers", 0, ros.describe(
+            "subscriptions on joint_states to wait for before an episode's first sample", 0, 64, integer=True))
+        self.declare_parameter("timing_log", "", ros.describe(
+            "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
+        self.expected = self.get_parameter("expected_subscribers").value
+        self.timing_log = self.get_parameter("timing_log").value
+        self.settings = settings_of(self.options)
+        valve = self.settings.platform.valve
+        self.voltage_range = (valve.voltage_min, valve.voltage_max)
+        self.null_voltage = valve.null_voltage
+
+        self.pub_clock = self.publisher(c.CLOCK, Clock)
+        self.pub_rods = self.publisher(c.JOINT_STATES, JointState)
+        self.pub_pressures = self.publisher(c.PRESSURES, JointState)
+        self.pub_truth = self.publisher(c.GROUND_TRUTH, JointState)
+        self.pub_true_params = self.publisher(c.TRUE_PARAMETERS, String)
+        self.msg_rods = ros.named_state(c.ROD_NAMES)
+        self.msg_pressures = ros.named_state(c.PRESSURE_NAMES)
+        self.msg_truth = ros.named_state(c.GROUND_TRUTH_NAMES)
+        self.msg_clock = Clock()
+        self.subscription(c.EPISODE, String, self.on_episode)
+        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+        self.gate_timer = self.create_timer(0.01, self.on_gate)
+
+        self.episode: c.Episode | None = None
+        self.plant = None
+        self.k = -1
+        self.waiting_for_gate = False
+        self.command = np.full(3, self.null_voltage)
+        self.rejected = 0
+        self.lock = threading.Lock()
+        self.realtime_thread = None
+        self.stop_event = threading.Event()
+        self.timing = {"k": [], "publish_ns": [], "command_ns": {}, "missed": 0}
+
+    # ---- episodes ----------------------------------------------------------------------------
+    def on_episode(self, msg: String) -> None:
+        episode = c.Episode.from_json(msg.data)
+        if self.episode is not None and episode.index <= self.episode.index:
+            return
+        from rps3.plant import Plant
+        with self.lock:
+            self.episode = episode
+            self.plant = Plant(self.settings.platform, episode.load, seed=episode.seed)
+            self.measurement = self.plant.reset(np.asarray(episode.initial_posture, float))
+            self.k = 0
+            self.command[:] = self.null_voltage
+            self.waiting_for_gate = True
+        truth = self.plant.true_parameters()
+        self.pub_true_params.publish(String(data=json.dumps(
+            {"episode": episode.index, "load": episode.load, **_jsonable(truth)}, sort_keys=True)))
+        self.get_logger().info(f"episode {episode.index} ({episode.phase}, {episode.controller}, "
+                               f"{episode.samples} samples) ready")
+
+    def on_gate(self) -> None:
+        """Start an episode once the graph listens (the samples must not outrun the recorder)."""
+        if not self.waiting_for_gate:
+            return
+        if self.pub_rods.get_subscription_count() < self.expected:
+            return
+        self.waiting_for_gate = False
+        if self.clock_mode == "lockstep":
+            with self.lock:
+                self.publish_sample()
+        else:
+            self.stop_event.clear()
+            self.realtime_thread = threading.Thread(target=self.real_time_loop, daemon=True)
+            self.realtime_thread.start()
+
+    # ---- samples -----------------------------------------------------------------------------
+    def publish_sample(self) -> None:
+        stamp = self.episode.stamp_ns(self.k)
+        m = self.measurement
+        if self.clock_mode == "lockstep":
+            self.msg_clock.clock = ros.time_msg(stamp)
+            self.pub_clock.publish(self.msg_clock)
+        self.pub_rods.publish(ros.fill_joint_states(self.msg_rods, stamp, m.rod_position))
+        self.pub_pressures.publish(ros.fill_pressures(self.msg_pressures, stamp, m.pressure_a,
+                                                      m.pressure_b, m.supply_pressure))
+        self.pub_truth.publish(ros.fill_vector(self.msg_truth, stamp,
+                                               convert.ground_truth_vector(self.plant.ground_truth())))
+        if self.timing_log:
+            self.timing["k"].append(self.k)
+            self.timing["publish_ns"].append(time.monotonic_ns())
+
+    def on_command(self, msg: JointState) -> None:
+        arrival = time.monotonic_ns()
+        episode = self.episode
+        if episode is None:
+            return
+        stamp = convert.stamp_ns(msg)
+        k = episode.index_of(stamp)
+        if k is None:
+            return                               # another episode's (a transient-local replay)
+        try:
+            u = convert.valve_voltages(msg, *self.voltage_range)
+        except convert.MessageLayoutError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"valve_voltages refused: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.timing_log:
+            self.timing["command_ns"].setdefault(k, arrival)
+        if self.clock_mode == "lockstep":
+            with self.lock:
+                if k != self.k or self.waiting_for_gate:
+                    return                           # a duplicate or a replay of an older sample
+                if self.k >= episode.samples - 1:
+                    self.k = episode.samples         # episode over: wait for the next one
+                    return
+                self.measurement = self.plant.step(u)
+                self.k += 1
+                self.publish_sample()
+        else:
+            self.command[:] = u                      # held until the next valid command
+
+    def real_time_loop(self) -> None:
+        """1 kHz on the wall clock with absolute deadlines; a missed deadline steps the physics
+        under the held command without publishing the sample (a late sample is worthless)."""
+        period = c.CONTROL_PERIOD_NS
+        episode = self.episode
+        with self.lock:
+            self.publish_sample()
+        deadline = time.monotonic_ns() + period
+        while not self.stop_event.is_set() and self.k < episode.samples - 1:
+            now = time.monotonic_ns()
+            if now < deadline:
+                time.sleep((deadline - now) * 1e-9)
+            with self.lock:
+                while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
+                    self.measurement = self.plant.step(self.command.copy())
+                    self.k += 1
+                    self.timing["missed"] += 1
+                    deadline += period
+                self.measurement = self.plant.step(self.command.copy())
+                self.k += 1
+                self.publish_sample()
+            deadline += period
+
+    def close(self) -> None:
+        self.stop_event.set()
+        if self.realtime_thread is not None:
+            self.realtime_thread.join(timeout=2.0)
+        if self.timing_log:
+            ks = np.array(self.timing["k"], dtype=np.int64)
+            cmd = self.timing["command_ns"]
+            np.savez(self.timing_log, k=ks, publish_ns=np.array(self.timing["publish_ns"], dtype=np.int64),
+                     command_ns=np.array([cmd.get(int(k), -1) for k in ks], dtype=np.int64),
+                     missed=self.timing["missed"], rejected=self.rejected)
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return np.asarray(value, dtype=float).tolist()
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    return value
+
+
+def main(args=None) -> int:
+    return ros.run(PlantNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

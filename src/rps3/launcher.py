@@ -1,0 +1,262 @@
+"""Process supervisor for the rps3 graph: every node its own process, clean shutdown, no orphans.
+
+No rclpy here (the launcher only starts processes). Each node runs as the executable a Jazzy
+``ros2 run <package> <executable>`` would run (``<prefix>/lib/<package>/<executable>`` found through
+AMENT_PREFIX_PATH), in its own session / process group, with
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless the caller set it), its own ``ROS_LOG_DIR``,
+* its parameters from one generated YAML file (``--ros-args --params-file``), the namespace of its
+  platform (``-r __ns:=/p1``) and, for several lockstep platforms, its platform's own ``/clock``,
+* stdout/stderr in ``<run>/logs/<namespace>/<node>.log``.
+
+Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each process group, then
+SIGTERM, then SIGKILL, with a grace period each; the recorder is stopped first, after it reported
+that it holds the run's last command, so the bag is closed (index, metadata.yaml) before its
+publishers go away.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from rps3_msgs_py import contract as c
+from rps3_msgs_py.run import RunOptions
+
+GRACE_SIGINT = 5.0
+GRACE_SIGTERM = 3.0
+
+
+class LaunchError(RuntimeError):
+    """The graph could not be brought up or a node failed; the message names the node."""
+
+
+def find_executable(spec: c.NodeSpec) -> list[str]:
+    """``<prefix>/lib/<package>/<executable>`` as ros2 run finds it (AMENT_PREFIX_PATH), else the
+    module run by this Python."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes.append(sys.prefix)
+    for prefix in prefixes:
+        marker = Path(prefix, "share", "ament_index", "resource_index", "packages", spec.package)
+        exe = Path(prefix, "lib", spec.package, spec.executable)
+        if marker.is_file() and exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    return [sys.executable, "-m", spec.module]
+
+
+@dataclass
+class Platform:
+    namespace: str            # "" for the root namespace
+    bag: Path
+
+
+@dataclass
+class ManagedProcess:
+    name: str
+    namespace: str
+    popen: subprocess.Popen
+    log: Path
+    lines: list = field(default_factory=list)
+
+    @property
+    def label(self) -> str:
+        return f"{self.namespace}/{self.name}" if self.namespace else self.name
+
+
+class GraphLauncher:
+    """Bring up one graph per platform, run the sequencer's protocol, shut everything down."""
+
+    def __init__(self, options: RunOptions, controllers, run_dir: Path, platforms: list[Platform],
+                 node_parameters: dict | None = None, progress=None, extra_env: dict | None = None):
+        self.options, self.controllers = options, list(controllers)
+        self.run_dir, self.platforms = Path(run_dir), platforms
+        self.node_parameters = node_parameters or {}
+        self.progress = progress or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.extra_env = extra_env or {}
+        self.processes: list[ManagedProcess] = []
+        self.done: set[str] = set()
+        self.recorded: set[str] = set()
+        self._stop = threading.Event()
+
+    # ---- start -------------------------------------------------------------------------------
+    def parameters_file(self) -> Path:
+        common = self.options.ros_parameters()
+        sim = self.options.clock_mode == "lockstep"
+        doc = {"/**": {"ros__parameters": dict(common)}}
+        per_node = {
+            c.PLANT_NODE.node_name: {"expected_subscribers": 5},
+            c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
+        }
+        for spec in c.GRAPH_NODES:
+            params = dict(per_node.get(spec.node_name, {}))
+            params.update(self.node_parameters.get(spec.node_name, {}))
+            if sim and spec is not c.PLANT_NODE:
+                params["use_sim_time"] = True
+            if params:
+                doc[f"/**/{spec.node_name}"] = {"ros__parameters": params}
+        path = self.run_dir / "params.yaml"
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+        return path
+
+    def environment(self, log_dir: Path) -> dict:
+        env = dict(os.environ)
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env["ROS_LOG_DIR"] = str(log_dir)
+        env["PYTHONUNBUFFERED"] = "1"
+        prefix = sys.prefix
+        paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+        if prefix not in paths:
+            env["AMENT_PREFIX_PATH"] = os.pathsep.join([prefix] + paths)
+        env.update(self.extra_env)
+        return env
+
+    def start(self) -> None:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        params = self.parameters_file()
+        several = len(self.platforms) > 1
+        for platform in self.platforms:
+            log_dir = self.run_dir / "logs" / (platform.namespace or "root")
+            log_dir.mkdir(parents=True, exist_ok=True)
+            env = self.environment(log_dir)
+            for spec in c.GRAPH_NODES:
+                args = find_executable(spec) + ["--ros-args", "--params-file", str(params)]
+                if platform.namespace:
+                    args += ["-r", f"__ns:=/{platform.namespace}"]
+                if several or platform.namespace:
+                    args += c.clock_remap(platform.namespace)
+                if spec is c.RECORDER_NODE:
+                    args += ["-p", f"bag_path:={platform.bag}"]
+                log = log_dir / f"{spec.node_name}.log"
+                self.processes.append(self._spawn(spec.node_name, platform.namespace, args, env, log))
+
+    def _spawn(self, name, namespace, args, env, log: Path) -> ManagedProcess:
+        handle = open(log, "w")
+        popen = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1)
+        proc = ManagedProcess(name, namespace, popen, log)
+        threading.Thread(target=self._pump, args=(proc, handle), daemon=True).start()
+        return proc
+
+    def _pump(self, proc: ManagedProcess, handle) -> None:
+        """Copy a node's output to its log; act on the sequencer's and recorder's status lines."""
+        with handle:
+            for line in proc.popen.stdout:
+                handle.write(line)
+                handle.flush()
+                word = line.split(" ", 1)[0]
+                if proc.name == c.SEQUENCER_NODE.node_name and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
+                    self._sequencer_line(proc, line.split())
+                elif proc.name == c.RECORDER_NODE.node_name and word == "RECORDED":
+                    self.recorded.add(proc.namespace)
+
+    def _sequencer_line(self, proc: ManagedProcess, words: list[str]) -> None:
+        where = f"[{proc.namespace}] " if proc.namespace else ""
+        if words[0] == "PROGRESS":
+            episode, k, n = int(words[1]), int(words[2]), int(words[3])
+            self.progress(f"{where}episode {episode}: {100.0 * (k + 1) / n:5.1f} % ({(k + 1) / 1000:.1f} s simulated)")
+        elif words[0] == "EPISODE":
+            self.progress(f"{where}episode {words[1]}: {words[2]} with {words[3]} ({int(words[4]) / 1000:.1f} s)")
+        elif words[0] == "IDENTIFIED":
+            self.progress(f"{where}identification solved; switching to the tracking episode")
+        elif words[0] == "DONE":
+            self.done.add(proc.namespace)
+
+    # ---- supervise ---------------------------------------------------------------------------
+    def wait(self, timeout: float | None = None) -> None:
+        """Until every platform's sequencer is done; raises LaunchError when a node dies first."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        wanted = {p.namespace for p in self.platforms}
+        while True:
+            for proc in self.processes:
+                code = proc.popen.poll()
+                if code is None:
+                    continue
+                if proc.name == c.SEQUENCER_NODE.node_name and proc.namespace in self.done and code == 0:
+                    continue
+                raise LaunchError(f"node {proc.label} exited with code {code} before the run ended "
+                                  f"(log: {proc.log}){_tail(proc.log)}")
+            if self.done >= wanted:
+                return
+            if deadline is not None and time.monotonic() > deadline:
+                raise LaunchError(f"the run did not finish within {timeout:g} s (done: {sorted(self.done)})")
+            time.sleep(0.05)
+
+    def wait_recorded(self, timeout: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout
+        wanted = {p.namespace for p in self.platforms}
+        while not self.recorded >= wanted and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)      # the last samples of the other streams were sent before the last command
+
+    # ---- stop --------------------------------------------------------------------------------
+    def shutdown(self) -> dict[str, int]:
+        """Stop every process (recorders first); returns {label: exit code}."""
+        recorders = [p for p in self.processes if p.name == c.RECORDER_NODE.node_name]
+        others = [p for p in self.processes if p.name != c.RECORDER_NODE.node_name]
+        codes = {}
+        for group in (recorders, others):
+            codes.update(_stop_all(group))
+        return codes
+
+
+def _signal_group(proc: ManagedProcess, sig) -> None:
+    try:
+        os.killpg(proc.popen.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _stop_all(procs: list[ManagedProcess]) -> dict[str, int]:
+    alive = [p for p in procs if p.popen.poll() is None]
+    for sig, grace in ((signal.SIGINT, GRACE_SIGINT), (signal.SIGTERM, GRACE_SIGTERM), (signal.SIGKILL, 2.0)):
+        for p in alive:
+            _signal_group(p, sig)
+        deadline = time.monotonic() + grace
+        while alive and time.monotonic() < deadline:
+            alive = [p for p in alive if p.popen.poll() is None]
+            time.sleep(0.02)
+        if not alive:
+            break
+    for p in procs:
+        _signal_group(p, signal.SIGKILL)   # whatever a node left behind in its group
+    return {p.label: p.popen.wait() for p in procs}
+
+
+def _tail(path: Path, lines: int = 12) -> str:
+    try:
+        text = path.read_text().splitlines()[-lines:]
+    except OSError:
+        return ""
+    return "\n  " + "\n  ".join(text) if text else ""
+
+
+def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[Platform],
+              timeout: float | None = None, node_parameters: dict | None = None, progress=None) -> dict:
+    """Start, supervise and stop the graph; Ctrl-C and SIGTERM end it cleanly. Returns exit codes."""
+    launcher = GraphLauncher(options, controllers, run_dir, platforms, node_parameters, progress)
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    failure = None
+    try:
+        launcher.start()
+        launcher.wait(timeout)
+        launcher.wait_recorded()
+    except KeyboardInterrupt:
+        failure = KeyboardInterrupt()
+    except LaunchError as exc:
+        failure = exc
+    finally:
+        codes = launcher.shutdown()
+        signal.signal(signal.SIGTERM, previous)
+    if failure is not None:
+        raise failure
+    bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGINT)}
+    return {"codes": codes, "failed": bad}
