@@ -235,7 +235,8 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
         rec_pa[k] = measurement.pressure_a
         rec_pb[k] = measurement.pressure_b
         if pid is not None:
-            u = pid.step(measurement.rod_position, trajectory.position[k], trajectory.velocity[k], dt)
+            u = pid.step(measurement.rod_position, trajectory.position[k], trajectory.velocity[k], dt,
+                         (measurement.pressure_a - k_area * measurement.pressure_b) / H_P)
         else:
             velocity = observer.update(measurement)
             ref = trajectory.reference(k)

@@ -28,6 +28,10 @@ class JointPIDConfig:
                                              doc="added with the sign of the PID output")
     compensation_width: float = quantity(0.03, unit="V", lo=0.0, hi=1.0, lo_open=True,
                                          doc="tanh width of that sign")
+    pressure_feedback: float = quantity(0.0, unit="1", lo=0.0, hi=100.0,
+                                        doc="K_pL in V/bar, times the high-passed load pressure p_L")
+    pressure_highpass: float = quantity(0.5, unit="Hz", lo=0.01, hi=50.0,
+                                        doc="corner of the first-order high pass on p_L")
 
 
 def load_pid_config(path: str | Path | None = None, overrides: dict | None = None) -> JointPIDConfig:

@@ -14,6 +14,13 @@ low-pass filtering it (velocity is not measured), the output saturated to the va
   (the valve opening sets the rod velocity), so the desired velocity maps to a voltage directly; the
   position loop only has to correct what is left. Without it the loop lags the sine by its own
   time constant.
+* ``pressure_feedback`` (V per bar) subtracts the high-passed load pressure p_L = (p_a - k p_b)/H_p
+  (first-order, corner ``pressure_highpass``): the standard pneumatic-servo PID with pressure
+  feedback. The chambers' air spring against the moving mass is a lightly damped mode (about
+  30 rad/s, zeta ~0.2 at 50 kg, lower and slower with a heavier load) that caps a plain position
+  gain; feeding back p_L adds damping to it, and the high pass leaves the static load pressure
+  (gravity, posture) to the position loop. Without pressures (``load_pressure=None``) the term is
+  off.
 * The paper runs identification under a PID (Sec. 4); the control helper tunes this one as the
   baseline. It is given only nominal valve data (``u_m``), never the plant's truth.
 """
@@ -40,16 +47,19 @@ class JointPID:
         self.integral = np.zeros(3)      # V (already multiplied by K_i)
         self.velocity = np.zeros(3)      # filtered rod velocity estimate, m/s
         self._previous: np.ndarray | None = None
+        self.pressure_mean: np.ndarray | None = None   # low-passed p_L, bar
 
     def reset(self) -> "JointPID":
         """Forget the integral, the velocity estimate and the previous sample."""
         self.integral[:] = 0.0
         self.velocity[:] = 0.0
         self._previous = None
+        self.pressure_mean = None
         return self
 
-    def step(self, x_measured, x_desired, xdot_desired, dt: float) -> np.ndarray:
-        """Valve voltages (3,) for one control period ``dt`` (s)."""
+    def step(self, x_measured, x_desired, xdot_desired, dt: float,
+             load_pressure=None) -> np.ndarray:
+        """Valve voltages (3,) for one control period ``dt`` (s); ``load_pressure`` p_L (3,) bar."""
         if not dt > 0.0:
             raise ValueError(f"dt = {dt!r} s: must be > 0")
         cfg = self.cfg
@@ -66,6 +76,12 @@ class JointPID:
         error = x_d - x
         pd = (cfg.proportional * error + cfg.derivative * (v_d - self.velocity)
               + cfg.velocity_feedforward * v_d)
+        if load_pressure is not None and cfg.pressure_feedback > 0.0:
+            p_l = np.asarray(load_pressure, dtype=float)
+            if self.pressure_mean is None:
+                self.pressure_mean = p_l.copy()
+            self.pressure_mean += dt * 2.0 * math.pi * cfg.pressure_highpass * (p_l - self.pressure_mean)
+            pd = pd - cfg.pressure_feedback * (p_l - self.pressure_mean)
         trial = np.clip(self.integral + cfg.integral * error * dt, -cfg.integral_limit,
                         cfg.integral_limit)
         pid = pd + trial
