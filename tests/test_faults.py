@@ -72,3 +72,15 @@ def test_added_load_raises_the_pressure_needed_to_hold_the_board():
     plant, _, _ = run(faults, 0.001)
     assert plant.true_parameters()["mass"] == pytest.approx(
         CFG.board.mass + CFG.load("50kg").mass + CFG.load("20kg").mass)
+
+
+def test_node_kill_silences_only_its_node_over_its_interval():
+    faults = load_fault_scenario(data={"faults": [
+        {"kind": "node_kill", "start": 0.01, "end": 0.02, "node": "estimator"}]})
+    injector = FaultInjector(Plant(CFG, "50kg", seed=1), faults, CFG)
+    assert not injector.silenced("estimator", 0.009)
+    assert injector.silenced("estimator", 0.01) and injector.silenced("estimator", 0.0199)
+    assert not injector.silenced("estimator", 0.02)
+    assert not injector.silenced("controller", 0.015)
+    with pytest.raises(ConfigError, match=r"faults\[0\]\.node = 'planner'"):
+        load_fault_scenario(data={"faults": [{"kind": "node_kill", "node": "planner"}]})

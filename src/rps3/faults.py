@@ -10,11 +10,15 @@ A fault scenario is a YAML list of timed faults::
       - {kind: position_dropout, start: 16.0, end: 16.5}
       - {kind: pressure_saturation, start: 18.0, cylinder: 0, chamber: b}
       - {kind: load_added, start: 20.0, load: 20kg}
+      - {kind: node_kill, start: 22.0, end: 22.5, node: controller}
 
 Plant faults (supply, leak, stuck valve, load) act on the physics through the plant's fault seam
 (:meth:`rps3.plant.Plant.set_supply_pressure` and friends); sensor faults act on the measurement
 the plant reports. ``start``/``end`` are simulation times in s; no ``end`` means until the run ends.
-Node kills (SIGKILL of a process) are graph-level faults handled by the launcher, not here.
+``node_kill`` is the in-process stand-in for SIGKILL of a node from ``start`` and its restart at
+``end``: the node is silent in between (ask :meth:`FaultInjector.silenced`) and comes back in a
+fresh state. The ROS graph kills the real processes (the launcher's job); the recorder's kill
+exists only there (``GRAPH_ONLY_NODES``).
 """
 from __future__ import annotations
 
@@ -30,12 +34,15 @@ from .config.schema import ConfigError, choice, load_section, quantity, read_yam
 
 PLANT_FAULTS = ("supply_drop", "chamber_leak", "stuck_valve", "load_added")
 SENSOR_FAULTS = ("position_freeze", "position_dropout", "pressure_saturation")
+GRAPH_FAULTS = ("node_kill",)
+NODES = ("controller", "estimator", "trajectory", "recorder")
+GRAPH_ONLY_NODES = ("recorder",)
 
 
 @dataclass(frozen=True)
 class FaultSpec:
     """One timed fault; fields not used by its ``kind`` keep their defaults."""
-    kind: str = choice("supply_drop", PLANT_FAULTS + SENSOR_FAULTS)
+    kind: str = choice("supply_drop", PLANT_FAULTS + SENSOR_FAULTS + GRAPH_FAULTS)
     start: float = quantity(0.0, unit="s", lo=0.0)
     end: float = quantity(math.inf, unit="s", lo=0.0)
     pressure: float = quantity(1.013e5, unit="Pa", lo=0.0, hi=1.2e6, doc="supply_drop: new p_s")
@@ -45,6 +52,7 @@ class FaultSpec:
     valve: int = quantity(0, lo=0, hi=2)
     leg: int = quantity(-1, lo=-1, hi=2, doc="sensor faults: -1 = all legs")
     load: str = ""
+    node: str = choice("controller", NODES, doc="node_kill: the node that dies")
 
     def validate(self, where: str) -> None:
         if self.end <= self.start:
@@ -53,6 +61,7 @@ class FaultSpec:
             raise ConfigError(f"{where}.load: required for kind load_added (a name from platform.yaml loads)")
 
     def active(self, time: float) -> bool:
+        """True over [start, end)."""
         return self.start <= time < self.end
 
 
@@ -106,6 +115,10 @@ class FaultInjector:
             plant.set_valve_stuck(fault.valve, on)
         elif fault.kind == "load_added":
             plant.add_load(self.platform_cfg.load(fault.load))
+
+    def silenced(self, node: str, time: float) -> bool:
+        """True while a ``node_kill`` of ``node`` is in force (the node publishes nothing)."""
+        return any(f.kind == "node_kill" and f.node == node and f.active(time) for f in self.faults)
 
     def corrupt(self, measurement):
         """The measurement as the faulty sensors report it (``None`` during a position dropout)."""

@@ -1,0 +1,42 @@
+# rps3 safety configuration (issue 5): watchdog timeouts and the limits a measurement must keep.
+# All times are simulation time (lockstep) or the node clock. SI after conversion; pressures absolute.
+
+watchdog:
+  # 20 periods of the 1 kHz loop: long enough that one late message (the machine stalls 45-195 ms
+  # a few times a minute, but lockstep stalls the plant with it) is not a fault, short enough that a
+  # valve held open at full flow cannot move a rod more than ~20 mm (about 1 m/s unloaded) before null.
+  command_timeout: "20 ms"
+  # The controller acts on measurements(k) at step k: 10 periods of staleness is already 10 periods
+  # of open-loop flow.
+  state_timeout: "10 ms"
+  estimate_timeout: "20 ms"     # theta changes slowly (rate bound), a few stale estimates are harmless
+  trajectory_timeout: "20 ms"
+
+monitor:
+  rod_tolerance: "2 mm"         # beyond the 100 mm half stroke the cushion gives at most ~1 mm
+  # Envelope: a chamber of this platform lives between ~0.8 bar (fast expansion against the
+  # atmosphere) and the supply (7 bar abs) plus the compression of a fast stop; outside it the
+  # reading or the physics is wrong.
+  pressure_min: "0.3 bar"
+  pressure_max: "8.5 bar"       # below the 10 bar full scale: at full scale a sensor is saturated
+  # Holding 75 kg + board needs ~300 N per leg; at valve null the chambers settle near 0.8 p_s, and
+  # with p_s = 5 bar the controller still has about half its pressure authority left.
+  supply_min: "5 bar"
+  # Live sensor: sigma = 3 um noise on a 10 um quantum -> a still rod repeats its reading with
+  # probability at most erf(10 / (2 sqrt(2) 3)) = 0.904 per sample (config/safety.py,
+  # repeat_probability), so 250 bit-identical readings happen with probability < 0.904^249 = 1.3e-11.
+  frozen_window: "250 ms"
+  frozen_false_alarm: 1.0e-10
+  # ARCPI tracks to well under 1 mm on the rods; a stuck valve or a lost chamber lets a rod fall
+  # behind by the trajectory's motion (up to ~80 mm/s), so 10 mm is reached within ~0.2-0.5 s.
+  tracking_error_limit: "10 mm"
+  recovery_time: "200 ms"
+
+resume:
+  # After a hold the rods stand where the valves stopped them while the reference has moved on (up
+  # to ~100 mm/s x the outage). The reference starts at rest where the rods are and blends onto the
+  # trajectory with the C3 ramp of a start from rest (supervisor.RejoinReference), so the
+  # re-initialised controller sees no error and no step in velocity, acceleration or jerk. 1 s
+  # keeps the catch-up speed of an offset d below 2.19 d / 1 s (22 mm/s per 10 mm) on top of the
+  # trajectory's own.
+  rejoin_time: "1 s"

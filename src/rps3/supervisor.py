@@ -1,0 +1,429 @@
+"""Health monitoring of the controller side and the plant/driver side (issue 5), ROS-free.
+
+Two pieces sit between the sensors and the valves, beside :mod:`rps3.safety` (input validation,
+:class:`~rps3.safety.ValveGuard`):
+
+* :class:`MeasurementMonitor` judges every :class:`~rps3.plant.Measurement`: a malformed one
+  (NaN, wrong length, a pressure outside the transducer's range, a rod beyond its stroke) is
+  *rejected* - not used, counted; a well-formed one may still reveal a *fault* that calls for the
+  safe state: a saturated pressure sensor, a frozen position sensor, supply pressure below its
+  minimum, a chamber outside the pressure envelope, a rod lagging its reference beyond the
+  tracking-error limit (what a stuck valve or a lost chamber looks like from outside).
+* :class:`ControllerGuard` is the controller's own watchdog over its inputs (state, estimate,
+  trajectory) and over the monitor's verdict: when anything is stale or unsafe the controller
+  commands the null voltage instead of acting on old data; when everything is fresh and safe again
+  it says so *and* that the controller must re-initialise, with a new epoch for the ValveGuard.
+
+Why the frozen-sensor test is sound: a live rod sensor reports round((x + n)/q) q with noise n of
+standard deviation sigma (platform.yaml ``sensors``: 3 um on a 10 um quantum). Even for a still rod
+the chance that N readings are bit-identical is at most erf(q / (2 sqrt 2 sigma))^(N-1)
+(config/safety.py, :func:`~rps3.config.safety.repeat_probability`): 0.904^249 = 1.4e-11 for the
+250 ms window; a moving rod changes bins faster still. A frozen sensor repeats with certainty.
+The configuration is refused when the window is too short for its false-alarm bound, and a
+noiseless sensor (sigma = 0, repeats at rest) makes the check impossible - refused too.
+
+Faults clear when their condition has been absent for ``recovery_time``, except the tracking
+error, which cannot be observed while the valves are held at null and therefore latches until
+:meth:`MeasurementMonitor.reset` (an operator's reset).
+Health summaries (``health()``) are plain ``{key: str}`` dicts for diagnostic_msgs KeyValues, with
+``level`` (OK / WARN / ERROR) and ``message``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from .config.safety import SafetyConfig, WatchdogConfig, check_against_platform, frozen_false_alarm_bound
+from .safety import (InputRejected, RejectionLog, StampGuard, ValveGuard, Watchdog, check_names,
+                     check_vector)
+
+OK, WARN, ERROR = "OK", "WARN", "ERROR"
+
+# Fault causes the monitor reports (keys of Verdict.causes).
+SATURATED = "pressure_saturated"
+FROZEN = "position_frozen"
+SUPPLY_LOW = "supply_low"
+ENVELOPE = "pressure_envelope"
+TRACKING = "tracking_error"
+CAUSES = (SATURATED, FROZEN, SUPPLY_LOW, ENVELOPE, TRACKING)
+LATCHING = (TRACKING,)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the monitor concluded from one measurement.
+
+    ``accepted``: the measurement may be used (it was well formed); ``safe``: the platform must be
+    (or stay) in its safe state; ``causes``: active fault -> reason naming the field and the limit;
+    ``rejection``: why the measurement was refused (empty when accepted).
+    """
+    accepted: bool
+    safe: bool
+    causes: dict
+    rejection: str = ""
+
+    @property
+    def reason(self) -> str:
+        return "; ".join(self.causes.values())
+
+
+class MeasurementMonitor:
+    """Validates measurements and detects the sensor and plant faults that need the safe state."""
+
+    def __init__(self, cfg: SafetyConfig, platform):
+        check_against_platform(cfg, platform)
+        self.cfg = cfg.monitor
+        self.period = platform.simulation.control_period
+        self.full_scale = platform.sensors.pressure_range
+        self.rod_limit = platform.cylinder.stroke / 2.0 + self.cfg.rod_tolerance
+        self.window = int(round(self.cfg.frozen_window / self.period))
+        self.false_alarm_bound = frozen_false_alarm_bound(
+            self.window, platform.sensors.position_noise, platform.sensors.position_resolution)
+        self.recovery_samples = int(round(self.cfg.recovery_time / self.period))
+        self.rejections = RejectionLog()
+        self.stamps = StampGuard("measurement.time")
+        self.accepted = 0
+        self.trips = {cause: 0 for cause in CAUSES}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every fault, latched ones included (an operator's reset)."""
+        self._last_rods: np.ndarray | None = None
+        self._repeats = np.zeros(3, dtype=int)
+        self._active: dict[str, str] = {}
+        self._clear_for: dict[str, int] = {}
+        self.last_supply = math.nan
+
+    @property
+    def safe(self) -> bool:
+        return bool(self._active)
+
+    @property
+    def causes(self) -> dict:
+        return dict(self._active)
+
+    def check(self, measurement, desired_rod: Sequence[float] | None = None) -> Verdict:
+        """Judge one measurement; ``desired_rod`` (3,) m is x_d while the controller acts, else None.
+
+        A rejected measurement changes no fault state (its content cannot be trusted): the
+        controller's state watchdog handles a stream of garbage as a stale state.
+        """
+        try:
+            rods, pressures, supply = self._validated(measurement)
+        except InputRejected as error:
+            self.rejections.record(error)
+            return Verdict(False, self.safe, self.causes, str(error))
+        self.accepted += 1
+        self.last_supply = supply
+        found = {}
+        saturated = self._saturation(pressures)
+        if saturated:
+            found[SATURATED] = saturated
+        frozen = self._frozen(rods)
+        if frozen:
+            found[FROZEN] = frozen
+        if supply < self.cfg.supply_min:
+            found[SUPPLY_LOW] = (f"supply_pressure = {supply / 1e5:.2f} bar is below the minimum "
+                                 f"{self.cfg.supply_min / 1e5:.2f} bar")
+        envelope = self._envelope(pressures)
+        if envelope:
+            found[ENVELOPE] = envelope
+        if desired_rod is not None:
+            error = rods - np.asarray(desired_rod, dtype=float)
+            worst = int(np.argmax(np.abs(error)))
+            if abs(error[worst]) > self.cfg.tracking_error_limit:
+                found[TRACKING] = (f"rod_position[{worst}] is {abs(error[worst]) * 1e3:.1f} mm from "
+                                   f"its reference (limit {self.cfg.tracking_error_limit * 1e3:.1f} mm; "
+                                   f"latched until reset)")
+        self._update(found)
+        return Verdict(True, self.safe, self.causes)
+
+    # ---- validation -------------------------------------------------------------------------
+    def _validated(self, m):
+        if m is None:
+            raise InputRejected("measurement", "missing")
+        try:
+            rods = np.array(check_vector(m.rod_position, "rod_position", 3, -self.rod_limit,
+                                         self.rod_limit, "m"))
+            pa = check_vector(m.pressure_a, "pressure_a", 3, 0.0, self.full_scale, "Pa")
+            pb = check_vector(m.pressure_b, "pressure_b", 3, 0.0, self.full_scale, "Pa")
+            supply = check_vector([m.supply_pressure], "supply_pressure", 1, 0.0, self.full_scale,
+                                  "Pa")[0]
+            self.stamps.check(float(m.time))      # last: a refused message must not move the stamp
+        except (TypeError, ValueError, AttributeError) as error:
+            if isinstance(error, InputRejected):
+                raise
+            raise InputRejected("measurement", f"malformed: {error}") from None
+        return rods, {"pressure_a": pa, "pressure_b": pb}, supply
+
+    # ---- detections -------------------------------------------------------------------------
+    def _saturation(self, pressures) -> str:
+        for name, values in pressures.items():
+            for i, value in enumerate(values):
+                if value >= self.full_scale:
+                    return (f"{name}[{i}] = {value / 1e5:.2f} bar at the transducer's full scale "
+                            f"{self.full_scale / 1e5:.2f} bar: saturated sensor")
+        return ""
+
+    def _frozen(self, rods: np.ndarray) -> str:
+        if self._last_rods is not None:
+            same = rods == self._last_rods
+            self._repeats = np.where(same, self._repeats + 1, 0)
+        self._last_rods = rods.copy()
+        leg = int(np.argmax(self._repeats))
+        if self._repeats[leg] + 1 >= self.window:
+            return (f"rod_position[{leg}] bit-identical for {(self._repeats[leg] + 1) * self.period * 1e3:.0f} ms "
+                    f"(window {self.window * self.period * 1e3:.0f} ms; a live sensor repeats that long "
+                    f"with probability < {self.false_alarm_bound:.1g}): frozen sensor")
+        return ""
+
+    def _envelope(self, pressures) -> str:
+        lo, hi = self.cfg.pressure_min, self.cfg.pressure_max
+        for name, values in pressures.items():
+            for i, value in enumerate(values):
+                if not lo <= value <= hi:
+                    return (f"{name}[{i}] = {value / 1e5:.2f} bar is outside the envelope "
+                            f"{lo / 1e5:.2f}-{hi / 1e5:.2f} bar")
+        return ""
+
+    def _update(self, found: dict) -> None:
+        for cause, reason in found.items():
+            if cause not in self._active:
+                self.trips[cause] += 1
+            self._active[cause] = reason
+            self._clear_for[cause] = 0
+        for cause in list(self._active):
+            if cause in found or cause in LATCHING:
+                continue
+            self._clear_for[cause] += 1
+            if self._clear_for[cause] >= self.recovery_samples:
+                del self._active[cause]
+                del self._clear_for[cause]
+
+    def health(self) -> dict:
+        level = ERROR if self._active else (WARN if self.rejections.total else OK)
+        message = self.reason_text() or ("rejected measurements: " + self.rejections.last_reason
+                                         if self.rejections.total else "measurements valid")
+        out = {"level": level, "message": message,
+               "accepted": str(self.accepted), "rejected": str(self.rejections.total),
+               "last_rejection": self.rejections.last_reason,
+               "supply_pressure": f"{self.last_supply / 1e5:.3f} bar",
+               "supply_min": f"{self.cfg.supply_min / 1e5:.3f} bar",
+               "pressure_envelope": f"{self.cfg.pressure_min / 1e5:.2f}-{self.cfg.pressure_max / 1e5:.2f} bar",
+               "frozen_window": f"{self.window * self.period * 1e3:.0f} ms",
+               "longest_repeat": f"{(int(self._repeats.max()) + 1) * self.period * 1e3:.0f} ms",
+               "tracking_error_limit": f"{self.cfg.tracking_error_limit * 1e3:.1f} mm"}
+        for cause in CAUSES:
+            out[f"trips.{cause}"] = str(self.trips[cause])
+        for fieldname, count in self.rejections.counts.items():
+            out[f"rejected.{fieldname}"] = str(count)
+        return out
+
+    def reason_text(self) -> str:
+        return "; ".join(self._active.values())
+
+
+# ------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GuardDecision:
+    """``act``: compute and send a command; otherwise send the null voltage. ``reinitialise``: reset
+    the controller's internal state (and velocity observer) before acting; ``epoch`` goes with every
+    command to the ValveGuard."""
+    act: bool
+    reinitialise: bool
+    epoch: int
+    reason: str = ""
+
+
+class ControllerGuard:
+    """The controller's watchdog over its inputs (issue 5: "The controller holds its own").
+
+    ``feed(name, now)`` for every fresh, valid sample of an input (``state``, ``estimate``,
+    ``trajectory``); ``update(now, hold_reason)`` once per control step decides. ``initial_epoch``
+    should differ between processes so a restarted controller's epochs exceed the old one's: a ROS
+    node passes e.g. its start time in ns (the ValveGuard resumes only on an epoch above the one in
+    force when it tripped).
+    """
+
+    INPUTS = ("state", "estimate", "trajectory")
+
+    def __init__(self, cfg: WatchdogConfig, null_voltage: Sequence[float],
+                 inputs: Iterable[str] = INPUTS, initial_epoch: int = 0):
+        timeouts = {"state": cfg.state_timeout, "estimate": cfg.estimate_timeout,
+                    "trajectory": cfg.trajectory_timeout}
+        self.dogs = {}
+        for name in inputs:
+            if name not in timeouts:
+                raise ValueError(f"input {name!r}: unknown (known: {', '.join(timeouts)})")
+            self.dogs[name] = Watchdog(timeouts[name])
+        self.null_voltage = [float(v) for v in null_voltage]
+        self.epoch = int(initial_epoch)
+        self.acting = False
+        self.reason = "waiting for fresh inputs"
+        self.holds = 0
+        self.held_since: float | None = 0.0
+
+    def feed(self, name: str, now: float) -> None:
+        self.dogs[name].feed(now)
+
+    def update(self, now: float, hold_reason: str = "") -> GuardDecision:
+        reasons = [f"{name}: no fresh sample for {dog.age(now) * 1e3:.0f} ms "
+                   f"(limit {dog.timeout * 1e3:.0f} ms)" if dog.last_feed is not None
+                   else f"{name}: no sample yet"
+                   for name, dog in self.dogs.items() if dog.expired(now)]
+        if hold_reason:
+            reasons.append(hold_reason)
+        if reasons:
+            if self.acting:
+                self.acting = False
+                self.holds += 1
+                self.held_since = now
+            self.reason = "; ".join(reasons)
+            return GuardDecision(False, False, self.epoch, self.reason)
+        reinitialise = not self.acting
+        if reinitialise:
+            self.acting = True
+            self.epoch += 1
+            self.reason = ""
+            self.held_since = None
+        return GuardDecision(True, reinitialise, self.epoch)
+
+    def command(self, decision: GuardDecision, computed: Sequence[float] | None) -> list[float]:
+        """What to send: the computed command when acting, else the null voltage."""
+        if decision.act and computed is not None:
+            return [float(v) for v in computed]
+        return list(self.null_voltage)
+
+    def health(self, now: float) -> dict:
+        out = {"level": OK if self.acting else WARN,
+               "message": "acting" if self.acting else f"holding null: {self.reason}",
+               "epoch": str(self.epoch), "holds": str(self.holds)}
+        for name, dog in self.dogs.items():
+            age = dog.age(now)
+            out[f"{name}.age"] = "never" if math.isinf(age) else f"{age * 1e3:.1f} ms"
+            out[f"{name}.timeout"] = f"{dog.timeout * 1e3:.0f} ms"
+            out[f"{name}.trips"] = str(dog.trips)
+        return out
+
+
+class ValveCommandGate:
+    """Plant/driver side: every valve command message is validated before it may feed the ValveGuard.
+
+    ``receive`` refuses wrong or unknown valve names, a stamp that goes backwards, a wrong number
+    of voltages, NaN/inf and voltages outside the valve's range (each counted in ``rejections``);
+    only an accepted command feeds the watchdog and becomes the one held. ``output(now)`` is what
+    the valves get: the held command, or the null voltages whenever the ValveGuard says so.
+    """
+
+    def __init__(self, platform, timeout: float, names: Sequence[str] = ("valve_1", "valve_2", "valve_3")):
+        valve = platform.valve
+        self.names = tuple(names)
+        self.range = (valve.voltage_min, valve.voltage_max)
+        self.guard = ValveGuard([valve.null_voltage] * 3, timeout)
+        self.stamps = StampGuard("valve_voltages.header.stamp")
+        self.rejections = RejectionLog()
+        self.held = list(self.guard.null_voltage)
+        self.accepted = 0
+
+    def receive(self, now: float, voltages, stamp: float, epoch: int, names=None) -> bool:
+        """One command message; True when it was accepted."""
+        try:
+            if names is not None:
+                check_names(names, self.names, "valve_voltages.name")
+            values = check_vector(voltages, "valve_voltages.effort", 3, self.range[0], self.range[1], "V")
+            self.stamps.check(float(stamp))
+        except InputRejected as error:
+            self.rejections.record(error)
+            return False
+        except (TypeError, ValueError) as error:      # e.g. a string where a number belongs
+            self.rejections.record(InputRejected("valve_voltages", f"malformed: {error}"))
+            return False
+        self.held = values
+        self.accepted += 1
+        self.guard.accept(now, int(epoch))
+        return True
+
+    def output(self, now: float) -> list[float]:
+        return self.guard.output(now, self.held)
+
+    def health(self, now: float) -> dict:
+        out = valve_guard_health(self.guard, now)
+        out["accepted"] = str(self.accepted)
+        out.update({k: v for k, v in rejection_health(self.rejections, "commands").items()
+                    if k not in ("level", "message")})
+        return out
+
+
+def valve_guard_health(guard: ValveGuard, now: float) -> dict:
+    """/diagnostics summary of the plant/driver side's ValveGuard."""
+    if guard.estop:
+        level, message = ERROR, f"e-stop latched: {guard.estop_reason}"
+    elif guard.safe:
+        level, message = WARN, f"valves at null: {guard.reason}"
+    else:
+        level, message = OK, "passing commands"
+    age = guard.watchdog.age(now)
+    return {"level": level, "message": message, "safe": str(guard.safe), "estop": str(guard.estop),
+            "command_age": "never" if math.isinf(age) else f"{age * 1e3:.1f} ms",
+            "command_timeout": f"{guard.watchdog.timeout * 1e3:.0f} ms",
+            "watchdog_trips": str(guard.watchdog.trips), "controller_epoch": str(guard.epoch),
+            "null_voltage": " ".join(f"{v:.3f}" for v in guard.null_voltage)}
+
+
+def rejection_health(log: RejectionLog, what: str = "messages") -> dict:
+    """/diagnostics summary of a subscriber's RejectionLog."""
+    out = {"level": WARN if log.total else OK,
+           "message": f"rejected {what}: {log.last_reason}" if log.total else f"all {what} valid",
+           "rejected": str(log.total), "last_rejection": log.last_reason}
+    out.update({f"rejected.{name}": str(count) for name, count in log.counts.items()})
+    return out
+
+
+class RejoinReference:
+    """After a hold, the reference leaves the rods where they stopped and blends onto the trajectory.
+
+    At re-initialisation (time t_r) the rods' position x_h is taken (they stand still: the valves
+    were at null). The controller then follows x_r = x_h + r (x_d - x_h), with r(t - t_r) the C3
+    ramp of :func:`rps3.trajectory.smooth_ramp` over ``rejoin_time``; by the product rule
+    x_r' = r' D + r x_d', x_r'' = r'' D + 2 r' x_d' + r x_d'', x_r''' = r''' D + 3 r'' x_d' +
+    3 r' x_d'' + r x_d''' with D = x_d - x_h. At t_r, r = r' = r'' = r''' = 0: the reference starts
+    at rest where the rods are, so the re-initialised controller sees no error and no step in any
+    derivative ("resumes ... no jump", issue 5); after ``rejoin_time`` it is the trajectory.
+    """
+
+    def __init__(self, rejoin_time: float):
+        self.rejoin_time = float(rejoin_time)
+        self.hold = np.zeros(3)
+        self.since: float | None = None
+
+    def start(self, time: float, rod_position) -> None:
+        self.hold = np.array(rod_position, dtype=float)
+        self.since = float(time)
+
+    @property
+    def active(self) -> bool:
+        return self.since is not None
+
+    def apply(self, reference, time: float):
+        """The blended reference (the input itself once the blend is over)."""
+        if self.since is None:
+            return reference
+        from dataclasses import replace
+
+        from .trajectory import smooth_ramp
+
+        tau = time - self.since
+        if tau >= self.rejoin_time:
+            self.since = None
+            return reference
+        r0, r1, r2, r3 = (float(v[0]) for v in smooth_ramp(np.array([tau]), self.rejoin_time))
+        d = reference.position - self.hold
+        v, a, j = reference.velocity, reference.acceleration, reference.jerk
+        return replace(reference, position=self.hold + r0 * d,
+                       velocity=r1 * d + r0 * v,
+                       acceleration=r2 * d + 2.0 * r1 * v + r0 * a,
+                       jerk=r3 * d + 3.0 * r2 * v + 3.0 * r1 * a + r0 * j)

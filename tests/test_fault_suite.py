@@ -1,0 +1,116 @@
+"""The fault-and-bad-input suite: every scenario keeps the promise its file states.
+
+The expectations (safe-state time bounds, resumption, riding a fault out) are read from
+config/faults/*.yaml, where each is derived from the configuration and the physics; the suite's
+printed summary is the issue's "faults injected and survived, bad inputs tried and none reaching a
+valve, worst time to safe state" (run with -s to see it).
+"""
+import dataclasses
+
+import pytest
+
+from rps3.config.safety import load_safety_config
+from rps3.config.schema import ConfigError
+from rps3.fault_suite import (available_fault_scenarios, build_context, load_fault_file,
+                              load_suite_config, resolve_bound, run_fault_scenario, run_fault_suite)
+
+ISSUE_FAULTS = {"supply_drop", "chamber_leak", "stuck_valve", "position_freeze", "position_dropout",
+                "pressure_saturation", "load_added"}
+
+
+@pytest.fixture(scope="module")
+def context():
+    return build_context()
+
+
+@pytest.fixture(scope="module")
+def report(context):
+    result = run_fault_suite(context=context)
+    print("\n" + result.summary())
+    return result
+
+
+def test_every_fault_of_the_issue_has_a_scenario():
+    assert ISSUE_FAULTS <= set(available_fault_scenarios())
+
+
+def test_every_scenario_keeps_its_stated_expectation(report):
+    failed = {s.name: s.failures for s in report.scenarios if not s.survived}
+    assert not failed, report.summary()
+    assert len(report.scenarios) == len(available_fault_scenarios())
+
+
+def test_safe_state_times_are_within_their_derived_bounds(report):
+    for outcome in report.scenarios:
+        expect = load_fault_file(outcome.name).expect
+        if expect.safe_state:
+            assert outcome.safe_time is not None and outcome.safe_time <= outcome.safe_bound + 1e-9, outcome
+        else:
+            assert outcome.safe_time is None, outcome
+        assert outcome.finite, outcome.name
+        assert outcome.max_end_stop_speed <= load_suite_config().end_stop_speed, outcome.name
+
+
+def test_tracking_resumes_where_the_cause_goes_away(report):
+    by_name = {s.name: s for s in report.scenarios}
+    for name in ("position_dropout", "supply_drop", "pressure_saturation", "controller_kill",
+                 "estimator_kill", "trajectory_kill"):
+        outcome = by_name[name]
+        assert outcome.resume_time is not None and outcome.resume_time <= outcome.resume_bound + 1e-9, outcome
+    limit = load_safety_config().monitor.tracking_error_limit
+    for name in ("load_added", "chamber_leak", "position_dropout"):
+        assert by_name[name].final_rod_error < limit, by_name[name]
+
+
+def test_no_bad_input_reaches_a_valve(report):
+    bad = report.bad_inputs
+    assert bad.tried > 1000 and bad.rejected == bad.tried
+    assert bad.reached_valve == 0, bad.accepted[:5]
+    assert {"valve command", "measurement", "estimator", "workspace", "trajectory"} <= set(bad.by_validator)
+
+
+def test_summary_names_the_figures_the_issue_asks_for(report):
+    text = report.summary()
+    for phrase in ("faults injected", "survived", "bad inputs tried", "reaching a valve 0",
+                   "worst time to safe state", "SIGKILL recorder"):
+        assert phrase in text
+    assert report.passed
+
+
+def test_a_monitor_blind_to_the_supply_drop_fails_the_scenario(context):
+    """The suite can fail: with supply_min below the drop's 3 bar only the (latching) tracking-error
+    limit catches the sagging platform - later than the stated bound, and without resuming."""
+    safety = load_safety_config(overrides={"monitor": {"supply_min": "2 bar"}})
+    outcome = run_fault_scenario(load_fault_file("supply_drop"), dataclasses.replace(context, safety=safety))
+    assert not outcome.survived
+    assert outcome.safe_time > outcome.safe_bound
+    assert any("tracking did not resume" in f for f in outcome.failures)
+    assert any("from its reference" in r for r in outcome.reasons)
+
+
+def test_a_longer_watchdog_moves_the_bound_with_it(context):
+    """Bounds come from the configuration: with 30 ms timeouts on the state and on the estimates
+    (the estimator starves with the sensor) the hold comes at 30-31 ms, not 11."""
+    safety = load_safety_config(overrides={"watchdog": {"state_timeout": "30 ms",
+                                                        "estimate_timeout": "30 ms"}})
+    outcome = run_fault_scenario(load_fault_file("position_dropout"), dataclasses.replace(context, safety=safety))
+    assert outcome.survived, outcome.failures
+    assert outcome.safe_bound == pytest.approx(0.031)
+    assert 0.029 <= outcome.safe_time <= 0.031 + 1e-9
+
+
+def test_bounds_and_scenario_files_are_validated(tmp_path):
+    safety = load_safety_config()
+    assert resolve_bound(["watchdog.state_timeout", "period", "5 ms"], safety, 0.001) == pytest.approx(0.016)
+    with pytest.raises(ConfigError, match=r"not a time in safety.yaml"):
+        resolve_bound(["monitor.supply_min"], safety, 0.001)
+    with pytest.raises(ConfigError, match=r"unit 'm'"):
+        resolve_bound(["3 m"], safety, 0.001)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("duration: 4 s\nfaults: [{kind: supply_drop, start: 1.0}]\nexpect: {safe_state: true}\n")
+    with pytest.raises(ConfigError, match=r"bad.expect.safe_within: required"):
+        load_fault_file(bad)
+    bad.write_text("duration: 4 s\nfaults: [{kind: node_kill, start: 1.0, node: recorder}]\n"
+                   "expect: {safe_state: false}\n")
+    with pytest.raises(ConfigError, match=r"only the ROS graph can kill it"):
+        load_fault_file(bad)
