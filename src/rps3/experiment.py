@@ -21,7 +21,7 @@ model; SMC uses the empty board's model with fixed nominal parameters; PID knows
 from __future__ import annotations
 
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from .config.control import ControlConfig, load_control_config
 from .config.estimation import EstimationConfig, load_estimation_config
 from .config.pid import JointPIDConfig, load_pid_config
 from .config.platform import PlatformConfig, load_platform_config
-from .config.scenario import AXES, Scenario, TrajectoryConfig
+from .config.scenario import AXES, Scenario, TrajectoryConfig, split_controller
 from .control.arc import ArcController
 from .control.nominal import H_P, RigidBodyModel
 from .control.pid import JointPID
@@ -336,7 +336,7 @@ def run_experiment(scenario: Scenario, settings: Settings | None = None, keep_re
     platform = settings.platform
     trajectory = trajectory_for(settings, scenario.trajectory, scenario.duration)
     identification = None
-    if "ARCPI" in scenario.controllers and scenario.identification.enabled:
+    if _needs_identification(scenario):
         identification = run_identification(settings, scenario, progress=progress)
     results = {}
     for name in scenario.controllers:
@@ -349,15 +349,25 @@ def run_experiment(scenario: Scenario, settings: Settings | None = None, keep_re
 def run_controller(name: str, settings: Settings, scenario: Scenario, trajectory=None,
                    identification: IdentificationOutcome | None = None, keep_record: bool = True,
                    progress=None) -> ControllerResult:
+    """One controller's tracking run; ``name`` may carry the "-paper-model" suffix (scenario.py)."""
     trajectory = trajectory or trajectory_for(settings, scenario.trajectory, scenario.duration)
+    base, paper_model = split_controller(name)
+    if paper_model and settings.rigid_body:
+        settings = replace(settings, rigid_body=False)
     body, theta0 = None, None
-    if name == "ARCPI":
+    if base == "ARCPI":
         if identification is None:
             raise ValueError("ARCPI needs an identification result (scenario.identification.enabled)")
         body, theta0 = identification.body, identification.theta0
-    record = run_tracking(name, settings, trajectory, scenario.load, scenario.seed, body, theta0,
+    record = run_tracking(base, settings, trajectory, scenario.load, scenario.seed, body, theta0,
                           progress=progress)
+    record.controller = name
     return analyse(record, trajectory.peak_to_peak, settings.platform, keep_record)
+
+
+def _needs_identification(scenario: Scenario) -> bool:
+    return scenario.identification.enabled and any(
+        split_controller(n)[0] == "ARCPI" for n in scenario.controllers)
 
 
 def _load_mass(platform: PlatformConfig, load: str) -> float:
@@ -394,12 +404,13 @@ def run_matrix(scenarios, jobs: int = 1, rigid_body: bool = True, keep_record: b
     # matrix sees the same settings even if a YAML file changes while it runs.
     settings = _worker_settings(rigid_body)
     _WORKER_SETTINGS = settings
+    identified = lambda name: split_controller(name)[0] == "ARCPI"
     first = [("identify", sc, "", None, rigid_body, keep_record) for sc in scenarios
-             if "ARCPI" in sc.controllers and sc.identification.enabled]
+             if _needs_identification(sc)]
     first += [("track", sc, name, None, rigid_body, keep_record) for sc in scenarios
-              for name in sc.controllers if name != "ARCPI"]
+              for name in sc.controllers if not identified(name)]
     done = {}
-    total = len(first) + sum("ARCPI" in sc.controllers for sc in scenarios)
+    total = len(first) + sum(identified(n) for sc in scenarios for n in sc.controllers)
     count = 0
 
     def note(result):
@@ -421,8 +432,8 @@ def run_matrix(scenarios, jobs: int = 1, rigid_body: bool = True, keep_record: b
                 note(_task(job))
 
     execute(first)
-    second = [("track", sc, "ARCPI", done.get(("identify", id(sc), "")), rigid_body, keep_record)
-              for sc in scenarios if "ARCPI" in sc.controllers]
+    second = [("track", sc, name, done.get(("identify", id(sc), "")), rigid_body, keep_record)
+              for sc in scenarios for name in sc.controllers if identified(name)]
     execute(second)
     out = []
     for sc in scenarios:

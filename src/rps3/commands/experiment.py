@@ -32,22 +32,23 @@ NORMALISATION = ("e_*_rel = e / A_m with A_m the peak-to-peak range of the desir
 
 
 def register(subparsers) -> None:
-    from ..config.scenario import CONTROLLERS, available_scenarios
+    from ..config.scenario import ALL_CONTROLLERS, CONTROLLERS, available_scenarios
     p = subparsers.add_parser("experiment", help="run the paper's experiments (Tables 3-4, Figs. 5-10)",
                               description=__doc__, formatter_class=_Formatter)
     p.add_argument("--scenario", nargs="+", default=["compound"], metavar="NAME",
                    help=f"scenario names or YAML paths (packaged: {', '.join(available_scenarios())})")
     p.add_argument("--load", nargs="+", default=None, metavar="LOAD",
                    help="loads from platform.yaml (20kg 50kg 75kg ...); default: each scenario's own")
-    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS,
-                   metavar="NAME", help="PID SMC ARC ARCPI")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=ALL_CONTROLLERS,
+                   metavar="NAME", help="PID SMC ARC ARCPI (and SMC/ARC/ARCPI-paper-model)")
     p.add_argument("--seed", type=int, default=None, help="sensor-noise seed (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, help="tracking duration in s (>= 10)")
     p.add_argument("--out", type=Path, default=Path("experiment-out"), help="output folder")
     p.add_argument("--jobs", type=int, default=2, help="processes for independent runs")
-    p.add_argument("--model", choices=("rigid-body", "paper"), default="rigid-body",
+    p.add_argument("--model", choices=("rigid-body", "paper", "both"), default="rigid-body",
                    help="controllers' model: posture-dependent rigid body (default) or the paper's "
-                        "constant diagonal M_e with theta_3 carrying the whole load")
+                        "constant diagonal M_e with theta_3 carrying the whole load; 'both' adds "
+                        "ARC-paper-model and ARCPI-paper-model beside ARC and ARCPI (rigid body)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(func=main)
 
@@ -65,7 +66,11 @@ def build_scenarios(args) -> list:
     out = []
     for name in args.scenario:
         base = load_scenario(name)
-        changes = {"controllers": tuple(args.controllers)}
+        controllers = list(dict.fromkeys(args.controllers))
+        if getattr(args, "model", "rigid-body") == "both":
+            controllers += [f"{n}-paper-model" for n in ("ARC", "ARCPI") if n in controllers
+                            and f"{n}-paper-model" not in controllers]
+        changes = {"controllers": tuple(controllers)}
         if args.seed is not None:
             changes["seed"] = args.seed
         if args.duration is not None:
@@ -87,14 +92,15 @@ def main(args) -> int:
     for sc in scenarios:
         platform.load(sc.load)          # refuse an unknown load before anything runs
         platform.load(sc.told_load)
-    _log(f"{len(scenarios)} scenario run(s), controllers {' '.join(args.controllers)}, "
+    _log(f"{len(scenarios)} scenario run(s), controllers {' '.join(scenarios[0].controllers)}, "
          f"{args.jobs} process(es), model {args.model}")
     started = time.perf_counter()
-    results = run_matrix(scenarios, jobs=max(1, args.jobs), rigid_body=(args.model == "rigid-body"),
+    results = run_matrix(scenarios, jobs=max(1, args.jobs), rigid_body=(args.model != "paper"),
                          keep_record=10, progress=_log)
     _log(f"done in {time.perf_counter() - started:.1f} s")
     args.out.mkdir(parents=True, exist_ok=True)
     tables = tables_json(results, args.model)
+    tables["command"] = " ".join(["rps3 experiment"] + sys.argv[2:])
     (args.out / "tables.json").write_text(json.dumps(tables, indent=1))
     for result in results:
         print(format_tables(result))
@@ -136,14 +142,21 @@ def tables_json(results, model: str = "rigid-body") -> dict:
                      "load": r.load, "told_load": r.scenario.told_load,
                      "duration": r.scenario.duration, "peak_to_peak": list(r.peak_to_peak),
                      "controllers": controllers, "identification": ident})
+    if model == "both":
+        model = "rigid-body; controllers named *-paper-model: paper"
     return _clean({"runs": runs, "normalisation": NORMALISATION, "controller_model": model,
                    "units": {"roll": "rad", "pitch": "rad", "heave": "m", "pressure_ripple_pa": "Pa"}})
+
+
+def _label(name: str) -> str:
+    """Column label: "ARCPI-paper-model" -> "ARCPI/paper" (fits the 12-character columns)."""
+    return name.replace("-paper-model", "/paper")
 
 
 def format_tables(result) -> str:
     names = list(result.controllers)
     paper = result.scenario.name == "compound" and result.load == "50kg"
-    cols = names + ([f"paper {n}" for n in ("SMC", "ARC", "ARCPI")] if paper else [])
+    cols = [_label(n) for n in names] + ([f"paper {n}" for n in ("SMC", "ARC", "ARCPI")] if paper else [])
     lines = [f"\n== {result.scenario.name}, load {result.load} ({result.load_kg:g} kg on the board), "
              f"told {result.scenario.told_load}, seed {result.seed}, {result.scenario.duration:g} s =="]
     scale = {"roll": (1.0, "rad"), "pitch": (1.0, "rad"), "heave": (1e3, "mm")}
@@ -167,7 +180,7 @@ def format_tables(result) -> str:
     lines.append("Valve rail share (0/10 V) per valve; p_L ripple > 20 Hz per cylinder (mbar):")
     for n in names:
         c = result.controllers[n]
-        lines.append(f"  {n:6s} rail {' '.join(f'{100 * v:6.2f}%' for v in c.rail_share)}   "
+        lines.append(f"  {_label(n):11s} rail {' '.join(f'{100 * v:6.2f}%' for v in c.rail_share)}   "
                      f"ripple {' '.join(f'{v / 100:6.1f}' for v in c.ripple)}")
     if result.identification is not None:
         ident = result.identification

@@ -89,6 +89,8 @@ class SmcConfig:
     pressure_boundary_layer: float = quantity(unit="1", lo=0.0, lo_open=True, doc="phi_2 (bar)")
     nominal_theta: tuple[float, ...] = quantity(unit="1", lo=-1e4, hi=1e4,
                                                 doc="fixed [b, A_f, theta_3] of the nominal model")
+    surface_integral: float = quantity(0.0, unit="1", lo=0.0, hi=1e5,
+                                       doc="lambda_I in 1/s^2, s = e_dot + lambda e + lambda_I int e")
 
     def validate(self, where: str) -> None:
         for name in ("surface_slope", "switching_gain", "nominal_theta"):

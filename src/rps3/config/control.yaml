@@ -72,3 +72,8 @@ smc:
   pressure_boundary_layer: 1.0         # phi_2 in bar: K_2/phi_2 = 300 1/s, close to ARC's 310
   nominal_theta: [360.0, 20.0, -32.0]  # catalogue viscous and Coulomb friction; rod-side
                                        # atmospheric force -(A_a - A_b) p_atm (notes)
+  surface_integral: 0.0                # lambda_I (1/s^2): 0 = the classical boundary-layer SMC the
+                                       # paper compares against. Measured (12 s compound): 250 takes
+                                       # the unmodelled load's offset out (0.55/0.71/0.11 % at 50 kg,
+                                       # 0.99/1.29/0.13 % at 75 kg, no rails), better than ARC without
+                                       # initialisation; 500 limit-cycles at 75 kg, 1000 at 50 kg

@@ -15,6 +15,18 @@ from .schema import ConfigError, load_section, quantity, read_yaml
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 AXES = ("roll", "pitch", "heave")
 CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
+PAPER_MODEL_SUFFIX = "-paper-model"
+# The model-based controllers with the paper's model (constant diagonal M_e, theta_3 carrying the
+# whole load) instead of the posture-dependent rigid body, run beside the others for comparison.
+PAPER_MODEL_VARIANTS = tuple(n + PAPER_MODEL_SUFFIX for n in ("SMC", "ARC", "ARCPI"))
+ALL_CONTROLLERS = CONTROLLERS + PAPER_MODEL_VARIANTS
+
+
+def split_controller(name: str) -> tuple[str, bool]:
+    """``"ARCPI-paper-model"`` -> ("ARCPI", True); ``"ARC"`` -> ("ARC", False)."""
+    if name.endswith(PAPER_MODEL_SUFFIX):
+        return name[:-len(PAPER_MODEL_SUFFIX)], True
+    return name, False
 
 
 @dataclass(frozen=True)
@@ -124,8 +136,8 @@ def scenario_from_dict(data: dict, name: str) -> Scenario:
                           f"(Eq. 52 uses the last 10 s)")
     controllers = tuple(data.get("controllers", CONTROLLERS))
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise ConfigError(f"scenario {name}.controllers: {c!r} unknown (known: {', '.join(CONTROLLERS)})")
+        if c not in ALL_CONTROLLERS:
+            raise ConfigError(f"scenario {name}.controllers: {c!r} unknown (known: {', '.join(ALL_CONTROLLERS)})")
     ident = dict(data.get("identification", {}) or {})
     ident_traj = ident.pop("trajectory", None)
     ident_cfg = load_section(IdentificationConfig, ident, f"scenario {name}.identification")

@@ -5,8 +5,8 @@ rigid-body model (the empty board, nominal_load), same Eq. (47)-(49) valve inver
 lacks is the adaptation (no online estimator, no d_c compensators): the unknown load, friction
 and valve errors are covered by switching gains.
 
-    s = e_dot + lambda e
-    A_a_bar p_Ld = F_model - M_e lambda e_dot - K_1 sat(s / phi_1),
+    s = e_dot + lambda e + lambda_I int e      (integral sliding surface)
+    A_a_bar p_Ld = F_model - M_e (lambda e_dot + lambda_I e) - K_1 sat(s / phi_1),
         F_model = b_n x_dot + A_fn tanh(x_dot / v_eps) - theta_3n + F_ff     (fixed nominal theta)
     q_Ld = dp_Ld/dt|_c - F_p - K_2 sat(e_p / phi_2),   e_p = p_L - p_Ld
 
@@ -14,6 +14,13 @@ dp_Ld/dt|_c is computed along the model as in ARC (arc.py). The boundary layers 
 switching terms linear gains K_1/phi_1 and K_2/phi_2 near the surfaces; they are chosen (control.yaml)
 close to ARC's effective gains, so that the SMC does not chatter against the 100 Hz valve (a
 chattering controller would not be a fair baseline: its tracking error hides a limit cycle).
+
+The integral term of the surface (a standard integral sliding mode): inside the boundary layer the
+switching term is a proportional gain K_1/phi_1 on s, so an unmodelled constant force F (the load
+the SMC is not told about: 430 N on a leg at 75 kg) leaves s = F phi_1/K_1, about 0.5 m/s, i.e.
+e = s/lambda ~ 12 mm. With lambda_I int e on the surface that steady part is integrated away
+(int e is clamped so that |lambda_I int e| <= phi_1: no wind-up). M_e is the feedback mass
+(arc.py, "Feedback mass").
 """
 from __future__ import annotations
 
@@ -32,8 +39,8 @@ from .valve_model import invert_flow, pack_model
 TERM_NAMES = ("p_Ld", "q_Ld", "s", "e_p", "p_L")
 
 S_LAMBDA, S_K1, S_THETA = 0, 3, 6
-S_PHI1, S_K2, S_PHI2, S_VEPS = 15, 16, 17, 18
-N_SMC = 19
+S_PHI1, S_K2, S_PHI2, S_VEPS, S_LAMBDA_I, S_DT = 15, 16, 17, 18, 19, 20
+N_SMC = 21
 
 
 @numba.njit(cache=True)
@@ -42,8 +49,11 @@ def _sat(z):
 
 
 @numba.njit(cache=True)
-def smc_kernel(m, g, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_out, terms):
+def smc_kernel(m, g, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_out, terms):
+    """One SMC step for three axes; ``state`` (3,) holds int e and is updated in place."""
     abar = H_P * m[P_AA]
+    lam_i = g[S_LAMBDA_I]
+    int_limit = g[S_PHI1] / lam_i if lam_i > 0.0 else 0.0
     k = m[P_K]
     s = np.empty(3)
     ed = np.empty(3)
@@ -51,7 +61,7 @@ def smc_kernel(m, g, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_o
     model_force = np.empty(3)
     for i in range(3):
         ed[i] = v[i] - xd1[i]
-        s[i] = ed[i] + g[S_LAMBDA + i] * (x[i] - xd[i])
+        s[i] = ed[i] + g[S_LAMBDA + i] * (x[i] - xd[i]) + lam_i * state[i]
         th = S_THETA + 3 * i
         model_force[i] = g[th] * v[i] + g[th + 1] * math.tanh(v[i] / g[S_VEPS]) - g[th + 2] + ff[i]
         terms[4, i] = (pa[i] - k * pb[i]) / H_P
@@ -66,14 +76,15 @@ def smc_kernel(m, g, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_o
         ml_ed = 0.0
         ml_acc = 0.0
         for j in range(3):
-            ml_ed += mass[i, j] * g[S_LAMBDA + j] * ed[j]
-            ml_acc += mass[i, j] * g[S_LAMBDA + j] * acc_err[j]
+            ej = x[j] - xd[j]
+            ml_ed += mass[i, j] * (g[S_LAMBDA + j] * ed[j] + lam_i * ej)
+            ml_acc += mass[i, j] * (g[S_LAMBDA + j] * acc_err[j] + lam_i * ed[j])
         z = s[i] / g[S_PHI1]
         fd = model_force[i] - ml_ed - g[S_K1 + i] * _sat(z)
         # d/dt of K_1 sat(s/phi_1): K_1/phi_1 s_dot inside the layer, 0 outside
         slope = g[S_K1 + i] / g[S_PHI1] if abs(z) < 1.0 else 0.0
         fd_dot = (g[S_THETA + 3 * i] * (xd2[i] + acc_err[i]) + ff_dot[i] - ml_acc
-                  - slope * (acc_err[i] + g[S_LAMBDA + i] * ed[i]))
+                  - slope * (acc_err[i] + g[S_LAMBDA + i] * ed[i] + lam_i * (x[i] - xd[i])))
         p_ld = fd / abar
         e_p = terms[4, i] - p_ld
         f_p = load_pressure_rate_terms(m, x[i], v[i], pa[i], pb[i])
@@ -83,6 +94,8 @@ def smc_kernel(m, g, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_o
         terms[1, i] = q_ld
         terms[2, i] = s[i]
         terms[3, i] = e_p
+        if lam_i > 0.0:
+            state[i] = min(max(state[i] + g[S_DT] * (x[i] - xd[i]), -int_limit), int_limit)
 
 
 class SmcController:
@@ -102,7 +115,10 @@ class SmcController:
         g[S_THETA:S_THETA + 9] = np.tile(np.asarray(cfg.nominal_theta, float), 3)
         g[S_PHI1], g[S_K2], g[S_PHI2] = cfg.boundary_layer, cfg.pressure_switching_gain, cfg.pressure_boundary_layer
         g[S_VEPS] = control_cfg.arc.friction_velocity
+        g[S_LAMBDA_I] = cfg.surface_integral
+        g[S_DT] = platform_cfg.simulation.control_period
         self.gains = g
+        self.state = np.zeros(3)
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
         self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
                                                    feedback_body_for(control_cfg, platform_cfg))
@@ -110,12 +126,15 @@ class SmcController:
         self.terms = np.zeros((len(TERM_NAMES), 3))
 
     def reset(self, measurement=None) -> None:
+        self.state[:] = 0.0
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
 
     def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3) -> np.ndarray:
         dyn, k = self.reference_model.for_reference(ref)
-        smc_kernel(self.model, self.gains, measurement.rod_position, measurement.pressure_a,
+        if abs(dt - self.gains[S_DT]) > 1e-12:
+            self.gains[S_DT] = dt
+        smc_kernel(self.model, self.gains, self.state, measurement.rod_position, measurement.pressure_a,
                    measurement.pressure_b, xdot_hat, ref.position, ref.velocity, ref.acceleration,
                    dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k], self.u,
                    self.terms)
