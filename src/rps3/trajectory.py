@@ -13,6 +13,10 @@
 * Before anything moves, :func:`build_joint_trajectory` checks every sample against the strokes
   (with margin) and the Jacobian's conditioning, and refuses with :class:`TrajectoryError`
   naming the time, the leg or axis and the limit.
+* The IK and the Jacobian are evaluated for the whole trajectory at once (:func:`batch_rod_positions`,
+  :func:`batch_velocity_jacobian`: Eqs. 1-3 on arrays, the same formulas as kinematics.py, checked
+  against it sample by sample in the tests), so the setup of a 40 s run costs tens of milliseconds
+  instead of a second.
 """
 from __future__ import annotations
 
@@ -22,7 +26,7 @@ import numpy as np
 
 from .config.control import TrajectoryCheckConfig
 from .config.scenario import AXES, TrajectoryConfig
-from .kinematics import PlatformGeometry, WorkspaceError, inverse_kinematics, jacobian_condition
+from .kinematics import PlatformGeometry, WorkspaceError, _parasitic_partials
 
 _STENCIL_HALF = 4
 
@@ -65,6 +69,102 @@ def workspace_posture(spec: TrajectoryConfig, t, ramp_time: float):
             out[2][:, j] += a * (r2 * s + 2 * w * r1 * c - w ** 2 * r0 * s)
             out[3][:, j] += a * (r3 * s + 3 * w * r2 * c - 3 * w ** 2 * r1 * s - w ** 3 * r0 * c)
     return tuple(out)
+
+
+def _rotations(angle):
+    """Batched elementary rotations about x, y, z and their derivatives d/dangle, each (N,3,3)."""
+    c, s = np.cos(angle), np.sin(angle)
+    zero, one = np.zeros_like(angle), np.ones_like(angle)
+    stack = lambda rows: np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return {
+        "x": stack([[one, zero, zero], [zero, c, -s], [zero, s, c]]),
+        "y": stack([[c, zero, s], [zero, one, zero], [-s, zero, c]]),
+        "z": stack([[c, -s, zero], [s, c, zero], [zero, zero, one]]),
+        "dx": stack([[zero, zero, zero], [zero, -s, -c], [zero, c, -s]]),
+        "dy": stack([[-s, zero, c], [zero, zero, zero], [-c, zero, -s]]),
+        "dz": stack([[-s, -c, zero], [c, -s, zero], [zero, zero, zero]]),
+    }
+
+
+def _batch_pose(geom: PlatformGeometry, posture, partials: bool = True):
+    """Eqs. (1)-(2) on (N,3) postures: O_B positions (N,3), R (N,3,3), legs L_i (N,3,3) and, with
+    ``partials``, the pieces of the Jacobian (parasitic partials, dR/dalpha, dR/dbeta)."""
+    q = np.asarray(posture, float)
+    alpha, beta, heave = q[:, 0], q[:, 1], q[:, 2]
+    r = geom.platform_radius
+    gamma, (x_a, y_a, g_a), (x_b, y_b, g_b) = _parasitic_partials(alpha, beta, r)
+    sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
+    sg, cg = np.sin(gamma), np.cos(gamma)
+    x = 0.5 * r * (cb * cg + sa * sb * sg - ca * cg)          # Eq. (2)
+    y = r * cb * sg
+    rot = np.empty((q.shape[0], 3, 3))                          # Eq. (1): Rx Ry Rz, expanded
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 0, 2] = cb * cg, -cb * sg, sb
+    rot[:, 1, 0], rot[:, 1, 1], rot[:, 1, 2] = sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb
+    rot[:, 2, 0], rot[:, 2, 1], rot[:, 2, 2] = sa * sg - ca * sb * cg, ca * sb * sg + sa * cg, ca * cb
+    position = np.stack([x, y, geom.home_height + heave], axis=1)
+    legs = np.einsum("nij,kj->nki", rot, geom.platform_joints) + position[:, None, :] \
+        - geom.base_joints[None, :, :]                          # Eq. (3)
+    if not partials:
+        return position, rot, legs, None
+    ra, rb, rg = _rotations(alpha), _rotations(beta), _rotations(gamma)
+    rx, ry, rz = ra["x"], rb["y"], rg["z"]
+    rxy = rx @ ry
+    d_alpha = ra["dx"] @ ry @ rz + (rxy @ rg["dz"]) * g_a[:, None, None]
+    d_beta = rx @ rb["dy"] @ rz + (rxy @ rg["dz"]) * g_b[:, None, None]
+    partials = (x_a, y_a, x_b, y_b, d_alpha, d_beta)
+    return position, rot, legs, partials
+
+
+def batch_rod_positions(geom: PlatformGeometry, posture) -> np.ndarray:
+    """Eq. (3) for (N,3) postures: rod positions l_i = |L_i| - L_0, (N,3) (no limit check)."""
+    _, _, legs, _ = _batch_pose(geom, posture, partials=False)
+    return np.linalg.norm(legs, axis=2) - geom.mid_stroke_length
+
+
+def batch_velocity_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
+    """J (N,3,3) with l_dot = J q_dot (row i: n_i^T dB_i/dq, parasitic partials included)."""
+    _, _, legs, (x_a, y_a, x_b, y_b, d_alpha, d_beta) = _batch_pose(geom, posture)
+    n = legs / np.linalg.norm(legs, axis=2, keepdims=True)
+    zero = np.zeros_like(x_a)
+    dp_alpha = np.stack([x_a, y_a, zero], axis=1)
+    dp_beta = np.stack([x_b, y_b, zero], axis=1)
+    joint_alpha = dp_alpha[:, None, :] + np.einsum("nij,kj->nki", d_alpha, geom.platform_joints)
+    joint_beta = dp_beta[:, None, :] + np.einsum("nij,kj->nki", d_beta, geom.platform_joints)
+    jac = np.empty(legs.shape)
+    jac[:, :, 0] = np.sum(n * joint_alpha, axis=2)
+    jac[:, :, 1] = np.sum(n * joint_beta, axis=2)
+    jac[:, :, 2] = n[:, :, 2]
+    return jac
+
+
+def batch_twist_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
+    """T (N,6,3) with [v_OB; omega] = T q_dot (base frame), as kinematics.twist_jacobian."""
+    q = np.asarray(posture, float)
+    alpha, beta = q[:, 0], q[:, 1]
+    _, (x_a, y_a, g_a), (x_b, y_b, g_b) = _parasitic_partials(alpha, beta, geom.platform_radius)
+    sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
+    ez = np.stack([sb, -sa * cb, ca * cb], axis=1)             # Rx Ry e_z
+    tj = np.zeros((q.shape[0], 6, 3))
+    tj[:, 0, 0], tj[:, 0, 1] = x_a, x_b
+    tj[:, 1, 0], tj[:, 1, 1] = y_a, y_b
+    tj[:, 2, 2] = 1.0
+    tj[:, 3:, 0] = ez * g_a[:, None]
+    tj[:, 3, 0] += 1.0
+    tj[:, 3:, 1] = ez * g_b[:, None]
+    tj[:, 4, 1] += ca                                           # Rx e_y = [0, ca, sa]
+    tj[:, 5, 1] += sa
+    return tj
+
+
+def batch_leg_directions(geom: PlatformGeometry, posture) -> np.ndarray:
+    """Unit leg vectors n_i (N,3,3), rows per leg."""
+    _, _, legs, _ = _batch_pose(geom, posture, partials=False)
+    return legs / np.linalg.norm(legs, axis=2, keepdims=True)
+
+
+def batch_rotation(geom: PlatformGeometry, posture) -> np.ndarray:
+    """R (N,3,3) of Eq. (1) with the parasitic yaw of Eq. (2)."""
+    return _batch_pose(geom, posture, partials=False)[1]
 
 
 def _central_weights(order: int, half: int) -> np.ndarray:
@@ -131,35 +231,40 @@ def build_joint_trajectory(geom: PlatformGeometry, spec: TrajectoryConfig, durat
     n = int(round(duration / dt)) + 1
     h = _STENCIL_HALF
     t_ext = (np.arange(-h, n + h)) * dt
-    q_ext = workspace_posture(spec, t_ext, check.ramp_time)[0]
+    q_ext, q1, q2, q3 = workspace_posture(spec, t_ext, check.ramp_time)
     limit = geom.rod_limit - check.stroke_margin
-    rods = np.empty_like(q_ext)
-    for k, q in enumerate(q_ext):
-        for axis in (0, 1):
-            if abs(q[axis]) > geom.max_tilt:
-                raise TrajectoryError(
-                    f"trajectory at t = {t_ext[k]:.3f} s: {AXES[axis]} = {q[axis]:.4f} rad is "
-                    f"outside the workspace (|{AXES[axis]}| <= {geom.max_tilt:.4f} rad)")
-        rods[k] = inverse_kinematics(geom, q, check=False)
-        worst = int(np.argmax(np.abs(rods[k])))
-        if abs(rods[k, worst]) > limit:
-            raise TrajectoryError(
-                f"trajectory at t = {t_ext[k]:.3f} s: leg {worst + 1} rod position "
-                f"{rods[k, worst] * 1e3:.2f} mm exceeds the stroke limit +-{limit * 1e3:.1f} mm "
-                f"(half stroke {geom.half_stroke * 1e3:.0f} mm minus margins "
-                f"{(geom.stroke_margin + check.stroke_margin) * 1e3:.0f} mm)")
+    tilted = np.abs(q_ext[:, :2]) > geom.max_tilt
+    if tilted.any():
+        k, axis = np.argwhere(tilted)[0]
+        raise TrajectoryError(
+            f"trajectory at t = {t_ext[k]:.3f} s: {AXES[axis]} = {q_ext[k, axis]:.4f} rad is "
+            f"outside the workspace (|{AXES[axis]}| <= {geom.max_tilt:.4f} rad)")
+    rods = batch_rod_positions(geom, q_ext)
+    if not np.all(np.isfinite(rods)):
+        k = int(np.argwhere(~np.isfinite(rods))[0, 0])
+        raise TrajectoryError(f"trajectory at t = {t_ext[k]:.3f} s: posture {q_ext[k]} is not finite")
+    beyond = np.abs(rods) > limit
+    if beyond.any():
+        k, worst = np.argwhere(beyond)[0]
+        raise TrajectoryError(
+            f"trajectory at t = {t_ext[k]:.3f} s: leg {worst + 1} rod position "
+            f"{rods[k, worst] * 1e3:.2f} mm exceeds the stroke limit +-{limit * 1e3:.1f} mm "
+            f"(half stroke {geom.half_stroke * 1e3:.0f} mm minus margins "
+            f"{(geom.stroke_margin + check.stroke_margin) * 1e3:.0f} mm)")
     t = t_ext[h:-h]
-    q, q1, q2, q3 = workspace_posture(spec, t, check.ramp_time)
+    q, q1, q2, q3 = (a[h:-h] for a in (q_ext, q1, q2, q3))
     every = max(1, int(round(check.check_interval / dt)))
-    max_cond = 0.0
-    for k in range(0, n, every):
-        cond = jacobian_condition(geom, q[k])
-        max_cond = max(max_cond, cond)
-        if cond > check.max_condition:
-            raise TrajectoryError(
-                f"trajectory at t = {t[k]:.3f} s: velocity Jacobian condition number {cond:.1f} "
-                f"exceeds {check.max_condition:g} (near a singular pose at roll {q[k, 0]:.4f} rad, "
-                f"pitch {q[k, 1]:.4f} rad, heave {q[k, 2] * 1e3:.1f} mm)")
+    checked = np.arange(0, n, every)
+    conds = np.linalg.cond(batch_velocity_jacobian(geom, q[checked]))
+    max_cond = float(np.max(conds))
+    bad = np.flatnonzero(~(conds <= check.max_condition))
+    if bad.size:
+        k = int(checked[bad[0]])
+        cond = float(conds[bad[0]])
+        raise TrajectoryError(
+            f"trajectory at t = {t[k]:.3f} s: velocity Jacobian condition number {cond:.1f} "
+            f"exceeds {check.max_condition:g} (near a singular pose at roll {q[k, 0]:.4f} rad, "
+            f"pitch {q[k, 1]:.4f} rad, heave {q[k, 2] * 1e3:.1f} mm)")
     derivs = []
     for order in (1, 2, 3):
         w = _central_weights(order, h) / dt ** order

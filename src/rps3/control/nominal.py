@@ -234,6 +234,52 @@ def joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gravity: 
     return mass_matrix, force, static
 
 
+def batch_joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
+                               posture, posture_dot, twist_dot, rod_mass: float = 0.0,
+                               rod_acceleration=None):
+    """:func:`joint_space_dynamics` for N samples at once ((N,3) postures, (N,6) twist rates):
+    returns M_e (N,3,3), F (N,3), F_static (N,3). The same Newton-Euler and virtual-power mapping
+    on arrays (tests compare it with the per-sample function), for the reference model's setup."""
+    from ..trajectory import (batch_leg_directions, batch_rotation, batch_twist_jacobian,
+                              batch_velocity_jacobian)
+    q = np.asarray(posture, float)
+    qd = np.asarray(posture_dot, float)
+    n = q.shape[0]
+    tj = batch_twist_jacobian(geom, q)
+    jinv = np.linalg.inv(batch_velocity_jacobian(geom, q))
+    rot = batch_rotation(geom, q)
+    mc = rot @ body.first_moment
+    inertia = rot @ body.inertia_matrix @ np.swapaxes(rot, 1, 2)
+    skew = np.zeros((n, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -mc[:, 2], mc[:, 1], -mc[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = mc[:, 2], -mc[:, 1], mc[:, 0]
+    m6 = np.zeros((n, 6, 6))
+    m6[:, :3, :3] = body.mass * np.eye(3)
+    m6[:, :3, 3:] = -skew
+    m6[:, 3:, :3] = skew
+    m6[:, 3:, 3:] = inertia
+    twist = np.einsum("nij,nj->ni", tj, qd)
+    omega = twist[:, 3:]
+    bias = np.concatenate([np.cross(omega, np.cross(omega, mc)),
+                           np.cross(omega, np.einsum("nij,nj->ni", inertia, omega))], axis=1)
+    g_vec = np.array([0.0, 0.0, -gravity])
+    gravity_wrench = np.concatenate([np.broadcast_to(body.mass * g_vec, (n, 3)),
+                                     np.cross(mc, g_vec)], axis=1)
+    wrench = np.einsum("nij,nj->ni", m6, np.asarray(twist_dot, float)) + bias - gravity_wrench
+    kin = tj @ jinv
+    mass_matrix = np.swapaxes(kin, 1, 2) @ m6 @ kin
+    map_t = np.swapaxes(jinv, 1, 2) @ np.swapaxes(tj, 1, 2)     # J^-T T^T, (N,3,6)
+    force = np.einsum("nij,nj->ni", map_t, wrench)
+    static = -np.einsum("nij,nj->ni", map_t, gravity_wrench)
+    if rod_mass > 0.0:
+        mass_matrix = mass_matrix + rod_mass * np.eye(3)
+        n_z = batch_leg_directions(geom, q)[:, :, 2]
+        rod_acc = np.zeros((n, 3)) if rod_acceleration is None else np.asarray(rod_acceleration, float)
+        force = force + rod_mass * (rod_acc + gravity * n_z)
+        static = static + rod_mass * gravity * n_z
+    return mass_matrix, force, static
+
+
 class ReferenceDynamics:
     """The controller's rigid-body model evaluated along one desired trajectory (precomputed).
 
@@ -259,6 +305,8 @@ class ReferenceDynamics:
                  feedback_body: RigidBodyModel | None = None):
         from scipy.interpolate import CubicSpline
 
+        from ..trajectory import batch_twist_jacobian
+
         n = len(trajectory)
         t = trajectory.time
         home_mass, _, _ = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
@@ -280,31 +328,26 @@ class ReferenceDynamics:
                 self.feedback_mass = np.broadcast_to(np.diag(np.diag(fb_home)), (n, 3, 3)).copy()
             return
         grid = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
-        twist = np.array([twist_jacobian(geom, trajectory.posture[k]) @ trajectory.posture_dot[k]
-                          for k in grid])
+        q_grid = trajectory.posture[grid]
+        twist = np.einsum("nij,nj->ni", batch_twist_jacobian(geom, q_grid),
+                          trajectory.posture_dot[grid])
         twist_dot = CubicSpline(t[grid], twist, axis=0)(t[grid], 1)
-        masses, forces, statics = [], [], []
-        for j, k in enumerate(grid):
-            q = trajectory.posture[k]
-            mk, fk, sk = joint_space_dynamics(geom, body, gravity, q, trajectory.posture_dot[k],
-                                              trajectory.posture_ddot[k], twist_dot=twist_dot[j],
-                                              rod_mass=rod_mass,
-                                              rod_acceleration=trajectory.acceleration[k])
-            masses.append(mk)
-            forces.append(fk)
-            statics.append(sk)
-        mass_spline = CubicSpline(t[grid], np.array(masses), axis=0)
-        force_spline = CubicSpline(t[grid], np.array(forces), axis=0)
+        masses, forces, statics = batch_joint_space_dynamics(
+            geom, body, gravity, q_grid, trajectory.posture_dot[grid], twist_dot,
+            rod_mass=rod_mass, rod_acceleration=trajectory.acceleration[grid])
+        mass_spline = CubicSpline(t[grid], masses, axis=0)
+        force_spline = CubicSpline(t[grid], forces, axis=0)
         self.mass = mass_spline(t)
         self.mass_inverse = np.linalg.inv(self.mass)
         self.force = force_spline(t)
         self.force_rate = force_spline(t, 1)
-        self.static_force = CubicSpline(t[grid], np.array(statics), axis=0)(t)
+        self.static_force = CubicSpline(t[grid], statics, axis=0)(t)
         self.feedback_mass = self.mass
         if separate:
-            fb = [joint_space_dynamics(geom, feedback_body, gravity, trajectory.posture[k],
-                                       np.zeros(3), np.zeros(3), rod_mass=rod_mass)[0] for k in grid]
-            self.feedback_mass = CubicSpline(t[grid], np.array(fb), axis=0)(t)
+            zeros = np.zeros((grid.size, 3))
+            fb = batch_joint_space_dynamics(geom, feedback_body, gravity, q_grid, zeros,
+                                            np.zeros((grid.size, 6)), rod_mass=rod_mass)[0]
+            self.feedback_mass = CubicSpline(t[grid], fb, axis=0)(t)
 
     @property
     def equivalent_mass(self) -> np.ndarray:
