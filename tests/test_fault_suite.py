@@ -114,3 +114,12 @@ def test_bounds_and_scenario_files_are_validated(tmp_path):
                    "expect: {safe_state: false}\n")
     with pytest.raises(ConfigError, match=r"only the ROS graph can kill it"):
         load_fault_file(bad)
+
+
+def test_recorder_stopped_dead_loses_at_most_one_chunk_and_stays_readable(report):
+    """What SIGKILL leaves of the recorder's bag (the bytes on disk), repaired: every message up to
+    the last chunk that reached the disk is readable; the loss is bounded by one chunk + io buffer."""
+    rec = report.recorder
+    assert rec.readable and 0 < rec.recovered < rec.written
+    assert rec.lost_bytes <= rec.lost_bytes_bound
+    assert rec.seconds_lost <= 1.0        # issue 5: "loses at most about one second"

@@ -139,15 +139,34 @@ class BadInputOutcome:
 
 
 @dataclass
+class RecorderOutcome:
+    """The recorder's writer stopped dead (what SIGKILL leaves on disk), then the bag repaired."""
+    chunk_size: int
+    written: int
+    recovered: int
+    seconds_lost: float          # recording time between the last recovered and the last written
+    lost_bytes_bound: int        # the open chunk plus the writer's io buffer
+    lost_bytes: int              # serialised bytes of the messages that did not survive
+    readable: bool               # rosbags opened the repaired bag and read every recovered message
+
+    @property
+    def within_one_chunk(self) -> bool:
+        return self.readable and self.lost_bytes <= self.lost_bytes_bound
+
+
+@dataclass
 class FaultSuiteReport:
     scenarios: list
     bad_inputs: BadInputOutcome
     cpu_time: float
+    recorder: RecorderOutcome | None = None
     graph_level: tuple = GRAPH_LEVEL_FAULTS
 
     @property
     def passed(self) -> bool:
-        return all(s.survived for s in self.scenarios) and self.bad_inputs.reached_valve == 0
+        recorder_ok = self.recorder is None or self.recorder.within_one_chunk
+        return all(s.survived for s in self.scenarios) and self.bad_inputs.reached_valve == 0 \
+            and recorder_ok
 
     @property
     def worst_time_to_safe(self) -> float | None:
@@ -174,6 +193,13 @@ class FaultSuiteReport:
                      f"{bad.reached_valve} ({', '.join(f'{k} {v}' for k, v in bad.by_validator.items())})")
         for entry in bad.accepted[:5]:
             lines.append(f"       ! accepted: {entry}")
+        rec = self.recorder
+        if rec is not None:
+            lines.append(f"recorder stopped dead (SIGKILL stand-in, chunk {rec.chunk_size / 1024:.0f} KiB): "
+                         f"messages lost {rec.written - rec.recovered} of {rec.written} = "
+                         f"{rec.seconds_lost:.2f} s of recording, {rec.lost_bytes} B "
+                         f"(bound: one chunk + io buffer = {rec.lost_bytes_bound} B); repaired bag "
+                         f"{'readable' if rec.readable else 'NOT readable'}")
         lines.append("worst time to safe state "
                      + ("-" if worst is None else f"{worst * 1e3:.1f} ms"))
         lines.append("graph-level faults (ROS graph tests): "
@@ -669,6 +695,86 @@ def run_bad_input_campaign(ctx: SuiteContext) -> BadInputOutcome:
     return outcome
 
 
+RECORDED_STREAMS = (
+    # (topic, JointState values per message) shaped like the graph's 1 kHz streams (contract.py)
+    ("joint_states", 3), ("pressures", 7), ("valve_voltages", 3), ("estimates", 12),
+    ("desired", 24), ("ground_truth", 60),
+)
+
+
+def run_recorder_kill(chunk_size: int = 1 << 20, duration: float = 3.0, kill_at: float = 2.5,
+                      rate: float = 1000.0) -> RecorderOutcome:
+    """The recorder's :class:`rps3.bag.BagWriter` stops dead at ``kill_at``: the bytes on disk at
+    that moment (what SIGKILL leaves - the process's io buffer and open chunk die with it) are
+    copied and repaired with :func:`rps3.bag_repair.repair_bag`, then read back with rosbags.
+
+    The default ``chunk_size`` is the recorder node's default. Lost data is bounded by one chunk
+    plus the writer's io buffer; the issue asks for "about one second" at most, which holds when a
+    chunk holds no more than a second of the streams.
+    """
+    import io
+    import shutil
+    import tempfile
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from .bag import BagWriter, qos_profile_dict
+    from .bag_repair import repair_bag
+
+    if not 0.0 < kill_at < duration:
+        raise ValueError(f"kill_at = {kill_at:g} s: must lie inside the recording (0, {duration:g}) s")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    JointState = store.types["sensor_msgs/msg/JointState"]
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    qos = [qos_profile_dict("reliable", "volatile", 100)]
+    period_ns = int(round(1e9 / rate))
+    t0 = 1_700_000_000 * 10 ** 9
+    sizes: dict[int, int] = {}
+    with tempfile.TemporaryDirectory(prefix="rps3-recorder-") as tmp:
+        live = Path(tmp) / "live"
+        writer = BagWriter(live, chunk_size=chunk_size)
+        for topic, _ in RECORDED_STREAMS:
+            writer.add_topic(f"/{topic}", "sensor_msgs/msg/JointState", qos)
+        steps = int(round(duration * rate))
+        killed = None
+        written = 0
+        for k in range(steps):
+            stamp = t0 + k * period_ns
+            for topic, count in RECORDED_STREAMS:
+                msg = JointState(header=Header(stamp=Time(sec=stamp // 10 ** 9, nanosec=stamp % 10 ** 9),
+                                               frame_id=""),
+                                 name=[f"{topic}_{i}" for i in range(count)],
+                                 position=np.linspace(0.0, 1.0, count) + k * 1e-6,
+                                 velocity=np.array([], float), effort=np.array([], float))
+                raw = store.serialize_cdr(msg, "sensor_msgs/msg/JointState")
+                writer.write(f"/{topic}", stamp, raw)
+                sizes[stamp] = sizes.get(stamp, 0) + len(raw)
+                written += 1
+            if killed is None and k + 1 >= kill_at * rate:
+                killed = Path(tmp) / "killed"
+                killed.mkdir()
+                shutil.copyfile(live / writer.file_name, killed / "killed_0.mcap")   # what is on disk
+                last_written = stamp
+                written_at_kill = written
+                break
+        report = repair_bag(killed)
+        recovered = report.total_messages
+        last = report.last_timestamp_ns if report.last_timestamp_ns is not None else t0 - period_ns
+        lost_bytes = sum(size for stamp, size in sizes.items() if stamp > last)
+        readable = True
+        try:
+            with AnyReader([killed], default_typestore=store) as reader:
+                readable = sum(1 for _ in reader.messages()) == recovered
+        except Exception:
+            readable = False
+        writer.close()
+    # BagWriter writes through a default BufferedWriter: its buffer dies with the process.
+    return RecorderOutcome(chunk_size, written_at_kill, recovered, (last_written - last) / 1e9,
+                           chunk_size + io.DEFAULT_BUFFER_SIZE, lost_bytes, readable)
+
+
 def run_fault_suite(names=None, safety: SafetyConfig | None = None, suite: SuiteConfig | None = None,
                     progress=None, context: SuiteContext | None = None) -> FaultSuiteReport:
     """Every fault scenario (or ``names``) plus the bad-input campaign; see the module docstring.
@@ -686,4 +792,7 @@ def run_fault_suite(names=None, safety: SafetyConfig | None = None, suite: Suite
     if progress is not None:
         progress(f"[{len(names) + 1}/{len(names) + 1}] bad inputs")
     bad = run_bad_input_campaign(ctx)
-    return FaultSuiteReport(outcomes, bad, _time.process_time() - started)
+    if progress is not None:
+        progress("recorder stopped dead")
+    recorder = run_recorder_kill()
+    return FaultSuiteReport(outcomes, bad, _time.process_time() - started, recorder)
