@@ -106,6 +106,26 @@ def test_rigid_body_statics_match_the_plant(cfg):
     assert np.max(np.abs(tilted - home)) > 30.0
 
 
+def test_batched_rigid_body_dynamics_matches_the_per_sample_model(cfg):
+    """The reference model's vectorised setup against joint_space_dynamics at random states."""
+    from rps3.control.nominal import batch_joint_space_dynamics
+    platform, _ = cfg
+    geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
+    body = RigidBodyModel.from_config(platform.board, platform.load("75kg"))
+    rng = np.random.default_rng(2)
+    n = 40
+    q = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.2, 0.2, n), rng.uniform(-0.04, 0.04, n)])
+    qd, twist_dot, rod_acc = rng.normal(size=(n, 3)) * 0.3, rng.normal(size=(n, 6)), rng.normal(size=(n, 3))
+    rod = platform.cylinder.moving_mass
+    mass, force, static = batch_joint_space_dynamics(geom, body, 9.81, q, qd, twist_dot, rod, rod_acc)
+    for k in range(n):
+        m, f, s = joint_space_dynamics(geom, body, 9.81, q[k], qd[k], np.zeros(3), twist_dot=twist_dot[k],
+                                       rod_mass=rod, rod_acceleration=rod_acc[k])
+        np.testing.assert_allclose(mass[k], m, atol=1e-9)
+        np.testing.assert_allclose(force[k], f, atol=1e-8)
+        np.testing.assert_allclose(static[k], s, atol=1e-8)
+
+
 def test_velocity_observer_tracks_a_quantised_noisy_sine(cfg):
     platform, control = cfg
     dt = platform.simulation.control_period
@@ -186,6 +206,64 @@ def test_no_controller_chatters(closed_loop):
 def test_model_and_adaptation_beat_the_sliding_mode_baseline(closed_loop):
     for axis in AXES:
         assert closed_loop["initialised"].errors[axis]["e_rms"] < closed_loop["SMC"].errors[axis]["e_rms"]
+
+
+CHATTER_RIPPLE = 10 * 300.0       # Pa: 10x the pressure sensor's noise (3 mbar), see above
+
+
+def _told_50kg_carrying(load, settings, duration=12.0):
+    """ARCPI whose model says 50 kg (the identified model, stood in for by the configured one;
+    identification itself is test_experiment's) on a plant that carries ``load``."""
+    from rps3.config.scenario import load_scenario
+    from rps3.control.arc import ReferenceModelCache
+    from rps3.experiment import analyse, geometry_of, run_tracking, trajectory_for
+    platform = settings.platform
+    traj = trajectory_for(settings, load_scenario("compound").trajectory, duration)
+    told = RigidBodyModel.from_config(platform.board, platform.load("50kg"))
+    static = ReferenceModelCache(platform, geometry_of(platform), told, True).prepare(traj).static_force[0]
+    theta0 = np.tile([360.0, 20.0, 0.0], (3, 1))
+    theta0[:, 2] = -static - platform.air.atmospheric_pressure * (
+        platform.cylinder.bore_area - platform.cylinder.annulus_area)
+    return analyse(run_tracking("ARCPI", settings, traj, load, 0, told, theta0), traj.peak_to_peak,
+                   platform)
+
+
+def test_a_lighter_load_than_identified_does_not_chatter():
+    """Told 50 kg, carrying 20 kg: the mechanical loop gain (K_s + M_fb K_x)/m rises with the
+    true mass falling (leg 3: 70 kg modelled against 21 kg). The loop must keep its margin:
+    valves off the rails, no > 20 Hz pressure oscillation, and the tracking of a working loop."""
+    from rps3.experiment import Settings
+    result = _told_50kg_carrying("20kg", Settings.default())
+    assert max(result.rail_share) < 0.01
+    assert max(result.ripple) < CHATTER_RIPPLE
+    for axis in AXES:
+        assert result.errors[axis]["e_rms_rel"] < 0.02, axis     # SMC-level at worst (Table 4)
+
+
+@pytest.mark.slow
+def test_exact_mass_cancellation_with_a_lighter_load_limit_cycles():
+    """The cause, shown: with Eq. 36's M_e K_x e_dot cancelled with the identified (too heavy)
+    M_e, the loop gain against the true 20 kg is ~3x the nominal and the pressure loop chatters."""
+    from dataclasses import replace
+    from rps3.experiment import Settings
+    base = Settings.default()
+    settings = replace(base, control=load_control_config(overrides={"feedback_mass": "model"}))
+    result = _told_50kg_carrying("20kg", settings)
+    assert max(result.rail_share) > 0.05 or max(result.ripple) > CHATTER_RIPPLE
+
+
+def test_pid_baseline_holds_the_heaviest_load():
+    """The PID runs the identification before the load is known, so one set of gains must hold
+    20-75 kg; the heaviest load lowers the pneumatic mode (the pressure feedback damps it). Bound:
+    the best of the earlier pneumatic platforms' 5-20 % (paper's introduction)."""
+    from rps3.config.scenario import load_scenario
+    from rps3.experiment import Settings, analyse, run_tracking, trajectory_for
+    settings = Settings.default()
+    traj = trajectory_for(settings, load_scenario("compound").trajectory, 12.0)
+    result = analyse(run_tracking("PID", settings, traj, "75kg", 0), traj.peak_to_peak, settings.platform)
+    assert max(result.rail_share) < 0.01 and max(result.ripple) < CHATTER_RIPPLE
+    for axis in AXES:
+        assert result.errors[axis]["e_rms_rel"] < 0.05, axis
 
 
 @pytest.mark.slow

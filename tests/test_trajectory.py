@@ -104,3 +104,21 @@ def test_poor_conditioning_is_refused(setup):
     spec = TrajectoryConfig(pitch=(SineConfig(amplitude=0.05, frequency=0.2),))
     with pytest.raises(TrajectoryError, match="condition number"):
         build_joint_trajectory(geom, spec, 10.0, 1e-3, strict.trajectory)
+
+
+def test_batched_ik_and_jacobians_match_the_per_sample_kinematics(setup):
+    """The vectorised setup path (Eqs. 1-3 on arrays) against kinematics.py, sample by sample,
+    over the whole tilt workspace (independent code paths: expanded R vs matrix products)."""
+    from rps3.kinematics import inverse_kinematics, twist_jacobian, velocity_jacobian
+    from rps3.trajectory import batch_rod_positions, batch_twist_jacobian, batch_velocity_jacobian
+    geom = setup[1]
+    rng = np.random.default_rng(5)
+    tilt = 0.95 * geom.max_tilt
+    q = np.column_stack([rng.uniform(-tilt, tilt, 300), rng.uniform(-tilt, tilt, 300),
+                         rng.uniform(-0.05, 0.05, 300)])
+    rods, jac, twist = (batch_rod_positions(geom, q), batch_velocity_jacobian(geom, q),
+                        batch_twist_jacobian(geom, q))
+    for k in range(q.shape[0]):
+        np.testing.assert_allclose(rods[k], inverse_kinematics(geom, q[k], check=False), atol=1e-12)
+        np.testing.assert_allclose(jac[k], velocity_jacobian(geom, q[k]), atol=1e-12)
+        np.testing.assert_allclose(twist[k], twist_jacobian(geom, q[k]), atol=1e-12)
