@@ -248,3 +248,45 @@ def test_health_summaries_are_plain_string_dicts():
         assert health["level"] in ("OK", "WARN", "ERROR") and health["message"]
     assert monitor.health()["rejected.rod_position"] == "1"
     assert set(f"trips.{c}" for c in CAUSES) <= set(monitor.health())
+
+
+def test_estop_holds_null_until_reset_and_a_reinitialised_controller():
+    gate = ValveCommandGate(CFG, SAFETY.watchdog.command_timeout)
+    assert gate.receive(0.0, [7.0, 7.0, 7.0], 0.0, epoch=1)
+    assert gate.output(0.0) == [7.0, 7.0, 7.0]
+    gate.guard.trigger_estop("operator")
+    gate.receive(0.001, [7.0, 7.0, 7.0], 0.001, epoch=1)
+    assert gate.output(0.001) == NULL and gate.health(0.001)["level"] == "ERROR"
+    gate.guard.reset_estop()
+    gate.receive(0.002, [7.0, 7.0, 7.0], 0.002, epoch=1)
+    assert gate.output(0.002) == NULL                   # reset alone is not enough
+    gate.receive(0.003, [7.0, 7.0, 7.0], 0.003, epoch=2)
+    assert gate.output(0.003) == [7.0, 7.0, 7.0]
+
+
+def test_restarted_guard_reinitialises_with_a_higher_epoch():
+    guard = ControllerGuard(SAFETY.watchdog, NULL)
+    for name in ControllerGuard.INPUTS:
+        guard.feed(name, 0.0)
+    assert guard.update(0.0).epoch == 1
+    guard.restart()
+    decision = guard.update(0.0)
+    assert decision.reinitialise and decision.epoch == 2
+
+
+def test_estimator_and_loop_health_for_diagnostics():
+    from rps3.supervisor import LoopTiming, estimator_health
+    healthy_est = {"covariance_max_eigenvalue": np.array([1.0, 2.0, 3.0]), "excitation": np.array([0.5, 0.4, 0.3]),
+                   "rate_limited": np.zeros(3, bool), "projection_active": np.zeros(3, bool),
+                   "covariance_bounded": np.zeros(3, bool), "pressure_rate_limited": np.zeros(3, bool),
+                   "rejected_updates": 0, "updates": 10}
+    out = estimator_health(healthy_est)
+    assert out["level"] == "OK" and out["excitation"] == "0.5 0.4 0.3" and out["rate_limited"] == "0 0 0"
+    assert estimator_health({**healthy_est, "rejected_updates": 2})["level"] == "WARN"
+    assert estimator_health({**healthy_est, "excitation": np.array([math.inf, 0, 0])})["level"] == "ERROR"
+    timing = LoopTiming(0.001)
+    for t in (0.0, 0.001, 0.002, 0.0045, 0.0055):
+        timing.tick(t)
+    health = timing.health()
+    assert health["overruns"] == "1" and health["worst_period"] == "2.500 ms" and health["level"] == "WARN"
+    assert all(isinstance(v, str) for v in health.values())

@@ -402,7 +402,7 @@ class _Loop:
         if restarted["controller"]:
             self.controller_restarts += 1
             self.controller.reset(self.good)            # a restarted process starts fresh
-            self.guard.acting = False                   # ... and re-initialises before acting
+            self.guard.restart()                        # ... and re-initialises before acting
         if not silent["controller"]:
             decision = self.guard.update(now, self.monitor.reason_text())
             self._note(decision.reason)

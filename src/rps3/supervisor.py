@@ -93,6 +93,7 @@ class MeasurementMonitor:
         """Forget every fault, latched ones included (an operator's reset)."""
         self._last_rods: np.ndarray | None = None
         self._repeats = np.zeros(3, dtype=int)
+        self.longest_repeat = 0
         self._active: dict[str, str] = {}
         self._clear_for: dict[str, int] = {}
         self.last_supply = math.nan
@@ -172,6 +173,7 @@ class MeasurementMonitor:
         if self._last_rods is not None:
             same = rods == self._last_rods
             self._repeats = np.where(same, self._repeats + 1, 0)
+            self.longest_repeat = max(self.longest_repeat, int(self._repeats.max()) + 1)
         self._last_rods = rods.copy()
         leg = int(np.argmax(self._repeats))
         if self._repeats[leg] + 1 >= self.window:
@@ -214,7 +216,7 @@ class MeasurementMonitor:
                "supply_min": f"{self.cfg.supply_min / 1e5:.3f} bar",
                "pressure_envelope": f"{self.cfg.pressure_min / 1e5:.2f}-{self.cfg.pressure_max / 1e5:.2f} bar",
                "frozen_window": f"{self.window * self.period * 1e3:.0f} ms",
-               "longest_repeat": f"{(int(self._repeats.max()) + 1) * self.period * 1e3:.0f} ms",
+               "longest_repeat": f"{self.longest_repeat * self.period * 1e3:.0f} ms",
                "tracking_error_limit": f"{self.cfg.tracking_error_limit * 1e3:.1f} mm"}
         for cause in CAUSES:
             out[f"trips.{cause}"] = str(self.trips[cause])
@@ -269,6 +271,14 @@ class ControllerGuard:
 
     def feed(self, name: str, now: float) -> None:
         self.dogs[name].feed(now)
+
+    def restart(self) -> None:
+        """The controller process started again: it must re-initialise before acting (the epoch
+        carries on upwards, as a new process's ``initial_epoch`` from its start time would)."""
+        if self.acting:
+            self.holds += 1
+        self.acting = False
+        self.reason = "restarted"
 
     def update(self, now: float, hold_reason: str = "") -> GuardDecision:
         reasons = [f"{name}: no fresh sample for {dog.age(now) * 1e3:.0f} ms "
@@ -427,3 +437,74 @@ class RejoinReference:
                        velocity=r1 * d + r0 * v,
                        acceleration=r2 * d + 2.0 * r1 * v + r0 * a,
                        jerk=r3 * d + 3.0 * r2 * v + 3.0 * r1 * a + r0 * j)
+
+
+def estimator_health(health: dict) -> dict:
+    """/diagnostics summary of :meth:`rps3.estimation.OnlineEstimator.health` (arrays -> strings).
+
+    ERROR when a covariance or excitation figure is not finite; WARN when updates were rejected or
+    a bound is active (rate, projection, covariance), which is legitimate but worth seeing.
+    """
+    def text(value) -> str:
+        array = np.atleast_1d(np.asarray(value))
+        if array.dtype == bool:
+            return " ".join("1" if v else "0" for v in array)
+        if np.issubdtype(array.dtype, np.integer):
+            return " ".join(str(int(v)) for v in array)
+        return " ".join(f"{float(v):.4g}" for v in array)
+
+    out = {key: text(value) for key, value in health.items()}
+    finite = all(np.isfinite(np.asarray(health[k], float)).all()
+                 for k in ("covariance_max_eigenvalue", "excitation") if k in health)
+    bounded = any(np.any(health.get(k, False)) for k in
+                  ("rate_limited", "projection_active", "covariance_bounded", "pressure_rate_limited"))
+    rejected = int(health.get("rejected_updates", 0))
+    if not finite:
+        out["level"], out["message"] = ERROR, "estimator state is not finite"
+    elif rejected or bounded:
+        out["level"] = WARN
+        out["message"] = (f"{rejected} updates rejected" if rejected else "a bound is active")
+    else:
+        out["level"], out["message"] = OK, "estimating"
+    return out
+
+
+class LoopTiming:
+    """Period statistics of a node's loop for /diagnostics: mean, worst, overruns of the budget.
+
+    ``tick(now)`` once per cycle with the node's clock (wall time for the real loop rate, or sim
+    time); an overrun is a period longer than ``budget`` (e.g. 1.5 control periods).
+    """
+
+    def __init__(self, period: float, budget: float | None = None):
+        if not period > 0:
+            raise ValueError(f"period = {period}: must be > 0 s")
+        self.period = float(period)
+        self.budget = float(budget) if budget is not None else 1.5 * self.period
+        self.reset()
+
+    def reset(self) -> None:
+        self.last: float | None = None
+        self.count = 0
+        self.total = 0.0
+        self.worst = 0.0
+        self.overruns = 0
+
+    def tick(self, now: float) -> None:
+        if self.last is not None:
+            dt = now - self.last
+            self.count += 1
+            self.total += dt
+            self.worst = max(self.worst, dt)
+            if dt > self.budget:
+                self.overruns += 1
+        self.last = now
+
+    def health(self) -> dict:
+        mean = self.total / self.count if self.count else math.nan
+        level = WARN if self.overruns else OK
+        message = (f"{self.overruns} periods over {self.budget * 1e3:.2f} ms" if self.overruns
+                   else "on time")
+        return {"level": level, "message": message, "cycles": str(self.count),
+                "mean_period": f"{mean * 1e3:.3f} ms", "worst_period": f"{self.worst * 1e3:.3f} ms",
+                "budget": f"{self.budget * 1e3:.3f} ms", "overruns": str(self.overruns)}

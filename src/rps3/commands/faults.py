@@ -1,0 +1,85 @@
+"""``rps3 faults``: the in-process fault-and-bad-input suite, bag repair and the disk check (issue 5).
+
+* ``rps3 faults suite [NAME ...]`` runs the fault scenarios of ``config/faults/`` (all by default)
+  on the ARCPI closed loop with the safety layer, the bad-input campaign and the recorder-kill
+  stand-in, and prints the summary (exit 1 if any expectation failed);
+* ``rps3 faults list`` names the scenarios and what each expects;
+* ``rps3 faults repair BAG`` rebuilds a bag whose writer died (index, summary, metadata.yaml);
+* ``rps3 faults check-disk DIR --min-free MB`` says whether a recording could start there.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("faults", help="fault-and-bad-input suite, bag repair, disk check",
+                                   description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = parser.add_subparsers(dest="verb", metavar="VERB")
+    suite = verbs.add_parser("suite", help="run the fault scenarios and the bad-input campaign")
+    suite.add_argument("names", nargs="*", help="scenario names (default: all in config/faults/)")
+    suite.set_defaults(func=_suite)
+    listing = verbs.add_parser("list", help="list the fault scenarios and their expectations")
+    listing.set_defaults(func=_list)
+    repair = verbs.add_parser("repair", help="repair a bag whose writer died")
+    repair.add_argument("bag", help="bag directory (or .mcap file)")
+    repair.set_defaults(func=_repair)
+    disk = verbs.add_parser("check-disk", help="can a recording start in this directory?")
+    disk.add_argument("directory")
+    disk.add_argument("--min-free", type=float, default=500.0, help="MB that must be free (default 500)")
+    disk.set_defaults(func=_check_disk)
+    parser.set_defaults(func=lambda args: parser.print_help() or 2)
+
+
+def _suite(args) -> int:
+    from ..config.schema import ConfigError
+    from ..fault_suite import run_fault_suite
+
+    try:
+        report = run_fault_suite(args.names or None, progress=lambda text: print(text, file=sys.stderr))
+    except ConfigError as exc:
+        print(f"rps3 faults: {exc}", file=sys.stderr)
+        return 2
+    print(report.summary())
+    return 0 if report.passed else 1
+
+
+def _list(args) -> int:
+    from ..fault_suite import available_fault_scenarios, load_fault_file
+
+    for name in available_fault_scenarios():
+        scenario = load_fault_file(name)
+        e = scenario.expect
+        safe = f"safe within {' + '.join(map(str, e.safe_within))}" if e.safe_state else "rides it out"
+        resume = (f", resumes within {' + '.join(map(str, e.resume_within))}" if e.resume_within
+                  else (", keeps tracking" if e.resumes else ", holds until reset"))
+        print(f"{name:20s} {scenario.description}\n{'':20s} expects: {safe}{resume}")
+    return 0
+
+
+def _repair(args) -> int:
+    from ..bag import BagError
+    from ..bag_repair import repair_bag
+
+    try:
+        report = repair_bag(args.bag)
+    except BagError as exc:
+        print(f"rps3 faults repair: {exc}", file=sys.stderr)
+        return 1
+    print(report.summary())
+    return 0
+
+
+def _check_disk(args) -> int:
+    from ..bag import BagError
+    from ..bag_repair import check_writable
+
+    try:
+        free = check_writable(args.directory, int(args.min_free * 1e6))
+    except BagError as exc:
+        print(f"rps3 faults check-disk: {exc}", file=sys.stderr)
+        return 1
+    print(f"{args.directory}: writable, {free / 1e6:.0f} MB free")
+    return 0
