@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from rps3.bag import BagError, message_definition, qos_profile_dict, type_hash
+from rps3.bag import BagError, message_definition, qos_profile_dict, read_messages, type_hash
 from rps3.bag_repair import BagDamaged, check_writable, read_tolerant, repair_bag, scan_mcap
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -126,6 +126,8 @@ def test_truncated_bag_is_repaired_to_its_last_complete_chunk(tmp_path, where):
     cut = {"mid_chunk": (third[0] + third[1]) // 2,
            "mid_record_header": third[0] + 4,
            "before_footer": footer_offset(file)}[where]
+    if where == "before_footer":
+        assert file.read_bytes()[cut] == 0x02                   # the Footer's opcode
     expected = messages_in_chunks(file, lambda start, end: end <= cut)
     with open(file, "r+b") as f:
         f.truncate(cut)
@@ -150,6 +152,7 @@ def test_truncated_bag_is_repaired_to_its_last_complete_chunk(tmp_path, where):
     assert topics["/joint_states"]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
     assert topics["/joint_states"]["topic_metadata"]["type_description_hash"] == type_hash(JOINT_STATE)
     assert info["custom_data"] == {"scenario": '"compound"'}
+    assert sum(1 for _ in read_messages(bag)) == report.total_messages   # what rps3 analyze reads
 
 
 def test_tolerant_reader_yields_what_survives_a_corrupt_range_then_names_file_and_offset(tmp_path):
