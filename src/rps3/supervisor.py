@@ -22,6 +22,12 @@ the chance that N readings are bit-identical is at most erf(q / (2 sqrt 2 sigma)
 The configuration is refused when the window is too short for its false-alarm bound, and a
 noiseless sensor (sigma = 0, repeats at rest) makes the check impossible - refused too.
 
+Beside them: :class:`ValveCommandGate` (plant/driver side: validates each command message and
+feeds the :class:`~rps3.safety.ValveGuard`), :class:`RejoinReference` (after a hold the reference
+starts at rest where the rods stopped and blends onto the trajectory), and the /diagnostics
+summaries :func:`valve_guard_health`, :func:`rejection_health`, :func:`estimator_health`,
+:class:`LoopTiming`.
+
 Faults clear when their condition has been absent for ``recovery_time``, except the tracking
 error, which cannot be observed while the valves are held at null and therefore latches until
 :meth:`MeasurementMonitor.reset` (an operator's reset).
