@@ -16,7 +16,14 @@ Step 1 of the paper's protocol (Sec. 4): the platform carrying the load the cont
 about (``scenario.told_load``) follows a compound-sine excitation under the PID; the samples go to
 :func:`rps3.identification.identify`, whose Phi_c gives ARCPI its rigid-body model (M_e, gravity
 moments) and theta_0 (Eq. 51). ARC starts from theta_hat(0) = [100, 20, 10] with the empty board's
-model; SMC uses the empty board's model with fixed nominal parameters; PID knows no model.
+model; SMC (and SMC-integral, its integral-surface variant) uses the empty board's model with fixed
+nominal parameters; PID knows no model (it feeds back rod positions and high-passed load
+pressures). Every model-based controller uses the empty board's mass matrix where M_e acts as a
+feedback gain (control.yaml ``feedback_mass``; arc.py, "Feedback mass").
+
+Controller names with the suffix "-paper-model" (``ARC-paper-model``, ``ARCPI-paper-model``, ...)
+run the same controller with the paper's model: constant diagonal M_e, theta_3 carrying the whole
+load (``Settings.rigid_body = False``), beside the rigid-body ones in the same tables.
 """
 from __future__ import annotations
 
@@ -42,7 +49,7 @@ from .plant import Plant
 from .trajectory import JointTrajectory, build_joint_trajectory
 from .velocity import RodVelocityObserver
 
-MODEL_BASED = ("SMC", "ARC", "ARCPI")
+MODEL_BASED = ("SMC", "SMC-integral", "ARC", "ARCPI")
 ADAPTIVE = ("ARC", "ARCPI")
 
 
@@ -160,13 +167,16 @@ def nominal_body(settings: Settings) -> RigidBodyModel:
 
 def build_controller(name: str, settings: Settings, body: RigidBodyModel):
     geom = geometry_of(settings.platform)
-    if name == "SMC":
-        return SmcController(settings.control, settings.platform, geom, body, settings.rigid_body)
+    if name in ("SMC", "SMC-integral"):
+        ctl = SmcController(settings.control, settings.platform, geom, body, settings.rigid_body,
+                            integral=(name == "SMC-integral"))
+        ctl.name = name
+        return ctl
     if name in ADAPTIVE:
         ctl = ArcController(settings.control, settings.platform, geom, body, settings.rigid_body)
         ctl.name = name
         return ctl
-    raise ValueError(f"controller {name!r}: unknown (known: PID, SMC, ARC, ARCPI)")
+    raise ValueError(f"controller {name!r}: unknown (known: PID, SMC, SMC-integral, ARC, ARCPI)")
 
 
 def residual_theta0(theta0, dynamics) -> np.ndarray:

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 AXIS_LABELS = (("roll", "rad", 1.0), ("pitch", "rad", 1.0), ("heave", "mm", 1e3))
 COLOURS = {"PID": "tab:gray", "SMC": "tab:orange", "ARC": "tab:blue", "ARCPI": "tab:green",
-           "SMC-paper-model": "tab:brown", "ARC-paper-model": "tab:purple",
+           "SMC-integral": "tab:red", "SMC-paper-model": "tab:brown", "ARC-paper-model": "tab:purple",
            "ARCPI-paper-model": "tab:olive"}
 
 

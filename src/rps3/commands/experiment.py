@@ -40,7 +40,7 @@ def register(subparsers) -> None:
     p.add_argument("--load", nargs="+", default=None, metavar="LOAD",
                    help="loads from platform.yaml (20kg 50kg 75kg ...); default: each scenario's own")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=ALL_CONTROLLERS,
-                   metavar="NAME", help="PID SMC ARC ARCPI (and SMC/ARC/ARCPI-paper-model)")
+                   metavar="NAME", help="PID SMC ARC ARCPI (and SMC-integral, SMC/ARC/ARCPI-paper-model)")
     p.add_argument("--seed", type=int, default=None, help="sensor-noise seed (default: the scenario's)")
     p.add_argument("--duration", type=float, default=None, help="tracking duration in s (>= 10)")
     p.add_argument("--out", type=Path, default=Path("experiment-out"), help="output folder")
@@ -150,7 +150,7 @@ def tables_json(results, model: str = "rigid-body") -> dict:
 
 def _label(name: str) -> str:
     """Column label: "ARCPI-paper-model" -> "ARCPI/paper" (fits the 12-character columns)."""
-    return name.replace("-paper-model", "/paper")
+    return name.replace("-paper-model", "/paper").replace("-integral", "-I")
 
 
 def format_tables(result) -> str:

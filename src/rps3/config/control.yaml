@@ -72,8 +72,9 @@ smc:
   pressure_boundary_layer: 1.0         # phi_2 in bar: K_2/phi_2 = 300 1/s, close to ARC's 310
   nominal_theta: [360.0, 20.0, -32.0]  # catalogue viscous and Coulomb friction; rod-side
                                        # atmospheric force -(A_a - A_b) p_atm (notes)
-  surface_integral: 0.0                # lambda_I (1/s^2): 0 = the classical boundary-layer SMC the
-                                       # paper compares against. Measured (12 s compound): 250 takes
-                                       # the unmodelled load's offset out (0.55/0.71/0.11 % at 50 kg,
-                                       # 0.99/1.29/0.13 % at 75 kg, no rails), better than ARC without
-                                       # initialisation; 500 limit-cycles at 75 kg, 1000 at 50 kg
+  surface_integral: 250.0              # lambda_I (1/s^2) of "SMC-integral" only; "SMC" is the
+                                       # classical boundary-layer SMC (lambda_I = 0). The integral
+                                       # takes the unmodelled load's offset out of the layer (12 s
+                                       # compound: 0.55/0.71/0.11 % at 50 kg, 0.99/1.29/0.13 % at
+                                       # 75 kg, no rails); 500 limit-cycles at 75 kg, 1000 at 50 kg,
+                                       # so 250 keeps a gain margin of about 2 at the heaviest load

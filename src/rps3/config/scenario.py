@@ -19,7 +19,9 @@ PAPER_MODEL_SUFFIX = "-paper-model"
 # The model-based controllers with the paper's model (constant diagonal M_e, theta_3 carrying the
 # whole load) instead of the posture-dependent rigid body, run beside the others for comparison.
 PAPER_MODEL_VARIANTS = tuple(n + PAPER_MODEL_SUFFIX for n in ("SMC", "ARC", "ARCPI"))
-ALL_CONTROLLERS = CONTROLLERS + PAPER_MODEL_VARIANTS
+# The sliding-mode baseline with an integral sliding surface (control.yaml smc.surface_integral).
+EXTRA_BASELINES = ("SMC-integral",)
+ALL_CONTROLLERS = CONTROLLERS + EXTRA_BASELINES + PAPER_MODEL_VARIANTS
 
 
 def split_controller(name: str) -> tuple[str, bool]:

@@ -99,13 +99,17 @@ def smc_kernel(m, g, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_i
 
 
 class SmcController:
-    """``SmcController(control_cfg, platform_cfg, geometry)``; same step interface as ARC (theta ignored)."""
+    """``SmcController(control_cfg, platform_cfg, geometry)``; same step interface as ARC (theta ignored).
+
+    ``integral=False`` is the classical boundary-layer SMC ("SMC"); ``integral=True`` adds
+    control.yaml's ``surface_integral`` to the surface ("SMC-integral").
+    """
 
     name = "SMC"
 
     def __init__(self, control_cfg: ControlConfig, platform_cfg: PlatformConfig,
                  geometry: PlatformGeometry, body: RigidBodyModel | None = None,
-                 rigid_body: bool = True):
+                 rigid_body: bool = True, integral: bool = False):
         cfg = control_cfg.smc
         self.platform = platform_cfg
         self.model = pack_model(platform_cfg, control_cfg.valve_map)
@@ -115,7 +119,7 @@ class SmcController:
         g[S_THETA:S_THETA + 9] = np.tile(np.asarray(cfg.nominal_theta, float), 3)
         g[S_PHI1], g[S_K2], g[S_PHI2] = cfg.boundary_layer, cfg.pressure_switching_gain, cfg.pressure_boundary_layer
         g[S_VEPS] = control_cfg.arc.friction_velocity
-        g[S_LAMBDA_I] = cfg.surface_integral
+        g[S_LAMBDA_I] = cfg.surface_integral if integral else 0.0
         g[S_DT] = platform_cfg.simulation.control_period
         self.gains = g
         self.state = np.zeros(3)
