@@ -118,8 +118,9 @@ class ValveGuard:
 
     ``output(now, command)`` returns what may reach the valves: the command when everything is
     healthy, the null voltages otherwise. After a trip it resumes only when commands flow again AND
-    the controller announces a fresh initialisation (``controller_epoch`` increased since the trip),
-    so a controller that kept integrating during the outage cannot make the platform jump.
+    the controller announces a fresh initialisation (``controller_epoch`` differs from the one at the
+    trip: a restarted process may count from anywhere), so a controller that kept integrating
+    during the outage cannot make the platform jump.
     An e-stop latches until :meth:`reset_estop`.
     """
 
@@ -130,8 +131,8 @@ class ValveGuard:
         self.estop_reason = ""
         self.safe = True              # start safe until the first valid command arrives
         self.reason = "waiting for the first command"
-        self.epoch_at_trip = -1
-        self.epoch = -1
+        self.epoch_at_trip: int | None = None
+        self.epoch: int | None = None
         self.safe_since: float | None = 0.0
 
     def accept(self, now: float, controller_epoch: int) -> None:
@@ -153,7 +154,7 @@ class ValveGuard:
         elif self.watchdog.expired(now):
             self._go_safe(now, f"no valid command for {self.watchdog.age(now) * 1e3:.0f} ms "
                                f"(limit {self.watchdog.timeout * 1e3:.0f} ms)")
-        elif self.safe and self.epoch > self.epoch_at_trip:
+        elif self.safe and self.epoch is not None and self.epoch != self.epoch_at_trip:
             self.safe = False
             self.reason = ""
             self.safe_since = None
