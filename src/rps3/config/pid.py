@@ -32,6 +32,8 @@ class JointPIDConfig:
                                         doc="K_pL in V/bar, times the high-passed load pressure p_L")
     pressure_highpass: float = quantity(0.5, unit="Hz", lo=0.01, hi=50.0,
                                         doc="corner of the first-order high pass on p_L")
+    position_only_proportional: float = quantity(20.0, unit="1", lo=0.0, hi=1e5,
+                                                 doc="K_p in V/m when no pressures are given")
 
 
 def load_pid_config(path: str | Path | None = None, overrides: dict | None = None) -> JointPIDConfig:

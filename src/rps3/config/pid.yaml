@@ -21,5 +21,8 @@ joint_pid:
   compensation_width: 0.03      # V: tanh width of that sign, so sensor noise does not toggle it
   pressure_feedback: 1.0        # V/bar on the high-passed p_L = (p_a - k p_b)/H_p (0.5-1 measured
                                 # equally good; 2 costs tracking at 75 kg, 3 limit-cycles)
+  position_only_proportional: 20.0   # V/m when the caller gives no pressures (no damping): the
+                                # plain loop's cap; 30 V/m without pressure feedback loses the
+                                # platform at 75 kg
   pressure_highpass: "3 Hz"     # corner of the high pass: below the 2.4-5 Hz mode, above the
                                 # 0.2-1.1 Hz trajectories (0.5 Hz fought the tracking: 8-10 %)

@@ -20,7 +20,8 @@ low-pass filtering it (velocity is not measured), the output saturated to the va
   30 rad/s, zeta ~0.2 at 50 kg, lower and slower with a heavier load) that caps a plain position
   gain; feeding back p_L adds damping to it, and the high pass leaves the static load pressure
   (gravity, posture) to the position loop. Without pressures (``load_pressure=None``) the term is
-  off.
+  off and the position gain falls back to ``position_only_proportional``, the plain loop's cap
+  (the damping that allows the higher ``proportional`` is missing then).
 * The paper runs identification under a PID (Sec. 4); the control helper tunes this one as the
   baseline. It is given only nominal valve data (``u_m``), never the plant's truth.
 """
@@ -74,9 +75,11 @@ class JointPID:
         self.velocity += dt / (tau + dt) * (raw - self.velocity)
 
         error = x_d - x
-        pd = (cfg.proportional * error + cfg.derivative * (v_d - self.velocity)
+        damped = load_pressure is not None and cfg.pressure_feedback > 0.0
+        gain = cfg.proportional if damped else cfg.position_only_proportional
+        pd = (gain * error + cfg.derivative * (v_d - self.velocity)
               + cfg.velocity_feedforward * v_d)
-        if load_pressure is not None and cfg.pressure_feedback > 0.0:
+        if damped:
             p_l = np.asarray(load_pressure, dtype=float)
             if self.pressure_mean is None:
                 self.pressure_mean = p_l.copy()
