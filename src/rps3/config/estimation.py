@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .schema import ConfigError, choice, load_section, quantity, read_yaml
+from .schema import ConfigError, choice, load_config, quantity
 
 DEFAULT_ESTIMATION_YAML = Path(__file__).with_name("estimation.yaml")
 
@@ -135,9 +135,4 @@ def load_estimation_config(path: str | Path | None = None,
 
     ``overrides`` is a nested mapping merged over the file (tests and scenarios).
     """
-    from .platform import merge
-
-    data = read_yaml(path or DEFAULT_ESTIMATION_YAML)
-    if overrides:
-        data = merge(data, overrides)
-    return load_section(EstimationConfig, data)
+    return load_config(EstimationConfig, DEFAULT_ESTIMATION_YAML, path, overrides)

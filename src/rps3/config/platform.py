@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .schema import ConfigError, choice, load_section, quantity, read_yaml
+from .schema import ConfigError, choice, load_section, merge, quantity, read_yaml
 
 DEFAULT_PLATFORM_YAML = Path(__file__).with_name("platform.yaml")
 
@@ -251,14 +251,3 @@ def load_platform_config(path: str | Path | None = None, overrides: dict | None 
     if overrides:
         data = merge(data, overrides)
     return _load_platform(data)
-
-
-def merge(base: dict, overrides: dict) -> dict:
-    """Nested dict merge: ``overrides`` wins, sub-mappings merge recursively."""
-    out = dict(base)
-    for key, value in overrides.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
-            out[key] = merge(out[key], value)
-        else:
-            out[key] = value
-    return out

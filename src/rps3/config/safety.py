@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .schema import ConfigError, load_section, quantity, read_yaml
+from .schema import ConfigError, load_config, quantity
 
 DEFAULT_SAFETY_YAML = Path(__file__).with_name("safety.yaml")
 
@@ -71,12 +71,7 @@ class SafetyConfig:
 
 def load_safety_config(path: str | Path | None = None, overrides: dict | None = None) -> SafetyConfig:
     """Read and validate ``safety.yaml`` (the packaged default when ``path`` is None)."""
-    from .platform import merge
-
-    data = read_yaml(path or DEFAULT_SAFETY_YAML)
-    if overrides:
-        data = merge(data, overrides)
-    return load_section(SafetyConfig, data)
+    return load_config(SafetyConfig, DEFAULT_SAFETY_YAML, path, overrides)
 
 
 def repeat_probability(position_noise: float, position_resolution: float) -> float:

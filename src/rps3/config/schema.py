@@ -191,6 +191,27 @@ def load_section(cls: type, data: Mapping[str, Any], where: str = "") -> Any:
     return instance
 
 
+def merge(base: dict, overrides: dict) -> dict:
+    """Nested dict merge: ``overrides`` wins, sub-mappings merge recursively."""
+    out = dict(base)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(cls: type, default_path: Path, path: str | Path | None = None,
+                overrides: dict | None = None) -> Any:
+    """Read a YAML file (``default_path`` when ``path`` is None), merge ``overrides`` (a nested
+    mapping, for scenarios and tests) and build the validated dataclass ``cls`` from it."""
+    data = read_yaml(path or default_path)
+    if overrides:
+        data = merge(data, overrides)
+    return load_section(cls, data)
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML file into a mapping, with a clear error for a missing or malformed file."""
     path = Path(path)
