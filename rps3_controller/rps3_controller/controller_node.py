@@ -17,7 +17,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from rps3_msgs_py import contract as c
+from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 
 from .episode import ControllerCore
@@ -34,8 +34,8 @@ class ControllerNode(EpisodeNode):
         self.last_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
         self.msg_u = ros.named_state(c.VALVE_NAMES)
-        self.subscription(c.DESIRED, JointTrajectory, self.on_desired)
-        self.subscription(c.ESTIMATES, JointState, self.on_estimates)
+        self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
+        self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
 
     def configure(self, episode: c.Episode) -> None:
         self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
@@ -46,18 +46,20 @@ class ControllerNode(EpisodeNode):
         self.get_logger().info(f"episode {episode.index}: {episode.controller} on "
                                f"{episode.phase} ({episode.samples} samples)")
 
-    def on_desired(self, msg: JointTrajectory) -> None:
+    def on_desired(self, raw: bytes) -> None:
         try:
-            self.desired[convert.stamp_ns(msg)] = convert.desired(msg)
-        except convert.MessageLayoutError as exc:
+            msg = cdr.JointTrajectoryView(raw)
+            self.desired[msg.stamp] = convert.desired(msg)
+        except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
         self.advance()
 
-    def on_estimates(self, msg: JointState) -> None:
+    def on_estimates(self, raw: bytes) -> None:
         try:
-            self.estimates[convert.stamp_ns(msg)] = convert.estimates(msg)
-        except convert.MessageLayoutError as exc:
+            msg = cdr.JointStateView(raw)
+            self.estimates[msg.stamp] = convert.estimates(msg)
+        except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
         self.advance()

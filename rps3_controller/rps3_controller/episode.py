@@ -44,6 +44,7 @@ class ControllerCore:
         platform = settings.platform
         self.dt = platform.simulation.control_period
         self.name = episode.controller
+        self.k_area = platform.cylinder.annulus_area / platform.cylinder.bore_area
         self.pid = self.controller = self.observer = None
         if self.name == "PID":
             self.pid = JointPID(settings.pid, platform.valve.null_voltage, platform.valve.voltage_min,
@@ -63,7 +64,8 @@ class ControllerCore:
             self.controller.reset(measurement)
         traj = self.trajectory
         if self.pid is not None:
-            u = self.pid.step(measurement.rod_position, traj.position[k], traj.velocity[k], self.dt)
+            u = self.pid.step(measurement.rod_position, traj.position[k], traj.velocity[k], self.dt,
+                              (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
             velocity = self.observer.update(measurement)
             ref = traj.reference(k)

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from rps3_msgs_py import contract as c
+from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3.experiment import ADAPTIVE
 
@@ -31,7 +31,7 @@ class EstimatorNode(EpisodeNode):
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
         self.pub = self.publisher(c.ESTIMATES, JointState)
         self.msg = ros.named_state(c.ESTIMATE_NAMES)
-        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
 
     def configure(self, episode: c.Episode) -> None:
         self.prune(self.commands, episode.stamp_ns(0))
@@ -43,10 +43,11 @@ class EstimatorNode(EpisodeNode):
         theta, theta_b = self.core.initial()
         self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, raw: bytes) -> None:
         try:
-            self.commands[convert.stamp_ns(msg)] = convert.valve_voltages(msg, *self.voltage_range)
-        except convert.MessageLayoutError as exc:
+            msg = cdr.JointStateView(raw)
+            self.commands[msg.stamp] = convert.valve_voltages(msg, *self.voltage_range)
+        except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
         self.advance()

@@ -4,7 +4,7 @@ from __future__ import annotations
 from std_msgs.msg import String
 from sensor_msgs.msg import JointState
 
-from rps3_msgs_py import contract as c
+from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
@@ -27,8 +27,9 @@ class EpisodeNode(ros.GraphNode):
         self.rejected = 0
         self.subscription(c.EPISODE, String, self.on_episode)
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
-        self.subscription(c.JOINT_STATES, JointState, self.on_rods)
-        self.subscription(c.PRESSURES, JointState, self.on_pressures)
+        # 1 kHz streams arrive raw and are read straight from the CDR buffer (rps3_msgs_py.cdr)
+        self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
+        self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)
 
     # ---- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: String) -> None:
@@ -67,18 +68,20 @@ class EpisodeNode(ros.GraphNode):
         raise NotImplementedError
 
     # ---- samples -----------------------------------------------------------------------------
-    def on_rods(self, msg: JointState) -> None:
+    def on_rods(self, raw: bytes) -> None:
         try:
-            self.rods[convert.stamp_ns(msg)] = convert.rod_positions(msg)
-        except convert.MessageLayoutError as exc:
+            msg = cdr.JointStateView(raw)
+            self.rods[msg.stamp] = convert.rod_positions(msg)
+        except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
         self.advance()
 
-    def on_pressures(self, msg: JointState) -> None:
+    def on_pressures(self, raw: bytes) -> None:
         try:
-            self.pressures[convert.stamp_ns(msg)] = convert.pressures(msg)
-        except convert.MessageLayoutError as exc:
+            msg = cdr.JointStateView(raw)
+            self.pressures[msg.stamp] = convert.pressures(msg)
+        except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
         self.advance()

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from rps3_msgs_py import contract as c
-from rps3_msgs_py import convert, ros
+from rps3_msgs_py import ros
 from rps3_msgs_py.run import episodes, scenario_of, settings_of
 
 CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
@@ -45,7 +45,7 @@ class SequencerNode(ros.GraphNode):
         self.last_progress = -1
         self.pub_episode = self.publisher(c.EPISODE, String)
         self.pub_config = self.publisher(c.RUN_CONFIG, String)
-        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+        self.subscription(c.EPISODE_STATUS, String, self.on_status)
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
         self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
         self.identify_due = False
@@ -70,18 +70,19 @@ class SequencerNode(ros.GraphNode):
         self.pub_episode.publish(String(data=episode.to_json()))
         print(f"EPISODE {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
 
-    def on_command(self, msg: JointState) -> None:
+    def on_status(self, msg: String) -> None:
         if self.current < 0 or self.waiting_identification:
             return
+        status = json.loads(msg.data)
         episode = self.schedule[self.current]
-        k = episode.index_of(convert.stamp_ns(msg))
-        if k is None:
+        if status["episode"] != episode.index:
             return
+        k = status["k"]
         step = max(1, int(self.progress_every * episode.samples))
-        if k // step > self.last_progress:
+        if k // step > self.last_progress or status["done"]:
             self.last_progress = k // step
             print(f"PROGRESS {episode.index} {k} {episode.samples}", flush=True)
-        if k < episode.samples - 1:
+        if not status["done"]:
             return
         if episode.phase == "identification":
             self.waiting_identification = True

@@ -1,18 +1,22 @@
 """Trajectory node: desired(k) (rods and posture with three derivatives) for the episode.
 
-Publishes desired(0) when an episode starts and desired(k+1) as soon as it sees measurement(k)
-on joint_states, so it is never on the lockstep loop's critical path.
+Lockstep: publishes a window of ``lead`` samples ahead of the loop when an episode starts and
+tops it up whenever the plant's episode_status reports progress (every 100 samples), so desired(k)
+is always there before measurement(k) and the node costs no 1 kHz subscription; ``lead`` stays
+well below the stream's QoS depth, so no unread sample is ever overwritten. Real time: publishes
+desired(k+1) as soon as it sees measurement(k) (a sample computed far ahead would be stale).
 """
 from __future__ import annotations
 
+import json
 import sys
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from rps3_msgs_py import contract as c
-from rps3_msgs_py import convert, ros
+from rps3_msgs_py import cdr, contract as c
+from rps3_msgs_py import ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
 
@@ -25,8 +29,15 @@ class TrajectoryNode(ros.GraphNode):
         self.next_k = 0
         self.pub = self.publisher(c.DESIRED, JointTrajectory)
         self.msg = ros.desired_message()
+        self.declare_parameter("lead", 1000, ros.describe(
+            "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
+            c.LOCKSTEP.depth // 2, integer=True))
+        self.lead = self.get_parameter("lead").value
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.subscription(c.JOINT_STATES, JointState, self.on_rods)
+        if self.clock_mode == "lockstep":
+            self.subscription(c.EPISODE_STATUS, String, self.on_status)
+        else:
+            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
 
     def on_episode(self, msg: String) -> None:
         episode = c.Episode.from_json(msg.data)
@@ -35,12 +46,20 @@ class TrajectoryNode(ros.GraphNode):
         self.trajectory = trajectory_of(episode, self.scenario, self.settings)
         self.episode = episode
         self.next_k = 0
-        self.publish_up_to(0)
+        self.publish_up_to(self.lead if self.clock_mode == "lockstep" else 0)
 
-    def on_rods(self, msg: JointState) -> None:
+    def on_status(self, msg: String) -> None:
+        status = json.loads(msg.data)
+        if self.episode is not None and status["episode"] == self.episode.index:
+            self.publish_up_to(status["k"] + self.lead)
+
+    def on_rods(self, raw: bytes) -> None:
         if self.episode is None:
             return
-        k = self.episode.index_of(convert.stamp_ns(msg))
+        try:
+            k = self.episode.index_of(cdr.stamp_ns(raw))
+        except (ValueError, cdr.CdrError):
+            return
         if k is not None:
             self.publish_up_to(k + 1)
 

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from rps3_msgs_py import contract as c
+from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
@@ -42,8 +42,13 @@ class IdentificationNode(ros.GraphNode):
         self.pub_report = self.publisher(c.IDENTIFICATION_REPORT, String)
         self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.subscription(c.JOINT_STATES, JointState, self.on_rods)
-        self.subscription(c.PRESSURES, JointState, self.on_pressures)
+        self.sample_subscriptions = [
+            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True),
+            self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)]
+        self.declare_parameter("keep_listening", False, ros.describe(
+            "keep the 1 kHz subscriptions after the identification episode (only one runs per "
+            "run; dropping them saves two receptions per sample during tracking)"))
+        self.keep_listening = self.get_parameter("keep_listening").value
         self.create_service(Trigger, c.IDENTIFY_SERVICE, self.on_identify)
 
     def on_episode(self, msg: String) -> None:
@@ -64,16 +69,18 @@ class IdentificationNode(ros.GraphNode):
     def on_pressures(self, msg: JointState) -> None:
         self._collect(msg, self.pressures, convert.pressures)
 
-    def _collect(self, msg, buffer, read) -> None:
+    def _collect(self, raw, buffer, read) -> None:
+        """Outside its identification episode the node only reads a sample's stamp."""
         episode = self.episode
         if episode is None:
             return
-        stamp = convert.stamp_ns(msg)
-        if episode.index_of(stamp) is None:
-            return
         try:
+            if episode.index_of(cdr.stamp_ns(raw)) is None:
+                return
+            msg = cdr.JointStateView(raw)
+            stamp = msg.stamp
             value = read(msg)
-        except convert.MessageLayoutError as exc:
+        except (convert.MessageLayoutError, cdr.CdrError, ValueError) as exc:
             self.rejected += 1
             self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
             return
@@ -81,6 +88,10 @@ class IdentificationNode(ros.GraphNode):
             buffer[stamp] = value
             if len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples:
                 self.complete.notify_all()
+                if not self.keep_listening and self.sample_subscriptions:
+                    for sub in self.sample_subscriptions:
+                        self.destroy_subscription(sub)
+                    self.sample_subscriptions = []
 
     # ---- the service -------------------------------------------------------------------------
     def on_identify(self, request, response):

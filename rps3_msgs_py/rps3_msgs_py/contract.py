@@ -38,6 +38,9 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
 * ``initial_parameters`` (sensor_msgs/JointState, latched): ``name`` = INITIAL_PARAMETER_NAMES,
   ``position`` = identified theta_0 (Eq. 51) and rigid-body model (mass kg, first moment kg m,
   inertia kg m^2 about O_B) and the condition number of the solve.
+* ``episode_status`` (std_msgs/String, latched): JSON ``{"episode", "k", "samples", "done"}`` from
+  the plant every 100 samples and when the command for an episode's last sample has arrived: the
+  sequencer follows the run without a 1 kHz subscription.
 * ``episode`` (std_msgs/String, latched): JSON, see :class:`Episode`. The sequencer announces each
   run segment (identification under PID, tracking under a controller); every node configures
   itself from it and the scenario.
@@ -95,12 +98,14 @@ class QosSpec:
 # Lockstep: a lost sample stalls the loop, so reliable with depth; transient local so that a node
 # that matches late (startup) still receives the samples already sent. Real time: a late sample is
 # worthless, so best effort keep last 1. Configuration and results: latched.
-LOCKSTEP = QosSpec("reliable", "transient_local", 100)
+# The writer's depth is what a slow reader may lag before a KEEP_LAST writer drops samples it has
+# not acknowledged: 5 s of backlog, far beyond this machine's 45-195 ms stalls.
+LOCKSTEP = QosSpec("reliable", "transient_local", 5000)
 REAL_TIME = QosSpec("best_effort", "volatile", 1)
 LATCHED = QosSpec("reliable", "transient_local", 1)
 DIAGNOSTICS = QosSpec("reliable", "volatile", 10)
 # The recorder keeps more samples in its reader: it is never on the critical path.
-RECORDER_LOCKSTEP = QosSpec("reliable", "transient_local", 2000)
+RECORDER_LOCKSTEP = QosSpec("reliable", "transient_local", 10000)
 RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 200)
 
 CLOCK_MODES = ("lockstep", "real_time")
@@ -131,13 +136,14 @@ VALVE_VOLTAGES = Topic("valve_voltages", "sensor_msgs/msg/JointState", "stream",
 GROUND_TRUTH = Topic("ground_truth", "sensor_msgs/msg/JointState", "stream", "plant truth (analysis only)")
 INITIAL_PARAMETERS = Topic("initial_parameters", "sensor_msgs/msg/JointState", "latched", "identified theta_0 + body")
 EPISODE = Topic("episode", "std_msgs/msg/String", "latched", "JSON Episode")
+EPISODE_STATUS = Topic("episode_status", "std_msgs/msg/String", "latched", "JSON progress of the running episode")
 IDENTIFICATION_REPORT = Topic("identification_report", "std_msgs/msg/String", "latched", "JSON report of the solve")
 TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JSON plant truth per episode")
 RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
-          INITIAL_PARAMETERS, EPISODE, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
+          INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
           DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
 
@@ -273,5 +279,12 @@ SEQUENCER_NODE = NodeSpec("rps3_controller", "sequencer", "rps3_controller.seque
 IDENTIFICATION_NODE = NodeSpec("rps3_identification", "identification",
                                "rps3_identification.identification_node", "identification")
 RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder")
+def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:
+    """The nodes that listen to joint_states (the plant waits for them before an episode starts).
+    The trajectory node paces itself on episode_status in lockstep and on joint_states in real time."""
+    nodes = (CONTROLLER_NODE, ESTIMATOR_NODE, IDENTIFICATION_NODE, RECORDER_NODE)
+    return nodes if clock_mode == "lockstep" else nodes + (TRAJECTORY_NODE,)
+
+
 GRAPH_NODES = (PLANT_NODE, TRAJECTORY_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, IDENTIFICATION_NODE,
                SEQUENCER_NODE, RECORDER_NODE)

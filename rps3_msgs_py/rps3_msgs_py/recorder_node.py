@@ -14,13 +14,12 @@ import time
 from pathlib import Path
 
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from rps3.bag import BagWriter, qos_profile_dict
 
 from . import contract as c
-from . import convert, ros
+from . import cdr, ros
 
 
 def message_class(type_name: str):
@@ -58,10 +57,10 @@ class RecorderNode(ros.GraphNode):
             writer.write(name, time.time_ns(), raw)
             if topic is c.RUN_CONFIG:
                 config = json.loads(deserialize_message(raw, String).data)
-                writer.custom_data["run_config"] = config
+                writer.custom_data["rps3_run"] = config
                 self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
-                if convert.stamp_ns(deserialize_message(raw, JointState)) == self.final_stamp:
+                if cdr.stamp_ns(raw) == self.final_stamp:
                     print("RECORDED", flush=True)      # the launcher waits for this line
         return record
 

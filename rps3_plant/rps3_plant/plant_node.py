@@ -30,7 +30,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from rps3_msgs_py import contract as c
+from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import settings_of
 
@@ -40,10 +40,17 @@ class PlantNode(ros.GraphNode):
         super().__init__(c.PLANT_NODE.node_name)
         self.declare_parameter("expected_subscribers", 0, ros.describe(
             "subscriptions on joint_states to wait for before an episode's first sample", 0, 64, integer=True))
+        self.declare_parameter("clock_every", 10, ros.describe(
+            "publish /clock (lockstep) every this many samples: sim time for timers and logs; the "
+            "1 kHz streams carry their exact sample time in their stamps", 1, 1000, integer=True))
+        self.declare_parameter("status_every", 100, ros.describe(
+            "episode_status every this many samples", 1, 100000, integer=True))
         self.declare_parameter("timing_log", "", ros.describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
         self.expected = self.get_parameter("expected_subscribers").value
         self.timing_log = self.get_parameter("timing_log").value
+        self.clock_every = self.get_parameter("clock_every").value
+        self.status_every = self.get_parameter("status_every").value
         self.settings = settings_of(self.options)
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
@@ -54,12 +61,13 @@ class PlantNode(ros.GraphNode):
         self.pub_pressures = self.publisher(c.PRESSURES, JointState)
         self.pub_truth = self.publisher(c.GROUND_TRUTH, JointState)
         self.pub_true_params = self.publisher(c.TRUE_PARAMETERS, String)
+        self.pub_status = self.publisher(c.EPISODE_STATUS, String)
         self.msg_rods = ros.named_state(c.ROD_NAMES)
         self.msg_pressures = ros.named_state(c.PRESSURE_NAMES)
         self.msg_truth = ros.named_state(c.GROUND_TRUTH_NAMES)
         self.msg_clock = Clock()
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command)
+        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
         self.gate_timer = self.create_timer(0.01, self.on_gate)
 
         self.episode: c.Episode | None = None
@@ -111,9 +119,11 @@ class PlantNode(ros.GraphNode):
     def publish_sample(self) -> None:
         stamp = self.episode.stamp_ns(self.k)
         m = self.measurement
-        if self.clock_mode == "lockstep":
+        if self.clock_mode == "lockstep" and self.k % self.clock_every == 0:
             self.msg_clock.clock = ros.time_msg(stamp)
             self.pub_clock.publish(self.msg_clock)
+        if self.k % self.status_every == 0:
+            self.publish_status(done=False)
         self.pub_rods.publish(ros.fill_joint_states(self.msg_rods, stamp, m.rod_position))
         self.pub_pressures.publish(ros.fill_pressures(self.msg_pressures, stamp, m.pressure_a,
                                                       m.pressure_b, m.supply_pressure))
@@ -123,18 +133,18 @@ class PlantNode(ros.GraphNode):
             self.timing["k"].append(self.k)
             self.timing["publish_ns"].append(time.monotonic_ns())
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, raw: bytes) -> None:
         arrival = time.monotonic_ns()
         episode = self.episode
         if episode is None:
             return
-        stamp = convert.stamp_ns(msg)
-        k = episode.index_of(stamp)
-        if k is None:
-            return                               # another episode's (a transient-local replay)
         try:
+            msg = cdr.JointStateView(raw)
+            k = episode.index_of(msg.stamp)
+            if k is None:
+                return                           # another episode's (a transient-local replay)
             u = convert.valve_voltages(msg, *self.voltage_range)
-        except convert.MessageLayoutError as exc:
+        except (convert.MessageLayoutError, cdr.CdrError, ValueError) as exc:
             self.rejected += 1
             self.get_logger().warning(f"valve_voltages refused: {exc}", throttle_duration_sec=1.0)
             return
@@ -146,12 +156,18 @@ class PlantNode(ros.GraphNode):
                     return                           # a duplicate or a replay of an older sample
                 if self.k >= episode.samples - 1:
                     self.k = episode.samples         # episode over: wait for the next one
+                    self.publish_status(done=True)
                     return
                 self.measurement = self.plant.step(u)
                 self.k += 1
                 self.publish_sample()
         else:
             self.command[:] = u                      # held until the next valid command
+
+    def publish_status(self, done: bool) -> None:
+        e = self.episode
+        self.pub_status.publish(String(data=json.dumps(
+            {"episode": e.index, "k": min(self.k, e.samples - 1), "samples": e.samples, "done": done})))
 
     def real_time_loop(self) -> None:
         """1 kHz on the wall clock with absolute deadlines; a missed deadline steps the physics
@@ -175,6 +191,8 @@ class PlantNode(ros.GraphNode):
                 self.k += 1
                 self.publish_sample()
             deadline += period
+        time.sleep(0.05)             # the last command (real time: nothing waits for it)
+        self.publish_status(done=True)
 
     def close(self) -> None:
         self.stop_event.set()

@@ -92,7 +92,7 @@ class GraphLauncher:
         sim = self.options.clock_mode == "lockstep"
         doc = {"/**": {"ros__parameters": dict(common)}}
         per_node = {
-            c.PLANT_NODE.node_name: {"expected_subscribers": 5},
+            c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
         }
         for spec in c.GRAPH_NODES:
@@ -196,6 +196,18 @@ class GraphLauncher:
             time.sleep(0.05)
         time.sleep(0.3)      # the last samples of the other streams were sent before the last command
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU time (user + system) each node has used so far (Linux /proc; {} elsewhere)."""
+        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        out = {}
+        for proc in self.processes:
+            try:
+                fields = Path(f"/proc/{proc.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            out[proc.label] = (int(fields[11]) + int(fields[12])) / tick
+        return out
+
     # ---- stop --------------------------------------------------------------------------------
     def shutdown(self) -> dict[str, int]:
         """Stop every process (recorders first); returns {label: exit code}."""
@@ -245,10 +257,13 @@ def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[P
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     failure = None
+    cpu = {}
+    started = time.monotonic()
     try:
         launcher.start()
         launcher.wait(timeout)
         launcher.wait_recorded()
+        cpu = launcher.cpu_seconds()
     except KeyboardInterrupt:
         failure = KeyboardInterrupt()
     except LaunchError as exc:
@@ -259,4 +274,4 @@ def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[P
     if failure is not None:
         raise failure
     bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGINT)}
-    return {"codes": codes, "failed": bad}
+    return {"codes": codes, "failed": bad, "cpu_seconds": cpu, "wall_seconds": time.monotonic() - started}
