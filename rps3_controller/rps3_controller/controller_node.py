@@ -31,6 +31,7 @@ class ControllerNode(EpisodeNode):
         self.estimates: dict[int, tuple] = {}
         self.core: ControllerCore | None = None
         self.k = 0
+        self.first = True
         self.last_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
         self.msg_u = ros.named_state(c.VALVE_NAMES)
@@ -40,6 +41,7 @@ class ControllerNode(EpisodeNode):
     def configure(self, episode: c.Episode) -> None:
         self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
         self.k = 0
+        self.first = True
         self.last_estimate = None
         for buffer in (self.desired, self.estimates):
             self.prune(buffer, episode.stamp_ns(-1))
@@ -85,24 +87,27 @@ class ControllerNode(EpisodeNode):
             estimate = None
             if core.adaptive:
                 estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS)
+                if estimate is None and not lockstep:        # real time: the newest estimate held
+                    older = [s for s in self.estimates if s < stamp]
+                    estimate = self.estimates[max(older)] if older else self.last_estimate
                 if estimate is None:
-                    if lockstep or self.last_estimate is None:
-                        return
-                    estimate = self.last_estimate
+                    return
                 self.last_estimate = estimate
             if want is not None and not self.matches_plan(want):
                 self.desired.pop(stamp)
                 return
             measurement = self.measurement(stamp, self.k)
             theta, theta_b = estimate if estimate is not None else (None, None)
-            u = core.step(self.k, measurement, theta, theta_b)
+            u = core.step(self.k, measurement, theta, theta_b, first=self.first)
+            self.first = False
             self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, u))
             self.desired.pop(stamp, None)
             self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
             self.k += 1
             if not lockstep:
-                for buffer in (self.rods, self.pressures, self.desired, self.estimates):
+                for buffer in (self.rods, self.pressures, self.desired):
                     self.prune(buffer, stamp)
+                self.prune(self.estimates, stamp - c.CONTROL_PERIOD_NS)
 
     def matches_plan(self, want: dict) -> bool:
         k = want["time_from_start_ns"] // c.CONTROL_PERIOD_NS

@@ -57,9 +57,11 @@ class ControllerCore:
                                                 self.dynamics.home_mass)
         self.adaptive = self.name in ADAPTIVE
 
-    def step(self, k: int, measurement: Measurement, theta=None, theta_b=None) -> np.ndarray:
-        """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1."""
-        if k == 0 and self.observer is not None:
+    def step(self, k: int, measurement: Measurement, theta=None, theta_b=None,
+             first: bool = False) -> np.ndarray:
+        """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1.
+        ``first``: the first sample this controller sees (k = 0, or later in real time)."""
+        if (k == 0 or first) and self.observer is not None:
             self.observer.reset(measurement)
             self.controller.reset(measurement)
         traj = self.trajectory
@@ -104,11 +106,13 @@ class EstimatorCore:
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         return self.estimator.theta.copy(), self.estimator.theta_b.copy()
 
-    def step(self, k: int, measurement: Measurement, u_previous) -> tuple[np.ndarray, np.ndarray]:
-        """Fold in sample k with the voltage applied over the last period, u(k-1)."""
-        if k == 0:
+    def step(self, k: int, measurement: Measurement, u_previous,
+             first: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Fold in sample k with the voltage applied over the last period, u(k-1) (None: the
+        last one known is still applied, as a real-time plant holds it)."""
+        if k == 0 or first:
             self.observer.reset(measurement)
-        else:
+        elif u_previous is not None:
             self.u_applied[:] = u_previous
         velocity = self.observer.update(measurement)
         estimator_inputs(self.model, self.u_applied, measurement.rod_position, velocity,

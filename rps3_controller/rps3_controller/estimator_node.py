@@ -36,6 +36,7 @@ class EstimatorNode(EpisodeNode):
     def configure(self, episode: c.Episode) -> None:
         self.prune(self.commands, episode.stamp_ns(0))
         self.k = 0
+        self.first = True
         if episode.controller not in ADAPTIVE:
             self.core = None
             return
@@ -73,16 +74,15 @@ class EstimatorNode(EpisodeNode):
             u_previous = None
             if self.k > 0:
                 u_previous = self.commands.get(previous)
-                if u_previous is None:
-                    if lockstep:
-                        return
-                    u_previous = self.commands[max(self.commands)] if self.commands else None
-                    if u_previous is None:
-                        return
+                if u_previous is None and lockstep:
+                    return
+                if u_previous is None and self.commands:      # real time: the newest command held
+                    u_previous = self.commands[max(s for s in self.commands)]
             measurement = self.measurement(stamp, self.k)
             if measurement is None:
                 return
-            theta, theta_b = core.step(self.k, measurement, u_previous)
+            theta, theta_b = core.step(self.k, measurement, u_previous, first=self.first)
+            self.first = False
             self.pub.publish(ros.fill_estimates(self.msg, stamp, theta, theta_b))
             self.commands.pop(previous, None)
             self.k += 1

@@ -16,8 +16,8 @@ publishers go away.
 """
 from __future__ import annotations
 
+import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -136,6 +136,8 @@ class GraphLauncher:
                     args += ["-p", f"bag_path:={platform.bag}"]
                 log = log_dir / f"{spec.node_name}.log"
                 self.processes.append(self._spawn(spec.node_name, platform.namespace, args, env, log))
+        (self.run_dir / "processes.json").write_text(json.dumps(
+            {p.label: p.popen.pid for p in self.processes}, indent=1))
 
     def _spawn(self, name, namespace, args, env, log: Path) -> ManagedProcess:
         handle = open(log, "w")

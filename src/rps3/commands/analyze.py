@@ -104,8 +104,10 @@ def analyze_bag(path: Path, namespace: str | None = None):
     real_time_factor = {}
     for episode in episodes:
         stamps = [episode.stamp_ns(k) for k in range(episode.samples)]
-        for name in ("joint_states", "pressures", "desired", "valve_voltages", "ground_truth") + \
-                (("estimates",) if episode.controller in ("ARC", "ARCPI") else ()):
+        wanted = [c.JOINT_STATES, c.PRESSURES, c.DESIRED, c.VALVE_VOLTAGES, c.GROUND_TRUTH]
+        if episode.controller in ("ARC", "ARCPI"):
+            wanted.append(c.ESTIMATES)
+        for name in (t.name for t in wanted):
             lost = sum(s not in streams[name] for s in stamps)
             if lost:
                 missing[f"episode {episode.index} {name}"] = lost
@@ -115,7 +117,7 @@ def analyze_bag(path: Path, namespace: str | None = None):
         if episode.phase == "identification":
             identification = _identification(data["documents"], episode)
             continue
-        record = _record(episode, stamps, streams, platform)
+        record = _record(episode, stamps, streams, platform, options.clock_mode == "lockstep")
         if record is None:
             continue
         ptp = record.posture_desired.max(axis=0) - record.posture_desired.min(axis=0)
@@ -145,23 +147,27 @@ class ShortRun(BagError):
         self.records = records
 
 
-def _record(episode, stamps, streams, platform):
+def _record(episode, stamps, streams, platform, lockstep: bool = True):
+    from rps3_msgs_py import contract as c
     from ..experiment import TrackingRecord
-    try:
-        desired = [streams["desired"][s] for s in stamps]
-        truth = [streams["ground_truth"][s] for s in stamps]
-        rods = np.array([streams["joint_states"][s] for s in stamps])
-        pressures = [streams["pressures"][s] for s in stamps]
-        voltage = np.array([streams["valve_voltages"][s] for s in stamps])
-    except KeyError:
-        return None                       # an incomplete episode (interrupted run): no table
+    needed = [streams[t.name] for t in (c.DESIRED, c.GROUND_TRUTH, c.JOINT_STATES, c.PRESSURES, c.VALVE_VOLTAGES)]
+    present = [s for s in stamps if all(s in stream for stream in needed)]
+    if len(present) < (len(stamps) if lockstep else 0.1 * len(stamps)):
+        return None       # lockstep: an incomplete episode (interrupted run); real time: mostly lost
+    stamps = present      # real time: the samples that made it (a late sample is dropped, not waited for)
+    desired = [streams[c.DESIRED.name][s] for s in stamps]
+    truth = [streams[c.GROUND_TRUTH.name][s] for s in stamps]
+    rods = np.array([streams[c.JOINT_STATES.name][s] for s in stamps])
+    pressures = [streams[c.PRESSURES.name][s] for s in stamps]
+    voltage = np.array([streams[c.VALVE_VOLTAGES.name][s] for s in stamps])
     dt = platform.simulation.control_period
     k_area = platform.cylinder.annulus_area / platform.cylinder.bore_area
-    time = np.arange(episode.samples) * dt
+    time = np.array([episode.index_of(s) for s in stamps]) * dt
     theta = theta_b = None
     if episode.controller in ("ARC", "ARCPI"):
-        est = [streams["estimates"].get(s) for s in stamps]
-        if all(e is not None for e in est):
+        est = [streams[c.ESTIMATES.name].get(s) for s in stamps]
+        if all(e is not None for e in est) or not lockstep:
+            est = [e if e is not None else (np.full((3, 3), np.nan), np.full(3, np.nan)) for e in est]
             theta = np.array([e[0] for e in est])
             theta_b = np.array([e[1] for e in est])
     return TrackingRecord(
@@ -172,11 +178,12 @@ def _record(episode, stamps, streams, platform):
 
 
 def _identification(documents, episode):
+    from rps3_msgs_py import contract as c
     from rps3.control.nominal import RigidBodyModel
     from ..experiment import IdentificationOutcome
-    report = next((d for d in documents["identification_report"]
+    report = next((d for d in documents[c.IDENTIFICATION_REPORT.name]
                    if d.get("episode") == episode.index and "estimated" in d), None)
-    truth = next((d for d in documents["true_parameters"] if d.get("episode") == episode.index), None)
+    truth = next((d for d in documents[c.TRUE_PARAMETERS.name] if d.get("episode") == episode.index), None)
     if report is None or truth is None:
         return None
     est = report["estimated"]

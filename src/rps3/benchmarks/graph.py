@@ -1,0 +1,166 @@
+"""``rps3 bench graph``: the ROS 2 graph's timing, measured (prints figures; asserts nothing).
+
+Real time (the full graph with recorder, plant on the wall clock at 1 kHz): achieved rate, period
+jitter p50/p99, sensor-to-command latency p50/p99 (plant publishes sample k -> the command
+stamped t_k arrives at the plant), the share of cycles whose command arrived within 1 ms (a
+cycle the plant could not even publish counts as missed), CPU per node, and the samples the
+recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep as the
+plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
+that woke within 1 ms of their deadline.
+
+Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
+and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BARE_LOOP = r"""
+import sys, time, numpy as np
+seconds, out = float(sys.argv[1]), sys.argv[2]
+period = 1_000_000
+n = int(seconds * 1000)
+wake = np.empty(n, dtype=np.int64)
+deadline = time.monotonic_ns() + period
+for i in range(n):
+    now = time.monotonic_ns()
+    if now < deadline:
+        time.sleep((deadline - now) * 1e-9)
+    wake[i] = time.monotonic_ns() - deadline      # lateness of this cycle
+    deadline += period
+np.save(out, wake)
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("graph", help="real-time and lockstep figures of the ROS 2 graph",
+                              description=__doc__,
+                              formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--real-time-seconds", type=float, default=20.0, help="real-time run length (simulated = wall)")
+    p.add_argument("--lockstep-seconds", type=float, default=12.0, help="lockstep tracking length (>= 10 for tables)")
+    p.add_argument("--controller", default="ARC", choices=("PID", "SMC", "ARC"),
+                   help="tracking controller of both runs (ARCPI would add a 30 s identification)")
+    p.add_argument("--skip", choices=("real_time", "lockstep"), default=None)
+    p.add_argument("--keep", type=Path, default=None, help="keep the runs' bags and logs here")
+    p.set_defaults(func=main)
+
+
+def _pct(values, q) -> float:
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+def main(args) -> int:
+    from ..launcher import Platform, run_graph
+    from rps3_msgs_py.run import RunOptions
+    root = args.keep or Path(tempfile.mkdtemp(prefix="rps3-bench-graph-"))
+    root.mkdir(parents=True, exist_ok=True)
+    log = lambda text: print(f"rps3 bench graph: {text}", file=sys.stderr, flush=True)
+    if args.skip != "real_time":
+        real_time(args, root, log)
+    if args.skip != "lockstep":
+        lockstep(args, root, log)
+    print(f"(runs under {root})")
+    return 0
+
+
+def real_time(args, root: Path, log) -> None:
+    from ..launcher import Platform, run_graph
+    from rps3_msgs_py.run import RunOptions
+    from rps3_msgs_py import contract as c
+    from ..bag import read_messages
+    run = root / "real_time"
+    timing = run / "plant_timing.npz"
+    run.mkdir(parents=True, exist_ok=True)
+    seconds = args.real_time_seconds
+    options = RunOptions(clock_mode="real_time", duration=max(seconds, 1.0))
+    floor_out = run / "bare_loop.npy"
+    log(f"real time: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
+    bare = None
+
+    def progress(text):
+        nonlocal bare
+        if bare is None and "episode 0:" in text and "%" in text:
+            bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(seconds), str(floor_out)])
+    outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=600,
+                        node_parameters={c.PLANT_NODE.node_name: {"timing_log": str(timing)}},
+                        progress=progress)
+    if bare is not None:
+        bare.wait(timeout=seconds + 30)
+    t = np.load(timing)
+    k, pub, cmd = t["k"], t["publish_ns"], t["command_ns"]
+    expected = int(k[-1] - k[0]) + 1
+    span = (pub[-1] - pub[0]) * 1e-9
+    period = np.diff(pub) * 1e-6
+    jitter = np.abs(period - 1.0)
+    have = cmd > 0
+    latency = (cmd[have] - pub[have]) * 1e-6
+    on_time = int(np.sum(latency <= 1.0))
+    recorded = {}
+    for topic, _, msg in read_messages(run / "bag", {"/joint_states", "/valve_voltages"}):
+        recorded.setdefault(topic, set()).add(c.stamp_to_ns(msg.header.stamp))
+    from rps3_msgs_py.run import RunOptions  # noqa: F401  (the episode grid below)
+    config = json.loads(json.dumps(__import__("rps3.bag", fromlist=["custom_data"]).custom_data(run / "bag")["rps3_run"]))
+    episode = c.Episode.from_json(json.dumps(config["episodes"][0]))
+    published = {episode.stamp_ns(int(i)) for i in k}
+    commanded = {episode.stamp_ns(int(i)) for i in k[have]}
+    lost_states = len(published - recorded.get("/joint_states", set()))
+    lost_commands = len(commanded - recorded.get("/valve_voltages", set()))
+    print("\n== real time: full graph with recorder, plant at 1 kHz on the wall clock ==")
+    print(f"  achieved rate            {len(k) / span:8.1f} Hz ({len(k)} of {expected} samples published; "
+          f"{int(t['missed'])} deadlines missed by the plant itself)")
+    print(f"  period jitter |T - 1 ms| p50 {_pct(jitter, 50) * 1e3:7.1f} us   p99 {_pct(jitter, 99) * 1e3:8.1f} us")
+    print(f"  sensor -> command        p50 {_pct(latency, 50) * 1e3:7.1f} us   p99 {_pct(latency, 99) * 1e3:8.1f} us "
+          f"({have.sum()} commands for {len(k)} samples)")
+    graph_share = on_time / expected
+    print(f"  cycles with the command within 1 ms: {100 * graph_share:6.2f} % of {expected}")
+    if floor_out.exists():
+        wake = np.load(floor_out) * 1e-6
+        floor_share = float(np.mean(wake <= 1.0))
+        print(f"  bare 1 kHz Python loop (floor): {100 * floor_share:6.2f} % of {wake.size} cycles woke within 1 ms "
+              f"(lateness p50 {_pct(wake, 50) * 1e3:.1f} us, p99 {_pct(wake, 99) * 1e3:.1f} us, max {wake.max():.1f} ms)")
+        print(f"  graph misses beyond the floor: {100 * (floor_share - graph_share):6.2f} % of cycles (target <= 1 %)")
+    wall = outcome["wall_seconds"]
+    print("  CPU per node (s of CPU per s of run, startup included): "
+          + ", ".join(f"{n} {v / wall:.2f}" for n, v in outcome["cpu_seconds"].items()))
+    print(f"  recorder lost: {lost_states} joint_states samples the plant published, "
+          f"{lost_commands} commands the plant received (target 0)")
+
+
+def lockstep(args, root: Path, log) -> None:
+    from ..commands.analyze import analyze_bag
+    from ..experiment import run_controller
+    from ..launcher import Platform, run_graph
+    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    run = root / "lockstep"
+    seconds = max(args.lockstep_seconds, 10.0)
+    options = RunOptions(duration=seconds)
+    log(f"lockstep: {args.controller} for {seconds:g} simulated s with recorder")
+    outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=1800,
+                        progress=lambda text: None)
+    result, stats = analyze_bag(run / "bag")
+    graph = result.controllers[args.controller]
+    log("lockstep: the same run in process")
+    started = time.perf_counter()
+    settings, scenario = settings_of(options), scenario_of(options)
+    ref = run_controller(args.controller, settings, scenario, keep_record=False)
+    in_process_wall = time.perf_counter() - started
+    same = graph.errors == ref.errors and graph.rail_share == ref.rail_share and graph.ripple == ref.ripple
+    rtf = stats["real_time_factor"].get(0, float("nan"))
+    print(f"\n== lockstep: full graph with recorder, {seconds:g} s of {args.controller} ==")
+    print(f"  real-time factor         {rtf:6.2f} (target >= 1.5; simulated s per wall s while the episode ran)")
+    print(f"  whole run                {outcome['wall_seconds']:.1f} s wall (process start-up and shutdown included)")
+    print(f"  every 1 kHz stream complete in the bag: {stats['complete']}")
+    print(f"  tables equal to the in-process runner's (same seed): {same}")
+    for axis in ("roll", "pitch", "heave"):
+        g, r = graph.errors[axis], ref.errors[axis]
+        print(f"    {axis:6s} e_rms graph {g['e_rms']:.6g}  in-process {r['e_rms']:.6g}   "
+              f"e_F graph {g['e_F']:.6g}  in-process {r['e_F']:.6g}")
+    print(f"  in-process runner: {seconds / in_process_wall:.2f} x real time")
+    print("  CPU per node (s): " + ", ".join(f"{n} {v:.1f}" for n, v in outcome["cpu_seconds"].items()))

@@ -1,0 +1,121 @@
+"""``rps3 launch``: the ROS 2 graph as separate processes, the paper's protocol, a recorded bag.
+
+Brings up plant, trajectory, estimator, controller, identification, sequencer and recorder (one
+set per platform), runs the episodes (identification under PID when ARCPI is asked for, then
+tracking per controller), shows progress, records ``bags/<run>/`` (metadata.yaml v9 + MCAP), then
+analyses the bag exactly as ``rps3 analyze`` does (Tables 3/4, tables.json, figures).
+
+Clocks: ``--clock lockstep`` (default; repeatable, equal to ``rps3 experiment`` for the same
+seed) or ``--clock real_time`` (the plant on the wall clock at 1 kHz, holding the last command).
+Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, then SIGKILL per process
+group) and still leaves a readable bag.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+
+def add_run_arguments(p, controllers_default=("ARCPI",)) -> None:
+    p.add_argument("--scenario", default="compound", help="scenario name or YAML path")
+    p.add_argument("--controllers", nargs="+", default=list(controllers_default),
+                   choices=("PID", "SMC", "ARC", "ARCPI"), metavar="NAME",
+                   help="tracking episodes in order (ARCPI adds the identification first)")
+    p.add_argument("--duration", type=float, default=0.0, help="tracking duration in s (0: the scenario's)")
+    p.add_argument("--identification-duration", type=float, default=0.0,
+                   help="identification excitation in s (0: the scenario's)")
+    p.add_argument("--load", default="", help="plant load (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=-1, help="sensor-noise seed (default: the scenario's)")
+    p.add_argument("--model", choices=("rigid-body", "paper"), default="rigid-body",
+                   help="controllers' model (as rps3 experiment)")
+    p.add_argument("--clock", choices=("lockstep", "real_time"), default="lockstep")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--namespace", default="", help="run the platform under this namespace")
+    group.add_argument("--platforms", type=int, default=1, help="N platforms at once, namespaces p1..pN")
+    p.add_argument("--bags", type=Path, default=Path("bags"), help="where the run's bag directory goes")
+    p.add_argument("--name", default="", help="run name (default: <scenario>_<time>)")
+    p.add_argument("--timeout", type=float, default=0.0, help="give up after this many wall s (0: none)")
+    p.add_argument("--out", type=Path, default=None, help="analysis folder (default: <run>/analysis)")
+    p.add_argument("--no-analysis", action="store_true", help="record only")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("launch", help="bring up the ROS 2 graph and run the experiment on it",
+                              description=__doc__,
+                              formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    add_run_arguments(p)
+    p.set_defaults(func=main)
+
+
+def _log(text: str) -> None:
+    print(f"rps3 launch: {text}", file=sys.stderr, flush=True)
+
+
+def platforms_of(args, run_dir: Path):
+    from ..launcher import Platform
+    if args.platforms > 1:
+        names = [f"p{i + 1}" for i in range(args.platforms)]
+    else:
+        names = [args.namespace.strip("/")]
+    return [Platform(ns, run_dir / (f"bag_{ns}" if ns else "bag")) for ns in names]
+
+
+def main(args) -> int:
+    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    from ..launcher import LaunchError, run_graph
+
+    if args.platforms < 1:
+        print("rps3 launch: --platforms must be >= 1", file=sys.stderr)
+        return 2
+    options = RunOptions(scenario=args.scenario, clock_mode=args.clock, duration=args.duration,
+                         identification_duration=args.identification_duration,
+                         rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed)
+    try:
+        scenario = scenario_of(options)          # refuse bad configuration before any process starts
+        settings_of(options).platform.load(scenario.load)
+    except ValueError as exc:
+        print(f"rps3 launch: {exc}", file=sys.stderr)
+        return 2
+    name = args.name or f"{Path(args.scenario).stem}_{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir = args.bags / name
+    if run_dir.exists():
+        print(f"rps3 launch: {run_dir} already exists (choose another --name)", file=sys.stderr)
+        return 2
+    platforms = platforms_of(args, run_dir)
+    _log(f"{len(platforms)} platform(s), clock {args.clock}, controllers {' '.join(args.controllers)}; "
+         f"run directory {run_dir}")
+    started = time.monotonic()
+    try:
+        outcome = run_graph(options, args.controllers, run_dir, platforms,
+                            timeout=args.timeout or None, progress=_log)
+    except KeyboardInterrupt:
+        _log(f"interrupted: every node stopped; the bag(s) under {run_dir} hold what was recorded")
+        return 130
+    except LaunchError as exc:
+        _log(f"failed: {exc}")
+        return 1
+    _log(f"graph done in {time.monotonic() - started:.1f} s; CPU s per node: "
+         + ", ".join(f"{k} {v:.1f}" for k, v in outcome["cpu_seconds"].items()))
+    if outcome["failed"]:
+        _log(f"nodes that did not stop cleanly: {outcome['failed']}")
+    if args.no_analysis:
+        return 0 if not outcome["failed"] else 1
+    from .analyze import ShortRun, analyze_bag, write_outputs
+    for platform in platforms:
+        out = args.out or (run_dir / "analysis")
+        if platform.namespace:
+            out = out / platform.namespace
+        try:
+            result, stats = analyze_bag(platform.bag)
+        except ShortRun as exc:
+            _log(f"{exc}; no tables")
+            continue
+        if platform.namespace:
+            print(f"\n#### platform /{platform.namespace}")
+        write_outputs(result, stats, out, figures=not args.no_figures)
+        rtf = stats.get("real_time_factor", {})
+        if rtf:
+            _log("real-time factor per episode: " + ", ".join(f"{k}: {v:.2f}" for k, v in rtf.items()))
+    return 0 if not outcome["failed"] else 1

@@ -1,0 +1,141 @@
+"""The graph as separate processes (lockstep): bag contents, stamps, tracking, equality with the
+in-process runner, clean shutdown on Ctrl-C and on a crashed node. Starts ROS 2 processes in the
+test session's own DDS domain (tests/conftest.py), loopback only."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+ament = pytest.importorskip("ament_index_python.packages")
+from rps3_msgs_py import contract as c  # noqa: E402
+from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
+
+DURATION = 3.0
+NAMESPACE = "t1"
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    from rps3.launcher import Platform, run_graph
+    run = tmp_path_factory.mktemp("graph") / "run"
+    options = RunOptions(duration=DURATION)
+    outcome = run_graph(options, ["ARC"], run, [Platform(NAMESPACE, run / "bag")], timeout=240)
+    return run, options, outcome
+
+
+def test_every_node_stopped_cleanly(lockstep_run):
+    _, _, outcome = lockstep_run
+    assert outcome["failed"] == {}
+    assert set(outcome["codes"]) == {f"{NAMESPACE}/{s.node_name}" for s in c.GRAPH_NODES}
+
+
+def test_bag_holds_every_topic_every_sample_on_the_stamp_grid(lockstep_run):
+    from rps3.bag import read_messages
+    run, options, _ = lockstep_run
+    from rps3.bag import custom_data
+    config = custom_data(run / "bag")["rps3_run"]
+    (episode,) = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+    n = episode.samples
+    assert n == int(round(DURATION * 1000)) + 1
+    stamps: dict[str, list[int]] = {}
+    for topic, _, msg in read_messages(run / "bag"):
+        if hasattr(msg, "header"):
+            stamps.setdefault(topic, []).append(c.stamp_to_ns(msg.header.stamp))
+        elif hasattr(msg, "clock"):
+            stamps.setdefault(topic, []).append(c.stamp_to_ns(msg.clock))
+        else:
+            stamps.setdefault(topic, [])
+    grid = [episode.stamp_ns(k) for k in range(n)]
+    for topic in (c.JOINT_STATES, c.PRESSURES, c.DESIRED, c.VALVE_VOLTAGES, c.GROUND_TRUTH):
+        name = c.full_name(topic, NAMESPACE)
+        assert sorted(stamps[name]) == grid, name            # each sample once, nothing lost
+    # the estimator's initial estimate (t_-1) and one per sample
+    assert sorted(stamps[c.full_name(c.ESTIMATES, NAMESPACE)]) == [episode.stamp_ns(-1)] + grid
+    clock = sorted(stamps.get(f"/{NAMESPACE}/clock", []))
+    assert clock and all(episode.start_ns <= s <= episode.end_ns for s in clock)
+    assert clock == sorted(set(clock)) and clock[0] == episode.start_ns     # monotonic sim time
+    for topic in (c.EPISODE, c.RUN_CONFIG, c.TRUE_PARAMETERS, c.EPISODE_STATUS):
+        assert c.full_name(topic, NAMESPACE) in stamps, topic.name
+
+
+def test_graph_equals_the_in_process_runner_and_tracks(lockstep_run):
+    from rps3.commands.analyze import ShortRun, analyze_bag
+    from rps3.experiment import run_tracking, trajectory_for
+    run, options, _ = lockstep_run
+    with pytest.raises(ShortRun) as short:          # 3 s < Eq. 52's 10 s window: records only
+        analyze_bag(run / "bag")
+    graph = short.value.records["ARC"]
+    settings, scenario = settings_of(options), scenario_of(options)
+    traj = trajectory_for(settings, scenario.trajectory, scenario.duration)
+    ref = run_tracking("ARC", settings, traj, scenario.load, scenario.seed)
+    for field in ("posture", "rod_measured", "voltage", "load_pressure", "pressure_a_measured",
+                  "pressure_b_measured", "theta", "posture_desired"):
+        assert np.array_equal(getattr(graph, field), getattr(ref, field)), field
+    # it tracks: over the last second the rms error is a small fraction of the motion
+    last = graph.time >= graph.time[-1] - 1.0
+    rms = np.sqrt(np.mean(graph.error[last] ** 2, axis=0))
+    span = np.ptp(graph.posture_desired[last], axis=0)
+    assert np.all(rms < 0.2 * span), (rms, span)
+
+
+def _start_launch(tmp_path, duration):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cmd = [sys.executable, "-m", "rps3.cli", "launch", "--controllers", "PID", "--duration", str(duration),
+           "--bags", str(tmp_path), "--name", "run", "--no-figures"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _wait_for(path: Path, text: str, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"{text!r} not in {path} within {timeout} s")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def _assert_clean(run: Path, launcher) -> None:
+    from rps3.bag import read_messages
+    pids = json.loads((run / "processes.json").read_text())
+    assert not [label for label, pid in pids.items() if _alive(pid)], "orphan nodes"
+    topics = [t for t, _, _ in read_messages(run / "bag", {"/joint_states"})]
+    assert topics, "the interrupted run's bag holds its samples"
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "crashed-node"])
+def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, how):
+    launcher = _start_launch(tmp_path, 60.0)
+    run = tmp_path / "run"
+    try:
+        _wait_for(run / "logs" / "root" / "sequencer.log", "PROGRESS 0 ", 180)
+        if how == "ctrl-c":
+            os.kill(launcher.pid, signal.SIGINT)
+        else:
+            pids = json.loads((run / "processes.json").read_text())
+            os.kill(pids["controller"], signal.SIGKILL)
+        out, err = launcher.communicate(timeout=60)
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+    assert launcher.returncode == (130 if how == "ctrl-c" else 1), err[-2000:]
+    if how == "crashed-node":
+        assert "node controller exited with code -9" in err
+    _assert_clean(run, launcher)
