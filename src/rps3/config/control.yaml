@@ -45,8 +45,14 @@ arc:
   robust_h1: 80.0                      # H_1 (Table 1)
   robust_eta1: 4.0                     # eta_1 (Table 1)
   pressure_gain: [60.0, 60.0, 60.0]    # K_q (Table 1)
-  robust_h2: 100.0                     # H_2: Table 1's 200 limit-cycles against a 100 Hz valve
-                                       # (notes); 100 gives K_q + H_2^2/(4 eta_2) = 310 1/s
+  robust_h2: 80.0                      # H_2: Table 1's 200 limit-cycles against a 100 Hz valve
+                                       # (notes). K_q + H_2^2/(4 eta_2) = 220 1/s. Measured on the
+                                       # 3-RPS plant (compound, 16-40 s): with 100 (310 1/s) the
+                                       # poorest model, ARC with the paper's diagonal board M_e at
+                                       # 50-75 kg, bursts at high rod speed (0.75-1.5 % rails, up to
+                                       # 190 mbar in the worst second); 90 is borderline (20 mbar),
+                                       # 80 clean (11 mbar). ARCPI with its identified model holds
+                                       # up to 150 (ripple 19 mbar), so 80 leaves it a margin > 2.5.
   robust_eta2: 10.0                    # eta_2 (Table 1)
   es_weight: 1.0                       # Eq. (42)'s -A_a_bar e_s kept as printed (notes)
   gamma1: [3000.0, 3000.0, 3000.0]     # d_c1 rate, N per (m/s) per s; not in the paper

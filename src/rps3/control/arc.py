@@ -41,8 +41,8 @@ control.yaml ``feedback_mass: model`` restores the exact cancellation of Eq. 36.
 Valve: q_Ld -> signed area (Eq. 47, notes' temperatures and signed area) -> voltage (Eqs. 48-49,
 nominal map with its linear band), clipped to the 0-10 V rails.
 
-Tuning (control.yaml): Table 1 except H_2 = 100 (notes: H_2 = 200 limit-cycles against a 100 Hz
-valve). ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the
+Tuning (control.yaml): Table 1 except H_2 = 80 (notes: H_2 = 200 limit-cycles against a 100 Hz
+valve; on the 3-RPS plant 100 still burst with the poorest model, control.yaml). ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the
 rigid-body model (M_e, gravity) come from identification; ARC starts from theta_hat(0) =
 [100, 20, 10] (Sec. 3.4) and knows only the empty board.
 """
