@@ -160,8 +160,9 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
     if topic.kind == "diagnostics":
         return DIAGNOSTICS
     if topic.kind == "clock":
-        # rclpy's TimeSource subscribes best effort depth 1; a reliable writer matches it.
-        return RECORDER_REAL_TIME if recorder else QosSpec("reliable", "volatile", 10)
+        # rclpy's TimeSource subscribes best effort depth 1; a reliable writer matches it, and the
+        # recorder reads it reliably (every published tick in the bag).
+        return QosSpec("reliable", "volatile", 1000 if recorder else 100)
     if clock_mode == "lockstep":
         return RECORDER_LOCKSTEP if recorder else LOCKSTEP
     return RECORDER_REAL_TIME if recorder else REAL_TIME

@@ -199,6 +199,30 @@ class GraphNode(rclpy.node.Node):
         self.common = declare_common(self)
         self.options = RunOptions.from_parameters(self.common)
         self.clock_mode = self.options.clock_mode
+        self.rejected = 0
+        self.declare_parameter("diagnostics_period", 1.0, describe(
+            "seconds (steady clock) between /diagnostics reports", 0.1, 60.0))
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._diagnostics = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name,
+                                                  qos_profile(c.DIAGNOSTICS))
+        self._diagnostics_timer = self.create_timer(self.get_parameter("diagnostics_period").value,
+                                                    self.publish_diagnostics, clock=steady_clock())
+
+    def diagnostic_values(self) -> dict:
+        """Node-specific health for /diagnostics (subclasses extend it)."""
+        return {}
+
+    def publish_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        values = {"rejected_messages": self.rejected, "clock_mode": self.clock_mode,
+                  **self.diagnostic_values()}
+        status = DiagnosticStatus(level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
+                                  name=self.get_fully_qualified_name(), hardware_id="rps3",
+                                  message="ok" if not self.rejected else f"{self.rejected} messages refused",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
 
     def publisher(self, topic: c.Topic, msg_type):
         return self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))

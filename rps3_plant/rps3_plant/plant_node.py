@@ -164,6 +164,11 @@ class PlantNode(ros.GraphNode):
         else:
             self.command[:] = u                      # held until the next valid command
 
+    def diagnostic_values(self) -> dict:
+        e = self.episode
+        return {"episode": -1 if e is None else e.index, "sample": self.k,
+                "missed_deadlines": self.timing["missed"]}
+
     def publish_status(self, done: bool) -> None:
         e = self.episode
         self.pub_status.publish(String(data=json.dumps(
