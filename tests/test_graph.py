@@ -19,6 +19,7 @@ from rps3_msgs_py import contract as c  # noqa: E402
 from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
 
 DURATION = 3.0
+IDENTIFICATION = 10.0        # s of excitation: enough rows for the least squares, short for a test
 NAMESPACE = "t1"
 
 
@@ -26,8 +27,8 @@ NAMESPACE = "t1"
 def lockstep_run(tmp_path_factory):
     from rps3.launcher import Platform, run_graph
     run = tmp_path_factory.mktemp("graph") / "run"
-    options = RunOptions(duration=DURATION)
-    outcome = run_graph(options, ["ARC"], run, [Platform(NAMESPACE, run / "bag")], timeout=240)
+    options = RunOptions(duration=DURATION, identification_duration=IDENTIFICATION)
+    outcome = run_graph(options, ["ARCPI"], run, [Platform(NAMESPACE, run / "bag")], timeout=400)
     return run, options, outcome
 
 
@@ -42,7 +43,8 @@ def test_bag_holds_every_topic_every_sample_on_the_stamp_grid(lockstep_run):
     run, options, _ = lockstep_run
     from rps3.bag import custom_data
     config = custom_data(run / "bag")["rps3_run"]
-    (episode,) = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+    identification, episode = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+    assert (identification.phase, identification.controller, episode.controller) == ("identification", "PID", "ARCPI")
     n = episode.samples
     assert n == int(round(DURATION * 1000)) + 1
     stamps: dict[str, list[int]] = {}
@@ -53,29 +55,34 @@ def test_bag_holds_every_topic_every_sample_on_the_stamp_grid(lockstep_run):
             stamps.setdefault(topic, []).append(c.stamp_to_ns(msg.clock))
         else:
             stamps.setdefault(topic, [])
+    ident_grid = [identification.stamp_ns(k) for k in range(identification.samples)]
     grid = [episode.stamp_ns(k) for k in range(n)]
     for topic in (c.JOINT_STATES, c.PRESSURES, c.DESIRED, c.VALVE_VOLTAGES, c.GROUND_TRUTH):
         name = c.full_name(topic, NAMESPACE)
-        assert sorted(stamps[name]) == grid, name            # each sample once, nothing lost
+        assert sorted(stamps[name]) == ident_grid + grid, name    # each sample once, nothing lost
     # the estimator's initial estimate (t_-1) and one per sample
     assert sorted(stamps[c.full_name(c.ESTIMATES, NAMESPACE)]) == [episode.stamp_ns(-1)] + grid
     clock = sorted(stamps.get(f"/{NAMESPACE}/clock", []))
-    assert clock and all(episode.start_ns <= s <= episode.end_ns for s in clock)
-    assert clock == sorted(set(clock)) and clock[0] == episode.start_ns     # monotonic sim time
-    for topic in (c.EPISODE, c.RUN_CONFIG, c.TRUE_PARAMETERS, c.EPISODE_STATUS):
+    assert clock and all(identification.start_ns <= s <= episode.end_ns for s in clock)
+    assert clock == sorted(set(clock)) and clock[0] == identification.start_ns   # monotonic sim time
+    # the identification result, latched, stamped at the end of its episode
+    assert stamps[c.full_name(c.INITIAL_PARAMETERS, NAMESPACE)] == [identification.end_ns]
+    for topic in (c.EPISODE, c.RUN_CONFIG, c.TRUE_PARAMETERS, c.EPISODE_STATUS, c.IDENTIFICATION_REPORT):
         assert c.full_name(topic, NAMESPACE) in stamps, topic.name
 
 
 def test_graph_equals_the_in_process_runner_and_tracks(lockstep_run):
     from rps3.commands.analyze import ShortRun, analyze_bag
-    from rps3.experiment import run_tracking, trajectory_for
+    from rps3.experiment import run_identification, run_tracking, trajectory_for
     run, options, _ = lockstep_run
     with pytest.raises(ShortRun) as short:          # 3 s < Eq. 52's 10 s window: records only
         analyze_bag(run / "bag")
-    graph = short.value.records["ARC"]
+    graph = short.value.records["ARCPI"]
     settings, scenario = settings_of(options), scenario_of(options)
     traj = trajectory_for(settings, scenario.trajectory, scenario.duration)
-    ref = run_tracking("ARC", settings, traj, scenario.load, scenario.seed)
+    identified = run_identification(settings, scenario)
+    ref = run_tracking("ARCPI", settings, traj, scenario.load, scenario.seed, identified.body,
+                       identified.theta0)
     for field in ("posture", "rod_measured", "voltage", "load_pressure", "pressure_a_measured",
                   "pressure_b_measured", "theta", "posture_desired"):
         assert np.array_equal(getattr(graph, field), getattr(ref, field)), field

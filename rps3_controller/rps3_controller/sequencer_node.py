@@ -79,7 +79,7 @@ class SequencerNode(ros.GraphNode):
             return
         k = status["k"]
         step = max(1, int(self.progress_every * episode.samples))
-        if k // step > self.last_progress or status["done"]:
+        if k // step > self.last_progress:
             self.last_progress = k // step
             print(f"PROGRESS {episode.index} {k} {episode.samples}", flush=True)
         if not status["done"]:

@@ -74,6 +74,7 @@ class PlantNode(ros.GraphNode):
         self.plant = None
         self.k = -1
         self.waiting_for_gate = False
+        self.first_episode = True
         self.command = np.full(3, self.null_voltage)
         self.rejected = 0
         self.lock = threading.Lock()
@@ -104,8 +105,9 @@ class PlantNode(ros.GraphNode):
         """Start an episode once the graph listens (the samples must not outrun the recorder)."""
         if not self.waiting_for_gate:
             return
-        if self.pub_rods.get_subscription_count() < self.expected:
-            return
+        if self.first_episode and self.pub_rods.get_subscription_count() < self.expected:
+            return                 # later episodes: the graph is up (and may have shrunk on purpose)
+        self.first_episode = False
         self.waiting_for_gate = False
         if self.clock_mode == "lockstep":
             with self.lock:

@@ -153,7 +153,8 @@ class GraphLauncher:
             for line in proc.popen.stdout:
                 handle.write(line)
                 handle.flush()
-                word = line.split(" ", 1)[0]
+                words = line.split()
+                word = words[0] if words else ""
                 if proc.name == c.SEQUENCER_NODE.node_name and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
                     self._sequencer_line(proc, line.split())
                 elif proc.name == c.RECORDER_NODE.node_name and word == "RECORDED":
