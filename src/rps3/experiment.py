@@ -249,12 +249,11 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
                          (measurement.pressure_a - k_area * measurement.pressure_b) / H_P)
         else:
             velocity = observer.update(measurement)
-            ref = trajectory.reference(k)
             if estimator is None:
-                u = controller.step(measurement, velocity, ref, None, None, dt)
+                u = controller.step_at(measurement, velocity, trajectory, k, None, None, dt)
             else:
-                u = controller.step(measurement, velocity, ref, estimator.theta,
-                                    estimator.theta_b, dt)
+                u = controller.step_at(measurement, velocity, trajectory, k, estimator.theta,
+                                       estimator.theta_b, dt)
                 estimator_inputs(model, u_applied, measurement.rod_position, velocity,
                                  measurement.pressure_a, measurement.pressure_b, static[k],
                                  est_pl, est_ql, est_fp)

@@ -40,6 +40,16 @@ def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> 
 
 
 @numba.njit(cache=True)
+def _force_acceleration_kernel(mass_inverse, area_a, area_b, pa, pb, out):
+    """out = M^-1 (A_a p_a - A_b p_b) for three rods (in place)."""
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += mass_inverse[i, j] * (area_a * pa[j] - area_b * pb[j])
+        out[i] = acc
+
+
+@numba.njit(cache=True)
 def _observer_step(state, gain, dt, z, a_force):
     """One predict/correct step for three rods; state rows [x, v, a_d] are updated in place."""
     half_dt2 = 0.5 * dt * dt
@@ -82,8 +92,11 @@ class RodVelocityObserver:
             self.state[:, 2] = -self._a_force_prev
 
     def _force_acceleration(self, measurement) -> np.ndarray:
-        force = self.area_a * measurement.pressure_a - self.area_b * measurement.pressure_b
-        return self.mass_inverse @ force
+        out = np.empty(3)
+        _force_acceleration_kernel(self.mass_inverse, self.area_a, self.area_b,
+                                   np.asarray(measurement.pressure_a, float),
+                                   np.asarray(measurement.pressure_b, float), out)
+        return out
 
     def update(self, measurement) -> np.ndarray:
         """Fold in measurement k; returns the velocity estimate (3,) at its time (a view)."""
@@ -92,7 +105,10 @@ class RodVelocityObserver:
         a_prev = self._a_force_prev if self.use_force else self._a_force
         _observer_step(self.state, self.gain, self.dt, measurement.rod_position, a_prev)
         if self.use_force:
-            self._a_force_prev = self._force_acceleration(measurement)
+            _force_acceleration_kernel(self.mass_inverse, self.area_a, self.area_b,
+                                       np.asarray(measurement.pressure_a, float),
+                                       np.asarray(measurement.pressure_b, float),
+                                       self._a_force_prev)
         return self.state[:, 1]
 
     @property

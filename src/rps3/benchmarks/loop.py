@@ -3,7 +3,9 @@ online estimator + controller + recording) over a 40 s experiment, and the cost 
 
 The figure printed is simulated time / wall time of the 1 kHz loop (target: 10x). Setup (the
 trajectory's checked IK and the controller's reference model, both once per run) is printed
-separately. Per-part costs are measured on the same objects by repeating one step.
+separately. Per-part costs are measured on the same objects by repeating one step. Beside the wall
+time, the process's CPU time for the same run (setup included) is printed: on a shared machine the
+wall figure drops with the other processes' load, the CPU figure is what one free core gives.
 """
 from __future__ import annotations
 
@@ -46,13 +48,13 @@ def main(args) -> int:
         if name == "ARCPI":
             # The identified model is stood in for by the configured one: the loop's cost is the same.
             kwargs = {"body": body, "theta0": np.tile([360.0, 20.0, -300.0], (3, 1))}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         record = run_tracking(name, settings, trajectory, args.load, 0, **kwargs)
-        total = time.perf_counter() - t0
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
         loop = record.wall_time
         print(f"  {name:6s} loop {loop:6.2f} s -> {args.duration / loop:5.1f}x real time "
               f"({1e6 * loop / len(trajectory):5.1f} us/step); with its setup {total:6.2f} s -> "
-              f"{args.duration / total:5.1f}x")
+              f"{args.duration / total:5.1f}x; CPU {cpu:6.2f} s -> {args.duration / cpu:5.1f}x")
     _parts(settings, trajectory, args.load, body)
     return 0
 

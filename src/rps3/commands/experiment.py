@@ -9,6 +9,12 @@ figures, with each controller's valve rail share and > 20 Hz pressure ripple, an
   "pressure_ripple_pa": [3]}}, "identification": {"estimated", "true", "relative_error"}}],
   "normalisation": ...}`` (SI: rad, m; relative values as fractions of the peak-to-peak range);
 * ``<out>/<scenario>_<load>_{errors,tracking,parameters}.png``.
+
+Besides the issue's four controllers, ``--controllers`` takes ``SMC-integral`` (the sliding-mode
+baseline with an integral surface) and ``--model both`` adds ``ARC-paper-model`` and
+``ARCPI-paper-model`` (the paper's constant diagonal M_e, theta_3 carrying the whole load) beside
+the rigid-body ARC and ARCPI; they appear in tables.json under those names. tables.json also
+records the ``command`` that produced it.
 """
 from __future__ import annotations
 

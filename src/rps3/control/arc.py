@@ -153,16 +153,19 @@ class ReferenceModelCache:
         if source is None:
             raise ValueError("reference: the model-based controllers need a JointReference from a "
                              "JointTrajectory (ref.source) to evaluate their rigid-body model")
+        return self.for_trajectory(source), ref.index
+
+    def for_trajectory(self, source) -> ReferenceDynamics:
         if source is not self._source:
             self.dynamics = ReferenceDynamics(
                 self.geometry, self.body, self.platform.simulation.gravity,
                 self.platform.cylinder.moving_mass, source, rigid_body=self.rigid_body,
                 feedback_body=self.feedback_body)
             self._source = source
-        return self.dynamics, ref.index
+        return self.dynamics
 
     def prepare(self, trajectory) -> ReferenceDynamics:
-        return self.for_reference(trajectory.reference(0))[0]
+        return self.for_trajectory(trajectory)
 
 
 def feedback_body_for(control_cfg: ControlConfig, platform_cfg: PlatformConfig):
@@ -222,11 +225,21 @@ class ArcController:
     def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float) -> np.ndarray:
         """Valve voltages (3,) for measurement(k), desired(k) and the estimate of step k-1."""
         dyn, k = self.reference_model.for_reference(ref)
+        return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
+                          dyn, k, theta_a, theta_b, dt)
+
+    def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a, theta_b,
+                dt: float) -> np.ndarray:
+        """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop)."""
+        dyn = self.reference_model.for_trajectory(trajectory)
+        return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
+                          trajectory.acceleration[k], dyn, k, theta_a, theta_b, dt)
+
+    def _step(self, measurement, xdot_hat, xd, xd1, xd2, dyn, k, theta_a, theta_b, dt):
         arc_kernel(self.model, self.gains, self.state, measurement.rod_position,
-                   measurement.pressure_a, measurement.pressure_b, xdot_hat, ref.position,
-                   ref.velocity, ref.acceleration, dyn.force[k], dyn.force_rate[k],
-                   dyn.feedback_mass[k], dyn.mass_inverse[k], theta_a, theta_b, dt, self.u,
-                   self.terms)
+                   measurement.pressure_a, measurement.pressure_b, xdot_hat, xd, xd1, xd2,
+                   dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k],
+                   theta_a, theta_b, dt, self.u, self.terms)
         return self.u
 
     @property
