@@ -70,11 +70,10 @@ class ControllerCore:
                               (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
             velocity = self.observer.update(measurement)
-            ref = traj.reference(k)
             if self.adaptive:
-                u = self.controller.step(measurement, velocity, ref, theta, theta_b, self.dt)
+                u = self.controller.step_at(measurement, velocity, traj, k, theta, theta_b, self.dt)
             else:
-                u = self.controller.step(measurement, velocity, ref, None, None, self.dt)
+                u = self.controller.step_at(measurement, velocity, traj, k, None, None, self.dt)
         return np.array(u, dtype=float, copy=True)
 
 
