@@ -8,10 +8,20 @@ The controller also builds the episode's trajectory plan from the scenario, beca
 model-based controllers precompute their feedforward model along the whole trajectory
 (rps3.control.nominal.ReferenceDynamics); a desired(k) on the wire that differs from the plan is
 refused (it means the trajectory node and the controller were configured differently).
+
+Issue 5: a :class:`rps3.supervisor.ControllerGuard` watches the inputs (state, estimate,
+trajectory, in sample time). When one is older than its ``watchdog.*_timeout`` (safety.yaml) the
+controller publishes the null voltage instead of acting on old data; when all are fresh again it
+re-initialises (velocity observer and controller state, as at k = 0) under a new epoch, sent in
+``valve_voltages.header.frame_id`` (contract: ``epoch:<n>``), which is what lets the plant's
+ValveGuard resume. Epochs start at the process start time in ns, so a restarted controller's
+exceed its predecessor's. Lockstep: every input of step k is present by construction, the guard
+acts from k = 0 and the run's numbers are those of the in-process runner.
 """
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -33,13 +43,27 @@ class ControllerNode(EpisodeNode):
         self.k = 0
         self.first = True
         self.last_estimate = None
+        self.declare_parameter("safety_config", "", ros.describe(
+            "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
+        from rps3.config.safety import load_safety_config
+        self.safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
+        self.next_epoch = time.time_ns()          # a restarted process counts on from above
+        self.guard = None
+        self.newest_desired = None
+        self.newest_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
         self.msg_u = ros.named_state(c.VALVE_NAMES)
         self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
         self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
 
     def configure(self, episode: c.Episode) -> None:
+        from rps3.supervisor import ControllerGuard
         self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
+        inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
+        self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
+                                     initial_epoch=self.next_epoch)
+        self.newest_desired = None
         self.k = 0
         self.first = True
         self.last_estimate = None
@@ -52,6 +76,7 @@ class ControllerNode(EpisodeNode):
         try:
             msg = cdr.JointTrajectoryView(raw)
             self.desired[msg.stamp] = convert.desired(msg)
+            self.newest_desired = max(msg.stamp, self.newest_desired or msg.stamp)
         except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
@@ -61,6 +86,7 @@ class ControllerNode(EpisodeNode):
         try:
             msg = cdr.JointStateView(raw)
             self.estimates[msg.stamp] = convert.estimates(msg)
+            self.newest_estimate = max(msg.stamp, self.newest_estimate or msg.stamp)
         except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
             return
@@ -98,9 +124,15 @@ class ControllerNode(EpisodeNode):
                 return
             measurement = self.measurement(stamp, self.k)
             theta, theta_b = estimate if estimate is not None else (None, None)
-            u = core.step(self.k, measurement, theta, theta_b, first=self.first)
-            self.first = False
-            self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, u))
+            decision = self.guarded(stamp, want is not None)
+            u = None
+            if decision.act:
+                first = self.first or decision.reinitialise
+                u = core.step(self.k, measurement, theta, theta_b, first=first)
+                self.first = False
+            self.next_epoch = decision.epoch + 1
+            self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, self.guard.command(decision, u),
+                                                       decision.epoch))
             self.desired.pop(stamp, None)
             self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
             self.k += 1
@@ -108,6 +140,29 @@ class ControllerNode(EpisodeNode):
                 for buffer in (self.rods, self.pressures, self.desired):
                     self.prune(buffer, stamp)
                 self.prune(self.estimates, stamp - c.CONTROL_PERIOD_NS)
+
+    def guarded(self, stamp: int, desired_now: bool):
+        """The guard's decision for the step at ``stamp``: the state is judged on the gap since the
+        last step (updated before it is fed), estimate and trajectory on the newest samples held."""
+        now = stamp * 1e-9
+        guard = self.guard
+        if "trajectory" in guard.dogs and (desired_now or self.newest_desired is not None):
+            guard.feed("trajectory", now if desired_now else self.newest_desired * 1e-9)
+        if "estimate" in guard.dogs and self.newest_estimate is not None:
+            guard.feed("estimate", min(self.newest_estimate, stamp - c.CONTROL_PERIOD_NS) * 1e-9)
+        if guard.dogs["state"].last_feed is None:
+            guard.feed("state", now)
+        decision = guard.update(now)
+        guard.feed("state", now)
+        return decision
+
+    def diagnostic_values(self) -> dict:
+        out = {"sample": self.k}
+        if self.guard is not None:
+            episode = self.episode
+            now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0
+            out.update({f"guard.{k}": v for k, v in self.guard.health(now).items()})
+        return out
 
     def matches_plan(self, want: dict) -> bool:
         k = want["time_from_start_ns"] // c.CONTROL_PERIOD_NS

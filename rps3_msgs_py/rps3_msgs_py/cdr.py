@@ -83,12 +83,12 @@ def stamp_ns(raw: bytes) -> int:
 class JointStateView:
     """The fields of a sensor_msgs/JointState payload, duck-typed like the message for
     rps3_msgs_py.convert (``header.stamp``, ``name``, ``position``, ``velocity``, ``effort``)."""
-    __slots__ = ("stamp", "name", "position", "velocity", "effort")
+    __slots__ = ("stamp", "frame_id", "name", "position", "velocity", "effort")
 
     def __init__(self, raw: bytes):
         r = _Reader(raw)
         self.stamp = r.stamp()
-        r.string()                                  # header.frame_id
+        self.frame_id = r.string()
         self.name = r.strings()
         self.position = r.doubles()
         self.velocity = r.doubles()

@@ -47,6 +47,15 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
 * ``identification_report``, ``true_parameters``, ``run_config`` (std_msgs/String, latched): JSON
   documents for the analysis (the report of the solve, the plant's truth, the run's configuration).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): health at about 1 Hz.
+* ``estop`` (std_msgs/Bool, latched): an e-stop request to the plant/driver: ``True`` forces every
+  valve to its null voltage until an explicit ``False`` (the reset). The plant also serves
+  ``estop`` (std_srvs/SetBool, same meaning); after a reset the valves stay at null until the
+  controller announces a new initialisation epoch (below).
+* The controller's initialisation epoch rides in ``valve_voltages``' ``header.frame_id`` as
+  ``"epoch:<n>"`` (:func:`epoch_frame_id`, :func:`epoch_of`), n a non-negative integer that grows
+  with every re-initialisation and starts from the process start time in ns, so a restarted
+  controller's epochs exceed its predecessor's. The plant/driver refuses a command without one and
+  resumes after a watchdog trip or an e-stop only on a new epoch (rps3.safety.ValveGuard).
 * service ``identify`` (std_srvs/Trigger): solve the identification on the samples collected so far
   and publish ``initial_parameters``; the response's message is the JSON report.
 """
@@ -140,15 +149,36 @@ EPISODE_STATUS = Topic("episode_status", "std_msgs/msg/String", "latched", "JSON
 IDENTIFICATION_REPORT = Topic("identification_report", "std_msgs/msg/String", "latched", "JSON report of the solve")
 TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JSON plant truth per episode")
 RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
+ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null, False resets")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
           INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
-          DIAGNOSTICS_TOPIC)
+          ESTOP, DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
 
 IDENTIFY_SERVICE = "identify"          # std_srvs/srv/Trigger
 IDENTIFY_SERVICE_TYPE = "std_srvs/srv/Trigger"
+ESTOP_SERVICE = "estop"                # std_srvs/srv/SetBool: data True = e-stop, False = reset
+ESTOP_SERVICE_TYPE = "std_srvs/srv/SetBool"
+
+EPOCH_PREFIX = "epoch:"
+
+
+def epoch_frame_id(epoch: int) -> str:
+    """``valve_voltages.header.frame_id`` carrying the controller's initialisation epoch."""
+    if int(epoch) < 0:
+        raise ValueError(f"epoch = {epoch}: must be >= 0")
+    return f"{EPOCH_PREFIX}{int(epoch)}"
+
+
+def epoch_of(frame_id: str) -> int:
+    """The epoch in a valve command's frame_id; ValueError naming the field when absent or malformed."""
+    text = str(frame_id)
+    digits = text[len(EPOCH_PREFIX):]
+    if not text.startswith(EPOCH_PREFIX) or not digits.isdigit():
+        raise ValueError(f"valve_voltages.header.frame_id = {text!r}: expected '{EPOCH_PREFIX}<n>'")
+    return int(digits)
 
 
 def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:

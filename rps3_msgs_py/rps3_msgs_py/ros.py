@@ -70,8 +70,11 @@ def fill_pressures(msg: JointState, stamp_ns: int, p_a, p_b, p_s: float) -> Join
     return msg
 
 
-def fill_valve_voltages(msg: JointState, stamp_ns: int, u) -> JointState:
+def fill_valve_voltages(msg: JointState, stamp_ns: int, u, epoch: int | None = None) -> JointState:
+    """``epoch``: the controller's initialisation epoch, carried in header.frame_id (contract)."""
     set_stamp(msg.header, stamp_ns)
+    if epoch is not None:
+        msg.header.frame_id = c.epoch_frame_id(epoch)
     msg.effort = doubles(u)
     return msg
 

@@ -15,8 +15,15 @@ What a driver for the real platform must do (the same topics and rules as this n
   and publish ``/clock``;
 * not publish ``ground_truth`` or ``true_parameters`` (the simulator's truth, analysis only).
 
-Issue 5's watchdog (no valid command for a while -> every valve at its null voltage, about 5 V, not
-0 V) belongs on this side of the seam, in the driver.
+Issue 5's safe state lives on this side of the seam: every ``valve_voltages`` message goes through
+:class:`rps3.supervisor.ValveCommandGate` (names, length, finite, 0-10 V, stamps that never go
+backwards, the controller's epoch in ``header.frame_id``); a refused one is counted on /diagnostics
+with the field named and never applied. The valves get ``gate.output(t_k)``: the null voltage
+(about 5 V, not 0 V) when no valid command came for ``watchdog.command_timeout`` (safety.yaml), while
+an e-stop is latched (``estop`` topic or service), and after either until the controller announces
+a new initialisation epoch. Lockstep: the plant still steps only on the command for sample k, so the
+watchdog (sample time) never trips in a healthy run and the numbers are unchanged; real time: it is
+what protects the platform when the controller stops.
 """
 from __future__ import annotations
 
@@ -28,7 +35,8 @@ import time
 import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
+from std_srvs.srv import SetBool
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
@@ -47,6 +55,8 @@ class PlantNode(ros.GraphNode):
             "episode_status every this many samples", 1, 100000, integer=True))
         self.declare_parameter("timing_log", "", ros.describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
+        self.declare_parameter("safety_config", "", ros.describe(
+            "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
         self.expected = self.get_parameter("expected_subscribers").value
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
@@ -55,6 +65,12 @@ class PlantNode(ros.GraphNode):
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
         self.null_voltage = valve.null_voltage
+        from rps3.config.safety import load_safety_config
+        from rps3.supervisor import LoopTiming, ValveCommandGate
+        safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        self.gate = ValveCommandGate(self.settings.platform, safety.watchdog.command_timeout, c.VALVE_NAMES)
+        self.loop_timing = LoopTiming(self.settings.platform.simulation.control_period)
+        self.estops = 0
 
         self.pub_clock = self.publisher(c.CLOCK, Clock)
         self.pub_rods = self.publisher(c.JOINT_STATES, JointState)
@@ -68,6 +84,8 @@ class PlantNode(ros.GraphNode):
         self.msg_clock = Clock()
         self.subscription(c.EPISODE, String, self.on_episode)
         self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
+        self.subscription(c.ESTOP, Bool, self.on_estop_topic)
+        self.create_service(SetBool, c.ESTOP_SERVICE, self.on_estop_service)
         self.gate_timer = self.create_timer(0.01, self.on_gate)
 
         self.episode: c.Episode | None = None
@@ -135,41 +153,100 @@ class PlantNode(ros.GraphNode):
             self.timing["k"].append(self.k)
             self.timing["publish_ns"].append(time.monotonic_ns())
 
+    # ---- e-stop ------------------------------------------------------------------------------
+    def set_estop(self, engaged: bool, reason: str) -> None:
+        with self.lock:
+            if engaged:
+                self.estops += 1
+                self.gate.guard.trigger_estop(reason)
+            else:
+                self.gate.guard.reset_estop()
+        self.get_logger().warning(f"e-stop {'engaged' if engaged else 'reset'}: {reason}")
+
+    def on_estop_topic(self, msg: Bool) -> None:
+        self.set_estop(bool(msg.data), "estop topic")
+
+    def on_estop_service(self, request, response):
+        self.set_estop(bool(request.data), "estop service")
+        response.success = True
+        response.message = ("e-stop latched: valves at null until reset" if request.data else
+                            "e-stop reset: valves resume on the controller's next epoch")
+        return response
+
+    # ---- commands ----------------------------------------------------------------------------
+    def sample_time(self) -> float:
+        """The plant's clock for the watchdog: t_k of the current sample (sim time), in s."""
+        return self.episode.stamp_ns(max(self.k, 0)) * 1e-9
+
     def on_command(self, raw: bytes) -> None:
+        from rps3.safety import InputRejected
         arrival = time.monotonic_ns()
         episode = self.episode
         if episode is None:
             return
         try:
             msg = cdr.JointStateView(raw)
-            k = episode.index_of(msg.stamp)
-            if k is None:
-                return                           # another episode's (a transient-local replay)
-            u = convert.valve_voltages(msg, *self.voltage_range)
-        except (convert.MessageLayoutError, cdr.CdrError, ValueError) as exc:
-            self.rejected += 1
-            self.get_logger().warning(f"valve_voltages refused: {exc}", throttle_duration_sec=1.0)
+        except (cdr.CdrError, ValueError, IndexError) as exc:
+            self.refuse(InputRejected(c.VALVE_VOLTAGES.name, f"malformed: {exc}"))
             return
+        if not episode.start_ns <= msg.stamp <= episode.end_ns:
+            return                               # another episode's (a transient-local replay)
+        if (msg.stamp - episode.start_ns) % c.CONTROL_PERIOD_NS:
+            self.refuse(InputRejected("valve_voltages.header.stamp",
+                                      f"{msg.stamp} ns is not on the episode's 1 ms grid"))
+            return
+        k = episode.index_of(msg.stamp)
         if self.timing_log:
             self.timing["command_ns"].setdefault(k, arrival)
-        if self.clock_mode == "lockstep":
-            with self.lock:
-                if k != self.k or self.waiting_for_gate:
-                    return                           # a duplicate or a replay of an older sample
-                if self.k >= episode.samples - 1:
-                    self.k = episode.samples         # episode over: wait for the next one
-                    self.publish_status(done=True)
-                    return
-                self.measurement = self.plant.step(u)
-                self.k += 1
-                self.publish_sample()
-        else:
-            self.command[:] = u                      # held until the next valid command
+        lockstep = self.clock_mode == "lockstep"
+        with self.lock:
+            if lockstep and (k != self.k or self.waiting_for_gate):
+                return                           # a duplicate or a replay of an older sample
+            try:
+                epoch = c.epoch_of(msg.frame_id)
+            except ValueError as exc:
+                self.refuse(InputRejected("valve_voltages.header.frame_id", str(exc)))
+                return
+            now = self.sample_time()
+            if not self.gate.receive(now, msg.effort, msg.stamp * 1e-9, epoch, msg.name):
+                self.log_refusal()
+                return                           # never applied; lockstep waits for a valid one
+            if not lockstep:
+                return                           # held by the gate until the next valid command
+            if self.k >= episode.samples - 1:
+                self.k = episode.samples         # episode over: wait for the next one
+                self.publish_status(done=True)
+                return
+            self.measurement = self.plant.step(np.asarray(self.gate.output(now)))
+            self.loop_timing.tick(time.monotonic())
+            self.k += 1
+            self.publish_sample()
+
+    def refuse(self, error) -> None:
+        self.gate.rejections.record(error)
+        self.log_refusal()
+
+    def log_refusal(self) -> None:
+        self.rejected = self.gate.rejections.total
+        self.get_logger().warning(f"valve_voltages refused: {self.gate.rejections.last_reason}",
+                                  throttle_duration_sec=1.0)
 
     def diagnostic_values(self) -> dict:
         e = self.episode
-        return {"episode": -1 if e is None else e.index, "sample": self.k,
-                "missed_deadlines": self.timing["missed"]}
+        with self.lock:
+            now = self.sample_time() if e is not None else 0.0
+            gate = self.gate.health(now)
+            m = getattr(self, "measurement", None)
+        out = {"episode": -1 if e is None else e.index, "sample": self.k,
+               "missed_deadlines": self.timing["missed"], "estops": self.estops}
+        out.update({f"valves.{k}": v for k, v in gate.items()})
+        out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
+        if m is not None:
+            p = np.concatenate([m.pressure_a, m.pressure_b])
+            out["pressure_min"] = f"{p.min() / 1e5:.3f} bar"
+            out["pressure_max"] = f"{p.max() / 1e5:.3f} bar"
+            out["supply_pressure"] = f"{m.supply_pressure / 1e5:.3f} bar"
+        return out
 
     def publish_status(self, done: bool) -> None:
         e = self.episode
@@ -190,11 +267,12 @@ class PlantNode(ros.GraphNode):
                 time.sleep((deadline - now) * 1e-9)
             with self.lock:
                 while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
-                    self.measurement = self.plant.step(self.command.copy())
+                    self.measurement = self.plant.step(np.asarray(self.gate.output(self.sample_time())))
                     self.k += 1
                     self.timing["missed"] += 1
                     deadline += period
-                self.measurement = self.plant.step(self.command.copy())
+                self.measurement = self.plant.step(np.asarray(self.gate.output(self.sample_time())))
+                self.loop_timing.tick(time.monotonic())
                 self.k += 1
                 self.publish_sample()
             deadline += period
