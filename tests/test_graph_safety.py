@@ -1,0 +1,265 @@
+"""Issue 5 on the graph: the plant node as the driver side of the seam (real time).
+
+The test process plays the controller against a real plant process: it answers every joint_states
+sample with a valve command stamped t_k that carries its epoch, mixes garbage into the stream, stops
+commanding, resumes with an old and with a new epoch, and pulls the e-stop. What reached the valves
+is read from ground_truth's spool positions (the voltage each spool's position corresponds to) and
+the plant's /diagnostics counters. Starts ROS 2 processes in the test session's own DDS domain
+(tests/conftest.py), loopback only.
+"""
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+rclpy = pytest.importorskip("rclpy")
+import rclpy.task  # noqa: E402
+from rps3_msgs_py import cdr, contract as c  # noqa: E402
+
+# A command a little above null on every valve (the rods creep, far from the stops): the null
+# voltage is below it and every garbage message is far above it, so a spool above GOOD means garbage.
+GOOD = np.array([5.5, 5.6, 5.4])
+SAMPLES = 40_000                          # 40 s of episode; the test ends it long before
+SPOOL = [c.GROUND_TRUTH_NAMES.index(f"spool_position_{i + 1}") for i in range(3)]
+
+
+class FakeController:
+    """Answers joint_states(k) with valve_voltages(k) from a thread of the test process."""
+
+    def __init__(self, node):
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rps3_msgs_py import ros
+        self.ros = ros
+        self.node = node
+        self.lock = threading.Lock()
+        self.latest_stamp = None
+        self.sending = False
+        self.epoch = 1
+        self.u = GOOD.copy()
+        self.garbage = False
+        self.reinitialise_on_gaps = True          # as the real controller's guard does
+        self.reinitialisations = 0
+        self.last_sent = None                     # (stamp ns, wall s) of the last good command
+        self.truth: list[tuple[int, np.ndarray]] = []
+        self.diagnostics: dict = {}
+        self.pub = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, ros.topic_qos(c.VALVE_VOLTAGES, "real_time"))
+        self.msg = ros.named_state(c.VALVE_NAMES)
+        self.pub_episode = node.create_publisher(String, c.EPISODE.name, ros.topic_qos(c.EPISODE, "real_time"))
+        node.create_subscription(JointState, c.JOINT_STATES.name, self.on_rods,
+                                 ros.topic_qos(c.JOINT_STATES, "real_time"), raw=True)
+        node.create_subscription(JointState, c.GROUND_TRUTH.name, self.on_truth,
+                                 ros.topic_qos(c.GROUND_TRUTH, "real_time", recorder=True), raw=True)
+        node.create_subscription(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name, self.on_diagnostics,
+                                 ros.qos_profile(c.DIAGNOSTICS))
+
+    def on_rods(self, raw):
+        stamp = cdr.stamp_ns(raw)
+        with self.lock:
+            gap = None if self.latest_stamp is None else stamp - self.latest_stamp
+            self.latest_stamp = stamp
+            if self.reinitialise_on_gaps and gap is not None and gap > 10 * c.CONTROL_PERIOD_NS:
+                self.epoch += 1                   # a stall (this VM freezes): the plant may have tripped
+                self.reinitialisations += 1
+            if not self.sending:
+                return
+            u, epoch, garbage = self.u.copy(), self.epoch, self.garbage
+        k = stamp // c.CONTROL_PERIOD_NS
+        if garbage and k % 2:
+            # one message per sample (best effort, keep last 1: a burst would overwrite itself), a
+            # garbage kind on odd samples, the valid command on even ones (held 2 ms < the timeout)
+            kinds = self.garbage_messages(stamp)
+            self.pub.publish(kinds[(k // 2) % len(kinds)])
+            return
+        self.pub.publish(self.ros.fill_valve_voltages(self.msg, stamp, u, epoch))
+        with self.lock:
+            self.last_sent = (stamp, time.monotonic())
+
+    def garbage_messages(self, stamp):
+        from sensor_msgs.msg import JointState
+        ros = self.ros
+        bad = []
+        for values in ([np.nan, 9.5, 9.5], [9.5, 11.0, 9.5], [9.5, 9.5], [9.5, 9.5, 10.5], [np.inf, 9.5, 9.5]):
+            bad.append(ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, values, self.epoch))
+        unknown = ros.fill_valve_voltages(ros.named_state(("valve_1", "valve_2", "valve_9")), stamp,
+                                          [9.5] * 3, self.epoch)
+        backwards = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp - 50 * c.CONTROL_PERIOD_NS,
+                                            [9.5] * 3, self.epoch)
+        no_epoch = ros.fill_valve_voltages(JointState(name=list(c.VALVE_NAMES)), stamp, [9.5] * 3)
+        return bad + [unknown, backwards, no_epoch]
+
+    def on_truth(self, raw):
+        view = cdr.JointStateView(raw)
+        spools = np.asarray(view.position)[SPOOL]
+        with self.lock:
+            self.truth.append((view.stamp, spools))
+
+    def on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name.endswith("/plant"):
+                with self.lock:
+                    self.diagnostics = {kv.key: kv.value for kv in status.values}
+
+    def set(self, **changes):
+        with self.lock:
+            for key, value in changes.items():
+                setattr(self, key, value)
+
+    def spools_since(self, stamp_ns):
+        with self.lock:
+            return [(s, v) for s, v in self.truth if s >= stamp_ns]
+
+    def now_stamp(self):
+        with self.lock:
+            return self.latest_stamp
+
+
+def _wait(condition, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{what}: not within {timeout} s")
+
+
+def _wait_samples(fake, count, timeout=20.0):
+    """Let the plant advance ``count`` samples (its sample time lags the wall when the VM is loaded)."""
+    start = fake.now_stamp()
+    _wait(lambda: fake.now_stamp() - start >= count * c.CONTROL_PERIOD_NS, timeout, f"{count} samples")
+
+
+def _settled(samples, target, tolerance=0.05):
+    """Stamp of the first sample from which every spool stays within ``tolerance`` V of ``target``."""
+    first = None
+    for stamp, spools in samples:
+        if np.all(np.abs(spools - target) <= tolerance):
+            first = stamp if first is None else first
+        else:
+            first = None
+    return first
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory):
+    from rps3.launcher import find_executable
+    logs = tmp_path_factory.mktemp("plant")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+               ROS_LOG_DIR=str(logs))
+    args = find_executable(c.PLANT_NODE) + ["--ros-args", "-p", "clock_mode:=real_time",
+                                            "-p", "diagnostics_period:=0.2"]
+    log = open(logs / "plant.log", "w")
+    proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    rclpy.init()
+    node = rclpy.create_node("safety_test")
+    fake = FakeController(node)
+    from rclpy.experimental import EventsExecutor
+    executor = EventsExecutor()
+    executor.add_node(node)
+    stop = rclpy.task.Future()
+
+    def spin():
+        while not stop.done():
+            executor.spin_until_future_complete(stop, timeout_sec=0.1)
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    yield proc, node, fake, logs
+    stop.set_result(True)
+    spinner.join(timeout=5)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+    log.close()
+
+
+def test_plant_gate_watchdog_epoch_and_estop(plant):
+    from std_msgs.msg import String
+    from std_srvs.srv import SetBool
+    from rps3.config.platform import load_platform_config
+    from rps3.config.safety import load_safety_config
+    proc, node, fake, logs = plant
+    null = load_platform_config().valve.null_voltage
+    timeout = load_safety_config().watchdog.command_timeout
+    freeze = 0.2                                 # the VM stalls up to ~195 ms
+    episode = c.Episode(index=0, phase="tracking", controller="PID", load="50kg", seed=0,
+                        samples=SAMPLES, start_ns=0)
+    fake.pub_episode.publish(String(data=episode.to_json()))
+    _wait(lambda: fake.now_stamp() is not None, 30, "plant publishes samples")
+
+    # healthy: the valves follow the commands
+    fake.set(sending=True, epoch=1)
+    start = fake.now_stamp()
+    _wait(lambda: _settled(fake.spools_since(start), GOOD) is not None, 5, "valves follow a valid command")
+
+    # garbage beside every valid command: none of it reaches a spool
+    garbage_from = fake.now_stamp()
+    fake.set(garbage=True)
+    _wait_samples(fake, 600)
+    fake.set(garbage=False)
+    during = fake.spools_since(garbage_from)
+    assert len(during) > 50          # best effort: a loaded test process drops some truth samples
+    worst = max(float(np.max(v - GOOD)) for _, v in during)
+    assert worst < 0.05, f"a refused command pushed a spool {worst:.3f} V above the valid command"
+    time.sleep(0.5)                              # a diagnostics period
+    diag = fake.diagnostics
+    for fieldname in ("valve_voltages.effort[0]", "valve_voltages.effort[1]", "valve_voltages.effort[2]",
+                      "valve_voltages.effort", "valve_voltages.name", "valve_voltages.header.stamp",
+                      "valve_voltages.header.frame_id"):
+        # best effort, keep last 1 (real time): a burst loses messages before the gate; each kind
+        # that arrives is refused and counted under its field
+        assert int(diag.get(f"valves.rejected.{fieldname}", 0)) >= 1, (fieldname, diag)
+    print("\nrefused valve commands: " + ", ".join(f"{k[len('valves.rejected.'):]}={v}" for k, v in diag.items()
+                                                 if k.startswith("valves.rejected.")))
+
+    # the controller stops: null (not 0 V) within the command timeout (+ spool settling, a stall)
+    fake.set(sending=False, reinitialise_on_gaps=False)   # the same initialisation when it comes back
+    _wait_samples(fake, 300)
+    last_stamp, _ = fake.last_sent
+    safe_at = _settled(fake.spools_since(last_stamp), null)
+    assert safe_at is not None, "valves not at null after the controller stopped"
+    time_to_safe = (safe_at - last_stamp) * 1e-9
+    print(f"\ntime to safe state after the last command: {time_to_safe * 1e3:.0f} ms "
+          f"(command_timeout {timeout * 1e3:.0f} ms)")
+    assert time_to_safe < timeout + 0.03 + freeze
+    assert fake.diagnostics["valves.safe"] == "True"
+
+    # commands return from the same initialisation: the plant keeps null (no jump)
+    old = fake.now_stamp()
+    fake.set(sending=True)
+    _wait_samples(fake, 300)
+    assert _settled(fake.spools_since(old), null) is not None, "resumed without a new epoch"
+    # a re-initialised controller (new epoch): commands pass again
+    fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
+    new = fake.now_stamp()
+    _wait(lambda: _settled(fake.spools_since(new), GOOD) is not None, 5, "resume on a new epoch")
+
+    # e-stop: null until an explicit reset, and then until a new epoch
+    client = node.create_client(SetBool, c.ESTOP_SERVICE)
+    assert client.wait_for_service(timeout_sec=10)
+    stop_from = fake.now_stamp()
+    fake.set(reinitialise_on_gaps=False)
+    assert client.call(SetBool.Request(data=True), timeout_sec=5).success
+    _wait_samples(fake, 200)
+    assert _settled(fake.spools_since(stop_from), null) is not None, "e-stop did not reach null"
+    reset_from = fake.now_stamp()
+    assert client.call(SetBool.Request(data=False), timeout_sec=5).success
+    _wait_samples(fake, 200)
+    assert _settled(fake.spools_since(reset_from), null) is not None, "resumed on reset without re-init"
+    fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
+    again = fake.now_stamp()
+    _wait(lambda: _settled(fake.spools_since(again), GOOD) is not None, 5, "resume after reset + new epoch")
+    assert proc.poll() is None, (logs / "plant.log").read_text()[-2000:]
