@@ -263,3 +263,44 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     again = fake.now_stamp()
     _wait(lambda: _settled(fake.spools_since(again), GOOD) is not None, 5, "resume after reset + new epoch")
     assert proc.poll() is None, (logs / "plant.log").read_text()[-2000:]
+
+
+def test_a_parameter_set_outside_its_declared_range_is_refused(plant):
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    _, node, _, _ = plant
+    setter = node.create_client(SetParameters, f"/{c.PLANT_NODE.node_name}/set_parameters")
+    getter = node.create_client(GetParameters, f"/{c.PLANT_NODE.node_name}/get_parameters")
+    assert setter.wait_for_service(timeout_sec=10) and getter.wait_for_service(timeout_sec=10)
+
+    def set_status_every(value):
+        request = SetParameters.Request(parameters=[ParameterMsg(
+            name="status_every", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=value))])
+        return setter.call(request, timeout_sec=5).results[0]
+
+    def status_every():
+        return getter.call(GetParameters.Request(names=["status_every"]), timeout_sec=5).values[0].integer_value
+
+    before = status_every()
+    for bad in (0, -5, 100001):                   # declared range 1..100000
+        result = set_status_every(bad)
+        assert not result.successful and result.reason, bad
+        assert status_every() == before
+    assert set_status_every(250).successful
+    assert status_every() == 250
+    # a read-only parameter is refused whatever the value
+    request = SetParameters.Request(parameters=[ParameterMsg(
+        name="clock_every", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
+    assert not setter.call(request, timeout_sec=5).results[0].successful
+
+
+def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path):
+    from rps3.bag import BagError
+    from rps3.launcher import Platform, run_graph
+    from rps3_msgs_py.run import RunOptions
+    blocker = tmp_path / "not_a_directory"
+    blocker.write_text("a file where the bag's parent directory should be")
+    run = tmp_path / "run"
+    with pytest.raises(BagError, match="not a directory"):
+        run_graph(RunOptions(duration=1.0), ["PID"], run, [Platform("", blocker / "bag")], timeout=30)
+    assert not (run / "processes.json").exists()          # nothing was started

@@ -4,6 +4,11 @@ Subscribes raw (CDR bytes, no deserialisation on the 1 kHz path) with a deeper r
 than the graph's own subscriptions, writes each message with its receive time, embeds the run's
 configuration (the latched ``run_config``) in metadata.yaml's custom_data, and closes the bag
 (index, summary, metadata.yaml) when the node stops (SIGINT/SIGTERM or the end of the run).
+
+Issue 5, recording that survives: the bag directory is checked (writable, ``min_free_mb`` free)
+before anything is recorded, and the chunk in progress is written out every ``flush_period``
+seconds (steady clock) whatever its size, so a SIGKILLed recorder loses at most about that much;
+``rps3 faults repair`` (rps3.bag_repair.repair_bag) rebuilds the index and metadata.yaml.
 """
 from __future__ import annotations
 
@@ -22,6 +27,9 @@ from . import contract as c
 from . import cdr, ros
 
 
+MIN_FREE_MB = 50.0          # a 60 s run of one platform records ~20 MB
+
+
 def message_class(type_name: str):
     package, _, name = type_name.partition("/msg/")
     return getattr(importlib.import_module(f"{package}.msg"), name)
@@ -33,10 +41,19 @@ class RecorderNode(ros.GraphNode):
         self.declare_parameter("bag_path", "", ros.describe("bag directory to create (must not exist)"))
         self.declare_parameter("chunk_size", 1 << 20, ros.describe(
             "MCAP chunk size in bytes (a killed writer loses at most one chunk)", 4096, 1 << 26, integer=True))
+        self.declare_parameter("min_free_mb", MIN_FREE_MB, ros.describe(
+            "free space the bag's disk must have at start (MB)", 0.0, 1e6))
+        self.declare_parameter("flush_period", 0.5, ros.describe(
+            "seconds (steady clock) between forced chunk flushes: what a SIGKILL may lose", 0.05, 10.0))
         path = self.get_parameter("bag_path").value
         if not path:
             raise ValueError("parameter bag_path: required (the bag directory to create)")
+        from rps3.bag_repair import check_writable
+        check_writable(Path(path), int(self.get_parameter("min_free_mb").value * 1e6))
         self.writer = BagWriter(Path(path), chunk_size=self.get_parameter("chunk_size").value)
+        self.flushes = 0
+        self.flush_timer = self.create_timer(self.get_parameter("flush_period").value, self.flush,
+                                             clock=ros.steady_clock())
         self.final_stamp = None
         for topic in c.TOPICS:
             spec = c.qos_for(topic, self.clock_mode, recorder=False)
@@ -63,6 +80,15 @@ class RecorderNode(ros.GraphNode):
                 if cdr.stamp_ns(raw) == self.final_stamp:
                     print("RECORDED", flush=True)      # the launcher waits for this line
         return record
+
+    def flush(self) -> None:
+        """Write the chunk in progress to disk (BagWriter has no flush of its own: its MCAP writer's)."""
+        self.writer._writer.flush()
+        self.flushes += 1
+
+    def diagnostic_values(self) -> dict:
+        return {"messages": sum(self.writer.counts.values()), "flushes": self.flushes,
+                "flush_period": f"{self.flush_timer.timer_period_ns * 1e-9:.2f} s"}
 
     def close(self) -> None:
         path = self.writer.close()

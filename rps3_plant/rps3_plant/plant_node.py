@@ -52,7 +52,8 @@ class PlantNode(ros.GraphNode):
             "publish /clock (lockstep) every this many samples: sim time for timers and logs; the "
             "1 kHz streams carry their exact sample time in their stamps", 1, 1000, integer=True))
         self.declare_parameter("status_every", 100, ros.describe(
-            "episode_status every this many samples", 1, 100000, integer=True))
+            "episode_status every this many samples (settable at run time; rclpy refuses a value "
+            "outside the range)", 1, 100000, integer=True, read_only=False))
         self.declare_parameter("timing_log", "", ros.describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
         self.declare_parameter("safety_config", "", ros.describe(
@@ -61,6 +62,7 @@ class PlantNode(ros.GraphNode):
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
         self.status_every = self.get_parameter("status_every").value
+        self.add_post_set_parameters_callback(self.on_parameters_set)
         self.settings = settings_of(self.options)
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
@@ -152,6 +154,11 @@ class PlantNode(ros.GraphNode):
         if self.timing_log:
             self.timing["k"].append(self.k)
             self.timing["publish_ns"].append(time.monotonic_ns())
+
+    def on_parameters_set(self, parameters) -> None:
+        for parameter in parameters:          # only in-range values get here (descriptor ranges)
+            if parameter.name == "status_every":
+                self.status_every = int(parameter.value)
 
     # ---- e-stop ------------------------------------------------------------------------------
     def set_estop(self, engaged: bool, reason: str) -> None:
