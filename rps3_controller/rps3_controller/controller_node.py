@@ -17,6 +17,10 @@ re-initialises (velocity observer and controller state, as at k = 0) under a new
 ValveGuard resume. Epochs start at the process start time in ns, so a restarted controller's
 exceed its predecessor's. Lockstep: every input of step k is present by construction, the guard
 acts from k = 0 and the run's numbers are those of the in-process runner.
+Every measurement also goes through a :class:`rps3.supervisor.MeasurementMonitor` (malformed ->
+rejected and counted; saturated or frozen sensor, supply below its minimum, a chamber outside the
+pressure envelope, a rod beyond the tracking-error limit of its reference in a tracking episode ->
+the guard holds null with that reason until the fault clears, the tracking error until reset).
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ class ControllerNode(EpisodeNode):
         self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
         self.next_epoch = time.time_ns()          # a restarted process counts on from above
         self.guard = None
+        self.monitor = None
         self.newest_desired = None
         self.newest_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
@@ -63,6 +68,8 @@ class ControllerNode(EpisodeNode):
         inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
         self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
                                      initial_epoch=self.next_epoch)
+        from rps3.supervisor import MeasurementMonitor
+        self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
         self.newest_desired = None
         self.k = 0
         self.first = True
@@ -124,7 +131,11 @@ class ControllerNode(EpisodeNode):
                 return
             measurement = self.measurement(stamp, self.k)
             theta, theta_b = estimate if estimate is not None else (None, None)
-            decision = self.guarded(stamp, want is not None)
+            desired_rod = self.trajectory.position[self.k] if episode.phase == "tracking" else None
+            verdict = self.monitor.check(measurement, desired_rod)
+            hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
+                    else verdict.reason if verdict.safe else "")
+            decision = self.guarded(stamp, want is not None, hold)
             u = None
             if decision.act:
                 first = self.first or decision.reinitialise
@@ -141,7 +152,7 @@ class ControllerNode(EpisodeNode):
                     self.prune(buffer, stamp)
                 self.prune(self.estimates, stamp - c.CONTROL_PERIOD_NS)
 
-    def guarded(self, stamp: int, desired_now: bool):
+    def guarded(self, stamp: int, desired_now: bool, hold_reason: str = ""):
         """The guard's decision for the step at ``stamp``: the state is judged on the gap since the
         last step (updated before it is fed), estimate and trajectory on the newest samples held."""
         now = stamp * 1e-9
@@ -152,8 +163,9 @@ class ControllerNode(EpisodeNode):
             guard.feed("estimate", min(self.newest_estimate, stamp - c.CONTROL_PERIOD_NS) * 1e-9)
         if guard.dogs["state"].last_feed is None:
             guard.feed("state", now)
-        decision = guard.update(now)
-        guard.feed("state", now)
+        decision = guard.update(now, hold_reason)
+        if not hold_reason.startswith("measurement rejected"):
+            guard.feed("state", now)
         return decision
 
     def diagnostic_values(self) -> dict:
@@ -162,6 +174,7 @@ class ControllerNode(EpisodeNode):
             episode = self.episode
             now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0
             out.update({f"guard.{k}": v for k, v in self.guard.health(now).items()})
+            out.update({f"monitor.{k}": v for k, v in self.monitor.health().items()})
         return out
 
     def matches_plan(self, want: dict) -> bool:

@@ -5,10 +5,14 @@ theta_hat(0) = [100, 20, 10]; ARCPI: the identification's theta_0), then for eac
 estimate after folding in measurement(k) and u(k-1), stamped t_k, which the controller uses at
 step k+1. It runs its own copy of the controller's velocity observer (same inputs, same numbers)
 instead of putting a velocity stream on the wire.
+
+/diagnostics (issue 5): the estimator's health (rps3.supervisor.estimator_health: covariance,
+excitation, active bounds, rejected updates), the loop timing of its steps and refused messages.
 """
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -29,6 +33,8 @@ class EstimatorNode(EpisodeNode):
         self.k = 0
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
+        from rps3.supervisor import LoopTiming
+        self.loop_timing = LoopTiming(self.dt)
         self.pub = self.publisher(c.ESTIMATES, JointState)
         self.msg = ros.named_state(c.ESTIMATE_NAMES)
         self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
@@ -84,11 +90,21 @@ class EstimatorNode(EpisodeNode):
             theta, theta_b = core.step(self.k, measurement, u_previous, first=self.first)
             self.first = False
             self.pub.publish(ros.fill_estimates(self.msg, stamp, theta, theta_b))
+            self.loop_timing.tick(time.monotonic())
             self.commands.pop(previous, None)
             self.k += 1
             if not lockstep:
                 for buffer in (self.rods, self.pressures, self.commands):
                     self.prune(buffer, stamp - c.CONTROL_PERIOD_NS)
+
+
+    def diagnostic_values(self) -> dict:
+        from rps3.supervisor import estimator_health
+        out = {"sample": self.k}
+        out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
+        if self.core is not None:
+            out.update({f"estimator.{k}": v for k, v in estimator_health(self.core.estimator.health()).items()})
+        return out
 
 
 def main(args=None) -> int:
