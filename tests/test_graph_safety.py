@@ -27,6 +27,7 @@ from rps3_msgs_py import cdr, contract as c  # noqa: E402
 # voltage is below it and every garbage message is far above it, so a spool above GOOD means garbage.
 GOOD = np.array([5.5, 5.6, 5.4])
 SAMPLES = 40_000                          # 40 s of episode; the test ends it long before
+KILL_NS = "kill"
 SPOOL = [c.GROUND_TRUTH_NAMES.index(f"spool_position_{i + 1}") for i in range(3)]
 
 
@@ -146,6 +147,93 @@ def _settled(samples, target, tolerance=0.05):
         else:
             first = None
     return first
+
+
+def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path):
+    from rps3.bag import BagError
+    from rps3.launcher import Platform, run_graph
+    from rps3_msgs_py.run import RunOptions
+    blocker = tmp_path / "not_a_directory"
+    blocker.write_text("a file where the bag's parent directory should be")
+    run = tmp_path / "run"
+    with pytest.raises(BagError, match="not a directory"):
+        run_graph(RunOptions(duration=1.0), ["PID"], run, [Platform("", blocker / "bag")], timeout=30)
+    assert not (run / "processes.json").exists()          # nothing was started
+
+
+def test_controller_killed_in_real_time_valves_go_to_null_and_a_restart_resumes(tmp_path):
+    """The whole graph in real time (PID); the controller is SIGKILLed mid-run and started again.
+    From the bag: the last command before the kill, the spools at null within the command timeout,
+    the restarted controller's commands carry a new epoch and the plant passes them again."""
+    from rps3.bag import read_messages
+    from rps3.config.platform import load_platform_config
+    from rps3.config.safety import load_safety_config
+    from rps3.launcher import GraphLauncher, Platform
+    from rps3_msgs_py.run import RunOptions
+    null = load_platform_config().valve.null_voltage
+    timeout = load_safety_config().watchdog.command_timeout
+    import yaml
+    from rps3.config.safety import DEFAULT_SAFETY_YAML
+    # PID lags the trajectory by more than the 10 mm meant for ARCPI, and real time on this VM
+    # brings short holds (its stalls trip the 20 ms watchdog): the tracking-error latch is not what
+    # this test is about, so it gets the limit's upper bound.
+    doc = yaml.safe_load(DEFAULT_SAFETY_YAML.read_text())
+    doc["monitor"]["tracking_error_limit"] = "100 mm"
+    safety = tmp_path / "safety.yaml"
+    safety.write_text(yaml.safe_dump(doc))
+    run = tmp_path / "run"
+    launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=14.0), ["PID"], run,
+                             [Platform(KILL_NS, run / "bag")],     # apart from the module's plant
+                             node_parameters={c.CONTROLLER_NODE.node_name: {"safety_config": str(safety)}})
+    try:
+        launcher.start()
+        _wait(lambda: (run / "logs" / KILL_NS / "sequencer.log").exists()
+              and "PROGRESS 0 " in (run / "logs" / KILL_NS / "sequencer.log").read_text(), 120, "run started")
+        time.sleep(3.0)
+        controller = next(p for p in launcher.processes if p.name == c.CONTROLLER_NODE.node_name)
+        os.kill(controller.popen.pid, signal.SIGKILL)
+        controller.popen.wait(timeout=10)
+        time.sleep(1.5)
+        restarted = launcher._spawn(controller.name, controller.namespace, controller.popen.args,
+                                    launcher.environment(run / "logs" / KILL_NS),
+                                    run / "logs" / KILL_NS / "controller-restarted.log")
+        launcher.processes[launcher.processes.index(controller)] = restarted
+        launcher.wait(120)
+        launcher.wait_recorded()
+    finally:
+        codes = launcher.shutdown()
+    bad = {label: code for label, code in codes.items() if code not in (0, -signal.SIGINT)}
+    assert not bad, bad
+
+    commands, spools = [], []
+    valves = c.full_name(c.VALVE_VOLTAGES, KILL_NS)
+    for topic, _, msg in read_messages(run / "bag", {valves, c.full_name(c.GROUND_TRUTH, KILL_NS)}):
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        if topic == valves:
+            commands.append((stamp, c.epoch_of(msg.header.frame_id), np.asarray(msg.effort)))
+        else:
+            spools.append((stamp, np.asarray(msg.position)[SPOOL]))
+    commands.sort()
+    spools.sort(key=lambda s: s[0])
+    stamps = np.array([s for s, _, _ in commands])
+    gap = int(np.argmax(np.diff(stamps)))
+    last, resumed = stamps[gap], stamps[gap + 1]
+    assert (resumed - last) * 1e-9 > 1.0, "no outage in the command stream"
+    assert commands[gap + 1][1] > commands[gap][1], "the restarted controller kept the old epoch"
+    before = [(s, v) for s, v in spools if last - 100 * c.CONTROL_PERIOD_NS <= s <= last]
+    assert before and any(np.max(np.abs(v - null)) > 0.05 for _, v in before), \
+        "the valves were already at null before the kill: nothing measured"
+    # the restart waits 1.5 s and boots for seconds more: the first second after the last command is
+    # surely the outage (the bag may miss the restarted controller's first commands: discovery)
+    outage = [(s, v) for s, v in spools if last <= s < last + 1_000_000_000]
+    safe_at = _settled(outage, null)
+    assert safe_at is not None, "valves not at null while the controller was dead"
+    time_to_safe = (safe_at - last) * 1e-9
+    print(f"\ncontroller SIGKILL: valves at null {time_to_safe * 1e3:.0f} ms after its last command "
+          f"(command_timeout {timeout * 1e3:.0f} ms); restart resumed after {(resumed - last) * 1e-9:.2f} s")
+    assert time_to_safe < timeout + 0.03 + 0.2
+    after = [v for s, v in spools if resumed + 200 * c.CONTROL_PERIOD_NS <= s]
+    assert after and max(float(np.max(np.abs(v - null))) for v in after) > 0.05, "commands not passed after restart"
 
 
 @pytest.fixture(scope="module")
@@ -292,15 +380,3 @@ def test_a_parameter_set_outside_its_declared_range_is_refused(plant):
     request = SetParameters.Request(parameters=[ParameterMsg(
         name="clock_every", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=5))])
     assert not setter.call(request, timeout_sec=5).results[0].successful
-
-
-def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path):
-    from rps3.bag import BagError
-    from rps3.launcher import Platform, run_graph
-    from rps3_msgs_py.run import RunOptions
-    blocker = tmp_path / "not_a_directory"
-    blocker.write_text("a file where the bag's parent directory should be")
-    run = tmp_path / "run"
-    with pytest.raises(BagError, match="not a directory"):
-        run_graph(RunOptions(duration=1.0), ["PID"], run, [Platform("", blocker / "bag")], timeout=30)
-    assert not (run / "processes.json").exists()          # nothing was started

@@ -70,6 +70,8 @@ class ControllerNode(EpisodeNode):
                                      initial_epoch=self.next_epoch)
         from rps3.supervisor import MeasurementMonitor
         self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
+        from rps3.supervisor import RejoinReference
+        self.rejoin = RejoinReference(self.safety.resume.rejoin_time)
         self.newest_desired = None
         self.k = 0
         self.first = True
@@ -131,15 +133,23 @@ class ControllerNode(EpisodeNode):
                 return
             measurement = self.measurement(stamp, self.k)
             theta, theta_b = estimate if estimate is not None else (None, None)
-            desired_rod = self.trajectory.position[self.k] if episode.phase == "tracking" else None
+            now = stamp * 1e-9
+            reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
+            desired_rod = None       # unobservable while held (the valves, not the controller, decide)
+            if episode.phase == "tracking" and self.guard.acting:
+                desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
             verdict = self.monitor.check(measurement, desired_rod)
             hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
                     else verdict.reason if verdict.safe else "")
             decision = self.guarded(stamp, want is not None, hold)
             u = None
             if decision.act:
+                if decision.reinitialise and self.k > 0:
+                    # after a hold (or a restart mid-episode): start at rest where the rods stand
+                    self.rejoin.start(now, measurement.rod_position)
+                    reference = self.rejoin.apply(self.trajectory.reference(self.k), now)
                 first = self.first or decision.reinitialise
-                u = core.step(self.k, measurement, theta, theta_b, first=first)
+                u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference)
                 self.first = False
             self.next_epoch = decision.epoch + 1
             self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, self.guard.command(decision, u),

@@ -58,15 +58,20 @@ class ControllerCore:
         self.adaptive = self.name in ADAPTIVE
 
     def step(self, k: int, measurement: Measurement, theta=None, theta_b=None,
-             first: bool = False) -> np.ndarray:
+             first: bool = False, reference=None) -> np.ndarray:
         """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1.
-        ``first``: the first sample this controller sees (k = 0, or later in real time)."""
+        ``first``: the first sample this controller sees (k = 0, or later in real time).
+        ``reference``: a blended JointReference after a hold (supervisor.RejoinReference); PID
+        follows it, the model-based controllers' feedforward is precomputed along the plan and
+        follows the plan."""
         if (k == 0 or first) and self.observer is not None:
             self.observer.reset(measurement)
             self.controller.reset(measurement)
         traj = self.trajectory
         if self.pid is not None:
-            u = self.pid.step(measurement.rod_position, traj.position[k], traj.velocity[k], self.dt,
+            x_d, v_d = ((traj.position[k], traj.velocity[k]) if reference is None
+                        else (reference.position, reference.velocity))
+            u = self.pid.step(measurement.rod_position, x_d, v_d, self.dt,
                               (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
             velocity = self.observer.update(measurement)
