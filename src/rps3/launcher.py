@@ -189,7 +189,11 @@ class GraphLauncher:
             if self.done >= wanted:
                 return
             if deadline is not None and time.monotonic() > deadline:
-                raise LaunchError(f"the run did not finish within {timeout:g} s (done: {sorted(self.done)})")
+                # A stalled lockstep loop shows in which node stopped logging first.
+                tails = "".join(f"\n {proc.label} ({proc.log}):{_tail(proc.log, 4)}"
+                                for proc in self.processes)
+                raise LaunchError(f"the run did not finish within {timeout:g} s "
+                                  f"(done: {sorted(self.done)}){tails}")
             time.sleep(0.05)
 
     def wait_recorded(self, timeout: float = 10.0) -> None:
