@@ -82,24 +82,16 @@ class ControllerNode(EpisodeNode):
                                f"{episode.phase} ({episode.samples} samples)")
 
     def on_desired(self, raw: bytes) -> None:
-        try:
-            msg = cdr.JointTrajectoryView(raw)
-            self.desired[msg.stamp] = convert.desired(msg)
-            self.newest_desired = max(msg.stamp, self.newest_desired or msg.stamp)
-        except (convert.MessageLayoutError, cdr.CdrError) as exc:
-            self.reject(exc)
-            return
-        self.advance()
+        stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
+        if stamp is not None:
+            self.newest_desired = max(stamp, self.newest_desired or stamp)
+            self.advance()
 
     def on_estimates(self, raw: bytes) -> None:
-        try:
-            msg = cdr.JointStateView(raw)
-            self.estimates[msg.stamp] = convert.estimates(msg)
-            self.newest_estimate = max(msg.stamp, self.newest_estimate or msg.stamp)
-        except (convert.MessageLayoutError, cdr.CdrError) as exc:
-            self.reject(exc)
-            return
-        self.advance()
+        stamp = self.store(raw, cdr.JointStateView, convert.estimates, self.estimates)
+        if stamp is not None:
+            self.newest_estimate = max(stamp, self.newest_estimate or stamp)
+            self.advance()
 
     def advance(self) -> None:
         episode, core = self.episode, self.core

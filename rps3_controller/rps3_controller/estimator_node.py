@@ -51,13 +51,11 @@ class EstimatorNode(EpisodeNode):
         self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
 
     def on_command(self, raw: bytes) -> None:
-        try:
-            msg = cdr.JointStateView(raw)
-            self.commands[msg.stamp] = convert.valve_voltages(msg, *self.voltage_range)
-        except (convert.MessageLayoutError, cdr.CdrError) as exc:
-            self.reject(exc)
-            return
-        self.advance()
+        if self.store(raw, cdr.JointStateView, self.decode_command, self.commands) is not None:
+            self.advance()
+
+    def decode_command(self, msg) -> object:
+        return convert.valve_voltages(msg, *self.voltage_range)
 
     def advance(self) -> None:
         episode, core = self.episode, self.core

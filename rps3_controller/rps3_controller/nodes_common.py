@@ -68,23 +68,24 @@ class EpisodeNode(ros.GraphNode):
         raise NotImplementedError
 
     # ---- samples -----------------------------------------------------------------------------
-    def on_rods(self, raw: bytes) -> None:
+    def store(self, raw: bytes, view, decode, buffer: dict) -> int | None:
+        """Decode one raw 1 kHz sample into ``buffer`` under its stamp and return the stamp; a
+        malformed sample is refused (counted, logged) and gives None."""
         try:
-            msg = cdr.JointStateView(raw)
-            self.rods[msg.stamp] = convert.rod_positions(msg)
+            msg = view(raw)
+            buffer[msg.stamp] = decode(msg)
         except (convert.MessageLayoutError, cdr.CdrError) as exc:
             self.reject(exc)
-            return
-        self.advance()
+            return None
+        return msg.stamp
+
+    def on_rods(self, raw: bytes) -> None:
+        if self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods) is not None:
+            self.advance()
 
     def on_pressures(self, raw: bytes) -> None:
-        try:
-            msg = cdr.JointStateView(raw)
-            self.pressures[msg.stamp] = convert.pressures(msg)
-        except (convert.MessageLayoutError, cdr.CdrError) as exc:
-            self.reject(exc)
-            return
-        self.advance()
+        if self.store(raw, cdr.JointStateView, convert.pressures, self.pressures) is not None:
+            self.advance()
 
     def measurement(self, stamp: int, k: int):
         """measurement(k) once both halves arrived (None before), consumed from the buffers."""

@@ -215,6 +215,15 @@ class PlantNode(ros.GraphNode):
                 self.refuse(InputRejected("valve_voltages.header.frame_id", str(exc)))
                 return
             now = self.sample_time()
+            if not lockstep:
+                # Real time: a command older than the watchdog's limit is stale, whatever order
+                # it arrived in (best effort may have dropped the newer ones).
+                age, limit = now - msg.stamp * 1e-9, self.gate.guard.watchdog.timeout
+                if age > limit:
+                    self.refuse(InputRejected("valve_voltages.header.stamp",
+                                              f"command for t = {msg.stamp * 1e-9:.3f} s is "
+                                              f"{age * 1e3:.0f} ms old (limit {limit * 1e3:.0f} ms)"))
+                    return
             if not self.gate.receive(now, msg.effort, msg.stamp * 1e-9, epoch, msg.name):
                 self.log_refusal()
                 return                           # never applied; lockstep waits for a valid one
