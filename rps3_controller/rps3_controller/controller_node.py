@@ -101,11 +101,10 @@ class ControllerNode(EpisodeNode):
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
-                newest = max((s for s in self.rods if s in self.pressures), default=None)
-                if newest is None or episode.index_of(newest) is None:
+                sample = self.newest_sample(episode)
+                if sample is None:
                     return
-                self.k = episode.index_of(newest)
-                stamp = newest
+                self.k, stamp = sample
             if stamp not in self.rods or stamp not in self.pressures:
                 return
             want = self.desired.get(stamp)

@@ -70,10 +70,10 @@ class EstimatorNode(EpisodeNode):
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
-                newest = max((s for s in self.rods if s in self.pressures), default=None)
-                if newest is None or episode.index_of(newest) is None:
+                sample = self.newest_sample(episode)
+                if sample is None:
                     return
-                self.k, stamp = episode.index_of(newest), newest
+                self.k, stamp = sample
             previous = stamp - c.CONTROL_PERIOD_NS
             u_previous = None
             if self.k > 0:

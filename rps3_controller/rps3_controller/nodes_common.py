@@ -87,6 +87,14 @@ class EpisodeNode(ros.GraphNode):
         if self.store(raw, cdr.JointStateView, convert.pressures, self.pressures) is not None:
             self.advance()
 
+    def newest_sample(self, episode: c.Episode):
+        """Real time: (k, stamp) of the newest complete measurement in this episode, or None (a late
+        sample is not waited for)."""
+        newest = max((s for s in self.rods if s in self.pressures), default=None)
+        if newest is None or episode.index_of(newest) is None:
+            return None
+        return episode.index_of(newest), newest
+
     def measurement(self, stamp: int, k: int):
         """measurement(k) once both halves arrived (None before), consumed from the buffers."""
         if stamp not in self.rods or stamp not in self.pressures:
