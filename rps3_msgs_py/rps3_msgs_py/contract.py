@@ -56,6 +56,18 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
   with every re-initialisation and starts from the process start time in ns, so a restarted
   controller's epochs exceed its predecessor's. The plant/driver refuses a command without one and
   resumes after a watchdog trip or an e-stop only on a new epoch (rps3.safety.ValveGuard).
+* ``valve_gate`` (std_msgs/String, latched): JSON ``{"state", "reason", "epoch", "stamp_ns",
+  "message"}`` (:class:`rps3.supervisor.GateStatus` writes and reads it), from the plant/driver
+  whenever its command gate changes. ``state`` "passing" | "holding" (valves at null); ``reason``
+  ("" while passing): "watchdog" (no valid command within ``command_timeout``, also before the
+  first one), "estop" (latched) or "awaiting_epoch" (commands flow again, but from the
+  initialisation in force when it tripped); ``epoch`` the controller epoch it last accepted (-1:
+  none yet); ``stamp_ns`` the sample time of the change. A controller that reads
+  "awaiting_epoch" with its own current epoch re-initialises (new epoch, rejoin from where the
+  rods stand); otherwise a stall of the plant process or an e-stop reset leaves the valves at null
+  for good. String JSON like ``episode_status``: the message is rare (on change), and
+  diagnostic_msgs/DiagnosticStatus has no header for the sample time (the plant's /diagnostics
+  carries the same state for people and tools).
 * service ``identify`` (std_srvs/Trigger): solve the identification on the samples collected so far
   and publish ``initial_parameters``; the response's message is the JSON report.
 """
@@ -150,11 +162,12 @@ IDENTIFICATION_REPORT = Topic("identification_report", "std_msgs/msg/String", "l
 TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JSON plant truth per episode")
 RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
 ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null, False resets")
+VALVE_GATE = Topic("valve_gate", "std_msgs/msg/String", "latched", "JSON plant/driver command gate state on change")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
           INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
-          ESTOP, DIAGNOSTICS_TOPIC)
+          ESTOP, VALVE_GATE, DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
 
 IDENTIFY_SERVICE = "identify"          # std_srvs/srv/Trigger
