@@ -9,6 +9,17 @@ Issue 5, recording that survives: the bag directory is checked (writable, ``min_
 before anything is recorded, and the chunk in progress is written out every ``flush_period``
 seconds (steady clock) whatever its size, so a SIGKILLed recorder loses at most about that much;
 ``rps3 faults repair`` (rps3.bag_repair.repair_bag) rebuilds the index and metadata.yaml.
+
+A recorder restarted after it died (the launcher's ``restart``, or a supervisor's) is started with
+the same ``bag_path``, which its predecessor already holds. It neither refuses (that would stop
+the recording for good) nor writes into the dead writer's files (they are the evidence the repair
+works from): it records into the next segment beside it, ``<bag>.1``, then ``<bag>.2``...
+(rps3.bag.next_segment), logs which, and marks it in custom_data (``rps3_segment``: its index and
+the first segment's path). The run configuration and the segment mark are written into the MCAP
+file as soon as they are known (not only at close), so a repaired bag still has them. Each segment is a bag of its own with the run configuration (latched,
+so the restarted recorder receives it again); ``rps3 faults repair <bag>`` repairs every segment
+whose writer died, rps3.bag.read_recording reads them in order as one recording. The launcher
+refuses a bag path that already exists when a run starts, so only a restart continues a recording.
 """
 from __future__ import annotations
 
@@ -38,7 +49,8 @@ def message_class(type_name: str):
 class RecorderNode(ros.GraphNode):
     def __init__(self):
         super().__init__(c.RECORDER_NODE.node_name)
-        self.declare_parameter("bag_path", "", ros.describe("bag directory to create (must not exist)"))
+        self.declare_parameter("bag_path", "", ros.describe(
+            "bag directory to create (taken: a restart, recorded into the next segment <bag>.<n>)"))
         self.declare_parameter("chunk_size", 1 << 20, ros.describe(
             "MCAP chunk size in bytes (a killed writer loses at most one chunk)", 4096, 1 << 26, integer=True))
         self.declare_parameter("min_free_mb", MIN_FREE_MB, ros.describe(
@@ -48,9 +60,17 @@ class RecorderNode(ros.GraphNode):
         path = self.get_parameter("bag_path").value
         if not path:
             raise ValueError("parameter bag_path: required (the bag directory to create)")
+        from rps3.bag import next_segment
         from rps3.bag_repair import check_writable
-        check_writable(Path(path), int(self.get_parameter("min_free_mb").value * 1e6))
-        self.writer = BagWriter(Path(path), chunk_size=self.get_parameter("chunk_size").value)
+        first = Path(path)
+        target, segment = next_segment(first)
+        check_writable(target, int(self.get_parameter("min_free_mb").value * 1e6))
+        self.writer = BagWriter(target, chunk_size=self.get_parameter("chunk_size").value)
+        if segment:
+            self.writer.custom_data["rps3_segment"] = {"index": segment, "first": str(first)}
+            self.writer.record_custom_data()
+            self.get_logger().warning(f"bag {first} exists (a recorder before this one died?): "
+                                      f"recording into segment {segment}, {target}")
         self.flushes = 0
         self.flush_timer = self.create_timer(self.get_parameter("flush_period").value, self.flush,
                                              clock=ros.steady_clock())
@@ -64,7 +84,7 @@ class RecorderNode(ros.GraphNode):
                                   [qos_profile_dict(spec.reliability, spec.durability, spec.depth)])
             if topic is c.RUN_CONFIG:
                 self.run_config_topic = sub.topic_name
-        self.get_logger().info(f"recording {len(c.TOPICS)} topics to {path}")
+        self.get_logger().info(f"recording {len(c.TOPICS)} topics to {target}")
 
     def _callback(self, topic: c.Topic):
         name = self.resolve_topic_name(topic.name)
@@ -75,6 +95,7 @@ class RecorderNode(ros.GraphNode):
             if topic is c.RUN_CONFIG:
                 config = json.loads(deserialize_message(raw, String).data)
                 writer.custom_data["rps3_run"] = config
+                writer.record_custom_data()            # in the file now: a SIGKILL must not lose it
                 self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
                 if cdr.stamp_ns(raw) == self.final_stamp:

@@ -14,6 +14,13 @@ format version 9), so ``ros2 bag info``, rosbags and Foxglove open it:
 * ``custom_data`` in metadata.yaml (and an MCAP metadata record ``rps3``) carries the run's
   configuration, so ``rps3 analyze`` needs nothing but the bag.
 
+Segments (issue 5): a recorder restarted after its predecessor died finds the bag directory taken
+and continues the recording in a new bag beside it, ``<bag>.1``, then ``<bag>.2``...
+(:func:`next_segment`); each segment is a complete rosbag2 bag of its own (its own
+metadata.yaml and run configuration), the dead writer's one once ``rps3 faults repair`` has
+rebuilt it. :func:`recording_segments` lists them in order and :func:`read_recording` reads them
+one after the other as one recording.
+
 No rclpy import here: the recorder node feeds :class:`BagWriter` with serialised messages.
 """
 from __future__ import annotations
@@ -180,6 +187,12 @@ class BagWriter:
             self._first = log_time_ns
         self._last = log_time_ns if self._last is None else max(self._last, log_time_ns)
 
+    def record_custom_data(self) -> None:
+        """Write ``custom_data`` into the file now (an MCAP metadata record ``rps3``), not only at
+        :meth:`close`: a writer killed later leaves it for the repair (rps3.bag_repair), which
+        takes the last such record; the summary at close repeats it."""
+        self._writer.add_metadata("rps3", {k: json.dumps(v) for k, v in self.custom_data.items()})
+
     @property
     def counts(self) -> dict[str, int]:
         return {name: t.count for name, t in self._topics.items()}
@@ -218,6 +231,38 @@ class BagWriter:
             "custom_data": {k: json.dumps(v, sort_keys=True) for k, v in self.custom_data.items()},
             "ros_distro": ROS_DISTRO,
         }}
+
+
+# ---- segments ------------------------------------------------------------------------------------
+def segment_path(path: Path, index: int) -> Path:
+    """Segment ``index`` of the recording started at ``path``: ``path`` itself for 0, else
+    ``<path>.<index>`` beside it."""
+    path = Path(path)
+    return path if index == 0 else path.with_name(f"{path.name}.{index}")
+
+
+def recording_segments(path: Path) -> list[Path]:
+    """``path`` and the segments that continue it, in order, up to the first one missing."""
+    out = []
+    while segment_path(path, len(out)).exists():
+        out.append(segment_path(path, len(out)))
+    return out
+
+
+def next_segment(path: Path) -> tuple[Path, int]:
+    """(directory, index) where a recorder asked for ``path`` writes: ``path`` if it is free, else
+    the first free segment after the ones already there."""
+    index = len(recording_segments(path))
+    return segment_path(path, index), index
+
+
+def read_recording(path: Path, topics=None):
+    """:func:`read_messages` over every segment of the recording started at ``path``, in order."""
+    segments = recording_segments(path)
+    if not segments:
+        raise BagError(f"bag {path}: no such directory")
+    for segment in segments:
+        yield from read_messages(segment, topics)
 
 
 # ---- reading -------------------------------------------------------------------------------------

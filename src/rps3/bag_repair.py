@@ -16,6 +16,9 @@ out:
   survives, keeps the damaged file beside it, and rebuilds ``metadata.yaml`` (rosbag2 version 9)
   with :class:`rps3.bag.BagWriter`'s own metadata layout, the QoS profiles and type hashes taken
   from each channel's metadata so the two copies agree (rosbags matches them).
+* :func:`repair_recording` does that for every segment of a recording (rps3.bag: a restarted
+  recorder continues in ``<bag>.1``, ``<bag>.2``...) whose writer did not finish, and leaves the
+  finished ones alone.
 * :func:`check_writable` refuses, at the start, a bag directory that cannot be written or a disk
   with less free space than asked for.
 """
@@ -330,6 +333,37 @@ def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
     metadata = BagWriter.metadata(carrier)
     metadata_file.write_text(yaml.safe_dump(metadata, sort_keys=False))
     return RepairReport(directory, source, damaged, counts, last, scan.bytes_lost, scan.damage)
+
+
+def writer_finished(path: str | Path) -> bool:
+    """True when the bag's writer closed it: metadata.yaml present and every .mcap file ends with
+    the MCAP magic (the footer's last bytes), so there is nothing to repair."""
+    path = Path(path)
+    if not (path / "metadata.yaml").is_file():
+        return False
+    try:
+        files = _bag_files(path)
+    except BagError:
+        return False
+    for file in files:
+        with open(file, "rb") as stream:
+            stream.seek(0, os.SEEK_END)
+            if stream.tell() < 2 * len(MAGIC):
+                return False
+            stream.seek(-len(MAGIC), os.SEEK_END)
+            if stream.read() != MAGIC:
+                return False
+    return True
+
+
+def repair_recording(path: str | Path, chunk_size: int = 1 << 20) -> list[RepairReport]:
+    """:func:`repair_bag` on every segment of the recording started at ``path`` whose writer died
+    (:func:`writer_finished` is False); returns their reports, in segment order."""
+    from .bag import recording_segments
+    segments = recording_segments(Path(path))
+    if not segments:
+        raise BagError(f"bag {path}: no such file or directory")
+    return [repair_bag(segment, chunk_size) for segment in segments if not writer_finished(segment)]
 
 
 # ---- disk checks -----------------------------------------------------------------------------------

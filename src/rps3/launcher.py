@@ -13,6 +13,12 @@ Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each proc
 SIGTERM, then SIGKILL, with a grace period each; the recorder is stopped first, after it reported
 that it holds the run's last command, so the bag is closed (index, metadata.yaml) before its
 publishers go away.
+
+Faults (issue 5): :meth:`GraphLauncher.kill` SIGKILLs one node's process group mid-run and
+:meth:`GraphLauncher.restart` starts the same executable with the same arguments and environment
+again (log ``<node>.restart<n>.log``), in place of the dead entry, so :meth:`GraphLauncher.shutdown`
+stops it like any other. A restarted recorder finds its bag directory taken and records into the
+next segment beside it (``<bag>.1``, ``<bag>.2``...; rps3_msgs_py.recorder_node).
 """
 from __future__ import annotations
 
@@ -65,6 +71,9 @@ class ManagedProcess:
     popen: subprocess.Popen
     log: Path
     lines: list = field(default_factory=list)
+    args: list = field(default_factory=list)      # what was started, for a restart
+    env: dict = field(default_factory=dict)
+    restarts: int = 0
 
     @property
     def label(self) -> str:
@@ -119,6 +128,12 @@ class GraphLauncher:
         return env
 
     def start(self) -> None:
+        from .bag import BagError
+        for platform in self.platforms:
+            # a recorder that finds its bag taken continues into the next segment (a restart after
+            # a crash); at the start of a run a taken bag is a mistake: refuse it before any node runs
+            if Path(platform.bag).exists():
+                raise BagError(f"bag {platform.bag}: already exists (choose another name)")
         self.run_dir.mkdir(parents=True, exist_ok=True)
         params = self.parameters_file()
         several = len(self.platforms) > 1
@@ -136,6 +151,9 @@ class GraphLauncher:
                     args += ["-p", f"bag_path:={platform.bag}"]
                 log = log_dir / f"{spec.node_name}.log"
                 self.processes.append(self._spawn(spec.node_name, platform.namespace, args, env, log))
+        self._write_processes()
+
+    def _write_processes(self) -> None:
         (self.run_dir / "processes.json").write_text(json.dumps(
             {p.label: p.popen.pid for p in self.processes}, indent=1))
 
@@ -143,9 +161,46 @@ class GraphLauncher:
         handle = open(log, "w")
         popen = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1)
-        proc = ManagedProcess(name, namespace, popen, log)
+        proc = ManagedProcess(name, namespace, popen, log, args=list(args), env=dict(env))
         threading.Thread(target=self._pump, args=(proc, handle), daemon=True).start()
         return proc
+
+    # ---- faults ------------------------------------------------------------------------------
+    def process(self, node_name: str, namespace: str = "") -> ManagedProcess:
+        """The entry of one node (its latest incarnation); LaunchError names an unknown one."""
+        for proc in self.processes:
+            if proc.name == node_name and proc.namespace == namespace:
+                return proc
+        known = ", ".join(p.label for p in self.processes) or "none started"
+        raise LaunchError(f"node {namespace + '/' if namespace else ''}{node_name}: not started "
+                          f"by this launcher (known: {known})")
+
+    def kill(self, node_name: str, namespace: str = "", timeout: float = 10.0) -> int:
+        """SIGKILL the node's process group (no clean-up runs in it), wait for it and return its
+        exit code (-9; a node that had already exited keeps its own code)."""
+        proc = self.process(node_name, namespace)
+        _signal_group(proc, signal.SIGKILL)
+        try:
+            return proc.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise LaunchError(f"node {proc.label} (pid {proc.popen.pid}) still running "
+                              f"{timeout:g} s after SIGKILL") from None
+
+    def restart(self, node_name: str, namespace: str = "") -> ManagedProcess:
+        """Start a dead node again: same executable, arguments and environment, a new log file
+        (``<node>.restart<n>.log``). Replaces the entry in :attr:`processes` (shutdown stops the new
+        process) and returns it. A node still running is refused (kill it first)."""
+        old = self.process(node_name, namespace)
+        if old.popen.poll() is None:
+            raise LaunchError(f"node {old.label} (pid {old.popen.pid}) is still running: kill it "
+                              f"before restarting it")
+        restarts = old.restarts + 1
+        log = old.log.with_name(f"{node_name}.restart{restarts}.log")
+        new = self._spawn(old.name, old.namespace, old.args, old.env, log)
+        new.restarts = restarts
+        self.processes[self.processes.index(old)] = new
+        self._write_processes()
+        return new
 
     def _pump(self, proc: ManagedProcess, handle) -> None:
         """Copy a node's output to its log; act on the sequencer's and recorder's status lines."""

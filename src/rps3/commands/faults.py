@@ -4,7 +4,9 @@
   on the ARCPI closed loop with the safety layer, the bad-input campaign and the recorder-kill
   stand-in, and prints the summary (exit 1 if any expectation failed);
 * ``rps3 faults list`` names the scenarios and what each expects;
-* ``rps3 faults repair BAG`` rebuilds a bag whose writer died (index, summary, metadata.yaml);
+* ``rps3 faults repair BAG`` rebuilds a bag whose writer died (index, summary, metadata.yaml), and
+  every later segment of the recording (``BAG.1``, ``BAG.2``... of a restarted recorder) that
+  needs it;
 * ``rps3 faults check-disk DIR --min-free MB`` says whether a recording could start there.
 """
 from __future__ import annotations
@@ -24,7 +26,7 @@ def register(subparsers) -> None:
     listing = verbs.add_parser("list", help="list the fault scenarios and their expectations")
     listing.set_defaults(func=_list)
     repair = verbs.add_parser("repair", help="repair a bag whose writer died")
-    repair.add_argument("bag", help="bag directory (or .mcap file)")
+    repair.add_argument("bag", help="bag directory (its later segments too) or one .mcap file")
     repair.set_defaults(func=_repair)
     disk = verbs.add_parser("check-disk", help="can a recording start in this directory?")
     disk.add_argument("directory")
@@ -61,14 +63,19 @@ def _list(args) -> int:
 
 def _repair(args) -> int:
     from ..bag import BagError
-    from ..bag_repair import repair_bag
+    from pathlib import Path
+
+    from ..bag_repair import repair_bag, repair_recording
 
     try:
-        report = repair_bag(args.bag)
+        reports = [repair_bag(args.bag)] if Path(args.bag).is_file() else repair_recording(args.bag)
     except BagError as exc:
         print(f"rps3 faults repair: {exc}", file=sys.stderr)
         return 1
-    print(report.summary())
+    for report in reports:
+        print(report.summary())
+    if not reports:
+        print(f"{args.bag}: every segment was closed by its writer, nothing to repair")
     return 0
 
 

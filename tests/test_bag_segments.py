@@ -1,0 +1,141 @@
+"""Recording across a recorder restart (issue 5), without ROS: bag segments, the run configuration
+surviving a SIGKILLed writer, repairing only the dead segments, and the launcher's kill/restart API
+on plain processes. The graph version (real nodes killed and restarted) is tests/test_graph_kill.py.
+"""
+import functools
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from rps3.bag import (BagError, BagWriter, custom_data, next_segment, qos_profile_dict, read_recording,
+                      recording_segments, segment_path)
+from rps3.bag_repair import repair_recording, writer_finished
+
+STRING = "std_msgs/msg/String"
+T0 = 1_700_000_000_000_000_000
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _serialize(text):
+    store = _typestore()
+    return store.serialize_cdr(store.types[STRING](data=text), STRING)
+
+
+def _write(path, first, count, close=True, **custom):
+    writer = BagWriter(path, chunk_size=4096)
+    writer.custom_data.update(custom)
+    writer.add_topic("/note", STRING, [qos_profile_dict("reliable", "volatile", 10)])
+    for k in range(first, first + count):
+        writer.write("/note", T0 + k * 1_000_000, _serialize(f"sample {k}"))
+    if close:
+        writer.close()
+    return writer
+
+
+def test_segments_follow_the_first_bag_and_read_as_one_recording(tmp_path):
+    bag = tmp_path / "bag"
+    assert next_segment(bag) == (bag, 0) and recording_segments(bag) == []
+    _write(bag, 0, 300)
+    assert next_segment(bag) == (tmp_path / "bag.1", 1)
+    _write(segment_path(bag, 1), 300, 200)
+    assert next_segment(bag) == (tmp_path / "bag.2", 2)
+    assert recording_segments(bag) == [bag, tmp_path / "bag.1"]
+    texts = [msg.data for _, _, msg in read_recording(bag, {"/note"})]
+    assert texts == [f"sample {k}" for k in range(500)]
+    with pytest.raises(BagError, match="no such directory"):
+        list(read_recording(tmp_path / "other"))
+
+
+def test_run_configuration_survives_a_sigkilled_writer_and_only_dead_segments_are_repaired(tmp_path):
+    """The writer records custom_data into the file when it is set (record_custom_data), so a
+    writer killed before close leaves it for the repair; a closed segment is left as it is."""
+    bag = tmp_path / "bag"
+    config = {"options": {"clock_mode": "real_time"}, "episodes": [{"index": 0}]}
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from test_bag_segments import _write
+        writer = _write({str(bag)!r}, 0, 2000, close=False)
+        writer.custom_data["rps3_run"] = {config!r}
+        writer.record_custom_data()
+        for k in range(2000, 4000):
+            writer.write("/note", {T0} + k * 1_000_000, b"\\x00\\x01\\x00\\x00" + bytes(12))
+        writer._writer.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert done.returncode == -signal.SIGKILL, done.stderr
+    _write(segment_path(bag, 1), 4000, 100, rps3_run=config, rps3_segment={"index": 1, "first": str(bag)})
+    assert not writer_finished(bag) and writer_finished(segment_path(bag, 1))
+    before = (segment_path(bag, 1) / "metadata.yaml").read_text()
+    reports = repair_recording(bag)
+    assert [r.path for r in reports] == [bag]
+    assert reports[0].messages["/note"] == 4000                # everything up to the last flush
+    assert custom_data(bag)["rps3_run"] == config
+    assert writer_finished(bag)
+    assert (segment_path(bag, 1) / "metadata.yaml").read_text() == before
+    assert repair_recording(bag) == []                          # nothing left to repair
+    with pytest.raises(BagError, match="no such file"):
+        repair_recording(tmp_path / "missing")
+
+
+def _launcher(tmp_path, platforms=()):
+    from rps3.launcher import GraphLauncher
+    from rps3_msgs_py.run import RunOptions
+    return GraphLauncher(RunOptions(), [], tmp_path / "run", list(platforms), progress=lambda _: None)
+
+
+def test_launcher_kills_and_restarts_a_process_with_the_same_command_and_a_new_log(tmp_path):
+    from rps3.launcher import LaunchError
+    launcher = _launcher(tmp_path)
+    (tmp_path / "run").mkdir()
+    script = "import os, sys, time; print('up', os.environ['RPS3_MARK'], sys.argv[1], flush=True); time.sleep(60)"
+    env = dict(os.environ, RPS3_MARK="marked")
+    first = launcher._spawn("worker", "ns", [sys.executable, "-c", script, "arg"], env,
+                            tmp_path / "run" / "worker.log")
+    launcher.processes.append(first)
+    try:
+        _until(lambda: "up marked arg" in first.log.read_text())
+        with pytest.raises(LaunchError, match="still running"):
+            launcher.restart("worker", "ns")
+        with pytest.raises(LaunchError, match="not started by this launcher"):
+            launcher.kill("worker")                      # same name, other namespace
+        assert launcher.kill("worker", "ns") == -signal.SIGKILL
+        second = launcher.restart("worker", "ns")
+        assert second.popen.pid != first.popen.pid and second.log.name == "worker.restart1.log"
+        assert launcher.processes == [second] and launcher.process("worker", "ns") is second
+        _until(lambda: "up marked arg" in second.log.read_text())
+        assert "worker.log" != second.log.name and "up marked arg" in first.log.read_text()
+        launcher.kill("worker", "ns")
+        third = launcher.restart("worker", "ns")
+        assert third.log.name == "worker.restart2.log"
+    finally:
+        codes = launcher.shutdown()
+    assert codes == {"ns/worker": -signal.SIGINT}             # the restarted process is stopped too
+    assert third.popen.poll() is not None
+
+
+def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
+    from rps3.launcher import Platform
+    _write(tmp_path / "bag", 0, 10)
+    launcher = _launcher(tmp_path, [Platform("", tmp_path / "bag")])
+    with pytest.raises(BagError, match="already exists"):
+        launcher.start()
+    assert launcher.processes == [] and not (tmp_path / "run").exists()
+
+
+def _until(condition, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.05)
