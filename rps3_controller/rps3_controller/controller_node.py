@@ -21,6 +21,13 @@ Every measurement also goes through a :class:`rps3.supervisor.MeasurementMonitor
 rejected and counted; saturated or frozen sensor, supply below its minimum, a chamber outside the
 pressure envelope, a rod beyond the tracking-error limit of its reference in a tracking episode ->
 the guard holds null with that reason until the fault clears, the tracking error until reset).
+The plant/driver's ``valve_gate`` (rps3.supervisor.GateStatus) closes the loop the other way: while
+it holds null on this controller's current epoch for an e-stop or its watchdog, the controller
+holds too (its integrators must not wind up against closed valves, and the tracking error is not
+judged); when it holds awaiting a new epoch (after an e-stop reset, or after a stall of the plant
+process that tripped its watchdog while this controller saw no gap), the controller re-initialises
+as after a hold of its own: new epoch, rejoin from where the rods stand. A healthy lockstep run
+never holds at the plant, so its numbers do not change.
 """
 from __future__ import annotations
 
@@ -29,6 +36,7 @@ import time
 
 import numpy as np
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from rps3_msgs_py import cdr, contract as c
@@ -61,6 +69,8 @@ class ControllerNode(EpisodeNode):
         self.msg_u = ros.named_state(c.VALVE_NAMES)
         self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
         self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
+        self.plant_gate = None                    # the plant/driver's latest GateStatus
+        self.subscription(c.VALVE_GATE, String, self.on_valve_gate)
 
     def configure(self, episode: c.Episode) -> None:
         from rps3.supervisor import ControllerGuard
@@ -92,6 +102,31 @@ class ControllerNode(EpisodeNode):
         if stamp is not None:
             self.newest_estimate = max(stamp, self.newest_estimate or stamp)
             self.advance()
+
+    def on_valve_gate(self, msg: String) -> None:
+        from rps3.safety import InputRejected
+        from rps3.supervisor import GATE_AWAITING_EPOCH, GateStatus
+        try:
+            status = GateStatus.from_json(msg.data)
+        except InputRejected as exc:
+            self.reject(exc)
+            return
+        self.plant_gate = status
+        guard = self.guard
+        if guard is not None and status.holds(guard.epoch):
+            self.get_logger().warning(f"plant holds epoch {status.epoch} at null ({status.reason}): "
+                                      f"{status.message}")
+            if status.reason == GATE_AWAITING_EPOCH and guard.acting:
+                guard.request_reinitialisation(f"plant/driver awaits a new epoch ({status.message})")
+
+    def plant_hold_reason(self) -> str:
+        """Why the plant/driver holds this controller's commands at null (e-stop, watchdog), else ''."""
+        from rps3.supervisor import GATE_AWAITING_EPOCH
+        status = self.plant_gate
+        if status is None or self.guard is None or not status.holds(self.guard.epoch) \
+                or status.reason == GATE_AWAITING_EPOCH:
+            return ""
+        return f"plant/driver holds null ({status.reason}): {status.message}"
 
     def advance(self) -> None:
         episode, core = self.episode, self.core
@@ -126,12 +161,15 @@ class ControllerNode(EpisodeNode):
             theta, theta_b = estimate if estimate is not None else (None, None)
             now = stamp * 1e-9
             reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
+            plant_hold = self.plant_hold_reason()
             desired_rod = None       # unobservable while held (the valves, not the controller, decide)
-            if episode.phase == "tracking" and self.guard.acting:
+            if episode.phase == "tracking" and self.guard.acting and not plant_hold:
                 desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
             verdict = self.monitor.check(measurement, desired_rod)
             hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
                     else verdict.reason if verdict.safe else "")
+            if plant_hold:
+                hold = f"{hold}; {plant_hold}" if hold else plant_hold
             decision = self.guarded(stamp, want is not None, hold)
             u = None
             if decision.act:

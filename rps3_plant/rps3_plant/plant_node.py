@@ -24,6 +24,19 @@ an e-stop is latched (``estop`` topic or service), and after either until the co
 a new initialisation epoch. Lockstep: the plant still steps only on the command for sample k, so the
 watchdog (sample time) never trips in a healthy run and the numbers are unchanged; real time: it is
 what protects the platform when the controller stops.
+
+The gate's state goes out on ``valve_gate`` (latched, on every change: passing or holding, why,
+the epoch last accepted, the sample time; :class:`rps3.supervisor.GateStatus`), so a controller
+learns that the valves wait for a new epoch when it missed nothing itself (a stall of this process
+tripped the watchdog, or an e-stop was reset) and re-initialises.
+
+Faults (issue 5): the ``fault_scenario`` parameter (a packaged name from src/rps3/config/faults/
+or a YAML path in the same format, '' = none) applies its plant and sensor faults in every
+tracking episode, times from the episode's start, through the same seam as the in-process suite
+(:class:`rps3.faults.FaultInjector`: plant faults switch before the step, sensor faults corrupt
+the published measurement; ground_truth stays true). A lockstep graph refuses a position dropout
+(it would wait for the missing sample for ever) and every scenario refuses node kills (the
+launcher's job), before the node starts.
 """
 from __future__ import annotations
 
@@ -58,6 +71,9 @@ class PlantNode(ros.GraphNode):
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
         self.declare_parameter("safety_config", "", ros.describe(
             "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
+        self.declare_parameter("fault_scenario", "", ros.describe(
+            "fault scenario applied in each tracking episode: a packaged name (rps3 faults, "
+            "src/rps3/config/faults/) or a YAML path in that format; '' = none"))
         self.expected = self.get_parameter("expected_subscribers").value
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
@@ -71,6 +87,11 @@ class PlantNode(ros.GraphNode):
         from rps3.supervisor import LoopTiming, ValveCommandGate
         safety = load_safety_config(self.get_parameter("safety_config").value or None)
         self.gate = ValveCommandGate(self.settings.platform, safety.watchdog.command_timeout, c.VALVE_NAMES)
+        from rps3.supervisor import load_plant_faults
+        fault_scenario = self.get_parameter("fault_scenario").value
+        self.faults = load_plant_faults(fault_scenario, self.clock_mode == "lockstep") if fault_scenario else ()
+        self.injector = None
+        self.fault_events = 0
         self.loop_timing = LoopTiming(self.settings.platform.simulation.control_period)
         self.estops = 0
 
@@ -80,6 +101,8 @@ class PlantNode(ros.GraphNode):
         self.pub_truth = self.publisher(c.GROUND_TRUTH, JointState)
         self.pub_true_params = self.publisher(c.TRUE_PARAMETERS, String)
         self.pub_status = self.publisher(c.EPISODE_STATUS, String)
+        self.pub_gate = self.publisher(c.VALVE_GATE, String)
+        self.gate_key = None
         self.msg_rods = ros.named_state(c.ROD_NAMES)
         self.msg_pressures = ros.named_state(c.PRESSURE_NAMES)
         self.msg_truth = ros.named_state(c.GROUND_TRUTH_NAMES)
@@ -101,6 +124,10 @@ class PlantNode(ros.GraphNode):
         self.realtime_thread = None
         self.stop_event = threading.Event()
         self.timing = {"k": [], "publish_ns": [], "command_ns": {}, "missed": 0}
+        self.report_gate(0.0, 0)                 # holding: no command yet (latched for late joiners)
+        if self.faults:
+            self.get_logger().info(f"fault scenario {fault_scenario!r}: "
+                                   + ", ".join(f"{f.kind} {f.start:g}-{f.end:g} s" for f in self.faults))
 
     # ---- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: String) -> None:
@@ -112,6 +139,11 @@ class PlantNode(ros.GraphNode):
             self.episode = episode
             self.plant = Plant(self.settings.platform, episode.load, seed=episode.seed)
             self.measurement = self.plant.reset(np.asarray(episode.initial_posture, float))
+            self.injector = None
+            self.fault_events = 0
+            if self.faults and episode.phase == "tracking":
+                from rps3.faults import FaultInjector
+                self.injector = FaultInjector(self.plant, self.faults, self.settings.platform)
             self.k = 0
             self.command[:] = self.null_voltage
             self.waiting_for_gate = True
@@ -140,13 +172,16 @@ class PlantNode(ros.GraphNode):
     # ---- samples -----------------------------------------------------------------------------
     def publish_sample(self) -> None:
         stamp = self.episode.stamp_ns(self.k)
-        m = self.measurement
+        m = self.measurement if self.injector is None else self.injector.corrupt(self.measurement)
         if self.clock_mode == "lockstep" and self.k % self.clock_every == 0:
             self.msg_clock.clock = ros.time_msg(stamp)
             self.pub_clock.publish(self.msg_clock)
         if self.k % self.status_every == 0:
             self.publish_status(done=False)
-        self.pub_rods.publish(ros.fill_joint_states(self.msg_rods, stamp, m.rod_position))
+        if m is None:            # the position sensor dropped out (real time only): nothing to read
+            m = self.measurement
+        else:
+            self.pub_rods.publish(ros.fill_joint_states(self.msg_rods, stamp, m.rod_position))
         self.pub_pressures.publish(ros.fill_pressures(self.msg_pressures, stamp, m.pressure_a,
                                                       m.pressure_b, m.supply_pressure))
         self.pub_truth.publish(ros.fill_vector(self.msg_truth, stamp,
@@ -233,10 +268,37 @@ class PlantNode(ros.GraphNode):
                 self.k = episode.samples         # episode over: wait for the next one
                 self.publish_status(done=True)
                 return
-            self.measurement = self.plant.step(np.asarray(self.gate.output(now)))
+            self.step_plant()
             self.loop_timing.tick(time.monotonic())
             self.k += 1
             self.publish_sample()
+
+    def step_plant(self) -> None:
+        """One period from sample k under the gate's output (caller holds the lock); plant faults
+        switch first, as in the in-process suite."""
+        now = self.sample_time()
+        output = np.asarray(self.gate.output(now))
+        self.report_gate(now, self.episode.stamp_ns(self.k))
+        if self.injector is not None:
+            self.injector.before_step(self.plant.time)
+            self.log_faults()
+        self.measurement = self.plant.step(output)
+
+    def report_gate(self, now: float, stamp_ns: int) -> None:
+        """valve_gate on every change of the gate's state (rps3.supervisor.GateStatus)."""
+        from rps3.supervisor import GateStatus
+        status = GateStatus.of(self.gate.guard, now, stamp_ns)
+        if status.change_key != self.gate_key:
+            self.gate_key = status.change_key
+            self.pub_gate.publish(String(data=status.to_json()))
+            if status.holding and stamp_ns:
+                self.get_logger().warning(f"valves held at null ({status.reason}): {status.message}",
+                                          throttle_duration_sec=1.0)
+
+    def log_faults(self) -> None:
+        for when, what in self.injector.log[self.fault_events:]:
+            self.get_logger().warning(f"fault {what} at {when:.3f} s (episode {self.episode.index})")
+        self.fault_events = len(self.injector.log)
 
     def refuse(self, error) -> None:
         self.gate.rejections.record(error)
@@ -255,6 +317,8 @@ class PlantNode(ros.GraphNode):
             m = getattr(self, "measurement", None)
         out = {"episode": -1 if e is None else e.index, "sample": self.k,
                "missed_deadlines": self.timing["missed"], "estops": self.estops}
+        if self.injector is not None:
+            out["faults"] = "; ".join(f"{what} at {when:.3f} s" for when, what in self.injector.log) or "none yet"
         out.update({f"valves.{k}": v for k, v in gate.items()})
         out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
         if m is not None:
@@ -283,11 +347,11 @@ class PlantNode(ros.GraphNode):
                 time.sleep((deadline - now) * 1e-9)
             with self.lock:
                 while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
-                    self.measurement = self.plant.step(np.asarray(self.gate.output(self.sample_time())))
+                    self.step_plant()
                     self.k += 1
                     self.timing["missed"] += 1
                     deadline += period
-                self.measurement = self.plant.step(np.asarray(self.gate.output(self.sample_time())))
+                self.step_plant()
                 self.loop_timing.tick(time.monotonic())
                 self.k += 1
                 self.publish_sample()

@@ -27,6 +27,9 @@ feeds the :class:`~rps3.safety.ValveGuard`), :class:`RejoinReference` (after a h
 starts at rest where the rods stopped and blends onto the trajectory), and the /diagnostics
 summaries :func:`valve_guard_health`, :func:`rejection_health`, :func:`estimator_health`,
 :class:`LoopTiming`.
+:class:`GateStatus` is what the plant/driver tells the controller about its gate (so that the
+controller re-initialises when the gate waits for a new epoch), :func:`load_plant_faults` the
+fault scenario a graph's plant node applies.
 
 Faults clear when their condition has been absent for ``recovery_time``, except the tracking
 error, which cannot be observed while the valves are held at null and therefore latches until
@@ -286,6 +289,15 @@ class ControllerGuard:
         self.acting = False
         self.reason = "restarted"
 
+    def request_reinitialisation(self, reason: str) -> None:
+        """Re-initialise (new epoch) before the next command, as after a hold of its own: the
+        plant/driver holds null awaiting a new epoch (issue 5: after an e-stop reset, or after its
+        watchdog tripped on a stall the controller never saw)."""
+        if self.acting:
+            self.holds += 1
+        self.acting = False
+        self.reason = reason
+
     def update(self, now: float, hold_reason: str = "") -> GuardDecision:
         reasons = [f"{name}: no fresh sample for {dog.age(now) * 1e3:.0f} ms "
                    f"(limit {dog.timeout * 1e3:.0f} ms)" if dog.last_feed is not None
@@ -388,6 +400,117 @@ def valve_guard_health(guard: ValveGuard, now: float) -> dict:
             "command_timeout": f"{guard.watchdog.timeout * 1e3:.0f} ms",
             "watchdog_trips": str(guard.watchdog.trips), "controller_epoch": str(guard.epoch),
             "null_voltage": " ".join(f"{v:.3f}" for v in guard.null_voltage)}
+
+
+GATE_PASSING, GATE_HOLDING = "passing", "holding"
+GATE_WATCHDOG, GATE_ESTOP, GATE_AWAITING_EPOCH = "watchdog", "estop", "awaiting_epoch"
+GATE_STATES = (GATE_PASSING, GATE_HOLDING)
+GATE_REASONS = (GATE_WATCHDOG, GATE_ESTOP, GATE_AWAITING_EPOCH)
+
+
+@dataclass(frozen=True)
+class GateStatus:
+    """The plant/driver's command gate as it tells the controller (issue 5; the graph's
+    ``valve_gate`` document, rps3_msgs_py.contract).
+
+    ``state`` passing | holding; ``reason`` while holding: ``watchdog`` (no valid command within
+    the timeout, or none yet), ``estop`` (latched) or ``awaiting_epoch`` (valid commands flow again
+    but carry the initialisation in force at the trip, so the ValveGuard keeps null);
+    ``epoch`` the controller epoch last accepted (-1: none); ``stamp_ns`` the sample time.
+    Without it a controller whose commands the plant never missed (a stall of the plant process
+    itself, an e-stop and its reset) keeps its epoch, and the valves stay at null for good.
+    """
+    state: str
+    reason: str
+    epoch: int
+    stamp_ns: int
+    message: str = ""
+
+    def __post_init__(self):
+        if self.state not in GATE_STATES:
+            raise InputRejected("valve_gate.state", f"{self.state!r}: must be one of {', '.join(GATE_STATES)}")
+        allowed = GATE_REASONS if self.state == GATE_HOLDING else ("",)
+        if self.reason not in allowed:
+            raise InputRejected("valve_gate.reason", f"{self.reason!r} while {self.state}: must be one of "
+                                                     f"{', '.join(repr(r) for r in allowed)}")
+        for name, lo in (("epoch", -1), ("stamp_ns", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise InputRejected(f"valve_gate.{name}", f"{value!r}: must be an integer >= {lo}")
+
+    @classmethod
+    def of(cls, guard: ValveGuard, now: float, stamp_ns: int) -> "GateStatus":
+        """What ``guard`` does at ``now`` (call after ``guard.output(now, ...)``)."""
+        epoch = -1 if guard.epoch is None else int(guard.epoch)
+        if not guard.safe:
+            return cls(GATE_PASSING, "", epoch, int(stamp_ns), "passing commands")
+        if guard.estop:
+            reason = GATE_ESTOP
+        elif guard.watchdog.age(now) > guard.watchdog.timeout:
+            reason = GATE_WATCHDOG
+        else:          # fresh commands, but output() kept null: they carry the epoch of the trip
+            return cls(GATE_HOLDING, GATE_AWAITING_EPOCH, epoch, int(stamp_ns),
+                       f"commands of epoch {epoch} held at null since: {guard.reason}; "
+                       f"waiting for a new controller epoch")
+        return cls(GATE_HOLDING, reason, epoch, int(stamp_ns), guard.reason)
+
+    @property
+    def change_key(self) -> tuple:
+        """What makes a new report (the sample time and the wording do not)."""
+        return self.state, self.reason, self.epoch
+
+    @property
+    def holding(self) -> bool:
+        return self.state == GATE_HOLDING
+
+    def holds(self, epoch: int) -> bool:
+        """True when the gate holds null on a command of controller epoch ``epoch``."""
+        return self.holding and self.epoch == int(epoch)
+
+    def to_json(self) -> str:
+        import json
+        return json.dumps({"state": self.state, "reason": self.reason, "epoch": self.epoch,
+                           "stamp_ns": self.stamp_ns, "message": self.message}, sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "GateStatus":
+        """Parse and validate; InputRejected naming the field otherwise."""
+        import json
+        try:
+            data = json.loads(text)
+        except (TypeError, ValueError) as error:
+            raise InputRejected("valve_gate", f"not JSON: {error}") from None
+        if not isinstance(data, dict):
+            raise InputRejected("valve_gate", "expected a JSON object")
+        known = ("state", "reason", "epoch", "stamp_ns", "message")
+        unknown = sorted(set(data) - set(known))
+        missing = [k for k in known[:4] if k not in data]
+        if unknown or missing:
+            raise InputRejected("valve_gate", f"unknown keys {unknown}" if unknown else f"missing {missing}")
+        return cls(data["state"], data["reason"], data["epoch"], data["stamp_ns"], str(data.get("message", "")))
+
+
+def load_plant_faults(name_or_path: str, lockstep: bool) -> tuple:
+    """The plant faults of a fault scenario (packaged name or YAML path, the in-process suite's
+    format: rps3.fault_suite.load_fault_file) for the graph's plant node (issue 5).
+
+    The plant applies plant and sensor faults through the same seam as the suite
+    (:class:`rps3.faults.FaultInjector`). Refused, naming the entry: ``node_kill`` (on the graph
+    the launcher kills processes, not the plant) and, in lockstep, ``position_dropout`` (a lockstep
+    graph waits for every sample: the controller would wait for the missing one for ever).
+    """
+    from .config.schema import ConfigError
+    from .fault_suite import load_fault_file
+
+    scenario = load_fault_file(name_or_path)
+    for i, fault in enumerate(scenario.faults):
+        where = f"fault_scenario {scenario.name}: faults[{i}].kind = {fault.kind!r}"
+        if fault.kind == "node_kill":
+            raise ConfigError(f"{where}: the plant cannot kill a node (on the graph that is the launcher's job)")
+        if lockstep and fault.kind == "position_dropout":
+            raise ConfigError(f"{where}: a lockstep graph waits for every sample and would stall; "
+                              f"use clock_mode real_time")
+    return scenario.faults
 
 
 def rejection_health(log: RejectionLog, what: str = "messages") -> dict:

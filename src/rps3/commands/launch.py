@@ -9,6 +9,11 @@ Clocks: ``--clock lockstep`` (default; repeatable, equal to ``rps3 experiment`` 
 seed) or ``--clock real_time`` (the plant on the wall clock at 1 kHz, holding the last command).
 Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, then SIGKILL per process
 group) and still leaves a readable bag.
+
+``--fault-scenario NAME|YAML`` (issue 5) has the plant node apply a fault scenario of
+``rps3 faults`` (src/rps3/config/faults/) in every tracking episode, times from the episode's
+start; it is checked before any process starts (lockstep refuses a position dropout, and node
+kills are not the plant's to do).
 """
 from __future__ import annotations
 
@@ -46,6 +51,9 @@ def register(subparsers) -> None:
                               description=__doc__,
                               formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     add_run_arguments(p)
+    p.add_argument("--fault-scenario", default="", metavar="NAME|YAML",
+                   help="fault scenario the plant applies in each tracking episode (packaged name "
+                        "from src/rps3/config/faults/ or a YAML path; default: none)")
     p.set_defaults(func=main)
 
 
@@ -63,6 +71,7 @@ def platforms_of(args, run_dir: Path):
 
 
 def main(args) -> int:
+    from rps3_msgs_py import contract as c
     from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
     from ..launcher import LaunchError, run_graph
 
@@ -72,9 +81,14 @@ def main(args) -> int:
     options = RunOptions(scenario=args.scenario, clock_mode=args.clock, duration=args.duration,
                          identification_duration=args.identification_duration,
                          rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed)
+    fault_scenario = getattr(args, "fault_scenario", "")
     try:
         scenario = scenario_of(options)          # refuse bad configuration before any process starts
         settings_of(options).platform.load(scenario.load)
+        if fault_scenario:
+            from ..supervisor import load_plant_faults
+            load_plant_faults(fault_scenario, options.clock_mode == "lockstep")
+            fault_scenario = str(Path(fault_scenario).resolve()) if Path(fault_scenario).suffix else fault_scenario
     except ValueError as exc:
         print(f"rps3 launch: {exc}", file=sys.stderr)
         return 2
@@ -88,8 +102,9 @@ def main(args) -> int:
          f"run directory {run_dir}")
     started = time.monotonic()
     try:
+        plant_parameters = {c.PLANT_NODE.node_name: {"fault_scenario": fault_scenario}} if fault_scenario else None
         outcome = run_graph(options, args.controllers, run_dir, platforms,
-                            timeout=args.timeout or None, progress=_log)
+                            timeout=args.timeout or None, node_parameters=plant_parameters, progress=_log)
     except KeyboardInterrupt:
         _log(f"interrupted: every node stopped; the bag(s) under {run_dir} hold what was recorded")
         return 130

@@ -1,0 +1,368 @@
+"""Issue 5 on the real graph in lockstep: the plant's gate state watched by the controller, and fault
+scenarios applied by the plant node.
+
+* E-stop and reset during a run of the real graph (PID): the plant reports its gate on
+  ``valve_gate``; the controller holds while the plant holds, and after the reset re-initialises by
+  itself (new epoch, rejoin from where the rods stand), so commands pass again with no restart.
+* The plant node's ``fault_scenario`` parameter applies the in-process suite's scenario files
+  (src/rps3/config/faults/) through the same seam; each run is judged from its bag against the
+  expectation its scenario file states (rps3.fault_suite: safe_within / resume_within, resolved from
+  safety.yaml), as tests/test_fault_suite.py judges the in-process runs.
+
+Lockstep: every time is sample time, so the VM's stalls delay a run but change no figure. Starts
+ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
+"""
+import json
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from rps3_msgs_py import contract as c
+
+DURATION = 4.0               # s of tracking: the scenario files' faults act at 2-2.6 s of a 4 s run
+SPOOL = [c.GROUND_TRUTH_NAMES.index(f"spool_position_{i + 1}") for i in range(3)]
+ROD = [c.GROUND_TRUTH_NAMES.index(f"rod_position_{i + 1}") for i in range(3)]
+ROD_SPEED = [c.GROUND_TRUTH_NAMES.index(f"rod_velocity_{i + 1}") for i in range(3)]
+
+
+# ---- the core pieces (no processes) -------------------------------------------------------------
+
+def test_gate_status_reports_why_the_valves_are_held():
+    from rps3.safety import ValveGuard
+    from rps3.supervisor import GateStatus
+    guard = ValveGuard([5.0] * 3, 0.02)
+    assert GateStatus.of(guard, 0.0, 0).change_key == ("holding", "watchdog", -1)
+    guard.accept(0.001, 7)
+    guard.output(0.001, [6.0] * 3)
+    assert GateStatus.of(guard, 0.001, 1).change_key == ("passing", "", 7)
+    guard.output(0.030, [6.0] * 3)                      # 29 ms without a command > 20 ms
+    assert GateStatus.of(guard, 0.030, 2).change_key == ("holding", "watchdog", 7)
+    guard.accept(0.031, 7)                              # commands again, same initialisation
+    guard.output(0.031, [6.0] * 3)
+    status = GateStatus.of(guard, 0.031, 3)
+    assert status.change_key == ("holding", "awaiting_epoch", 7) and status.holds(7) and not status.holds(8)
+    guard.trigger_estop("test")
+    guard.output(0.032, [6.0] * 3)
+    assert GateStatus.of(guard, 0.032, 4).reason == "estop"
+    assert GateStatus.from_json(status.to_json()) == status
+
+
+@pytest.mark.parametrize("text, field", [
+    ('{"state": "open", "reason": "", "epoch": 1, "stamp_ns": 0}', "valve_gate.state"),
+    ('{"state": "holding", "reason": "", "epoch": 1, "stamp_ns": 0}', "valve_gate.reason"),
+    ('{"state": "passing", "reason": "estop", "epoch": 1, "stamp_ns": 0}', "valve_gate.reason"),
+    ('{"state": "passing", "reason": "", "epoch": -2, "stamp_ns": 0}', "valve_gate.epoch"),
+    ('{"state": "passing", "reason": "", "epoch": 1.5, "stamp_ns": 0}', "valve_gate.epoch"),
+    ('{"state": "passing", "reason": "", "epoch": 1, "stamp_ns": 0, "extra": 1}', "valve_gate"),
+    ('{"state": "passing", "reason": "", "epoch": 1}', "valve_gate"),
+    ('not json', "valve_gate"),
+])
+def test_a_malformed_gate_status_is_refused_naming_the_field(text, field):
+    from rps3.safety import InputRejected
+    from rps3.supervisor import GateStatus
+    with pytest.raises(InputRejected) as error:
+        GateStatus.from_json(text)
+    assert error.value.field == field
+
+
+def test_plant_faults_refuse_what_the_plant_cannot_do():
+    from rps3.config.schema import ConfigError
+    from rps3.supervisor import load_plant_faults
+    assert [f.kind for f in load_plant_faults("supply_drop", lockstep=True)] == ["supply_drop"]
+    assert [f.kind for f in load_plant_faults("position_dropout", lockstep=False)] == ["position_dropout"]
+    with pytest.raises(ConfigError, match="position_dropout.*lockstep"):
+        load_plant_faults("position_dropout", lockstep=True)
+    with pytest.raises(ConfigError, match="node_kill"):
+        load_plant_faults("controller_kill", lockstep=False)
+    with pytest.raises(ConfigError, match="unknown"):
+        load_plant_faults("no_such_fault", lockstep=True)
+
+
+# ---- reading a run back -------------------------------------------------------------------------
+
+class Run:
+    """A finished tracking episode read back from its bag (times s from the episode's start)."""
+
+    def __init__(self, bag, namespace):
+        from rps3.bag import custom_data, read_messages
+        config = custom_data(bag)["rps3_run"]
+        episodes = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+        self.episode = episode = next(e for e in episodes if e.phase == "tracking")
+        topics = {c.full_name(t, namespace): t for t in (c.VALVE_VOLTAGES, c.GROUND_TRUTH, c.DESIRED,
+                                                         c.VALVE_GATE, c.ESTIMATES)}
+        commands, truth, desired, self.gate, self.finite = {}, {}, {}, [], True
+        for topic, _, msg in read_messages(bag, set(topics)):
+            kind = topics[topic]
+            if kind is c.VALVE_GATE:
+                self.gate.append(json.loads(msg.data))
+                continue
+            stamp = c.stamp_to_ns(msg.header.stamp)
+            k = episode.index_of(stamp)
+            values = {c.VALVE_VOLTAGES: "effort", c.GROUND_TRUTH: "position", c.ESTIMATES: "position"}
+            if kind is c.DESIRED:
+                values = np.asarray(msg.points[0].positions, float)[:3]
+            else:
+                values = np.asarray(getattr(msg, values[kind]), float)
+            self.finite &= bool(np.isfinite(values).all())
+            if k is None:
+                continue
+            if kind is c.VALVE_VOLTAGES:
+                commands[k] = (values, c.epoch_of(msg.header.frame_id))
+            elif kind is c.GROUND_TRUTH:
+                truth[k] = values
+            elif kind is c.DESIRED:
+                desired[k] = values
+        n = episode.samples
+        assert sorted(commands) == list(range(n)) and sorted(truth) == list(range(n)), "samples lost"
+        self.time = np.arange(n) * 1e-3
+        self.u = np.array([commands[k][0] for k in range(n)])
+        self.epoch = np.array([commands[k][1] for k in range(n)])
+        self.truth = np.array([truth[k] for k in range(n)])
+        self.desired = np.array([desired[k] for k in range(n)])
+        from rps3.config.platform import load_platform_config
+        self.null = load_platform_config().valve.null_voltage
+        self.at_null = np.all(self.u == self.null, axis=1)
+        self.gate.sort(key=lambda g: g["stamp_ns"])
+
+    def rod_error(self, mask):
+        return float(np.max(np.abs(self.truth[mask][:, ROD] - self.desired[mask])))
+
+
+def _graph_run(tmp_path, namespace, duration=DURATION, plant_parameters=None, during=None):
+    """One lockstep PID run of the whole graph; ``during(launcher)`` runs while it goes."""
+    from rps3.launcher import GraphLauncher, Platform
+    from rps3_msgs_py.run import RunOptions
+    run = tmp_path / "run"
+    launcher = GraphLauncher(RunOptions(duration=duration), ["PID"], run,
+                             [Platform(namespace, run / "bag")],
+                             node_parameters={c.PLANT_NODE.node_name: plant_parameters or {}},
+                             progress=lambda text: None)
+    failure = []
+    try:
+        launcher.start()
+        if during is not None:
+            helper = threading.Thread(target=lambda: _capture(failure, during, launcher), daemon=True)
+            helper.start()
+        launcher.wait(timeout=300)
+        launcher.wait_recorded()
+        if during is not None:
+            helper.join(timeout=60)
+    finally:
+        launcher.shutdown()
+    if failure:
+        raise failure[0]
+    # (clean shutdown is tests/test_graph.py's subject; a node dying during the run raised above)
+    return Run(run / "bag", namespace)
+
+
+def _capture(failure, during, launcher):
+    try:
+        during(launcher)
+    except BaseException as exc:  # noqa: BLE001 - re-raised in the test's thread
+        failure.append(exc)
+
+
+# ---- A: e-stop, reset, the controller re-initialises by itself ---------------------------------
+
+class GraphClient:
+    """An rclpy node of the test process, in its own context: e-stop client, gate/status readers."""
+
+    def __init__(self, namespace):
+        import rclpy
+        from rclpy.experimental import EventsExecutor
+        from std_msgs.msg import String
+        from std_srvs.srv import SetBool
+        from rps3_msgs_py import ros
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("faults_test", namespace=f"/{namespace}", context=self.context)
+        self.lock = threading.Lock()
+        self.k = -1
+        self.gate = []
+        self.node.create_subscription(String, c.EPISODE_STATUS.name, self.on_status,
+                                      ros.topic_qos(c.EPISODE_STATUS, "lockstep"))
+        self.node.create_subscription(String, c.VALVE_GATE.name, self.on_gate,
+                                      ros.topic_qos(c.VALVE_GATE, "lockstep"))
+        self.estop = self.node.create_client(SetBool, c.ESTOP_SERVICE)
+        self.executor = EventsExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        import rclpy.task
+        self.stop = rclpy.task.Future()
+        self.spinner = threading.Thread(target=self.spin, daemon=True)
+        self.spinner.start()
+
+    def spin(self):
+        # as tests/test_graph_safety.py: this rclpy's EventsExecutor.spin() stops after a timer event
+        while not self.stop.done():
+            self.executor.spin_until_future_complete(self.stop, timeout_sec=0.1)
+
+    def on_status(self, msg):
+        status = json.loads(msg.data)
+        if status["episode"] >= 0:
+            with self.lock:
+                self.k = status["k"]
+
+    def on_gate(self, msg):
+        with self.lock:
+            self.gate.append(json.loads(msg.data))
+
+    def wait(self, condition, timeout, what):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if condition(self):
+                    return
+            time.sleep(0.02)
+        raise AssertionError(f"{what}: not within {timeout} s")
+
+    def set_estop(self, engaged: bool):
+        from std_srvs.srv import SetBool
+        assert self.estop.wait_for_service(timeout_sec=30)
+        future = self.estop.call_async(SetBool.Request(data=engaged))
+        deadline = time.monotonic() + 10
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert future.done() and future.result().success
+
+    def close(self):
+        self.stop.set_result(True)
+        self.spinner.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path):
+    from rps3.config.safety import load_safety_config
+    safety = load_safety_config()
+    namespace = "gate1"
+    engage_at, hold_for = 1500, 600            # samples: e-stop at 1.5 s, reset >= 0.6 s later
+    marks = {}
+
+    def estop_and_reset(launcher):
+        client = GraphClient(namespace)
+        try:
+            client.wait(lambda s: s.k >= engage_at, 240, "tracking under way")
+            client.set_estop(True)
+            client.wait(lambda s: any(g["reason"] == "estop" for g in s.gate), 30, "plant reports the e-stop")
+            with client.lock:
+                held_from = client.k
+            client.wait(lambda s: s.k >= held_from + hold_for, 60, "the run goes on under the e-stop")
+            client.set_estop(False)
+            client.wait(lambda s: s.gate and s.gate[-1]["state"] == "passing"
+                        and any(g["reason"] == "awaiting_epoch" for g in s.gate), 60,
+                        "commands pass again after the reset, with no controller restart")
+            marks["gate"] = list(client.gate)
+        finally:
+            client.close()
+
+    run = _graph_run(tmp_path, namespace, duration=6.0, during=estop_and_reset)
+    assert run.finite, "a non-finite value in the bag"
+    # the gate's story, as the plant told it (and the bag recorded it)
+    story = [(g["state"], g["reason"]) for g in run.gate if g["stamp_ns"] >= run.episode.start_ns]
+    compact = [s for i, s in enumerate(story) if i == 0 or s != story[i - 1]]
+    assert compact[-4:] == [("passing", ""), ("holding", "estop"), ("holding", "awaiting_epoch"),
+                            ("passing", "")], compact
+    stamp = {s: next(g for g in run.gate[::-1] if (g["state"], g["reason"]) == s)
+             for s in (("holding", "estop"), ("holding", "awaiting_epoch"))}
+    estop_g, awaiting_g = stamp[("holding", "estop")], stamp[("holding", "awaiting_epoch")]
+    resumed_g = run.gate[-1]
+    k_estop = run.episode.index_of(estop_g["stamp_ns"])
+    k_reset = run.episode.index_of(awaiting_g["stamp_ns"])
+    k_resume = run.episode.index_of(resumed_g["stamp_ns"])
+    assert estop_g["epoch"] == awaiting_g["epoch"] < resumed_g["epoch"]       # a new initialisation
+    # the controller followed the plant: it held null while the valves were held (no wind-up) ...
+    lag = int(np.argmax(run.at_null[k_estop:])) if run.at_null[k_estop:].any() else None
+    assert lag is not None and np.all(run.at_null[k_estop + lag:k_reset]), "controller acted under the e-stop"
+    # ... and re-initialised by itself after the reset: new epoch, acting again to the end
+    assert run.epoch[k_resume] == resumed_g["epoch"] > run.epoch[k_reset - 1]
+    assert not run.at_null[k_resume] and not run.at_null[-100:].all()
+    # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
+    # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag,
+    # the rods must follow that blend within the monitor's tracking-error limit; a controller that
+    # went for the trajectory at once would race across the offset and leave the blend behind.
+    from rps3.trajectory import smooth_ramp
+    rejoin = safety.resume.rejoin_time
+    limit = safety.monitor.tracking_error_limit
+    hold = run.truth[k_resume][ROD]
+    offset = np.abs(run.desired[k_resume] - hold)
+    blend = (run.time >= run.time[k_resume]) & (run.time < run.time[k_resume] + rejoin)
+    ramp = smooth_ramp(run.time[blend] - run.time[k_resume], rejoin)[0][:, None]
+    blended = hold + ramp * (run.desired[blend] - hold)
+    off_blend = float(np.max(np.abs(run.truth[blend][:, ROD] - blended)))
+    speed = np.max(np.abs(run.truth[blend][:, ROD_SPEED]), axis=0)
+    healthy = (run.time > 0.5) & (run.time < run.time[k_estop])
+    # tracking resumed: after the blend, within the limit to the end, and the controller acting
+    after = run.time >= run.time[k_resume] + rejoin
+    assert after.sum() >= 500, "the run ended before tracking could be judged after the blend"
+    before_error, after_error = run.rod_error(healthy), run.rod_error(after)
+    print(f"\ne-stop at {run.time[k_estop]:.3f} s: controller at null {lag} ms later; reset seen at "
+          f"{run.time[k_reset]:.3f} s, commands passing again at {run.time[k_resume]:.3f} s "
+          f"({k_resume - k_reset} ms, epoch +{resumed_g['epoch'] - estop_g['epoch']}); offset at the "
+          f"rejoin {np.round(offset * 1e3, 1)} mm; rods off the blend at most {off_blend * 1e3:.2f} mm "
+          f"(limit {limit * 1e3:.0f}), peak rod speed in it {np.round(speed * 1e3)} mm/s; rod error "
+          f"before the e-stop {before_error * 1e3:.2f} mm, after the blend {after_error * 1e3:.2f} mm")
+    assert lag <= 20, "the controller saw the plant's hold late"
+    assert k_resume - k_reset <= 20, "the controller re-initialised late"
+    assert np.max(offset) > limit, "the e-stop left no offset worth a blend: the rejoin was not exercised"
+    assert off_blend < limit, "the rods left the blended reference (a jump towards the trajectory)"
+    assert after_error < safety.monitor.tracking_error_limit
+
+
+# ---- B: fault scenarios applied by the plant node ----------------------------------------------
+
+def _expected(name):
+    from rps3.config.safety import load_safety_config
+    from rps3.fault_suite import load_fault_file, resolve_bound
+    scenario = load_fault_file(name)
+    safety = load_safety_config()
+    period = c.CONTROL_PERIOD_NS * 1e-9
+    expect = scenario.expect
+    safe = resolve_bound(expect.safe_within, safety, period) if expect.safe_state else None
+    resume = resolve_bound(expect.resume_within, safety, period) if expect.resume_within else None
+    return scenario, safety, safe, resume
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["supply_drop", "position_freeze"])
+def test_a_fault_scenario_on_the_graph_meets_its_expectation(tmp_path, name):
+    scenario, safety, safe_bound, resume_bound = _expected(name)
+    assert scenario.duration <= DURATION and scenario.expect.safe_state
+    run = _graph_run(tmp_path, f"fault_{name}", plant_parameters={"fault_scenario": name})
+    start, end = scenario.start, scenario.end
+    assert run.finite, "a non-finite value in the bag"
+    if name == "supply_drop":                  # the plant applied it to the physics (truth)
+        supply = c.GROUND_TRUTH_NAMES.index("supply_pressure")
+        during = (run.time >= start + 0.002) & (run.time < end)
+        assert np.all(run.truth[during, supply] < safety.monitor.supply_min)
+        assert np.all(run.truth[run.time < start, supply] > safety.monitor.supply_min)
+    before = run.time < start - 1e-9
+    assert not run.at_null[before][1:].any(), "held before the fault"      # k = 0 is the start
+    held = np.flatnonzero(run.at_null & (run.time >= start - 1e-9))
+    assert held.size, "never reached the safe state (valves at null)"
+    safe_time = run.time[held[0]] - start
+    # the plant's gate never held: the controller's own monitor and guard chose null
+    assert all(g["state"] == "passing" for g in run.gate if g["stamp_ns"] > run.episode.start_ns)
+    line = f"\n{name}: valves at null {safe_time * 1e3:.1f} ms after the fault (bound {safe_bound * 1e3:.0f} ms)"
+    assert safe_time <= safe_bound + 1e-9
+    if scenario.expect.resumes:
+        resumed = np.flatnonzero(~run.at_null & (run.time >= end - 1e-9) & (run.time > run.time[held[0]]))
+        assert resumed.size, "tracking did not resume"
+        resume_time = run.time[resumed[0]] - end
+        assert run.epoch[resumed[0]] > run.epoch[held[0]]                  # re-initialised
+        final = run.time >= run.time[-1] - 0.5
+        error = run.rod_error(final)
+        line += (f"; resumed {resume_time * 1e3:.0f} ms after it cleared (bound {resume_bound * 1e3:.0f} ms); "
+                 f"rod error over the last 0.5 s {error * 1e3:.2f} mm")
+        print(line)
+        assert resume_time <= resume_bound + 1e-9
+        assert not run.at_null[final].any() and error < safety.monitor.tracking_error_limit
+    else:
+        print(line + "; held to the end of the run (the fault latches)")
+        assert run.at_null[held[0]:].all(), "resumed where the scenario expects the safe state to hold"
