@@ -6,6 +6,7 @@ the stamp and the numbers.
 from __future__ import annotations
 
 import array
+import os
 import sys
 import time
 from typing import Callable
@@ -165,8 +166,19 @@ def run(factory: Callable, args=None) -> int:
         executor = EventsExecutor()
         executor.add_node(node)
         node.on_executor(executor) if hasattr(node, "on_executor") else None
-        while not node.done.done():
-            executor.spin_until_future_complete(node.done, timeout_sec=0.1)
+        profile_dir = os.environ.get("RPS3_PROFILE_DIR")
+        profiler = None
+        if profile_dir:           # developer aid: one cProfile dump per node (rps3 bench graph --profile)
+            import cProfile
+            profiler = cProfile.Profile()
+            profiler.enable()
+        try:
+            while not node.done.done():
+                executor.spin_until_future_complete(node.done, timeout_sec=0.1)
+        finally:
+            if profiler is not None:
+                profiler.disable()
+                profiler.dump_stats(os.path.join(profile_dir, f"{node.get_name()}-{os.getpid()}.prof"))
         code = int(node.done.result() or 0) if node.done.done() else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
