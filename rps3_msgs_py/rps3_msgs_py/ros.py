@@ -215,6 +215,14 @@ class GraphNode(rclpy.node.Node):
         self.options = RunOptions.from_parameters(self.common)
         self.clock_mode = self.options.clock_mode
         self.rejected = 0
+        self.declare_parameter("realtime_priority", 0, describe(
+            "SCHED_FIFO priority of every thread of this process, 1-98 (0 = default time-sharing); "
+            "without CAP_SYS_NICE the node runs time-shared and says so (rps3.scheduling)",
+            0, 98, integer=True))
+        from rps3.scheduling import apply_priority
+        self.scheduling = apply_priority(self.get_parameter("realtime_priority").value)
+        if self.get_parameter("realtime_priority").value and not self.scheduling.startswith("SCHED_FIFO"):
+            self.get_logger().warning(f"scheduling: {self.scheduling}")
         self.declare_parameter("diagnostics_period", 1.0, describe(
             "seconds (steady clock) between /diagnostics reports", 0.1, 60.0))
         from diagnostic_msgs.msg import DiagnosticArray
@@ -230,6 +238,7 @@ class GraphNode(rclpy.node.Node):
     def publish_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         values = {"rejected_messages": self.rejected, "clock_mode": self.clock_mode,
+                  "scheduling": self.scheduling,
                   **self.diagnostic_values()}
         status = DiagnosticStatus(level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
                                   name=self.get_fully_qualified_name(), hardware_id="rps3",

@@ -7,7 +7,9 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless the caller set it), its own ``ROS_LOG_DIR``,
 * its parameters from one generated YAML file (``--ros-args --params-file``), the namespace of its
   platform (``-r __ns:=/p1``) and, for several lockstep platforms, its platform's own ``/clock``,
-* stdout/stderr in ``<run>/logs/<namespace>/<node>.log``.
+* stdout/stderr in ``<run>/logs/<namespace>/<node>.log``,
+* the SCHED_FIFO priority of its process from ``rps3/config/graph.yaml`` (parameter
+  ``realtime_priority``, applied by the node itself: rps3.scheduling).
 
 Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each process group, then
 SIGTERM, then SIGKILL, with a grace period each; the recorder is stopped first, after it reported
@@ -84,8 +86,11 @@ class GraphLauncher:
     """Bring up one graph per platform, run the sequencer's protocol, shut everything down."""
 
     def __init__(self, options: RunOptions, controllers, run_dir: Path, platforms: list[Platform],
-                 node_parameters: dict | None = None, progress=None, extra_env: dict | None = None):
+                 node_parameters: dict | None = None, progress=None, extra_env: dict | None = None,
+                 graph_config=None):
+        from .config.graph import load_graph_config
         self.options, self.controllers = options, list(controllers)
+        self.graph_config = graph_config or load_graph_config()
         self.run_dir, self.platforms = Path(run_dir), platforms
         self.node_parameters = node_parameters or {}
         self.progress = progress or (lambda text: print(text, file=sys.stderr, flush=True))
@@ -104,8 +109,9 @@ class GraphLauncher:
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
         }
+        priorities = self.graph_config.realtime_priority
         for spec in c.GRAPH_NODES:
-            params = dict(per_node.get(spec.node_name, {}))
+            params = {"realtime_priority": priorities.of(spec.node_name), **per_node.get(spec.node_name, {})}
             params.update(self.node_parameters.get(spec.node_name, {}))
             if sim and spec is not c.PLANT_NODE:
                 params["use_sim_time"] = True
@@ -313,14 +319,16 @@ def _tail(path: Path, lines: int = 12) -> str:
 
 
 def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[Platform],
-              timeout: float | None = None, node_parameters: dict | None = None, progress=None) -> dict:
+              timeout: float | None = None, node_parameters: dict | None = None, progress=None,
+              graph_config=None) -> dict:
     """Start, supervise and stop the graph; Ctrl-C and SIGTERM end it cleanly. Returns exit codes."""
     from rps3_msgs_py.recorder_node import MIN_FREE_MB
 
     from .bag_repair import check_writable
     for platform in platforms:     # a full disk or an unwritable directory: say so before any node starts
         check_writable(platform.bag, int(MIN_FREE_MB * 1e6))
-    launcher = GraphLauncher(options, controllers, run_dir, platforms, node_parameters, progress)
+    launcher = GraphLauncher(options, controllers, run_dir, platforms, node_parameters, progress,
+                             graph_config=graph_config)
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     failure = None

@@ -24,7 +24,9 @@ import numpy as np
 
 BARE_LOOP = r"""
 import sys, time, numpy as np
-seconds, out = float(sys.argv[1]), sys.argv[2]
+from rps3.scheduling import apply_priority
+seconds, out, priority = float(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+print("rps3 bench graph: bare loop", apply_priority(priority), file=sys.stderr, flush=True)
 period = 1_000_000
 n = int(seconds * 1000)
 wake = np.empty(n, dtype=np.int64)
@@ -81,13 +83,16 @@ def real_time(args, root: Path, log) -> None:
     seconds = args.real_time_seconds
     options = RunOptions(clock_mode="real_time", duration=max(seconds, 1.0))
     floor_out = run / "bare_loop.npy"
+    from ..config.graph import load_graph_config
+    plant_priority = load_graph_config().realtime_priority.plant     # the floor runs as the plant does
     log(f"real time: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
     bare = None
 
     def progress(text):
         nonlocal bare
         if bare is None and "episode 0:" in text and "%" in text:
-            bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(seconds), str(floor_out)])
+            bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(seconds), str(floor_out),
+                                     str(plant_priority)])
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=600,
                         node_parameters={c.PLANT_NODE.node_name: {"timing_log": str(timing)}},
                         progress=progress)

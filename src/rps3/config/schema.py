@@ -112,12 +112,13 @@ def _finite(number: float, where: str) -> float:
 
 
 def _check_range(number: float, meta: Mapping[str, Any], where: str) -> None:
-    lo, hi, unit = meta["lo"], meta["hi"], meta["unit"]
+    lo, hi = meta["lo"], meta["hi"]
+    unit = "" if meta["unit"] == "1" else f" {meta['unit']}"        # dimensionless: no unit shown
     if lo is not None and (number <= lo if meta["lo_open"] else number < lo):
         op = ">" if meta["lo_open"] else ">="
-        raise ConfigError(f"{where} = {number:g} {unit}: must be {op} {lo:g} {unit}")
+        raise ConfigError(f"{where} = {number:g}{unit}: must be {op} {lo:g}{unit}")
     if hi is not None and number > hi:
-        raise ConfigError(f"{where} = {number:g} {unit}: must be <= {hi:g} {unit}")
+        raise ConfigError(f"{where} = {number:g}{unit}: must be <= {hi:g}{unit}")
 
 
 def _convert(value: Any, annotation: Any, meta: Mapping[str, Any], where: str) -> Any:
