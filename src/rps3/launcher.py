@@ -320,7 +320,7 @@ def _tail(path: Path, lines: int = 12) -> str:
 
 def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[Platform],
               timeout: float | None = None, node_parameters: dict | None = None, progress=None,
-              graph_config=None) -> dict:
+              graph_config=None, extra_env: dict | None = None) -> dict:
     """Start, supervise and stop the graph; Ctrl-C and SIGTERM end it cleanly. Returns exit codes."""
     from rps3_msgs_py.recorder_node import MIN_FREE_MB
 
@@ -328,7 +328,7 @@ def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[P
     for platform in platforms:     # a full disk or an unwritable directory: say so before any node starts
         check_writable(platform.bag, int(MIN_FREE_MB * 1e6))
     launcher = GraphLauncher(options, controllers, run_dir, platforms, node_parameters, progress,
-                             graph_config=graph_config)
+                             extra_env=extra_env, graph_config=graph_config)
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     failure = None

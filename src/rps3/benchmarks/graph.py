@@ -4,8 +4,8 @@ Real time (the full graph with recorder, plant on the wall clock at 1 kHz): achi
 jitter p50/p99, sensor-to-command latency p50/p99 (plant publishes sample k -> the command
 stamped t_k arrives at the plant), the share of cycles whose command arrived within 1 ms (a
 cycle the plant could not even publish counts as missed), CPU per node, and the samples the
-recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep as the
-plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
+recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep and the
+same SCHED_FIFO priority as the plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
 that woke within 1 ms of their deadline.
 
 Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
@@ -51,6 +51,10 @@ def register(subparsers) -> None:
                    help="tracking controller of both runs (ARCPI would add a 30 s identification)")
     p.add_argument("--skip", choices=("real_time", "lockstep"), default=None)
     p.add_argument("--keep", type=Path, default=None, help="keep the runs' bags and logs here")
+    p.add_argument("--graph-config", type=Path, default=None,
+                   help="graph YAML (process priorities; default: the packaged config/graph.yaml)")
+    p.add_argument("--profile", type=Path, default=None,
+                   help="write one cProfile dump per node process into this directory")
     p.set_defaults(func=main)
 
 
@@ -61,6 +65,11 @@ def _pct(values, q) -> float:
 def main(args) -> int:
     from ..launcher import Platform, run_graph
     from rps3_msgs_py.run import RunOptions
+    from ..config.graph import load_graph_config
+    args.graph = load_graph_config(args.graph_config)
+    args.env = {"RPS3_PROFILE_DIR": str(args.profile.resolve())} if args.profile else {}
+    if args.profile:
+        args.profile.mkdir(parents=True, exist_ok=True)
     root = args.keep or Path(tempfile.mkdtemp(prefix="rps3-bench-graph-"))
     root.mkdir(parents=True, exist_ok=True)
     log = lambda text: print(f"rps3 bench graph: {text}", file=sys.stderr, flush=True)
@@ -83,8 +92,7 @@ def real_time(args, root: Path, log) -> None:
     seconds = args.real_time_seconds
     options = RunOptions(clock_mode="real_time", duration=max(seconds, 1.0))
     floor_out = run / "bare_loop.npy"
-    from ..config.graph import load_graph_config
-    plant_priority = load_graph_config().realtime_priority.plant     # the floor runs as the plant does
+    plant_priority = args.graph.realtime_priority.plant     # the floor runs as the plant does
     log(f"real time: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
     bare = None
 
@@ -95,7 +103,7 @@ def real_time(args, root: Path, log) -> None:
                                      str(plant_priority)])
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=600,
                         node_parameters={c.PLANT_NODE.node_name: {"timing_log": str(timing)}},
-                        progress=progress)
+                        progress=progress, graph_config=args.graph, extra_env=args.env)
     if bare is not None:
         bare.wait(timeout=seconds + 30)
     t = np.load(timing)
@@ -148,7 +156,7 @@ def lockstep(args, root: Path, log) -> None:
     options = RunOptions(duration=seconds)
     log(f"lockstep: {args.controller} for {seconds:g} simulated s with recorder")
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=1800,
-                        progress=lambda text: None)
+                        progress=lambda text: None, graph_config=args.graph, extra_env=args.env)
     result, stats = analyze_bag(run / "bag")
     graph = result.controllers[args.controller]
     log("lockstep: the same run in process")

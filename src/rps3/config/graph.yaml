@@ -10,10 +10,10 @@
 # Without CAP_SYS_NICE the OS refuses and the nodes run time-shared (each says so in its log and
 # on /diagnostics). The kernel keeps 5 % of the CPU for time-shared work (sched_rt_runtime_us).
 realtime_priority:
-  plant: 80
-  controller: 75
-  estimator: 70
-  trajectory: 65
-  recorder: 60
-  identification: 50
+  plant: 0
+  controller: 0
+  estimator: 0
+  trajectory: 0
+  recorder: 0
+  identification: 0
   sequencer: 0
