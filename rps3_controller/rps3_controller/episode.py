@@ -7,6 +7,8 @@ last digit. No ROS here: the nodes only move the numbers.
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from rps3.control.nominal import H_P, RigidBodyModel
@@ -57,6 +59,21 @@ class ControllerCore:
                                                 self.dynamics.home_mass)
         self.adaptive = self.name in ADAPTIVE
 
+    def warm_up(self) -> None:
+        """One step of a throwaway copy, so numba loads (or compiles) the controller's kernels now
+        and not in the first control period that acts: measured 0.3 s on the loaded 2-core VM, 15x
+        the plant's command watchdog. Real time only (lockstep waits anyway); this core's own state
+        is untouched."""
+        if self.controller is None:
+            return
+        air = self.settings.platform.air
+        p_mid = 0.5 * (air.supply_pressure + air.atmospheric_pressure)    # any valid chamber state
+        m = measurement_of(0, self.dt, self.trajectory.position[0], np.full(3, p_mid), np.full(3, p_mid),
+                           air.supply_pressure)
+        theta = self.controller.initial_theta if self.adaptive else None
+        theta_b = np.zeros(3) if self.adaptive else None
+        copy.deepcopy(self).step(0, m, theta, theta_b, first=True)
+
     def step(self, k: int, measurement: Measurement, theta=None, theta_b=None,
              first: bool = False, reference=None) -> np.ndarray:
         """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1.
@@ -87,6 +104,7 @@ class EstimatorCore:
 
     def __init__(self, episode: c.Episode, settings, trajectory, identified: dict | None):
         platform = settings.platform
+        self.settings = settings
         self.dt = platform.simulation.control_period
         body = body_of(identified) if episode.controller == "ARCPI" else nominal_body(settings)
         controller = build_controller(episode.controller, settings, body)
@@ -109,6 +127,14 @@ class EstimatorCore:
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         return self.estimator.theta.copy(), self.estimator.theta_b.copy()
+
+    def warm_up(self) -> None:
+        """One step of a throwaway copy (numba loads the kernels now, not in the first sample;
+        ControllerCore.warm_up says why). Real time only; this core's state is untouched."""
+        air = self.settings.platform.air
+        p_mid = 0.5 * (air.supply_pressure + air.atmospheric_pressure)
+        m = measurement_of(0, self.dt, np.zeros(3), np.full(3, p_mid), np.full(3, p_mid), air.supply_pressure)
+        copy.deepcopy(self).step(0, m, None, first=True)
 
     def step(self, k: int, measurement: Measurement, u_previous,
              first: bool = False) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,9 @@ For an adaptive episode (ARC, ARCPI) it publishes, stamped t_{-1}, its initial e
 theta_hat(0) = [100, 20, 10]; ARCPI: the identification's theta_0), then for each sample k the
 estimate after folding in measurement(k) and u(k-1), stamped t_k, which the controller uses at
 step k+1. It runs its own copy of the controller's velocity observer (same inputs, same numbers)
-instead of putting a velocity stream on the wire.
+instead of putting a velocity stream on the wire. Real time: a u(k-1) that did not arrive is the
+newest command while the plant would still hold it, then the null voltage its watchdog applies
+(``command_timeout``, safety.yaml), so a dead controller's last command is not learnt from.
 
 /diagnostics (issue 5): the estimator's health (rps3.supervisor.estimator_health: covariance,
 excitation, active bounds, rejected updates), the loop timing of its steps and refused messages.
@@ -33,6 +35,13 @@ class EstimatorNode(EpisodeNode):
         self.k = 0
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
+        self.null_voltage = np.full(3, valve.null_voltage)
+        self.declare_parameter("safety_config", "", ros.describe(
+            "safety YAML path ('' = the packaged safety.yaml): the plant's command_timeout"))
+        from rps3.config.safety import load_safety_config
+        safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        self.command_timeout_ns = int(round(safety.watchdog.command_timeout * 1e9))
+        self.newest_command: tuple[int, np.ndarray] | None = None
         from rps3.supervisor import LoopTiming
         self.loop_timing = LoopTiming(self.dt)
         self.pub = self.publisher(c.ESTIMATES, JointState)
@@ -41,8 +50,11 @@ class EstimatorNode(EpisodeNode):
 
     def configure(self, episode: c.Episode) -> None:
         self.prune(self.commands, episode.stamp_ns(0))
+        self.newest_command = None
         self.k = 0
         self.first = True
+        self.get_logger().info(f"episode {episode.index}: {episode.controller} on {episode.phase}"
+                               + ("" if episode.controller in ADAPTIVE else " (nothing to estimate)"))
         if episode.controller not in ADAPTIVE:
             self.core = None
             return
@@ -51,8 +63,20 @@ class EstimatorNode(EpisodeNode):
         self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
 
     def on_command(self, raw: bytes) -> None:
-        if self.store(raw, cdr.JointStateView, self.decode_command, self.commands) is not None:
+        stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands)
+        if stamp is not None:
+            if self.newest_command is None or stamp > self.newest_command[0]:
+                self.newest_command = (stamp, self.commands[stamp])
             self.advance()
+
+    def applied_command(self, stamp: int):
+        """Real time, u(k-1) missing: what the valves got - the newest command, which the plant
+        holds, until its watchdog (command_timeout) puts them at null. A dead controller's last
+        command must not be folded in for as long as it stays dead."""
+        if self.newest_command is None:
+            return None
+        newest, u = self.newest_command
+        return u if stamp - newest <= self.command_timeout_ns else self.null_voltage
 
     def decode_command(self, msg) -> object:
         return convert.valve_voltages(msg, *self.voltage_range)
@@ -80,8 +104,8 @@ class EstimatorNode(EpisodeNode):
                 u_previous = self.commands.get(previous)
                 if u_previous is None and lockstep:
                     return
-                if u_previous is None and self.commands:      # real time: the newest command held
-                    u_previous = self.commands[max(s for s in self.commands)]
+                if u_previous is None:                        # real time: see applied_command
+                    u_previous = self.applied_command(stamp)
             measurement = self.measurement(stamp, self.k)
             if measurement is None:
                 return

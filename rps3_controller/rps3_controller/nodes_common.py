@@ -59,7 +59,16 @@ class EpisodeNode(ros.GraphNode):
         self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
         self.trajectory = trajectory_of(episode, self.scenario, self.settings)
         self.configure(episode)
+        if self.clock_mode != "lockstep":
+            self.warm_up()
         self.advance()
+
+    def warm_up(self) -> None:
+        """Real time: the episode's core (``self.core``, when it has ``warm_up``) loads its numba
+        kernels before the first sample, not in the first control period (ControllerCore.warm_up)."""
+        warm = getattr(getattr(self, "core", None), "warm_up", None)
+        if warm is not None:
+            warm()
 
     def configure(self, episode: c.Episode) -> None:
         raise NotImplementedError

@@ -5,11 +5,19 @@ tops it up whenever the plant's episode_status reports progress (every 100 sampl
 is always there before measurement(k) and the node costs no 1 kHz subscription; ``lead`` stays
 well below the stream's QoS depth, so no unread sample is ever overwritten. Real time: publishes
 desired(k+1) as soon as it sees measurement(k) (a sample computed far ahead would be stale).
+
+/diagnostics (beside the base report): the episode, samples published, the plan's workspace check
+(``plan.*``: stroke clearance and Jacobian condition of the checked trajectory, ERROR with the
+refusal when it leaves the workspace) and the loop timing (``loop.*``, rps3.supervisor.LoopTiming):
+real time on the wall clock per published sample; lockstep in sample time per top-up, with the
+lead as budget (an overrun is a top-up that came later than the samples published ahead, i.e. the
+controller could have waited for desired(k)).
 """
 from __future__ import annotations
 
 import json
 import sys
+import time
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -33,6 +41,14 @@ class TrajectoryNode(ros.GraphNode):
             "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
             c.LOCKSTEP.depth // 2, integer=True))
         self.lead = self.get_parameter("lead").value
+        from rps3.supervisor import LoopTiming
+        dt = self.settings.platform.simulation.control_period
+        self.dt = dt
+        self.loop_timing = (LoopTiming(dt, budget=self.lead * dt) if self.clock_mode == "lockstep"
+                            else LoopTiming(dt))
+        self.published = 0               # samples published over the run
+        self.plan_health = {"level": "OK", "message": "no episode yet"}
+        self.min_lead: int | None = None     # lockstep: fewest samples published ahead at a top-up
         self.subscription(c.EPISODE, String, self.on_episode)
         if self.clock_mode == "lockstep":
             self.subscription(c.EPISODE_STATUS, String, self.on_status)
@@ -43,14 +59,26 @@ class TrajectoryNode(ros.GraphNode):
         episode = c.Episode.from_json(msg.data)
         if self.episode is not None and episode.index <= self.episode.index:
             return
-        self.trajectory = trajectory_of(episode, self.scenario, self.settings)
+        try:
+            self.trajectory = trajectory_of(episode, self.scenario, self.settings)
+        except ValueError as exc:       # TrajectoryError: the plan leaves the workspace
+            self.plan_health = {"level": "ERROR", "message": f"episode {episode.index}: {exc}"}
+            self.publish_diagnostics()   # the refusal goes out before the node stops
+            raise
+        self.plan_health = plan_health(self.trajectory, self.settings)
         self.episode = episode
         self.next_k = 0
+        self.loop_timing.reset()
+        self.min_lead = None
+        self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples)")
         self.publish_up_to(self.lead if self.clock_mode == "lockstep" else 0)
 
     def on_status(self, msg: String) -> None:
         status = json.loads(msg.data)
         if self.episode is not None and status["episode"] == self.episode.index:
+            ahead = self.next_k - 1 - status["k"]
+            self.min_lead = ahead if self.min_lead is None else min(self.min_lead, ahead)
+            self.loop_timing.tick(status["k"] * self.dt)
             self.publish_up_to(status["k"] + self.lead)
 
     def on_rods(self, raw: bytes) -> None:
@@ -62,6 +90,7 @@ class TrajectoryNode(ros.GraphNode):
             return
         if k is not None:
             self.publish_up_to(k + 1)
+            self.loop_timing.tick(time.monotonic())
 
     def publish_up_to(self, k: int) -> None:
         episode = self.episode
@@ -73,6 +102,33 @@ class TrajectoryNode(ros.GraphNode):
             self.pub.publish(ros.fill_desired(self.msg, episode.stamp_ns(j), j,
                                               self.trajectory.reference(j)))
             self.next_k += 1
+            self.published += 1
+
+    def diagnostic_values(self) -> dict:
+        episode = self.episode
+        out = {"episode": -1 if episode is None else episode.index,
+               "phase": "" if episode is None else episode.phase,
+               "samples": 0 if episode is None else episode.samples,
+               "samples_published": self.next_k, "published_total": self.published,
+               "loop.clock": "sample time" if self.clock_mode == "lockstep" else "wall"}
+        if self.clock_mode == "lockstep":
+            out["lead"] = self.lead
+            out["lead_min"] = "-" if self.min_lead is None else self.min_lead
+        out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
+        out.update({f"plan.{k}": v for k, v in self.plan_health.items()})
+        return out
+
+
+def plan_health(trajectory, settings) -> dict:
+    """The workspace check of a plan that passed it (build_joint_trajectory refuses the others):
+    how close it comes to the strokes and to a singular pose, against the configured limits."""
+    check = settings.control.trajectory
+    clearance = trajectory.min_stroke_clearance
+    return {"level": "OK", "message": "inside the workspace",
+            "min_stroke_clearance": f"{clearance * 1e3:.2f} mm",
+            "stroke_margin": f"{check.stroke_margin * 1e3:.1f} mm",
+            "max_condition": f"{trajectory.max_condition:.2f}",
+            "condition_limit": f"{check.max_condition:g}"}
 
 
 def main(args=None) -> int:
