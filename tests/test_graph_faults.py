@@ -91,9 +91,9 @@ class Run:
         config = custom_data(bag)["rps3_run"]
         episodes = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
         self.episode = episode = next(e for e in episodes if e.phase == "tracking")
-        topics = {c.full_name(t, namespace): t for t in (c.VALVE_VOLTAGES, c.GROUND_TRUTH, c.DESIRED,
-                                                         c.VALVE_GATE, c.ESTIMATES)}
-        commands, truth, desired, self.gate, self.finite = {}, {}, {}, [], True
+        topics = {c.full_name(t, namespace): t for t in (c.VALVE_VOLTAGES, c.GROUND_TRUTH, c.VALVE_GATE,
+                                                         c.ESTIMATES)}
+        commands, truth, self.gate, self.finite = {}, {}, [], True
         for topic, _, msg in read_messages(bag, set(topics)):
             kind = topics[topic]
             if kind is c.VALVE_GATE:
@@ -101,11 +101,8 @@ class Run:
                 continue
             stamp = c.stamp_to_ns(msg.header.stamp)
             k = episode.index_of(stamp)
-            values = {c.VALVE_VOLTAGES: "effort", c.GROUND_TRUTH: "position", c.ESTIMATES: "position"}
-            if kind is c.DESIRED:
-                values = np.asarray(msg.points[0].positions, float)[:3]
-            else:
-                values = np.asarray(getattr(msg, values[kind]), float)
+            field = {c.VALVE_VOLTAGES: "effort", c.GROUND_TRUTH: "position", c.ESTIMATES: "position"}[kind]
+            values = np.asarray(getattr(msg, field), float)
             self.finite &= bool(np.isfinite(values).all())
             if k is None:
                 continue
@@ -113,15 +110,16 @@ class Run:
                 commands[k] = (values, c.epoch_of(msg.header.frame_id))
             elif kind is c.GROUND_TRUTH:
                 truth[k] = values
-            elif kind is c.DESIRED:
-                desired[k] = values
         n = episode.samples
         assert sorted(commands) == list(range(n)) and sorted(truth) == list(range(n)), "samples lost"
         self.time = np.arange(n) * 1e-3
         self.u = np.array([commands[k][0] for k in range(n)])
         self.epoch = np.array([commands[k][1] for k in range(n)])
         self.truth = np.array([truth[k] for k in range(n)])
-        self.desired = np.array([desired[k] for k in range(n)])
+        # the rods' plan, as every node derives it from the run's configuration (rps3_msgs_py.run)
+        from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
+        options = RunOptions(**config["options"])
+        self.desired = trajectory_of(episode, scenario_of(options), settings_of(options)).position
         from rps3.config.platform import load_platform_config
         self.null = load_platform_config().valve.null_voltage
         self.at_null = np.all(self.u == self.null, axis=1)
@@ -218,7 +216,9 @@ class GraphClient:
             time.sleep(0.02)
         raise AssertionError(f"{what}: not within {timeout} s")
 
-    def set_estop(self, engaged: bool):
+    def set_estop(self, engaged: bool) -> int:
+        """Call the plant's e-stop service; the stamp of the first sample it acts on."""
+        import re
         from std_srvs.srv import SetBool
         assert self.estop.wait_for_service(timeout_sec=30)
         future = self.estop.call_async(SetBool.Request(data=engaged))
@@ -226,6 +226,7 @@ class GraphClient:
         while not future.done() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert future.done() and future.result().success
+        return int(re.search(r"t_k = (\d+) ns", future.result().message).group(1))
 
     def close(self):
         self.stop.set_result(True)
@@ -253,29 +254,36 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
             with client.lock:
                 held_from = client.k
             client.wait(lambda s: s.k >= held_from + hold_for, 60, "the run goes on under the e-stop")
-            client.set_estop(False)
-            client.wait(lambda s: s.gate and s.gate[-1]["state"] == "passing"
-                        and any(g["reason"] == "awaiting_epoch" for g in s.gate), 60,
-                        "commands pass again after the reset, with no controller restart")
+            marks["reset_ns"] = client.set_estop(False)
+            estop_epoch = next(g["epoch"] for g in client.gate if g["reason"] == "estop")
+            client.wait(lambda s: s.gate[-1]["state"] == "passing" and s.gate[-1]["epoch"] > estop_epoch,
+                        60, "commands pass again after the reset (new epoch), with no controller restart")
             marks["gate"] = list(client.gate)
         finally:
             client.close()
 
     run = _graph_run(tmp_path, namespace, duration=6.0, during=estop_and_reset)
     assert run.finite, "a non-finite value in the bag"
-    # the gate's story, as the plant told it (and the bag recorded it)
-    story = [(g["state"], g["reason"]) for g in run.gate if g["stamp_ns"] >= run.episode.start_ns]
+    # the gate's story, as the plant told it: latched (reliable, keep last 1), so a reader as busy
+    # as the recorder may miss a state that lasted a millisecond; the bag and this test's own
+    # (idle) reader together hold every change
+    told = {json.dumps(g, sort_keys=True) for g in run.gate + marks.get("gate", [])}
+    gate = sorted((json.loads(g) for g in told), key=lambda g: (g["stamp_ns"], g["state"] == "passing"))
+    story = [(g["state"], g["reason"]) for g in gate if g["stamp_ns"] >= run.episode.start_ns]
     compact = [s for i, s in enumerate(story) if i == 0 or s != story[i - 1]]
-    assert compact[-4:] == [("passing", ""), ("holding", "estop"), ("holding", "awaiting_epoch"),
-                            ("passing", "")], compact
-    stamp = {s: next(g for g in run.gate[::-1] if (g["state"], g["reason"]) == s)
-             for s in (("holding", "estop"), ("holding", "awaiting_epoch"))}
-    estop_g, awaiting_g = stamp[("holding", "estop")], stamp[("holding", "awaiting_epoch")]
-    resumed_g = run.gate[-1]
+    # (awaiting_epoch lasts as long as the controller takes to answer, ~1 ms: a latched keep-last-1
+    # topic may deliver only its successor to a busy reader, never lose the latest state)
+    assert [s for s in compact if s != ("holding", "awaiting_epoch")][-3:] == [
+        ("passing", ""), ("holding", "estop"), ("passing", "")], compact
+    estop_g = next(g for g in gate[::-1] if g["reason"] == "estop")
+    resumed_g = gate[-1]
+    assert all(g["epoch"] == estop_g["epoch"] for g in gate if g["state"] == "holding"
+               and g["stamp_ns"] > estop_g["stamp_ns"])      # the plant held the old initialisation
     k_estop = run.episode.index_of(estop_g["stamp_ns"])
-    k_reset = run.episode.index_of(awaiting_g["stamp_ns"])
+    k_reset = run.episode.index_of(marks["reset_ns"])        # the step the reset acted on first
     k_resume = run.episode.index_of(resumed_g["stamp_ns"])
-    assert estop_g["epoch"] == awaiting_g["epoch"] < resumed_g["epoch"]       # a new initialisation
+    assert k_estop < k_reset < k_resume
+    assert estop_g["epoch"] < resumed_g["epoch"]                              # a new initialisation
     # the controller followed the plant: it held null while the valves were held (no wind-up) ...
     lag = int(np.argmax(run.at_null[k_estop:])) if run.at_null[k_estop:].any() else None
     assert lag is not None and np.all(run.at_null[k_estop + lag:k_reset]), "controller acted under the e-stop"

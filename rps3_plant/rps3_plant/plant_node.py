@@ -196,23 +196,28 @@ class PlantNode(ros.GraphNode):
                 self.status_every = int(parameter.value)
 
     # ---- e-stop ------------------------------------------------------------------------------
-    def set_estop(self, engaged: bool, reason: str) -> None:
+    def set_estop(self, engaged: bool, reason: str) -> int:
+        """Engage or reset; returns the stamp (ns) of the sample whose step it acts on first (-1: no
+        episode yet)."""
         with self.lock:
             if engaged:
                 self.estops += 1
                 self.gate.guard.trigger_estop(reason)
             else:
                 self.gate.guard.reset_estop()
-        self.get_logger().warning(f"e-stop {'engaged' if engaged else 'reset'}: {reason}")
+            stamp = -1 if self.episode is None else self.episode.stamp_ns(max(self.k, 0))
+        self.get_logger().warning(f"e-stop {'engaged' if engaged else 'reset'}: {reason} "
+                                  f"(sample t_k = {stamp} ns)")
+        return stamp
 
     def on_estop_topic(self, msg: Bool) -> None:
         self.set_estop(bool(msg.data), "estop topic")
 
     def on_estop_service(self, request, response):
-        self.set_estop(bool(request.data), "estop service")
+        stamp = self.set_estop(bool(request.data), "estop service")
         response.success = True
-        response.message = ("e-stop latched: valves at null until reset" if request.data else
-                            "e-stop reset: valves resume on the controller's next epoch")
+        response.message = ((f"e-stop latched from t_k = {stamp} ns: valves at null until reset" if request.data else
+                             f"e-stop reset from t_k = {stamp} ns: valves resume on the controller's next epoch"))
         return response
 
     # ---- commands ----------------------------------------------------------------------------
