@@ -50,6 +50,45 @@ def test_gate_status_reports_why_the_valves_are_held():
     assert GateStatus.from_json(status.to_json()) == status
 
 
+@pytest.mark.parametrize("watched", [False, True])
+def test_a_plant_stall_the_controller_never_saw_strands_the_valves_unless_it_watches_the_gate(watched):
+    """The real-time failure in sample time: the plant's command intake stalls for 100 ms while its
+    loop goes on (this VM freezes 45-195 ms), the controller sees every sample and keeps its epoch.
+    The ValveGuard trips and then refuses the same epoch for ever - unless the controller reads the
+    gate's status and re-initialises, as the controller node does (on_valve_gate)."""
+    from rps3.config.platform import load_platform_config
+    from rps3.config.safety import load_safety_config
+    from rps3.supervisor import GATE_AWAITING_EPOCH, ControllerGuard, GateStatus, ValveCommandGate
+    platform, safety = load_platform_config(), load_safety_config()
+    null = [platform.valve.null_voltage] * 3
+    gate = ValveCommandGate(platform, safety.watchdog.command_timeout)
+    guard = ControllerGuard(safety.watchdog, null, ("state", "trajectory"), initial_epoch=100)
+    status, passing, reinitialised = None, [], []
+    stall = range(1000, 1100)                      # samples whose commands the plant never takes in
+    for k in range(2000):
+        now = k * 1e-3
+        if watched and status is not None and status.holds(guard.epoch) \
+                and status.reason == GATE_AWAITING_EPOCH and guard.acting:
+            guard.request_reinitialisation(status.message)
+        guard.feed("state", now)
+        guard.feed("trajectory", now)
+        decision = guard.update(now)
+        reinitialised.append(decision.reinitialise)
+        command = guard.command(decision, [6.0, 6.0, 6.0])
+        if k not in stall:
+            assert gate.receive(now, command, now, decision.epoch)
+        passing.append(gate.output(now) != null)
+        status = GateStatus.of(gate.guard, now, k * 1_000_000)
+    passing = np.array(passing)
+    assert passing[:1000].all() and not passing[1021:1100].any()      # tripped after the timeout
+    if watched:
+        resumed = 1100 + int(np.argmax(passing[1100:]))
+        assert passing[resumed:].all() and resumed - 1100 <= 2, resumed
+        assert sum(reinitialised) == 2                                  # at the start and once after
+    else:
+        assert not passing[1100:].any(), "resumed on the old epoch"
+
+
 @pytest.mark.parametrize("text, field", [
     ('{"state": "open", "reason": "", "epoch": 1, "stamp_ns": 0}', "valve_gate.state"),
     ('{"state": "holding", "reason": "", "epoch": 1, "stamp_ns": 0}', "valve_gate.reason"),
