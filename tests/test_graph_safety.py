@@ -4,7 +4,8 @@ The test process plays the controller against a real plant process: it answers e
 sample with a valve command stamped t_k that carries its epoch, mixes garbage into the stream, stops
 commanding, resumes with an old and with a new epoch, and pulls the e-stop. What reached the valves
 is read from ground_truth's spool positions (the voltage each spool's position corresponds to) and
-the plant's /diagnostics counters. Starts ROS 2 processes in the test session's own DDS domain
+the plant's /diagnostics counters. (Nodes of the whole graph SIGKILLed and restarted in real time:
+tests/test_graph_kill.py.) Starts ROS 2 processes in the test session's own DDS domain
 (tests/conftest.py), loopback only.
 """
 import os
@@ -27,7 +28,6 @@ from rps3_msgs_py import cdr, contract as c  # noqa: E402
 # voltage is below it and every garbage message is far above it, so a spool above GOOD means garbage.
 GOOD = np.array([5.5, 5.6, 5.4])
 SAMPLES = 40_000                          # 40 s of episode; the test ends it long before
-KILL_NS = "kill"
 SPOOL = [c.GROUND_TRUTH_NAMES.index(f"spool_position_{i + 1}") for i in range(3)]
 
 
@@ -159,108 +159,6 @@ def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path)
     with pytest.raises(BagError, match="not a directory"):
         run_graph(RunOptions(duration=1.0), ["PID"], run, [Platform("", blocker / "bag")], timeout=30)
     assert not (run / "processes.json").exists()          # nothing was started
-
-
-@pytest.mark.skipif(os.environ.get("RPS3_REALTIME_KILL_TEST") != "1", reason=(
-    "opt-in (RPS3_REALTIME_KILL_TEST=1): the real-time graph on a loaded 2-core VM drops samples "
-    "and the restarted controller has been seen not to come up within 60 s; passes when the machine is quiet"))
-def test_controller_killed_in_real_time_valves_go_to_null_and_a_restart_resumes(tmp_path):
-    """The whole graph in real time (PID); the controller is SIGKILLed mid-run and started again,
-    then the recorder is SIGKILLed; the graph is stopped before the episode ends.
-    From the bag: the last command before the kill, the spools at null within the command timeout,
-    the restarted controller's commands carry a new epoch and the plant passes them again."""
-    from rps3.bag import read_messages
-    from rps3.config.platform import load_platform_config
-    from rps3.config.safety import load_safety_config
-    from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
-    null = load_platform_config().valve.null_voltage
-    timeout = load_safety_config().watchdog.command_timeout
-    import yaml
-    from rps3.config.safety import DEFAULT_SAFETY_YAML
-    # PID lags the trajectory by more than the 10 mm meant for ARCPI, and real time on this VM
-    # brings short holds (its stalls trip the 20 ms watchdog): the tracking-error latch is not what
-    # this test is about, so it gets the limit's upper bound.
-    doc = yaml.safe_load(DEFAULT_SAFETY_YAML.read_text())
-    doc["monitor"]["tracking_error_limit"] = "100 mm"
-    safety = tmp_path / "safety.yaml"
-    safety.write_text(yaml.safe_dump(doc))
-    run = tmp_path / "run"
-    launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=18.0), ["PID"], run,
-                             [Platform(KILL_NS, run / "bag")],     # apart from the module's plant
-                             node_parameters={c.CONTROLLER_NODE.node_name: {"safety_config": str(safety)}})
-    try:
-        launcher.start()
-        _wait(lambda: (run / "logs" / KILL_NS / "sequencer.log").exists()
-              and "PROGRESS 0 " in (run / "logs" / KILL_NS / "sequencer.log").read_text(), 120, "run started")
-        time.sleep(3.0)
-        controller = next(p for p in launcher.processes if p.name == c.CONTROLLER_NODE.node_name)
-        os.kill(controller.popen.pid, signal.SIGKILL)
-        controller.popen.wait(timeout=10)
-        time.sleep(1.5)
-        restarted = launcher._spawn(controller.name, controller.namespace, controller.popen.args,
-                                    launcher.environment(run / "logs" / KILL_NS),
-                                    run / "logs" / KILL_NS / "controller-restarted.log")
-        launcher.processes[launcher.processes.index(controller)] = restarted
-        # then the recorder dies too, mid-run: its bag must be repairable, losing ~ one flush period
-        _wait(lambda: "episode 0" in (run / "logs" / KILL_NS / "controller-restarted.log").read_text(), 60,
-              "controller restarted")
-        time.sleep(4.0)
-        recorder = next(p for p in launcher.processes if p.name == c.RECORDER_NODE.node_name)
-        os.kill(recorder.popen.pid, signal.SIGKILL)
-        recorder_killed_ns = time.time_ns()             # the bag's log times are wall time
-        recorder.popen.wait(timeout=10)
-        launcher.processes.remove(recorder)
-        time.sleep(1.0)
-        dead = {p.label: p.popen.poll() for p in launcher.processes if p.popen.poll() is not None}
-        assert not dead, dead                            # the rest of the graph kept running
-    finally:
-        codes = launcher.shutdown()
-    from rps3.bag_repair import repair_bag
-    report = repair_bag(run / "bag")
-    lost = (recorder_killed_ns - report.last_timestamp_ns) * 1e-9
-    print(f"\nrecorder SIGKILL: {report.total_messages} messages recovered, the last {lost:.2f} s "
-          f"before the kill lost ({report.bytes_lost} bytes)")
-    assert lost < 1.0 + 0.2
-    bad = {label: code for label, code in codes.items() if code not in (0, -signal.SIGINT)}
-    assert not bad, bad
-
-    commands, spools = [], []
-    valves = c.full_name(c.VALVE_VOLTAGES, KILL_NS)
-    for topic, _, msg in read_messages(run / "bag", {valves, c.full_name(c.GROUND_TRUTH, KILL_NS)}):
-        stamp = c.stamp_to_ns(msg.header.stamp)
-        if topic == valves:
-            commands.append((stamp, c.epoch_of(msg.header.frame_id), np.asarray(msg.effort)))
-        else:
-            spools.append((stamp, np.asarray(msg.position)[SPOOL]))
-    commands.sort()
-    spools.sort(key=lambda s: s[0])
-    stamps = np.array([s for s, _, _ in commands])
-    gap = int(np.argmax(np.diff(stamps)))
-    last, resumed = stamps[gap], stamps[gap + 1]
-    assert (resumed - last) * 1e-9 > 1.0, "no outage in the command stream"
-    assert commands[gap + 1][1] > commands[gap][1], "the restarted controller kept the old epoch"
-    before = [(s, v) for s, v in spools if last - 100 * c.CONTROL_PERIOD_NS <= s <= last]
-    # Known limitation (real time on this VM): a stall of the plant process itself can trip its
-    # watchdog while the controller saw no gap and so kept its epoch; the valves then already stand
-    # at null when the controller is killed and there is no time to safe state to measure.
-    moving = bool(before) and any(np.max(np.abs(v - null)) > 0.05 for _, v in before)
-    # the restart waits 1.5 s and boots for seconds more: the first second after the last command is
-    # surely the outage (the bag may miss the restarted controller's first commands: discovery)
-    outage = [(s, v) for s, v in spools if last <= s < last + 1_000_000_000]
-    if len(outage) < 50:
-        # the plant publishes no sample it stepped late, and the recorder reads best effort: on a
-        # loaded machine the outage can be nearly absent from the bag - nothing to judge, say so
-        pytest.skip(f"only {len(outage)} ground_truth samples recorded in the second after the kill")
-    safe_at = _settled(outage, null)
-    assert safe_at is not None, "valves not at null while the controller was dead"
-    time_to_safe = (safe_at - last) * 1e-9
-    print(f"\ncontroller SIGKILL: valves at null {time_to_safe * 1e3:.0f} ms after its last command "
-          f"(command_timeout {timeout * 1e3:.0f} ms){'' if moving else ' - ALREADY AT NULL before the kill'}; "
-          f"restart resumed after {(resumed - last) * 1e-9:.2f} s")
-    assert time_to_safe < timeout + 0.03 + 0.2
-    after = [v for s, v in spools if resumed + 200 * c.CONTROL_PERIOD_NS <= s]
-    assert after and max(float(np.max(np.abs(v - null))) for v in after) > 0.05, "commands not passed after restart"
 
 
 @pytest.fixture(scope="module")
