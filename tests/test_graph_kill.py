@@ -211,7 +211,8 @@ def kill_run(tmp_path_factory) -> KillRun:
         for node in KILL_ORDER[:-1]:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")
             _let_the_plant_publish(logs, TRACK_AFTER)
-        kills["recorder"] = _kill_and_restart(launcher, logs, "recorder", "recording into segment 1")
+        # up: it has the latched run configuration (a late joiner gets it after discovery)
+        kills["recorder"] = _kill_and_restart(launcher, logs, "recorder", "run configuration received")
         _let_the_plant_publish(logs, 3.0)
         dead = {p.label: p.popen.poll() for p in launcher.processes if p.popen.poll() is not None}
         assert not dead, f"nodes died during the run: {dead}"

@@ -96,6 +96,7 @@ class RecorderNode(ros.GraphNode):
                 config = json.loads(deserialize_message(raw, String).data)
                 writer.custom_data["rps3_run"] = config
                 writer.record_custom_data()            # in the file now: a SIGKILL must not lose it
+                self.get_logger().info("run configuration received (in the bag's custom_data)")
                 self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
                 if cdr.stamp_ns(raw) == self.final_stamp:
