@@ -215,13 +215,13 @@ class GraphNode(rclpy.node.Node):
         self.options = RunOptions.from_parameters(self.common)
         self.clock_mode = self.options.clock_mode
         self.rejected = 0
-        self.declare_parameter("realtime_priority", 0, describe(
-            "SCHED_FIFO priority of every thread of this process, 1-98 (0 = default time-sharing); "
-            "without CAP_SYS_NICE the node runs time-shared and says so (rps3.scheduling)",
-            0, 98, integer=True))
-        from rps3.scheduling import apply_priority
-        self.scheduling = apply_priority(self.get_parameter("realtime_priority").value)
-        if self.get_parameter("realtime_priority").value and not self.scheduling.startswith("SCHED_FIFO"):
+        self.declare_parameter("niceness", 0, describe(
+            "nice value of every thread of this process, -20 (first) .. 19 (0 = default); a negative "
+            "value without CAP_SYS_NICE is refused by the OS and the node says so (rps3.scheduling)",
+            -20, 19, integer=True))
+        from rps3.scheduling import apply_niceness
+        self.scheduling = apply_niceness(self.get_parameter("niceness").value)
+        if "refused" in self.scheduling:
             self.get_logger().warning(f"scheduling: {self.scheduling}")
         self.declare_parameter("diagnostics_period", 1.0, describe(
             "seconds (steady clock) between /diagnostics reports", 0.1, 60.0))

@@ -8,8 +8,8 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * its parameters from one generated YAML file (``--ros-args --params-file``), the namespace of its
   platform (``-r __ns:=/p1``) and, for several lockstep platforms, its platform's own ``/clock``,
 * stdout/stderr in ``<run>/logs/<namespace>/<node>.log``,
-* the SCHED_FIFO priority of its process from ``rps3/config/graph.yaml`` (parameter
-  ``realtime_priority``, applied by the node itself: rps3.scheduling).
+* the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
+  by the node itself: rps3.scheduling).
 
 Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each process group, then
 SIGTERM, then SIGKILL, with a grace period each; the recorder is stopped first, after it reported
@@ -109,9 +109,9 @@ class GraphLauncher:
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
         }
-        priorities = self.graph_config.realtime_priority
+        niceness = self.graph_config.niceness
         for spec in c.GRAPH_NODES:
-            params = {"realtime_priority": priorities.of(spec.node_name), **per_node.get(spec.node_name, {})}
+            params = {"niceness": niceness.of(spec.node_name), **per_node.get(spec.node_name, {})}
             params.update(self.node_parameters.get(spec.node_name, {}))
             if sim and spec is not c.PLANT_NODE:
                 params["use_sim_time"] = True

@@ -5,7 +5,7 @@ jitter p50/p99, sensor-to-command latency p50/p99 (plant publishes sample k -> t
 stamped t_k arrives at the plant), the share of cycles whose command arrived within 1 ms (a
 cycle the plant could not even publish counts as missed), CPU per node, and the samples the
 recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep and the
-same SCHED_FIFO priority as the plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
+same nice value as the plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
 that woke within 1 ms of their deadline.
 
 Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
@@ -24,9 +24,9 @@ import numpy as np
 
 BARE_LOOP = r"""
 import sys, time, numpy as np
-from rps3.scheduling import apply_priority
-seconds, out, priority = float(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-print("rps3 bench graph: bare loop", apply_priority(priority), file=sys.stderr, flush=True)
+from rps3.scheduling import apply_niceness
+seconds, out, niceness = float(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+print("rps3 bench graph: bare loop", apply_niceness(niceness), file=sys.stderr, flush=True)
 period = 1_000_000
 n = int(seconds * 1000)
 wake = np.empty(n, dtype=np.int64)
@@ -52,7 +52,7 @@ def register(subparsers) -> None:
     p.add_argument("--skip", choices=("real_time", "lockstep"), default=None)
     p.add_argument("--keep", type=Path, default=None, help="keep the runs' bags and logs here")
     p.add_argument("--graph-config", type=Path, default=None,
-                   help="graph YAML (process priorities; default: the packaged config/graph.yaml)")
+                   help="graph YAML (process nice values; default: the packaged config/graph.yaml)")
     p.add_argument("--profile", type=Path, default=None,
                    help="write one cProfile dump per node process into this directory")
     p.set_defaults(func=main)
@@ -92,7 +92,7 @@ def real_time(args, root: Path, log) -> None:
     seconds = args.real_time_seconds
     options = RunOptions(clock_mode="real_time", duration=max(seconds, 1.0))
     floor_out = run / "bare_loop.npy"
-    plant_priority = args.graph.realtime_priority.plant     # the floor runs as the plant does
+    plant_niceness = args.graph.niceness.plant     # the floor runs as the plant does
     log(f"real time: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
     bare = None
 
@@ -100,7 +100,7 @@ def real_time(args, root: Path, log) -> None:
         nonlocal bare
         if bare is None and "episode 0:" in text and "%" in text:
             bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(seconds), str(floor_out),
-                                     str(plant_priority)])
+                                     str(plant_niceness)])
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=600,
                         node_parameters={c.PLANT_NODE.node_name: {"timing_log": str(timing)}},
                         progress=progress, graph_config=args.graph, extra_env=args.env)

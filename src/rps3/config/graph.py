@@ -1,4 +1,4 @@
-"""Configuration of the graph's processes (``graph.yaml``): SCHED_FIFO priority per node."""
+"""Configuration of the graph's processes (``graph.yaml``): the nice value of each node's process."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,20 +9,20 @@ from .schema import load_config, quantity
 DEFAULT_GRAPH_YAML = Path(__file__).with_name("graph.yaml")
 
 
-def _priority(doc: str):
-    return quantity(unit="1", lo=0, hi=98, doc=doc)
+def _niceness(doc: str):
+    return quantity(unit="1", lo=-20, hi=19, doc=doc)
 
 
 @dataclass(frozen=True)
-class PriorityConfig:
-    """SCHED_FIFO priority (1-98) of each node process; 0 = default time-sharing (rps3.scheduling)."""
-    plant: int = _priority("samples and applies valve commands (the driver seam)")
-    controller: int = _priority("closes the loop")
-    estimator: int = _priority("online RLS, one sample behind the controller")
-    trajectory: int = _priority("desired samples, ahead of the loop")
-    recorder: int = _priority("keeps up with every stream, on no deadline")
-    identification: int = _priority("collects and solves once")
-    sequencer: int = _priority("paces episodes at ~10 Hz")
+class NicenessConfig:
+    """Nice value (-20 first .. 19 last; 0 = default) of each node process (rps3.scheduling)."""
+    plant: int = _niceness("samples and applies valve commands (the driver seam)")
+    controller: int = _niceness("closes the loop")
+    estimator: int = _niceness("online RLS, one sample behind the controller")
+    trajectory: int = _niceness("desired samples, ahead of the loop")
+    recorder: int = _niceness("keeps up with every stream, on no deadline")
+    identification: int = _niceness("collects and solves once")
+    sequencer: int = _niceness("paces episodes at ~10 Hz")
 
     def of(self, node_name: str) -> int:
         return int(getattr(self, node_name, 0))
@@ -30,7 +30,7 @@ class PriorityConfig:
 
 @dataclass(frozen=True)
 class GraphConfig:
-    realtime_priority: PriorityConfig
+    niceness: NicenessConfig
 
 
 def load_graph_config(path: str | Path | None = None, overrides: dict | None = None) -> GraphConfig:

@@ -1,0 +1,48 @@
+"""Process priorities of the graph's nodes (rps3.scheduling, config/graph.yaml)."""
+import subprocess
+import sys
+
+import pytest
+
+from rps3.config.graph import load_graph_config
+from rps3.config.schema import ConfigError
+from rps3.scheduling import apply_niceness
+
+CHILD = r"""
+import os, sys, threading, time
+from rps3.scheduling import apply_niceness
+ready, stop = threading.Event(), threading.Event()
+def worker():
+    ready.set()
+    stop.wait()
+early = threading.Thread(target=worker, daemon=True); early.start(); ready.wait()
+report = apply_niceness(int(sys.argv[1]))
+late_nice = []
+late = threading.Thread(target=lambda: late_nice.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id())))
+late.start(); late.join()
+tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+print(report)
+print(" ".join(str(os.getpriority(os.PRIO_PROCESS, t)) for t in tids), late_nice[0])
+stop.set(); early.join()
+"""
+
+
+def test_every_thread_of_the_process_gets_the_nice_value_and_new_threads_inherit_it():
+    out = subprocess.run([sys.executable, "-c", CHILD, "7"], capture_output=True, text=True, check=True).stdout
+    report, values = out.strip().splitlines()
+    nice = [int(v) for v in values.split()]
+    assert report.startswith("nice 7")
+    assert len(nice) >= 3 and set(nice) == {7}       # main, the thread that existed, the later one
+
+
+def test_a_value_outside_the_range_is_refused_naming_the_field():
+    for bad in (-21, 20, 1.5, True):
+        with pytest.raises(ValueError, match="niceness"):
+            apply_niceness(bad)
+
+
+def test_the_packaged_graph_config_orders_the_critical_chain_first():
+    nice = load_graph_config().niceness
+    assert nice.plant <= nice.controller < nice.estimator <= nice.recorder <= nice.sequencer
+    with pytest.raises(ConfigError, match="niceness.plant = -30: must be >= -20"):
+        load_graph_config(overrides={"niceness": {"plant": -30}})
