@@ -196,7 +196,11 @@ def run(factory: Callable, args=None) -> int:
                 print(f"rps3 node close: {exc}", file=sys.stderr)
                 code = code or 1
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RuntimeError as exc:     # SIGINT's handler shut the context down meanwhile (a race in rclpy)
+            if "already called" not in str(exc):
+                raise
     return code
 
 
