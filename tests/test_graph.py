@@ -93,6 +93,46 @@ def test_graph_equals_the_in_process_runner_and_tracks(lockstep_run):
     assert np.all(rms < 0.2 * span), (rms, span)
 
 
+NODE_KEYS = {   # node-specific /diagnostics keys (besides the base report's) of each node
+    c.PLANT_NODE: ("valves.safe", "valves.controller_epoch", "loop.cycles", "pressure_min"),
+    c.TRAJECTORY_NODE: ("episode", "samples_published", "loop.mean_period", "loop.overruns",
+                        "plan.level", "plan.min_stroke_clearance", "plan.max_condition"),
+    c.ESTIMATOR_NODE: ("loop.cycles", "estimator.level"),
+    c.CONTROLLER_NODE: ("guard.epoch", "monitor.accepted"),
+    c.SEQUENCER_NODE: ("episode", "phase", "controller", "progress", "waiting_for", "protocol.level"),
+    c.IDENTIFICATION_NODE: ("state", "samples_rods", "samples_pressures", "condition_number",
+                            "last_error", "identification.level"),
+    c.RECORDER_NODE: ("messages", "flushes"),
+}
+
+
+def test_every_node_reports_its_health_on_diagnostics(lockstep_run):
+    from rps3.bag import read_messages
+    run, _, _ = lockstep_run
+    reports: dict[str, list[dict]] = {}
+    for _, _, msg in read_messages(run / "bag", {c.DIAGNOSTICS_TOPIC.name}):
+        for status in msg.status:
+            reports.setdefault(status.name, []).append({kv.key: kv.value for kv in status.values})
+    assert set(NODE_KEYS) == set(c.GRAPH_NODES)
+    for spec, keys in NODE_KEYS.items():
+        name = f"/{NAMESPACE}/{spec.node_name}"
+        assert reports.get(name), f"{name}: no /diagnostics report in the bag"
+        seen = set().union(*reports[name])
+        missing = {"rejected_messages", "clock_mode", *keys} - seen
+        assert not missing, (name, sorted(missing))
+    node = lambda spec: reports[f"/{NAMESPACE}/{spec.node_name}"]
+    # what the run did shows in the reports: the solve succeeded, the plan was checked, ARCPI ran
+    limit = float(node(c.IDENTIFICATION_NODE)[-1]["condition_limit"])
+    done = [r for r in node(c.IDENTIFICATION_NODE) if r["state"] == "done"]
+    assert done and 1.0 <= float(done[-1]["condition_number"]) <= limit
+    assert done[-1]["identification.level"] == "OK" and done[-1]["last_error"] == ""
+    tracking = [r for r in node(c.TRAJECTORY_NODE) if r["episode"] == "1"]
+    assert tracking and all(r["plan.level"] == "OK" for r in tracking)
+    assert float(tracking[-1]["plan.min_stroke_clearance"].split()[0]) > 0.0
+    assert any(r.get("controller") == "ARCPI" and r["waiting_for"] == "episode_status"
+               for r in node(c.SEQUENCER_NODE))
+
+
 def _start_launch(tmp_path, duration):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     cmd = [sys.executable, "-m", "rps3.cli", "launch", "--controllers", "PID", "--duration", str(duration),

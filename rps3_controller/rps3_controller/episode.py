@@ -8,6 +8,7 @@ last digit. No ROS here: the nodes only move the numbers.
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 
@@ -72,15 +73,20 @@ class ControllerCore:
                            air.supply_pressure)
         theta = self.controller.initial_theta if self.adaptive else None
         theta_b = np.zeros(3) if self.adaptive else None
-        copy.deepcopy(self).step(0, m, theta, theta_b, first=True)
+        warm = copy.deepcopy(self)
+        warm.step(0, m, theta, theta_b, first=True)
+        # and the kernel of a reference off the plan (the rejoin after a hold)
+        plan = self.trajectory.reference(0)
+        warm.step(1, m, theta, theta_b, reference=replace(plan, position=plan.position + 1e-4))
 
     def step(self, k: int, measurement: Measurement, theta=None, theta_b=None,
              first: bool = False, reference=None) -> np.ndarray:
-        """u(k) (a copy) from measurement(k), the plan's desired(k) and the estimate of step k-1.
+        """u(k) (a copy) from measurement(k), desired(k) and the estimate of step k-1.
         ``first``: the first sample this controller sees (k = 0, or later in real time).
-        ``reference``: a blended JointReference after a hold (supervisor.RejoinReference); PID
-        follows it, the model-based controllers' feedforward is precomputed along the plan and
-        follows the plan."""
+        ``reference``: None to follow the plan's desired(k) (the precomputed model, as the
+        in-process loop), or the reference to follow instead, e.g. the blend of
+        supervisor.RejoinReference after a hold or a restart: PID and the model-based controllers
+        follow it (SMC/ARC/ARCPI evaluate their model for it, arc.ReferenceModelCache.feedforward)."""
         if (k == 0 or first) and self.observer is not None:
             self.observer.reset(measurement)
             self.controller.reset(measurement)
@@ -92,10 +98,11 @@ class ControllerCore:
                               (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
             velocity = self.observer.update(measurement)
-            if self.adaptive:
-                u = self.controller.step_at(measurement, velocity, traj, k, theta, theta_b, self.dt)
+            theta_a, theta_b = (theta, theta_b) if self.adaptive else (None, None)
+            if reference is None:
+                u = self.controller.step_at(measurement, velocity, traj, k, theta_a, theta_b, self.dt)
             else:
-                u = self.controller.step_at(measurement, velocity, traj, k, None, None, self.dt)
+                u = self.controller.step(measurement, velocity, reference, theta_a, theta_b, self.dt)
         return np.array(u, dtype=float, copy=True)
 
 

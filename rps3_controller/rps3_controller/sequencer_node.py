@@ -8,6 +8,10 @@
 
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
 The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
+/diagnostics (beside the base report): the current episode (index, phase, controller), its progress
+and what the sequencer waits for (``waiting_for``: start, episode_status, identify_service,
+initial_parameters, nothing once done); ``protocol.level`` WARN while the identify service is not
+there, ERROR when the identification was refused.
 """
 from __future__ import annotations
 
@@ -49,6 +53,10 @@ class SequencerNode(ros.GraphNode):
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
         self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
         self.identify_due = False
+        self.progress = (0, 0)                # (k, samples) of the current episode, from the plant
+        self.identified_at: int | None = None  # episode the identification result came after
+        self.failure = ""
+        self.finished = False
         # every timer exists before the executor sees the node (EventsExecutor registers entities then)
         # (on the steady clock: under lockstep, sim time stands still until the first episode runs)
         self.tick = self.create_timer(0.05, self.on_tick, clock=ros.steady_clock())
@@ -67,6 +75,7 @@ class SequencerNode(ros.GraphNode):
         self.current = index
         self.last_progress = -1
         episode = self.schedule[index]
+        self.progress = (0, episode.samples)
         self.pub_episode.publish(String(data=episode.to_json()))
         print(f"EPISODE {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
 
@@ -78,6 +87,7 @@ class SequencerNode(ros.GraphNode):
         if status["episode"] != episode.index:
             return
         k = status["k"]
+        self.progress = (k, episode.samples)
         step = max(1, int(self.progress_every * episode.samples))
         if k // step > self.last_progress:
             self.last_progress = k // step
@@ -89,6 +99,7 @@ class SequencerNode(ros.GraphNode):
             self.call_identify()
         elif episode.final:
             print(f"DONE {episode.index}", flush=True)
+            self.finished = True
             self.finish(0)
         else:
             self.announce(self.current + 1)
@@ -105,15 +116,51 @@ class SequencerNode(ros.GraphNode):
     def on_identify_response(self, future) -> None:
         response = future.result()
         if not response.success:
-            self.get_logger().error(f"identification refused: {response.message}")
+            self.failure = f"identification refused: {response.message}"
+            self.get_logger().error(self.failure)
+            self.publish_diagnostics()
             self.finish(3)
 
     def on_initial_parameters(self, msg: JointState) -> None:
         if not self.waiting_identification:
             return
         self.waiting_identification = False
+        self.identified_at = self.current
         print("IDENTIFIED", flush=True)
         self.announce(self.current + 1)
+
+
+    def waiting_for(self) -> str:
+        if self.finished or self.failure:
+            return "nothing"
+        if self.current < 0:
+            return "start"
+        if self.identify_due:
+            return "identify_service"
+        if self.waiting_identification:
+            return "initial_parameters"
+        return "episode_status"
+
+    def diagnostic_values(self) -> dict:
+        waiting = self.waiting_for()
+        if self.failure:
+            level, message = "ERROR", self.failure
+        elif waiting == "identify_service":
+            level, message = "WARN", "the identify service is not available"
+        elif self.finished:
+            level, message = "OK", "protocol complete"
+        else:
+            level, message = "OK", f"waiting for {waiting}"
+        out = {"episodes": len(self.schedule), "episode": self.current, "waiting_for": waiting,
+               "protocol.level": level, "protocol.message": message}
+        if 0 <= self.current < len(self.schedule):
+            episode = self.schedule[self.current]
+            k, samples = self.progress
+            out.update({"phase": episode.phase, "controller": episode.controller,
+                        "progress": f"{k}/{samples}",
+                        "progress_fraction": f"{k / max(1, episode.samples - 1):.3f}"})
+        out["identified_after_episode"] = "-" if self.identified_at is None else self.identified_at
+        return out
 
 
 def main(args=None) -> int:

@@ -76,8 +76,9 @@ class TrajectoryNode(ros.GraphNode):
     def on_status(self, msg: String) -> None:
         status = json.loads(msg.data)
         if self.episode is not None and status["episode"] == self.episode.index:
-            ahead = self.next_k - 1 - status["k"]
-            self.min_lead = ahead if self.min_lead is None else min(self.min_lead, ahead)
+            if self.next_k < self.episode.samples:     # (at the episode's end nothing is left to lead)
+                ahead = self.next_k - 1 - status["k"]
+                self.min_lead = ahead if self.min_lead is None else min(self.min_lead, ahead)
             self.loop_timing.tick(status["k"] * self.dt)
             self.publish_up_to(status["k"] + self.lead)
 

@@ -6,12 +6,19 @@ and hands the least-squares solve to a worker thread, so the node keeps collecti
 while it runs; the worker waits until all samples of the episode are in, solves, and publishes
 ``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets it) and
 ``identification_report`` (JSON). A second request while a solve runs is refused with a message.
+
+/diagnostics (beside the base report): ``state`` idle | collecting | solving | done | failed,
+samples collected against the episode's, the condition number of the last solve (against
+estimation.yaml's refusal limit), its residual and identified mass, and the last error;
+``identification.level`` ERROR after a failed solve.
 """
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
+from time import monotonic
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -21,6 +28,9 @@ from std_srvs.srv import Trigger
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+
+
+IDLE, COLLECTING, SOLVING, DONE, FAILED = "idle", "collecting", "solving", "done", "failed"
 
 
 class IdentificationNode(ros.GraphNode):
@@ -38,6 +48,12 @@ class IdentificationNode(ros.GraphNode):
         self.pressures: dict[int, tuple] = {}
         self.worker: threading.Thread | None = None
         self.rejected = 0
+        self.state = IDLE
+        self.last_error = ""
+        self.condition_number = math.nan
+        self.residual_rms = math.nan
+        self.identified_mass = math.nan
+        self.solve_seconds = math.nan
         self.pub_params = self.publisher(c.INITIAL_PARAMETERS, JointState)
         self.pub_report = self.publisher(c.IDENTIFICATION_REPORT, String)
         self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
@@ -62,6 +78,7 @@ class IdentificationNode(ros.GraphNode):
             self.trajectory = trajectory_of(episode, self.scenario, self.settings)
             self.rods = {}
             self.pressures = {}
+            self.state = COLLECTING
 
     def on_rods(self, msg: JointState) -> None:
         self._collect(msg, self.rods, convert.rod_positions)
@@ -100,6 +117,8 @@ class IdentificationNode(ros.GraphNode):
         elif self.worker is not None and self.worker.is_alive():
             response.success, response.message = False, "a solve is already running"
         else:
+            with self.lock:
+                self.state = SOLVING
             self.worker = threading.Thread(target=self.solve, args=(self.episode,), daemon=True)
             self.worker.start()
             response.success = True
@@ -110,6 +129,7 @@ class IdentificationNode(ros.GraphNode):
     def solve(self, episode: c.Episode) -> None:
         from rps3.experiment import geometry_of
         from rps3.identification import IdentificationSamples, identify
+        started = monotonic()
         with self.lock:
             ready = self.complete.wait_for(
                 lambda: len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples,
@@ -132,6 +152,13 @@ class IdentificationNode(ros.GraphNode):
         except ValueError as exc:
             self.report({"episode": episode.index, "error": str(exc)})
             return
+        with self.lock:
+            self.state = DONE
+            self.last_error = ""
+            self.condition_number = result.condition_number
+            self.residual_rms = result.residual_rms
+            self.identified_mass = result.mass
+            self.solve_seconds = monotonic() - started
         values = np.concatenate([result.theta0.ravel(), [result.mass], result.first_moment,
                                  result.inertia, [result.condition_number]])
         self.pub_report.publish(String(data=json.dumps({
@@ -148,8 +175,32 @@ class IdentificationNode(ros.GraphNode):
                                f"{result.condition_number:.1f}")
 
     def report(self, content: dict) -> None:
+        """A failed solve: logged, published, and kept for /diagnostics (the caller may hold the lock)."""
+        self.state = FAILED
+        self.last_error = str(content.get("error"))
         self.get_logger().error(f"identification failed: {content.get('error')}")
         self.pub_report.publish(String(data=json.dumps(content, sort_keys=True)))
+
+    def diagnostic_values(self) -> dict:
+        with self.lock:
+            episode = self.episode
+            out = {"state": self.state, "episode": -1 if episode is None else episode.index,
+                   "samples_expected": 0 if episode is None else episode.samples,
+                   "samples_rods": len(self.rods), "samples_pressures": len(self.pressures),
+                   "condition_number": f"{self.condition_number:.2f}",
+                   "condition_limit": f"{self.settings.estimation.identification.max_condition_number:g}",
+                   "residual_rms": f"{self.residual_rms:.4g} N",
+                   "identified_mass": f"{self.identified_mass:.3f} kg",
+                   "solve_time": f"{self.solve_seconds:.2f} s", "last_error": self.last_error}
+            state = self.state
+        if state == FAILED:
+            out["identification.level"], out["identification.message"] = "ERROR", self.last_error
+        else:
+            out["identification.level"] = "OK"
+            out["identification.message"] = {IDLE: "no identification episode yet",
+                                              COLLECTING: "collecting samples",
+                                              SOLVING: "solving", DONE: "identified"}[state]
+        return out
 
     def close(self) -> None:
         if self.worker is not None:

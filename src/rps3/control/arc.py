@@ -10,6 +10,10 @@ Step 1, force level (Eqs. 34-39), per axis with e = x - x_d, e_s = e_dot + K_x e
   (posture-dependent M_e, gravity moments of an off-centre load, velocity products), see
   nominal.ReferenceDynamics. M_e is the full 3x3 joint-space mass matrix (the paper's diagonal is
   its special case; with a seated load the off-diagonal terms are a third of the diagonal).
+  Along the plan F_ff, F_ff' and M_e are precomputed; for a reference off the plan (the rejoin
+  blend after a hold, supervisor.RejoinReference) the same model is evaluated for that reference
+  at each step (nominal.OnlineReferenceDynamics), so no term of Eqs. (36)-(42) refers to a
+  motion other than the one followed.
 * -d_c1_hat is the fast dynamic compensator p_Lda2 (Eqs. 37-38): d_c1_hat_dot = gamma_1 e_s, held
   when |d_c1_hat| = d_c1M and the rate points outward (the printed "or" read as "and").
 * -H_1^2/(4 eta_1) e_s is the robust feedback p_Lds2 (Eq. 39).
@@ -56,7 +60,8 @@ import numpy as np
 from ..config.control import ControlConfig
 from ..config.platform import PlatformConfig
 from ..kinematics import PlatformGeometry
-from .nominal import H_P, P_AA, P_K, ReferenceDynamics, RigidBodyModel, load_pressure_rate_terms
+from .nominal import (H_P, P_AA, P_K, OnlineReferenceDynamics, ReferenceDynamics, RigidBodyModel,
+                      load_pressure_rate_terms)
 from .valve_model import invert_flow, pack_model
 
 # Gains vector layout.
@@ -139,7 +144,10 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
 
 
 class ReferenceModelCache:
-    """Shared by the model-based controllers: ReferenceDynamics per trajectory, built on demand."""
+    """Shared by the model-based controllers: the rigid-body model along the plan
+    (ReferenceDynamics per trajectory, built on demand) and, for references that leave the plan
+    (the rejoin after a hold, supervisor.RejoinReference), the same model evaluated on the fly
+    (nominal.OnlineReferenceDynamics)."""
 
     def __init__(self, platform: PlatformConfig, geometry: PlatformGeometry, body: RigidBodyModel,
                  rigid_body: bool, feedback_body: RigidBodyModel | None = None):
@@ -147,6 +155,8 @@ class ReferenceModelCache:
         self.feedback_body = feedback_body
         self._source = None
         self.dynamics: ReferenceDynamics | None = None
+        self._online: OnlineReferenceDynamics | None = None
+        self.off_plan_samples = 0         # references evaluated on the fly (diagnostics, tests)
 
     def for_reference(self, ref) -> tuple[ReferenceDynamics, int]:
         source = ref.source
@@ -166,6 +176,41 @@ class ReferenceModelCache:
 
     def prepare(self, trajectory) -> ReferenceDynamics:
         return self.for_trajectory(trajectory)
+
+    @property
+    def online(self) -> OnlineReferenceDynamics:
+        if self._online is None:
+            self._online = OnlineReferenceDynamics(
+                self.geometry, self.body, self.platform.simulation.gravity,
+                self.platform.cylinder.moving_mass, rigid_body=self.rigid_body,
+                feedback_body=self.feedback_body)
+        return self._online
+
+    def feedforward(self, ref) -> tuple:
+        """(F_ff, dF_ff/dt, feedback M_e, M_e^-1) for ``ref``: the precomputed row when ``ref`` is
+        its trajectory's own sample (the plan: the same arrays as step_at reads, so the numbers are
+        those of the plan to the last digit), else the model evaluated for ``ref`` itself."""
+        if on_plan(ref):
+            dyn, k = self.for_reference(ref)
+            return dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k]
+        self.off_plan_samples += 1
+        sample = self.online.evaluate(ref)
+        return sample.force, sample.force_rate, sample.feedback_mass, sample.mass_inverse
+
+
+_REFERENCE_FIELDS = ("position", "velocity", "acceleration", "jerk", "posture", "posture_dot",
+                     "posture_ddot")
+
+
+def on_plan(ref) -> bool:
+    """True when ``ref`` is sample ``ref.index`` of its trajectory ``ref.source`` unchanged (a
+    blended reference keeps index and source but not the values)."""
+    source = ref.source
+    if source is None or not 0 <= ref.index < len(source):
+        return False
+    k = ref.index
+    return all(np.asarray(getattr(ref, name)).tolist() == getattr(source, name)[k].tolist()
+               for name in _REFERENCE_FIELDS)      # exact, and cheap on 3-vectors
 
 
 def feedback_body_for(control_cfg: ControlConfig, platform_cfg: PlatformConfig):
@@ -223,23 +268,28 @@ class ArcController:
         self.u[:] = self.platform.valve.null_voltage
 
     def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float) -> np.ndarray:
-        """Valve voltages (3,) for measurement(k), desired(k) and the estimate of step k-1."""
-        dyn, k = self.reference_model.for_reference(ref)
+        """Valve voltages (3,) for measurement(k), the reference ``ref`` and the estimate of step
+        k-1. ``ref`` is the plan's desired(k) or any other reference, e.g. the rejoin blend after a
+        hold (supervisor.RejoinReference): F_ff, its rate and M_e are then evaluated for ``ref``
+        itself (ReferenceModelCache.feedforward), so that Eqs. (36)-(42) see the motion they are
+        asked to follow."""
+        ff, ff_dot, mass, mass_inv = self.reference_model.feedforward(ref)
         return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
-                          dyn, k, theta_a, theta_b, dt)
+                          ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a, theta_b,
                 dt: float) -> np.ndarray:
         """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop)."""
         dyn = self.reference_model.for_trajectory(trajectory)
         return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
-                          trajectory.acceleration[k], dyn, k, theta_a, theta_b, dt)
+                          trajectory.acceleration[k], dyn.force[k], dyn.force_rate[k],
+                          dyn.feedback_mass[k], dyn.mass_inverse[k], theta_a, theta_b, dt)
 
-    def _step(self, measurement, xdot_hat, xd, xd1, xd2, dyn, k, theta_a, theta_b, dt):
+    def _step(self, measurement, xdot_hat, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, theta_a,
+              theta_b, dt):
         arc_kernel(self.model, self.gains, self.state, measurement.rod_position,
                    measurement.pressure_a, measurement.pressure_b, xdot_hat, xd, xd1, xd2,
-                   dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k],
-                   theta_a, theta_b, dt, self.u, self.terms)
+                   ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt, self.u, self.terms)
         return self.u
 
     @property

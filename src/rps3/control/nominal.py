@@ -353,3 +353,88 @@ class ReferenceDynamics:
     def equivalent_mass(self) -> np.ndarray:
         """The paper's M_e = diag(m_i) (the diagonal of M_e at home), kg: for the estimator."""
         return np.diag(self.home_mass).copy()
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """The rigid-body model at one reference sample: what one row of ReferenceDynamics holds."""
+    mass: np.ndarray              # M_e(q_r) (3,3)
+    mass_inverse: np.ndarray
+    force: np.ndarray             # F_ff (3,): the leg forces that produce the reference motion
+    force_rate: np.ndarray        # dF_ff/dt (3,), with the M_e x_r''' jerk term
+    static_force: np.ndarray      # F_static(q_r) (3,), gravity only
+    feedback_mass: np.ndarray     # the feedback body's M_e(q_r) (3,3) (arc.py, "Feedback mass")
+
+
+class OnlineReferenceDynamics:
+    """:class:`ReferenceDynamics` for one reference sample at a time, evaluated on the fly.
+
+    For references that are not known in advance: the rejoin after a hold
+    (:class:`rps3.supervisor.RejoinReference`) blends the rods' hold position into the plan, so
+    the model must be evaluated along the blended motion x_r (with x_r', x_r'', x_r''') instead
+    of the plan's precomputed x_d. The equations are those of :func:`joint_space_dynamics`
+    (Newton-Euler of the board, Eqs. 25-26, mapped onto the legs by virtual power), fed with the
+    posture the reference describes:
+
+    * q_r = FK(x_r) (Newton on Eq. 3, all stencil points at once), q_r' = J^-1 x_r',
+      q_r'' = J^-1 (x_r'' - J' q_r'), d/dt [v; omega] = T q_r'' + T' q_r' (J', T' by a central
+      difference along q_r', exact to O(eps^2));
+    * dF_ff/dt as the derivative of F_ff along the reference's own motion: the model force is a
+      function G(x, x', x'') of the joint motion, so dF/dt = [G(x + d x', x' + d x'', x'' + d x''')
+      - G(x - d x', x' - d x'', x'' - d x''')] / (2 d), exact to O(d^2) (no x'''' is needed).
+
+    ReferenceDynamics interpolates the same model between 20 ms grid points (cubic splines,
+    about 1e-5 of the signal), so the two agree to that accuracy on the plan (tests/test_rejoin.py)
+    and the switch from the blend back onto the plan's model is no jump. With ``rigid_body=False``
+    it is the paper's model: F_ff = M_e x_r'', dF_ff/dt = M_e x_r''' with constant diagonal M_e.
+    """
+
+    TIME_STEP = 1e-4          # s: d and eps; truncation (omega d)^2/6 < 1e-6 below 15 Hz,
+    #                           round-off 1e-16 |F| / d, negligible
+
+    def __init__(self, geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
+                 rod_mass: float, rigid_body: bool = True,
+                 feedback_body: RigidBodyModel | None = None):
+        from ._reference_kernel import pack_body, pack_geometry
+
+        self.rigid_body = rigid_body
+        separate = feedback_body is not None and not same_body(feedback_body, body)
+        self._geo = pack_geometry(geom)
+        self._body = pack_body(body, gravity, rod_mass)
+        self._feedback = pack_body(feedback_body if separate else body, gravity, rod_mass)
+        self._separate = separate
+        home_mass = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
+                                         np.zeros(3), rod_mass=rod_mass)[0]
+        self.home_mass = home_mass
+        self._diagonal = np.diag(np.diag(home_mass))
+        self._feedback_diagonal = self._diagonal
+        if separate:
+            fb_home = joint_space_dynamics(geom, feedback_body, gravity, np.zeros(3),
+                                           np.zeros(3), np.zeros(3), rod_mass=rod_mass)[0]
+            self._feedback_diagonal = np.diag(np.diag(fb_home))
+        self._posture: np.ndarray | None = None     # the last solution: FK's warm start for
+        self._index = -2                             # the next sample
+
+    def evaluate(self, ref) -> ReferenceSample:
+        """The model at ``ref`` (a :class:`rps3.trajectory.JointReference`: x, x', x'', x''';
+        the forward kinematics starts from the previous sample's posture, or ``ref.posture``)."""
+        from ..kinematics import KinematicsError
+        from ._reference_kernel import reference_sample
+
+        x, v, a, j = (np.asarray(getattr(ref, name), float)
+                      for name in ("position", "velocity", "acceleration", "jerk"))
+        if not self.rigid_body:
+            diag = self._diagonal
+            return ReferenceSample(diag, np.linalg.inv(diag), a @ diag.T, j @ diag.T, np.zeros(3),
+                                   self._feedback_diagonal)
+        follows = self._posture is not None and ref.index == self._index + 1
+        guess = self._posture if follows else np.asarray(ref.posture, float)
+        posture, mass, feedback = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+        force, rate, static = np.empty(3), np.empty(3), np.empty(3)
+        if not reference_sample(self._geo, self._body, self._feedback, self._separate, x, v, a, j,
+                                np.array(guess, float), self.TIME_STEP, posture, mass, force, rate,
+                                static, feedback):
+            raise KinematicsError(f"reference: forward kinematics did not converge for rod "
+                                  f"positions {np.array2string(x * 1e3, precision=3)} mm")
+        self._posture, self._index = posture, ref.index
+        return ReferenceSample(mass, np.linalg.inv(mass), force, rate, static, feedback)

@@ -135,24 +135,27 @@ class SmcController:
         self.u[:] = self.platform.valve.null_voltage
 
     def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3) -> np.ndarray:
-        dyn, k = self.reference_model.for_reference(ref)
+        """Valve voltages for measurement(k) and the reference ``ref``: the plan's desired(k) or
+        any other (the rejoin blend), whose model terms are then evaluated for ``ref`` itself
+        (arc.ReferenceModelCache.feedforward)."""
+        ff, ff_dot, mass, mass_inv = self.reference_model.feedforward(ref)
         return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
-                          dyn, k, dt)
+                          ff, ff_dot, mass, mass_inv, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a=None, theta_b=None,
                 dt: float = 1e-3) -> np.ndarray:
         """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop)."""
         dyn = self.reference_model.for_trajectory(trajectory)
         return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
-                          trajectory.acceleration[k], dyn, k, dt)
+                          trajectory.acceleration[k], dyn.force[k], dyn.force_rate[k],
+                          dyn.feedback_mass[k], dyn.mass_inverse[k], dt)
 
-    def _step(self, measurement, xdot_hat, xd, xd1, xd2, dyn, k, dt):
+    def _step(self, measurement, xdot_hat, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, dt):
         if abs(dt - self.gains[S_DT]) > 1e-12:
             self.gains[S_DT] = dt
         smc_kernel(self.model, self.gains, self.state, measurement.rod_position,
                    measurement.pressure_a, measurement.pressure_b, xdot_hat, xd, xd1, xd2,
-                   dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k],
-                   self.u, self.terms)
+                   ff, ff_dot, mass, mass_inv, self.u, self.terms)
         return self.u
 
     @property

@@ -1,0 +1,240 @@
+"""The model-based controllers follow the rejoin after a hold (issue 5: "resumes ... no jump").
+
+After a hold the rods stand away from the plan; supervisor.RejoinReference blends from where they
+stand onto the plan. SMC/ARC/ARCPI evaluate their rigid-body model for that blended reference on
+the fly (nominal.OnlineReferenceDynamics, the numba kernel of control/_reference_kernel.py) and use
+the precomputed model (ReferenceDynamics) on the plan, so runs without a hold keep their numbers to
+the last digit.
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rps3.config.safety import load_safety_config
+from rps3.config.scenario import load_scenario
+from rps3.control import _reference_kernel as kernel
+from rps3.control.arc import ReferenceModelCache, feedback_body_for, on_plan
+from rps3.control.nominal import (OnlineReferenceDynamics, ReferenceDynamics, RigidBodyModel,
+                                  joint_space_dynamics)
+from rps3.experiment import Settings, geometry_of, run_identification, trajectory_for
+from rps3.kinematics import inverse_kinematics, twist_jacobian, velocity_jacobian
+from rps3.plant import Plant
+from rps3.supervisor import RejoinReference
+
+FIELDS = ("force", "force_rate", "mass", "mass_inverse", "static_force", "feedback_mass")
+
+
+@pytest.fixture(scope="module")
+def settings():
+    return Settings.default()
+
+
+@pytest.fixture(scope="module")
+def model(settings):
+    """A seated 50 kg load (centre of mass 0.25 m above the board: posture-dependent M_e and
+    gravity moments), the empty board as feedback body, along 6 s of the compound sine (the
+    start ramp ends at 3 s)."""
+    platform = settings.platform
+    geom = geometry_of(platform)
+    body = RigidBodyModel.from_config(platform.board, platform.load("50kg"))
+    feedback = feedback_body_for(settings.control, platform)
+    traj = trajectory_for(settings, load_scenario("compound").trajectory, 6.0)
+    args = (geom, body, platform.simulation.gravity, platform.cylinder.moving_mass)
+    return geom, body, feedback, traj, args
+
+
+def test_kernel_kinematics_and_dynamics_equal_the_numpy_functions(model):
+    geom, body, _, _, args = model
+    geo = kernel.pack_geometry(geom)
+    packed = kernel.pack_body(body, args[2], args[3])
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = rng.uniform([-0.15, -0.15, -0.04], [0.15, 0.15, 0.04])
+        qd, qdd = rng.normal(0, 0.5, 3), rng.normal(0, 3.0, 3)
+        rods, jac, tj, rot, nz = np.empty(3), np.empty((3, 3)), np.empty((6, 3)), np.empty((3, 3)), np.empty(3)
+        kernel.kinematics(geo, q, rods, jac, tj, rot, nz)
+        assert np.allclose(rods, inverse_kinematics(geom, q, check=False), rtol=0, atol=1e-13)
+        assert np.allclose(jac, velocity_jacobian(geom, q), rtol=0, atol=1e-13)
+        assert np.allclose(tj, twist_jacobian(geom, q), rtol=0, atol=1e-13)
+        back, ok = kernel.forward_kinematics(geo, rods, np.zeros(3), 1e-12, 50)
+        assert ok and np.allclose(back, q, rtol=0, atol=1e-10)
+        twist_dot = rng.normal(0, 2.0, 6)
+        rod_acc = jac @ qdd
+        expected = joint_space_dynamics(geom, body, args[2], q, qd, qdd, twist_dot=twist_dot,
+                                        rod_mass=args[3], rod_acceleration=rod_acc)
+        mass, force, static = np.empty((3, 3)), np.empty(3), np.empty(3)
+        kernel.joint_space_dynamics(packed, rot, jac, tj, nz, qd, twist_dot, rod_acc, mass, force, static)
+        for got, want in zip((mass, force, static), expected):
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+
+
+def test_on_the_fly_model_equals_the_precomputed_one_on_the_plan(model):
+    """Blend off (the plan's own samples): the same numbers as ReferenceDynamics. With splines
+    through every sample (stride 1, h = 1 ms) the interpolation error is (omega h)^4/384 ~ 1e-13,
+    so values agree to round-off and the Newton tolerance; the rate, a central difference here and
+    a spline derivative there, to 1e-5 of its range. The controllers' 20 ms grid is exact to
+    about 1e-5 of the signal (ReferenceDynamics' docstring), which bounds the step at the end of
+    a rejoin, when the controller switches back to the precomputed model."""
+    _, _, feedback, traj, args = model
+    exact = ReferenceDynamics(*args, traj, stride=1, feedback_body=feedback)
+    coarse = ReferenceDynamics(*args, traj, feedback_body=feedback)
+    online = OnlineReferenceDynamics(*args, feedback_body=feedback)
+    interior = range(20, len(traj) - 20, 7)        # away from the splines' end conditions
+    worst = {name: 0.0 for name in FIELDS}
+    worst_coarse = {name: 0.0 for name in FIELDS}
+    for k in interior:
+        sample = online.evaluate(traj.reference(k))
+        for name in FIELDS:
+            scale = np.max(np.abs(getattr(exact, name)))
+            worst[name] = max(worst[name], np.max(np.abs(getattr(sample, name) - getattr(exact, name)[k])) / scale)
+            worst_coarse[name] = max(worst_coarse[name],
+                                     np.max(np.abs(getattr(sample, name) - getattr(coarse, name)[k])) / scale)
+    for name in FIELDS:
+        assert worst[name] < (1e-5 if name == "force_rate" else 1e-8), (name, worst)
+        if name != "force_rate":
+            assert worst_coarse[name] < 1e-5, (name, worst_coarse)
+    assert not np.array_equal(exact.feedback_mass, exact.mass)     # the board is its own body
+
+
+def test_paper_model_on_the_fly_is_the_constant_diagonal_model(model):
+    _, _, feedback, traj, args = model
+    plan = ReferenceDynamics(*args, traj, rigid_body=False, feedback_body=feedback)
+    online = OnlineReferenceDynamics(*args, rigid_body=False, feedback_body=feedback)
+    for k in (0, 1500, 4000):
+        sample = online.evaluate(traj.reference(k))
+        for name in FIELDS:
+            assert np.allclose(getattr(sample, name), getattr(plan, name)[k], rtol=1e-14, atol=1e-12), name
+
+
+def test_blended_reference_is_off_the_plan_and_gets_its_own_model(model, settings):
+    geom, body, feedback, traj, args = model
+    cache = ReferenceModelCache(settings.platform, geom, body, True, feedback)
+    k = 4000
+    plan_ref = traj.reference(k)
+    assert on_plan(plan_ref)
+    rejoin = RejoinReference(1.0)
+    rejoin.start(3.8, traj.position[k] + np.array([0.02, -0.015, 0.01]))
+    blended = rejoin.apply(plan_ref, 4.0)
+    assert not on_plan(blended)
+    ff_plan = cache.feedforward(plan_ref)
+    assert cache.off_plan_samples == 0
+    ff_blend = cache.feedforward(blended)
+    assert cache.off_plan_samples == 1
+    dyn = cache.for_trajectory(traj)
+    for got, want in zip(ff_plan, (dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k])):
+        assert np.array_equal(got, want)
+    # a 20 mm offset of the posture and a different motion: a different force
+    assert np.max(np.abs(ff_blend[0] - ff_plan[0])) > 1.0
+
+
+# ---- closed loop: ARCPI through the controller node's per-step code ------------------------------
+
+HOLD = (4.0, 4.5)          # s: valves at null for 0.5 s while the plan moves on (the rods fall behind)
+SETTLE = 0.2               # s after the rejoin: ARCPI's position loop (K_x = 45 1/s, tau 22 ms) x 9
+
+
+@pytest.fixture(scope="module")
+def arcpi(settings):
+    scenario = load_scenario("compound")
+    scenario = scenario.with_options(identification=replace(scenario.identification, duration=12.0,
+                                                            settle_time=3.0))
+    ident = run_identification(settings, scenario)
+    identified = {"mass": ident.body.mass, "first_moment": ident.body.first_moment.tolist(),
+                  "inertia": ident.body.inertia.tolist(), "theta0": ident.theta0.ravel().tolist()}
+    return scenario, identified
+
+
+def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, duration: float = 6.5):
+    """ARCPI tracks, holds null over HOLD (as the controller node does on a watchdog or fault),
+    re-initialises and resumes, with or without the rejoin blend."""
+    c = pytest.importorskip("rps3_msgs_py.contract")
+    episode_mod = pytest.importorskip("rps3_controller.episode")
+    safety = load_safety_config()
+    platform = settings.platform
+    dt = platform.simulation.control_period
+    traj = trajectory_for(settings, scenario.trajectory, duration)
+    n = len(traj)
+    episode = c.Episode(0, "tracking", "ARCPI", scenario.load, scenario.seed, n, 0)
+    core = episode_mod.ControllerCore(episode, settings, traj, identified)
+    estimator = episode_mod.EstimatorCore(episode, settings, traj, identified)
+    plant = Plant(platform, scenario.load, seed=scenario.seed)
+    measurement = plant.reset(traj.posture[0])
+    rejoin = RejoinReference(safety.resume.rejoin_time)
+    null = np.full(3, platform.valve.null_voltage)
+    theta, theta_b = estimator.initial()
+    u_previous = None
+    k0, k1 = (int(round(t / dt)) for t in HOLD)
+    voltage, rods, followed = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    for k in range(n):
+        reference = None
+        if k0 <= k < k1:
+            u = null.copy()
+        else:
+            if k == k1 and rejoin_after_hold:
+                rejoin.start(k * dt, measurement.rod_position)
+            if rejoin.active:
+                reference = rejoin.apply(traj.reference(k), k * dt)
+            u = core.step(k, measurement, theta, theta_b, first=(k == k1), reference=reference)
+        followed[k] = traj.position[k] if reference is None else reference.position
+        theta, theta_b = estimator.step(k, measurement, u_previous)
+        voltage[k], rods[k] = u, measurement.rod_position
+        u_previous = u
+        if k < n - 1:
+            measurement = plant.step(u)
+    return {"traj": traj, "u": voltage, "rods": rods, "followed": followed, "k0": k0, "k1": k1,
+            "rejoin": int(round(safety.resume.rejoin_time / dt)), "null": null,
+            "rails": (platform.valve.voltage_min, platform.valve.voltage_max),
+            "off_plan": core.controller.reference_model.off_plan_samples}
+
+
+@pytest.fixture(scope="module")
+def resumes(settings, arcpi):
+    scenario, identified = arcpi
+    return {mode: _hold_and_resume(settings, scenario, identified, mode) for mode in (True, False)}
+
+
+def _tracking_before(run):
+    """The second before the hold: how ARCPI tracks normally (error to the plan, command band)."""
+    k0 = run["k0"]
+    window = slice(k0 - 1000, k0)
+    error = np.abs(run["rods"][window] - run["traj"].position[window]).max()
+    band = np.abs(run["u"][window] - run["null"]).max()
+    step = np.abs(np.diff(run["u"][window], axis=0)).max()
+    return error, band, step
+
+
+def test_resume_with_the_rejoin_has_no_jump_and_rejoins_the_plan(resumes):
+    run = resumes[True]
+    k1, n_rejoin = run["k1"], run["rejoin"]
+    error_before, band_before, step_before = _tracking_before(run)
+    offset = np.abs(run["rods"][k1] - run["traj"].position[k1]).max()
+    assert offset > 10 * error_before          # the hold put the rods far off the plan
+    assert run["off_plan"] == n_rejoin         # the model followed the blend, sample by sample
+    after = slice(k1, k1 + 50)
+    lo, hi = run["rails"]
+    u = run["u"][after]
+    # the resume looks like normal tracking: off the rails, commands and steps of the second before
+    assert np.all((u > lo) & (u < hi))
+    assert np.abs(u - run["null"]).max() <= 2 * band_before
+    assert np.abs(np.diff(run["u"][k1 - 1:k1 + 50], axis=0))[1:].max() <= 1.5 * step_before
+    # bounded transient against the reference it follows, within the normal tracking error x 2
+    during = slice(k1, k1 + n_rejoin)
+    assert np.abs(run["rods"][during] - run["followed"][during]).max() <= 2 * error_before
+    # back on the plan within rejoin_time + SETTLE, and staying there
+    settled = slice(k1 + n_rejoin + int(SETTLE * 1000), len(run["rods"]))
+    assert np.abs(run["rods"][settled] - run["traj"].position[settled]).max() <= 2 * error_before
+
+
+def test_resume_without_the_rejoin_jumps(resumes):
+    """The same hold resumed on the plan's x_d: the offset is a step of the error, which drives the
+    valves onto their rails (what the rejoin removes)."""
+    run = resumes[False]
+    k1 = run["k1"]
+    error_before, band_before, _ = _tracking_before(run)
+    lo, hi = run["rails"]
+    u = run["u"][k1:k1 + 50]
+    assert np.any((u <= lo) | (u >= hi))
+    assert np.abs(u - run["null"]).max() > 2 * band_before
+    assert np.abs(run["rods"][k1] - run["followed"][k1]).max() > 10 * error_before
+    assert run["off_plan"] == 0
