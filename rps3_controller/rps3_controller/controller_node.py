@@ -22,12 +22,14 @@ rejected and counted; saturated or frozen sensor, supply below its minimum, a ch
 pressure envelope, a rod beyond the tracking-error limit of its reference in a tracking episode ->
 the guard holds null with that reason until the fault clears, the tracking error until reset).
 The plant/driver's ``valve_gate`` (rps3.supervisor.GateStatus) closes the loop the other way: while
-it holds null on this controller's current epoch for an e-stop or its watchdog, the controller
-holds too (its integrators must not wind up against closed valves, and the tracking error is not
-judged); when it holds awaiting a new epoch (after an e-stop reset, or after a stall of the plant
-process that tripped its watchdog while this controller saw no gap), the controller re-initialises
-as after a hold of its own: new epoch, rejoin from where the rods stand. A healthy lockstep run
-never holds at the plant, so its numbers do not change.
+it holds null on this controller's current epoch for an e-stop, the controller holds too (its
+integrators must not wind up against closed valves, and the tracking error is not judged); when it
+holds for its watchdog (a stall of the plant process, or commands lost, that this controller may
+never have seen) or awaits a new epoch (after an e-stop reset), the controller re-initialises at
+once, as after a hold of its own: new epoch, rejoin from where the rods stand. Holding on a watchdog
+report instead would deadlock when the report that follows it ("awaiting a new epoch", one latched
+sample) is missed: both sides would wait for the other. A healthy lockstep run never holds at the
+plant, so its numbers do not change.
 """
 from __future__ import annotations
 
@@ -105,7 +107,7 @@ class ControllerNode(EpisodeNode):
 
     def on_valve_gate(self, msg: String) -> None:
         from rps3.safety import InputRejected
-        from rps3.supervisor import GATE_AWAITING_EPOCH, GateStatus
+        from rps3.supervisor import GATE_ESTOP, GateStatus
         try:
             status = GateStatus.from_json(msg.data)
         except InputRejected as exc:
@@ -115,16 +117,16 @@ class ControllerNode(EpisodeNode):
         guard = self.guard
         if guard is not None and status.holds(guard.epoch):
             self.get_logger().warning(f"plant holds epoch {status.epoch} at null ({status.reason}): "
-                                      f"{status.message}")
-            if status.reason == GATE_AWAITING_EPOCH and guard.acting:
-                guard.request_reinitialisation(f"plant/driver awaits a new epoch ({status.message})")
+                                      f"{status.message}", throttle_duration_sec=1.0)
+            if status.reason != GATE_ESTOP and guard.acting:
+                guard.request_reinitialisation(f"plant/driver holds null ({status.reason}: {status.message})")
 
     def plant_hold_reason(self) -> str:
-        """Why the plant/driver holds this controller's commands at null (e-stop, watchdog), else ''."""
-        from rps3.supervisor import GATE_AWAITING_EPOCH
+        """Why the plant/driver holds this controller's commands at null (an e-stop), else ''."""
+        from rps3.supervisor import GATE_ESTOP
         status = self.plant_gate
         if status is None or self.guard is None or not status.holds(self.guard.epoch) \
-                or status.reason == GATE_AWAITING_EPOCH:
+                or status.reason != GATE_ESTOP:
             return ""
         return f"plant/driver holds null ({status.reason}): {status.message}"
 
