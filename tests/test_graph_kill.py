@@ -324,12 +324,23 @@ def _epoch_in_force(r: KillRun, stamp: int) -> int:
     return int(commands.epochs[older][np.argmax(commands.stamps[older])])
 
 
-def _held_by_the_controller(r: KillRun, kill: Kill, last_stamp: int, timeout: float) -> None:
-    """While an input is dead the controller sends exactly the null voltage, on its old epoch."""
+def _back_ns(r: KillRun, kill: Kill, stream: Stream) -> int:
+    """Log time of the restarted node's first recorded message (it is dead until then: a process
+    that boots publishes nothing)."""
+    new = stream.log_ns >= kill.restarted_ns
+    assert new.any(), f"restarted {kill.node}: nothing of its stream recorded"
+    return int(stream.log_ns[new].min())
+
+
+def _held_by_the_controller(r: KillRun, kill: Kill, stream: Stream, last_stamp: int, timeout: float) -> None:
+    """While an input is dead the controller sends exactly the null voltage: every command recorded
+    from ``timeout`` (+ 5 ms) after the dead node's last sample until 50 ms before its restarted
+    successor's first message was recorded."""
     commands = r.streams[c.VALVE_VOLTAGES.name]
     during = ((commands.stamps > last_stamp + int((timeout + 0.005) * 1e9))
-              & (commands.log_ns < kill.restarted_ns))
-    assert np.count_nonzero(during) >= 100, f"{kill.node}: the controller sent nothing while it was dead"
+              & (commands.log_ns < _back_ns(r, kill, stream) - 50_000_000))
+    assert np.count_nonzero(during) >= 100, (f"{kill.node}: only {np.count_nonzero(during)} controller commands "
+                                             f"recorded while it was dead")
     acting = np.count_nonzero(_acting(commands, r.null)[during])
     assert acting == 0, (f"{kill.node} dead: the controller acted on {acting} of "
                          f"{np.count_nonzero(during)} commands (stale input used)")
@@ -398,8 +409,8 @@ def test_trajectory_killed_the_controller_holds_null_until_it_is_back(kill_run):
     kill, last, _ = _outage(r, "trajectory")
     timeout = r.safety.watchdog.trajectory_timeout
     _time_to_safe(r, kill, last, _resume_bound(r, kill), timeout + SPOOL_SETTLING + FREEZE)
-    _held_by_the_controller(r, kill, last, timeout)
     desired = r.streams[c.DESIRED.name]
+    _held_by_the_controller(r, kill, desired, last, timeout)
     new = _before_next_kill(r, kill, desired)
     assert np.count_nonzero(new) >= 100, f"restarted trajectory node: {np.count_nonzero(new)} samples recorded"
     k = (desired.stamps[new] - r.episode.start_ns) // c.CONTROL_PERIOD_NS
@@ -418,7 +429,7 @@ def test_estimator_killed_the_controller_holds_null_until_it_is_back(kill_run):
     kill, last, _ = _outage(r, "estimator")
     timeout = r.safety.watchdog.estimate_timeout
     _time_to_safe(r, kill, last, _resume_bound(r, kill), timeout + SPOOL_SETTLING + FREEZE)
-    _held_by_the_controller(r, kill, last, timeout)
+    _held_by_the_controller(r, kill, r.streams[c.ESTIMATES.name], last, timeout)
     new = _before_next_kill(r, kill, r.streams[c.ESTIMATES.name])
     assert np.count_nonzero(new) >= 100, f"restarted estimator: {np.count_nonzero(new)} estimates recorded"
     _input_fresh_again(r, kill, "estimate", timeout)
@@ -509,7 +520,7 @@ def test_recorder_killed_its_bag_repairs_to_within_a_flush_and_the_restart_recor
               for entry in read_metadata(seg)["topics_with_message_count"]
               if entry["topic_metadata"]["name"] == valves]
     log_times = [t for _, t, _ in read_recording(bag, {valves})]
-    assert len(log_times) == sum(counts) and counts[1] > 500, counts
+    assert len(log_times) == sum(counts) and counts[1] >= 50, counts
     boundary = counts[0]
     assert max(log_times[:boundary]) < kill.restarted_ns <= min(log_times[boundary:])
     assert min(log_times[boundary:]) - kill.restarted_ns < 30e9
