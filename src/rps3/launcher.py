@@ -82,6 +82,21 @@ class ManagedProcess:
         return f"{self.namespace}/{self.name}" if self.namespace else self.name
 
 
+def node_environment(log_dir: Path, extra_env: dict | None = None) -> dict:
+    """The environment of a process of the graph: discovery on this host unless the caller said
+    otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_LOG_DIR"] = str(log_dir)
+    env["PYTHONUNBUFFERED"] = "1"
+    prefix = sys.prefix
+    paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if prefix not in paths:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([prefix] + paths)
+    env.update(extra_env or {})
+    return env
+
+
 class GraphLauncher:
     """Bring up one graph per platform, run the sequencer's protocol, shut everything down."""
 
@@ -122,16 +137,7 @@ class GraphLauncher:
         return path
 
     def environment(self, log_dir: Path) -> dict:
-        env = dict(os.environ)
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        env["ROS_LOG_DIR"] = str(log_dir)
-        env["PYTHONUNBUFFERED"] = "1"
-        prefix = sys.prefix
-        paths = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-        if prefix not in paths:
-            env["AMENT_PREFIX_PATH"] = os.pathsep.join([prefix] + paths)
-        env.update(self.extra_env)
-        return env
+        return node_environment(log_dir, self.extra_env)
 
     def start(self) -> None:
         from .bag import BagError

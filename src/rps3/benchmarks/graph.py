@@ -9,7 +9,10 @@ same nice value as the plant, no ROS) in its own process gives the floor this ma
 that woke within 1 ms of their deadline.
 
 Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
-and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed.
+and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed;
+in the same run, the messaging floor (rps3.benchmarks.messaging_floor): the contract's round trip
+between a plant and a controller process with no computation, with and without the three other
+readers of the streams, which bounds any lockstep real-time factor on this machine.
 """
 from __future__ import annotations
 
@@ -164,10 +167,17 @@ def lockstep(args, root: Path, log) -> None:
     settings, scenario = settings_of(options), scenario_of(options)
     ref = run_controller(args.controller, settings, scenario, keep_record=False)
     in_process_wall = time.perf_counter() - started
+    log("lockstep: the messaging floor (plant and controller round trip, no computation)")
+    from .messaging_floor import measure
+    bare = measure(passive_readers=0)
+    floor = measure(passive_readers=3)
     same = graph.errors == ref.errors and graph.rail_share == ref.rail_share and graph.ripple == ref.ripple
     rtf = stats["real_time_factor"].get(0, float("nan"))
     print(f"\n== lockstep: full graph with recorder, {seconds:g} s of {args.controller} ==")
     print(f"  real-time factor         {rtf:6.2f} (target >= 1.5; simulated s per wall s while the episode ran)")
+    print(f"  messaging floor          {floor['round_trips_per_s'] / 1000:6.2f} (the contract's round trip alone, no "
+          f"computation, {floor['passive_readers']} passive readers: {floor['round_trips_per_s']:.0f} round trips/s; "
+          f"{bare['round_trips_per_s']:.0f} with none)")
     print(f"  whole run                {outcome['wall_seconds']:.1f} s wall (process start-up and shutdown included)")
     print(f"  every 1 kHz stream complete in the bag: {stats['complete']}")
     print(f"  tables equal to the in-process runner's (same seed): {same}")
