@@ -9,7 +9,7 @@ of a nice -10 thread is about 10x that of a nice 0 one, so the critical chain (p
 controller) gets the CPU first when it wakes, while nothing can starve.
 
 SCHED_FIFO, what ros2_control uses for its control thread, was measured and rejected here: under
-FIFO two nodes of this graph (controller, estimator) span at full CPU in the middleware's waits
+FIFO two nodes of this graph (controller, estimator) spun at full CPU in the middleware's waits
 (their time-shared helper threads never ran), which starves a 2-core machine. Nice values keep
 the ordering without that failure mode.
 
