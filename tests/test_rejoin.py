@@ -128,6 +128,20 @@ def test_blended_reference_is_off_the_plan_and_gets_its_own_model(model, setting
     assert np.max(np.abs(ff_blend[0] - ff_plan[0])) > 1.0
 
 
+def test_rods_without_a_posture_fall_back_to_the_plans_model(model, settings):
+    """FK that cannot converge (rods no posture reaches) must not stop the control loop."""
+    geom, body, feedback, traj, args = model
+    cache = ReferenceModelCache(settings.platform, geom, body, True, feedback)
+    k = 2000
+    plan_ref = traj.reference(k)
+    impossible = replace(plan_ref, position=np.array([0.4, -0.4, 0.4]))
+    with pytest.raises(ValueError):
+        OnlineReferenceDynamics(*args, feedback_body=feedback).evaluate(impossible)
+    ff = cache.feedforward(impossible)
+    assert cache.fallbacks == 1 and cache.off_plan_samples == 1
+    assert np.array_equal(ff[0], cache.for_trajectory(traj).force[k])
+
+
 # ---- closed loop: ARCPI through the controller node's per-step code ------------------------------
 
 HOLD = (4.0, 4.5)          # s: valves at null for 0.5 s while the plan moves on (the rods fall behind)

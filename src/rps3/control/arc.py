@@ -59,7 +59,7 @@ import numpy as np
 
 from ..config.control import ControlConfig
 from ..config.platform import PlatformConfig
-from ..kinematics import PlatformGeometry
+from ..kinematics import KinematicsError, PlatformGeometry
 from .nominal import (H_P, P_AA, P_K, OnlineReferenceDynamics, ReferenceDynamics, RigidBodyModel,
                       load_pressure_rate_terms)
 from .valve_model import invert_flow, pack_model
@@ -157,6 +157,7 @@ class ReferenceModelCache:
         self.dynamics: ReferenceDynamics | None = None
         self._online: OnlineReferenceDynamics | None = None
         self.off_plan_samples = 0         # references evaluated on the fly (diagnostics, tests)
+        self.fallbacks = 0                # ... of which had no posture: the plan's model was used
 
     def for_reference(self, ref) -> tuple[ReferenceDynamics, int]:
         source = ref.source
@@ -194,7 +195,16 @@ class ReferenceModelCache:
             dyn, k = self.for_reference(ref)
             return dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k]
         self.off_plan_samples += 1
-        sample = self.online.evaluate(ref)
+        try:
+            sample = self.online.evaluate(ref)
+        except KinematicsError:
+            if ref.source is None:
+                raise
+            # no posture for these rods (FK did not converge): the plan's model at this sample
+            # beats stopping the control loop; counted for /diagnostics
+            self.fallbacks += 1
+            dyn, k = self.for_reference(ref)
+            return dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k]
         return sample.force, sample.force_rate, sample.feedback_mass, sample.mass_inverse
 
 
