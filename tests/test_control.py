@@ -156,6 +156,41 @@ def test_velocity_observer_tracks_a_quantised_noisy_sine(cfg):
     assert abs(np.mean(errors)) < 2e-4
 
 
+def test_velocity_observer_predicts_through_samples_that_never_arrived(cfg):
+    """Real time skips late samples: fed every 5th sample of the same sine, the observer told how
+    many were missed keeps the velocity; folding each in as if one period had passed reads the
+    5-period displacement as one period's (about a 5-fold velocity)."""
+    platform, control = cfg
+    dt, sensors = platform.simulation.control_period, platform.sensors
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 6.0, dt)
+    amp, w = 0.04, 2 * math.pi * 0.5
+    true_x, true_v = amp * np.sin(w * t), amp * w * np.cos(w * t)
+
+    class M:
+        pass
+    told, untold = RodVelocityObserver(platform, control.velocity), RodVelocityObserver(platform, control.velocity)
+    err_told, err_untold = [], []
+    every = 5
+    for k in range(0, len(t), every):
+        meas = M()
+        noisy = true_x[k] + rng.normal(0.0, sensors.position_noise)
+        meas.rod_position = np.full(3, np.round(noisy / sensors.position_resolution) * sensors.position_resolution)
+        if k == 0:
+            told.reset(meas)
+            untold.reset(meas)
+            continue
+        v_told = told.update(meas, missed=every - 1)[0]
+        v_untold = untold.update(meas)[0]
+        if t[k] > 1.0:
+            err_told.append(v_told - true_v[k])
+            err_untold.append(v_untold - true_v[k])
+    rms_told, rms_untold = (float(np.sqrt(np.mean(np.square(e)))) for e in (err_told, err_untold))
+    peak = amp * w
+    assert rms_told < 0.05 * peak, rms_told
+    assert rms_untold > 0.5 * peak, rms_untold       # the failure the missed count removes
+
+
 # ---------------------------------------------------------------------------------------------
 # Closed loop on the plant (sensor noise and quantisation, valve dynamics, dead zone and null that
 # differ from the nominal valve, LuGre friction). 12 s runs keep CI short; the metrics use the

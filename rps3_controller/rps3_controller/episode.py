@@ -59,6 +59,7 @@ class ControllerCore:
             self.observer = RodVelocityObserver(platform, settings.control.velocity,
                                                 self.dynamics.home_mass)
         self.adaptive = self.name in ADAPTIVE
+        self.last_k: int | None = None       # the sample of the previous step
 
     def warm_up(self) -> None:
         """One step of a throwaway copy, so numba loads (or compiles) the controller's kernels now
@@ -87,22 +88,27 @@ class ControllerCore:
         in-process loop), or the reference to follow instead, e.g. the blend of
         supervisor.RejoinReference after a hold or a restart: PID and the model-based controllers
         follow it (SMC/ARC/ARCPI evaluate their model for it, arc.ReferenceModelCache.feedforward)."""
-        if (k == 0 or first) and self.observer is not None:
+        restart = k == 0 or first
+        if restart and self.observer is not None:
             self.observer.reset(measurement)
             self.controller.reset(measurement)
+        # Real time skips samples that came late: integrate over the time that really passed.
+        missed = 0 if restart or self.last_k is None else max(k - self.last_k - 1, 0)
+        self.last_k = k
+        dt = self.dt * (missed + 1)
         traj = self.trajectory
         if self.pid is not None:
             x_d, v_d = ((traj.position[k], traj.velocity[k]) if reference is None
                         else (reference.position, reference.velocity))
-            u = self.pid.step(measurement.rod_position, x_d, v_d, self.dt,
+            u = self.pid.step(measurement.rod_position, x_d, v_d, dt,
                               (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
-            velocity = self.observer.update(measurement)
+            velocity = self.observer.update(measurement, missed)
             theta_a, theta_b = (theta, theta_b) if self.adaptive else (None, None)
             if reference is None:
-                u = self.controller.step_at(measurement, velocity, traj, k, theta_a, theta_b, self.dt)
+                u = self.controller.step_at(measurement, velocity, traj, k, theta_a, theta_b, dt)
             else:
-                u = self.controller.step(measurement, velocity, reference, theta_a, theta_b, self.dt)
+                u = self.controller.step(measurement, velocity, reference, theta_a, theta_b, dt)
         return np.array(u, dtype=float, copy=True)
 
 
@@ -131,6 +137,7 @@ class EstimatorCore:
                        else np.zeros((len(trajectory), 3)))
         self.u_applied = np.full(3, platform.valve.null_voltage)
         self.p_l, self.q_l, self.f_p = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.last_k: int | None = None       # the sample of the previous update
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         return self.estimator.theta.copy(), self.estimator.theta_b.copy()
@@ -147,13 +154,18 @@ class EstimatorCore:
              first: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Fold in sample k with the voltage applied over the last period, u(k-1) (None: the
         last one known is still applied, as a real-time plant holds it)."""
-        if k == 0 or first:
+        restart = k == 0 or first
+        if restart:
             self.observer.reset(measurement)
         elif u_previous is not None:
             self.u_applied[:] = u_previous
-        velocity = self.observer.update(measurement)
+        missed = 0 if restart or self.last_k is None else max(k - self.last_k - 1, 0)   # real time
+        self.last_k = k
+        velocity = self.observer.update(measurement, missed)
         estimator_inputs(self.model, self.u_applied, measurement.rod_position, velocity,
                          measurement.pressure_a, measurement.pressure_b, self.static[k],
                          self.p_l, self.q_l, self.f_p)
+        # the estimator's filter is discretised for one period (it refuses another): a skipped
+        # sample costs the regressor one period of filtering, not a wrong velocity
         self.estimator.update(measurement.rod_position, velocity, self.p_l, self.q_l, self.f_p, self.dt)
         return self.estimator.theta.copy(), self.estimator.theta_b.copy()

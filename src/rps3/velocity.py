@@ -25,18 +25,38 @@ from .config.control import VelocityConfig
 from .config.platform import PlatformConfig
 
 
-def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> np.ndarray:
-    """Steady-state gain (3,) of the [x, v, a_d] filter with white jerk (see module doc)."""
+def _model(dt: float, measurement_variance: float, bandwidth_hz: float):
+    """Transition F and process noise Q of one period of the [x, v, a_d] white-jerk model."""
     f = np.array([[1.0, dt, 0.5 * dt * dt], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
     omega = 2.0 * np.pi * bandwidth_hz
     q = omega ** 6 * measurement_variance * dt
     qm = q * np.array([[dt ** 5 / 20, dt ** 4 / 8, dt ** 3 / 6],
                        [dt ** 4 / 8, dt ** 3 / 3, dt ** 2 / 2],
                        [dt ** 3 / 6, dt ** 2 / 2, dt]])
+    return f, qm
+
+
+def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> np.ndarray:
+    """Steady-state gain (3,) of the [x, v, a_d] filter with white jerk (see module doc)."""
+    f, qm = _model(dt, measurement_variance, bandwidth_hz)
     h = np.array([[1.0, 0.0, 0.0]])
     p = solve_discrete_are(f.T, h.T, qm, np.array([[measurement_variance]]))
     gain = p @ h.T / (h @ p @ h.T + measurement_variance)
     return gain.ravel()
+
+
+def gap_gain(dt: float, measurement_variance: float, bandwidth_hz: float, missed: int) -> np.ndarray:
+    """Gain (3,) for a measurement that follows ``missed`` samples that never arrived: the steady
+    state's a-posteriori covariance propagated over missed + 1 periods with no correction (the
+    Kalman filter's treatment of missing data). ``missed = 0`` is the steady-state gain."""
+    f, qm = _model(dt, measurement_variance, bandwidth_hz)
+    h = np.array([[1.0, 0.0, 0.0]])
+    p = solve_discrete_are(f.T, h.T, qm, np.array([[measurement_variance]]))
+    k = p @ h.T / (h @ p @ h.T + measurement_variance)
+    p = (np.eye(3) - k @ h) @ p                       # a posteriori
+    for _ in range(missed + 1):
+        p = f @ p @ f.T + qm
+    return (p @ h.T / (h @ p @ h.T + measurement_variance)).ravel()
 
 
 @numba.njit(cache=True)
@@ -64,6 +84,17 @@ def _observer_step(state, gain, dt, z, a_force):
         state[i, 2] = a + gain[2] * innovation
 
 
+@numba.njit(cache=True)
+def _observer_predict(state, dt, steps, a_force):
+    """``steps`` prediction-only steps (no measurement) for three rods, in place."""
+    half_dt2 = 0.5 * dt * dt
+    for _ in range(steps):
+        for i in range(3):
+            acc = state[i, 2] + a_force[i]
+            state[i, 0] += dt * state[i, 1] + half_dt2 * acc
+            state[i, 1] += dt * acc
+
+
 class RodVelocityObserver:
     """Velocity of the three rods from measured positions (and pressures with force_input)."""
 
@@ -74,6 +105,8 @@ class RodVelocityObserver:
         if variance <= 0.0:
             variance = 1e-14   # an ideal sensor: keep the Riccati equation well posed
         self.gain = kalman_gain(self.dt, variance, cfg.bandwidth)
+        self._variance, self._bandwidth = variance, cfg.bandwidth
+        self._gap_gains: dict[int, np.ndarray] = {0: self.gain}
         self.use_force = bool(cfg.force_input) and mass_matrix is not None
         self.area_a = platform.cylinder.bore_area
         self.area_b = platform.cylinder.annulus_area
@@ -98,12 +131,26 @@ class RodVelocityObserver:
                                    np.asarray(measurement.pressure_b, float), out)
         return out
 
-    def update(self, measurement) -> np.ndarray:
-        """Fold in measurement k; returns the velocity estimate (3,) at its time (a view)."""
+    def update(self, measurement, missed: int = 0) -> np.ndarray:
+        """Fold in measurement k; returns the velocity estimate (3,) at its time (a view).
+
+        ``missed``: samples since the last update that never arrived (real time skips late
+        samples). They are predicted through with the model and no correction, as a Kalman
+        filter treats a missing measurement; then sample k corrects with the gain of that longer
+        prediction (:func:`gap_gain`). Folding a sample
+        taken n periods later in with a one-period prediction would read the whole n-period
+        displacement as one period's: an n-fold velocity."""
         # The prediction from k-1 to k uses the force acting over that interval, i.e. the
         # pressures measured at k-1 (held).
         a_prev = self._a_force_prev if self.use_force else self._a_force
-        _observer_step(self.state, self.gain, self.dt, measurement.rod_position, a_prev)
+        gain = self.gain
+        if missed > 0:
+            missed = int(missed)
+            gain = self._gap_gains.get(missed)
+            if gain is None:
+                gain = self._gap_gains[missed] = gap_gain(self.dt, self._variance, self._bandwidth, missed)
+            _observer_predict(self.state, self.dt, missed, a_prev)
+        _observer_step(self.state, gain, self.dt, measurement.rod_position, a_prev)
         if self.use_force:
             _force_acceleration_kernel(self.mass_inverse, self.area_a, self.area_b,
                                        np.asarray(measurement.pressure_a, float),
