@@ -129,7 +129,6 @@ class SequencerNode(ros.GraphNode):
         print("IDENTIFIED", flush=True)
         self.announce(self.current + 1)
 
-
     def waiting_for(self) -> str:
         if self.finished or self.failure:
             return "nothing"
@@ -138,8 +137,8 @@ class SequencerNode(ros.GraphNode):
         if self.identify_due:
             return "identify_service"
         if self.waiting_identification:
-            return "initial_parameters"
-        return "episode_status"
+            return c.INITIAL_PARAMETERS.name
+        return c.EPISODE_STATUS.name
 
     def diagnostic_values(self) -> dict:
         waiting = self.waiting_for()
