@@ -135,6 +135,8 @@ class ControllerNode(EpisodeNode):
         if core is None:
             return
         lockstep = self.clock_mode == "lockstep"
+        if lockstep:
+            self.lockstep_resume(episode)
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
@@ -145,11 +147,15 @@ class ControllerNode(EpisodeNode):
             if stamp not in self.rods or stamp not in self.pressures:
                 return
             want = self.desired.get(stamp)
+            estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS) if core.adaptive else None
+            if lockstep and self.first and self.before_histories(stamp, want, estimate, core.adaptive):
+                self.rods.pop(stamp, None)
+                self.pressures.pop(stamp, None)
+                self.k += 1
+                continue
             if want is None and lockstep:
                 return
-            estimate = None
             if core.adaptive:
-                estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS)
                 if estimate is None and not lockstep:        # real time: the newest estimate held
                     older = [s for s in self.estimates if s < stamp]
                     estimate = self.estimates[max(older)] if older else self.last_estimate
@@ -192,6 +198,16 @@ class ControllerNode(EpisodeNode):
                 for buffer in (self.rods, self.pressures, self.desired):
                     self.prune(buffer, stamp)
                 self.prune(self.estimates, stamp - c.CONTROL_PERIOD_NS)
+
+    def before_histories(self, stamp: int, want, estimate, adaptive: bool) -> bool:
+        """Lockstep, restarted mid-episode (lockstep_resume): the sample at ``stamp`` comes from
+        the plant's transient-local history, but the trajectory's or the estimator's history
+        already starts after it (they run ahead), so its desired or estimate will never come: skip
+        to the first sample that has all its inputs."""
+        missing_desired = want is None and any(s > stamp for s in self.desired)
+        previous = stamp - c.CONTROL_PERIOD_NS
+        missing_estimate = adaptive and estimate is None and any(s > previous for s in self.estimates)
+        return missing_desired or missing_estimate
 
     def guarded(self, stamp: int, desired_now: bool, hold_reason: str = ""):
         """The guard's decision for the step at ``stamp``: the state is judged on the gap since the

@@ -91,6 +91,8 @@ class EstimatorNode(EpisodeNode):
             self.commands.clear()
             return
         lockstep = self.clock_mode == "lockstep"
+        if lockstep:
+            self.lockstep_resume(episode)
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
@@ -100,7 +102,7 @@ class EstimatorNode(EpisodeNode):
                 self.k, stamp = sample
             previous = stamp - c.CONTROL_PERIOD_NS
             u_previous = None
-            if self.k > 0:
+            if self.k > 0 and not self.first:      # the first sample re-initialises: no u(k-1) needed
                 u_previous = self.commands.get(previous)
                 if u_previous is None and lockstep:
                     return

@@ -96,6 +96,18 @@ class EpisodeNode(ros.GraphNode):
         if self.store(raw, cdr.JointStateView, convert.pressures, self.pressures) is not None:
             self.advance()
 
+    def lockstep_resume(self, episode: c.Episode) -> None:
+        """Lockstep, (re)started mid-episode: the transient-local history holds only the writer's
+        last samples (contract.LOCKSTEP depth), so sample 0 may be gone for good and waiting for it
+        would stall the loop. The oldest sample delivered is where this node starts (``first``:
+        it re-initialises there), as a real-time node starts at the newest. A node up from the
+        start always has sample 0 first: the plant publishes nothing else before its command."""
+        if not self.first or self.k != 0 or episode.stamp_ns(0) in self.rods:
+            return
+        ks = [k for k in (episode.index_of(s) for s in self.rods) if k is not None]
+        if ks:
+            self.k = min(ks)
+
     def newest_sample(self, episode: c.Episode):
         """Real time: (k, stamp) of the newest complete measurement in this episode, or None (a late
         sample is not waited for)."""

@@ -1,0 +1,147 @@
+"""Issue 5 on the lockstep graph: SIGKILL and restart of the controller and of the estimator.
+
+Lockstep (the simulation's default clock): the plant steps only on the command for its current
+sample, so while the controller is dead, or the estimator whose estimate the ARC controller waits
+for, simulated time stands still and no valve acts on a stale command: the lockstep form of the
+safe state (the real-time form, null within the watchdog, is tests/test_graph_kill.py). The
+restarted node picks the episode up from the latched ``episode`` and the transient-local samples,
+the controller re-initialises under a new epoch, and tracking must come back to its normal
+accuracy once the rejoin blend is over. Unlike the real-time graph on this VM, the lockstep graph
+tracks, so recovery is judged in every run. Starts ROS 2 processes in the test session's own DDS
+domain (tests/conftest.py), loopback only.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+pytest.importorskip("rclpy")
+from rps3_msgs_py import contract as c  # noqa: E402
+
+NS = "lockkill"
+SECONDS = 10.0                 # simulated tracking
+# Simulated s at which each node is killed. The controller's restart at 3 s finds the whole
+# episode in the plant's transient-local history (5000 samples) and recomputes it from sample 0 to
+# where the plant waits (the plant ignores those replays): a warm restart. The estimator's, at
+# 6 s, finds sample 0 gone and starts from the oldest sample delivered, re-initialised there
+# (nodes_common.EpisodeNode.lockstep_resume); before that fix it waited for sample 0 for ever.
+KILL_AT = {"controller": 3.0, "estimator": 6.0}
+DEAD_FOR = 1.0                 # wall s between a kill and its restart
+RESUME_MARGIN = 0.5e-3         # m: beyond the undisturbed run's worst rod error in the same window
+
+
+def _progress(logs):
+    path = logs / "sequencer.log"
+    if not path.exists():
+        return -1
+    lines = [line.split() for line in path.read_text().splitlines() if line.startswith("PROGRESS ")]
+    return int(lines[-1][2]) if lines else -1
+
+
+def _wait(condition, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{what}: not within {timeout} s")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from rps3.bag import read_messages, custom_data
+    from rps3.launcher import GraphLauncher, Platform
+    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
+    root = tmp_path_factory.mktemp("lockkill") / "run"
+    launcher = GraphLauncher(RunOptions(duration=SECONDS), ["ARC"], root, [Platform(NS, root / "bag")],
+                             node_parameters={c.SEQUENCER_NODE.node_name: {"progress_every": 0.002}},
+                             progress=lambda _: None)
+    logs = root / "logs" / NS
+    progress_at_kill, progress_after_outage = {}, {}
+    try:
+        launcher.start()
+        for node, at in KILL_AT.items():
+            _wait(lambda: _progress(logs) >= int(at * 1000), 300, f"{at} s simulated")
+            launcher.kill(node, NS)
+            progress_at_kill[node] = _progress(logs)
+            time.sleep(DEAD_FOR)
+            progress_after_outage[node] = _progress(logs)
+            launcher.restart(node, NS)
+        launcher.wait(timeout=180)
+        launcher.wait_recorded()
+    finally:
+        codes = launcher.shutdown()
+    bag = root / "bag"
+    config = custom_data(bag)["rps3_run"]
+    options = RunOptions.from_parameters(config["options"])
+    episode = c.Episode.from_json(json.dumps(config["episodes"][0]))
+    plan = trajectory_of(episode, scenario_of(options), settings_of(options))
+    rods, commands, non_finite = {}, {}, 0
+    for topic, _, msg in read_messages(bag, {c.full_name(c.JOINT_STATES, NS), c.full_name(c.VALVE_VOLTAGES, NS),
+                                             c.full_name(c.ESTIMATES, NS), c.full_name(c.PRESSURES, NS)}):
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        values = np.concatenate([np.asarray(msg.position, float), np.asarray(msg.effort, float)])
+        non_finite += int(np.count_nonzero(~np.isfinite(values)))
+        if topic.endswith(c.JOINT_STATES.name):
+            rods[stamp] = np.asarray(msg.position, float)
+        elif topic.endswith(c.VALVE_VOLTAGES.name):
+            commands.setdefault(stamp, []).append(c.epoch_of(msg.header.frame_id))
+    from rps3.experiment import run_tracking
+    scenario = scenario_of(options)
+    undisturbed = run_tracking("ARC", settings_of(options), plan, scenario.load, scenario.seed, None, None)
+    return dict(codes=codes, episode=episode, plan=plan, rods=rods, commands=commands,
+                non_finite=non_finite, at_kill=progress_at_kill, after_outage=progress_after_outage,
+                undisturbed=undisturbed)
+
+
+def test_the_run_completes_after_both_restarts_with_every_sample_and_no_nan(run):
+    e = run["episode"]
+    assert not {k: v for k, v in run["codes"].items() if v not in (0, -2)}, run["codes"]
+    assert len(run["rods"]) == e.samples
+    assert all(e.stamp_ns(k) in run["commands"] for k in range(e.samples - 1)), "a sample without a command"
+    assert run["non_finite"] == 0
+
+
+def test_simulated_time_stands_still_while_a_node_is_dead(run):
+    """The sequencer's progress (what the plant published) does not move during the outage (it
+    may have one report of the last samples still in flight)."""
+    for node in KILL_AT:
+        moved = run["after_outage"][node] - run["at_kill"][node]
+        assert moved <= 300, f"{node} dead, yet the plant published {moved} more samples"
+
+
+def test_the_restarted_controller_takes_over_under_a_new_epoch(run):
+    """The plant steps on the first valid command for its sample: up to the kill that is the old
+    controller's, from the restart on the new one's, under a larger epoch. (A restarted node also
+    recomputes the samples still in the transient-local history, under its new epoch; the plant
+    ignores those replays, and they come after the originals.)"""
+    e, commands = run["episode"], run["commands"]
+    epochs = [min(commands[e.stamp_ns(k)]) for k in range(e.samples - 1)]
+    changes = [k for k in range(1, len(epochs)) if epochs[k] != epochs[k - 1]]
+    kill_k = int(KILL_AT["controller"] * 1000)
+    after = [k for k in changes if k >= kill_k]
+    assert after, "no new epoch after the controller's restart"
+    k = after[0]
+    assert epochs[k] > epochs[k - 1]
+    assert k - kill_k < 1000, f"new epoch only at sample {k}"
+
+
+def test_tracking_recovers_after_each_restart(run):
+    """Once the rejoin blend is over, the rods are as close to the plan as in the same run without
+    any kill (the in-process runner, same seed), within half a millimetre."""
+    from rps3.config.safety import load_safety_config
+    rejoin = load_safety_config().resume.rejoin_time
+    e, plan, rods, ref = run["episode"], run["plan"], run["rods"], run["undisturbed"]
+    for node, at in KILL_AT.items():
+        start = int((at + 0.5 + rejoin + 0.3) * 1000)      # the kill lands within 0.5 s of `at`
+        window = range(start, min(start + 1000, e.samples))
+        error = max(float(np.max(np.abs(rods[e.stamp_ns(k)] - plan.position[k]))) for k in window)
+        normal = max(float(np.max(np.abs(ref.rod_measured[k] - ref.rod_desired[k]))) for k in window)
+        print(f"\n{node} restart: worst rod error {error * 1e3:.2f} mm over samples "
+              f"{window.start}-{window.stop} (undisturbed run {normal * 1e3:.2f} mm)")
+        assert error < normal + RESUME_MARGIN, f"{node}: {error * 1e3:.2f} mm after the rejoin"
