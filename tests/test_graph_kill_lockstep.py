@@ -1,8 +1,8 @@
-"""Issue 5 on the lockstep graph: SIGKILL and restart of the controller and of the estimator.
+"""Issue 5 on the lockstep graph: SIGKILL and restart of the controller, the trajectory node and the estimator.
 
 Lockstep (the simulation's default clock): the plant steps only on the command for its current
-sample, so while the controller is dead, or the estimator whose estimate the ARC controller waits
-for, simulated time stands still and no valve acts on a stale command: the lockstep form of the
+sample, so while the controller is dead, or the trajectory node or the estimator whose samples the
+ARC controller waits for, simulated time stands still and no valve acts on a stale command: the lockstep form of the
 safe state (the real-time form, null within the watchdog, is tests/test_graph_kill.py). The
 restarted node picks the episode up from the latched ``episode`` and the transient-local samples,
 the controller re-initialises under a new epoch, and tracking must come back to its normal
@@ -24,13 +24,15 @@ pytest.importorskip("rclpy")
 from rps3_msgs_py import contract as c  # noqa: E402
 
 NS = "lockkill"
-SECONDS = 10.0                 # simulated tracking
-# Simulated s at which each node is killed. The controller's restart at 3 s finds the whole
-# episode in the plant's transient-local history (5000 samples) and recomputes it from sample 0 to
-# where the plant waits (the plant ignores those replays): a warm restart. The estimator's, at
-# 6 s, finds sample 0 gone and starts from the oldest sample delivered, re-initialised there
-# (nodes_common.EpisodeNode.lockstep_resume); before that fix it waited for sample 0 for ever.
-KILL_AT = {"controller": 3.0, "estimator": 6.0}
+SECONDS = 12.0                 # simulated tracking
+# Simulated s at which each node is killed, each judged in its own window. The controller's
+# restart at 2 s finds the whole episode in the plant's transient-local history (5000 samples) and
+# recomputes it from sample 0 to where the plant waits (the plant ignores those replays): a warm
+# restart. The trajectory node republishes its window ahead from the plant's latched status. The
+# estimator's, at 8 s, finds sample 0 gone and starts from the oldest sample delivered,
+# re-initialised there (nodes_common.EpisodeNode.lockstep_resume); before that fix it waited for
+# sample 0 for ever.
+KILL_AT = {"controller": 2.0, "trajectory": 5.0, "estimator": 8.0}
 DEAD_FOR = 1.0                 # wall s between a kill and its restart
 RESUME_MARGIN = 0.5e-3         # m: beyond the undisturbed run's worst rod error in the same window
 
@@ -107,12 +109,17 @@ def test_the_run_completes_after_both_restarts_with_every_sample_and_no_nan(run)
     assert run["non_finite"] == 0
 
 
+TRAJECTORY_LEAD = 1000          # samples the trajectory node publishes ahead (its `lead` default)
+
+
 def test_simulated_time_stands_still_while_a_node_is_dead(run):
-    """The sequencer's progress (what the plant published) does not move during the outage (it
-    may have one report of the last samples still in flight)."""
+    """The sequencer's progress (what the plant published) does not move during the outage, but
+    for one progress report still in flight (300 samples) and, for the trajectory node, the window
+    of desired samples it had already published ahead."""
     for node in KILL_AT:
         moved = run["after_outage"][node] - run["at_kill"][node]
-        assert moved <= 300, f"{node} dead, yet the plant published {moved} more samples"
+        allowed = 300 + (TRAJECTORY_LEAD if node == "trajectory" else 0)
+        assert moved <= allowed, f"{node} dead, yet the plant published {moved} more samples"
 
 
 def test_the_restarted_controller_takes_over_under_a_new_epoch(run):
@@ -132,16 +139,25 @@ def test_the_restarted_controller_takes_over_under_a_new_epoch(run):
 
 
 def test_tracking_recovers_after_each_restart(run):
-    """Once the rejoin blend is over, the rods are as close to the plan as in the same run without
-    any kill (the in-process runner, same seed), within half a millimetre."""
+    """Once the rejoin blend is over, the rods are as close to the plan as the undisturbed run
+    (the in-process runner, same seed) within half a millimetre: in the same window after the
+    controller's restart (it replays the episode: a warm restart) and the trajectory node's (it has
+    no state to lose); after the estimator's, which re-learns from its initial estimate as at the
+    start of an episode, as in the undisturbed run's window at the same time after its own start."""
     from rps3.config.safety import load_safety_config
     rejoin = load_safety_config().resume.rejoin_time
     e, plan, rods, ref = run["episode"], run["plan"], run["rods"], run["undisturbed"]
+
+    def undisturbed(window):
+        return max(float(np.max(np.abs(ref.rod_measured[k] - ref.rod_desired[k]))) for k in window)
     for node, at in KILL_AT.items():
         start = int((at + 0.5 + rejoin + 0.3) * 1000)      # the kill lands within 0.5 s of `at`
         window = range(start, min(start + 1000, e.samples))
         error = max(float(np.max(np.abs(rods[e.stamp_ns(k)] - plan.position[k]))) for k in window)
-        normal = max(float(np.max(np.abs(ref.rod_measured[k] - ref.rod_desired[k]))) for k in window)
+        normal = undisturbed(window)
+        if node == "estimator":
+            offset = start - int(at * 1000)
+            normal = max(normal, undisturbed(range(offset, offset + len(window))))
         print(f"\n{node} restart: worst rod error {error * 1e3:.2f} mm over samples "
               f"{window.start}-{window.stop} (undisturbed run {normal * 1e3:.2f} mm)")
         assert error < normal + RESUME_MARGIN, f"{node}: {error * 1e3:.2f} mm after the rejoin"
