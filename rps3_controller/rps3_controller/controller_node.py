@@ -171,7 +171,12 @@ class ControllerNode(EpisodeNode):
             reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
             plant_hold = self.plant_hold_reason()
             desired_rod = None       # unobservable while held (the valves, not the controller, decide)
-            if episode.phase == "tracking" and self.guard.acting and not plant_hold:
+            # Lockstep, restarted: a sample the plant has already stepped past is a replay from the
+            # transient-local history (its command will never be applied; the predecessor drove
+            # those rods), so it is not judged for tracking. A running loop never has the next
+            # sample before it answered this one.
+            replay = lockstep and (stamp + c.CONTROL_PERIOD_NS) in self.rods
+            if episode.phase == "tracking" and self.guard.acting and not plant_hold and not replay:
                 desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
             verdict = self.monitor.check(measurement, desired_rod)
             hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
