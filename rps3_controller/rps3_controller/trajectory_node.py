@@ -35,6 +35,7 @@ class TrajectoryNode(ros.GraphNode):
         self.scenario = scenario_of(self.options)
         self.episode: c.Episode | None = None
         self.next_k = 0
+        self.last_status: dict | None = None      # the plant's newest episode_status
         self.pub = self.publisher(c.DESIRED, JointTrajectory)
         self.msg = ros.desired_message()
         self.declare_parameter("lead", 1000, ros.describe(
@@ -67,14 +68,22 @@ class TrajectoryNode(ros.GraphNode):
             raise
         self.plan_health = plan_health(self.trajectory, self.settings)
         self.episode = episode
-        self.next_k = 0
+        # (Re)started mid-episode in lockstep: the plant's latched status may have come before the
+        # episode (and, with the loop stalled for want of desired samples, no other will follow),
+        # so the window starts where the plant stands, not at sample 0.
+        status = self.last_status
+        start = (status["k"] if self.clock_mode == "lockstep" and status is not None
+                 and status["episode"] == episode.index else 0)
+        self.next_k = start
         self.loop_timing.reset()
         self.min_lead = None
-        self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples)")
-        self.publish_up_to(self.lead if self.clock_mode == "lockstep" else 0)
+        self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples)"
+                               + (f", from sample {start}" if start else ""))
+        self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
 
     def on_status(self, msg: String) -> None:
         status = json.loads(msg.data)
+        self.last_status = status
         if self.episode is not None and status["episode"] == self.episode.index:
             if self.next_k < self.episode.samples:     # (at the episode's end nothing is left to lead)
                 ahead = self.next_k - 1 - status["k"]
