@@ -9,20 +9,22 @@ from rps3.config.schema import ConfigError
 from rps3.scheduling import apply_niceness
 
 CHILD = r"""
-import os, sys, threading, time
+import os, sys, threading
 from rps3.scheduling import apply_niceness
 ready, stop = threading.Event(), threading.Event()
+ids = {}
 def worker():
+    ids["early"] = threading.get_native_id()
     ready.set()
     stop.wait()
 early = threading.Thread(target=worker, daemon=True); early.start(); ready.wait()
 report = apply_niceness(int(sys.argv[1]))
-late_nice = []
-late = threading.Thread(target=lambda: late_nice.append(os.getpriority(os.PRIO_PROCESS, threading.get_native_id())))
-late.start(); late.join()
-tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+def late_worker():
+    ids["late"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+late = threading.Thread(target=late_worker); late.start(); late.join()
 print(report)
-print(" ".join(str(os.getpriority(os.PRIO_PROCESS, t)) for t in tids), late_nice[0])
+print(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()),
+      os.getpriority(os.PRIO_PROCESS, ids["early"]), ids["late"])
 stop.set(); early.join()
 """
 
@@ -32,7 +34,7 @@ def test_every_thread_of_the_process_gets_the_nice_value_and_new_threads_inherit
     report, values = out.strip().splitlines()
     nice = [int(v) for v in values.split()]
     assert report.startswith("nice 7")
-    assert len(nice) >= 3 and set(nice) == {7}       # main, the thread that existed, the later one
+    assert nice == [7, 7, 7]       # the main thread, one that existed before, one created after
 
 
 def test_a_value_outside_the_range_is_refused_naming_the_field():
