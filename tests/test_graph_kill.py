@@ -95,13 +95,7 @@ class KillRun:
     diagnostics: list = field(default_factory=list)
 
 
-def _wait(condition, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{what}: not within {timeout} s")
+from graph_waits import wait_until as _wait  # noqa: E402
 
 
 def _log_has(path: Path, text: str) -> bool:

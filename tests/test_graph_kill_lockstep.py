@@ -22,6 +22,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 pytest.importorskip("rclpy")
 from rps3_msgs_py import contract as c  # noqa: E402
+from graph_waits import wait_until  # noqa: E402
 
 NS = "lockkill"
 SECONDS = 12.0                 # simulated tracking
@@ -47,12 +48,7 @@ def _progress(logs):
 
 
 def _wait(condition, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout} s")
+    wait_until(condition, timeout, what, poll=0.02)   # the kill lands close to its sample
 
 
 @pytest.fixture(scope="module")

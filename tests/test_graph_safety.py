@@ -123,13 +123,7 @@ class FakeController:
             return self.latest_stamp
 
 
-def _wait(condition, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{what}: not within {timeout} s")
+from graph_waits import wait_until as _wait  # noqa: E402
 
 
 def _wait_samples(fake, count, timeout=20.0):
