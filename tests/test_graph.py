@@ -141,13 +141,17 @@ def _start_launch(tmp_path, duration):
                             start_new_session=True)
 
 
-def _wait_for(path: Path, text: str, timeout: float) -> None:
+def _wait_for_progress(path: Path, episode: int, samples: int, timeout: float) -> int:
+    """The sample index of the first ``PROGRESS <episode> <k>`` line with k >= samples."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text():
-            return
+        if path.exists():
+            for line in path.read_text().splitlines():
+                words = line.split()
+                if words[:2] == ["PROGRESS", str(episode)] and int(words[2]) >= samples:
+                    return int(words[2])
         time.sleep(0.2)
-    raise AssertionError(f"{text!r} not in {path} within {timeout} s")
+    raise AssertionError(f"episode {episode} not at sample {samples} in {path} within {timeout} s")
 
 
 def _alive(pid: int) -> bool:
@@ -159,12 +163,17 @@ def _alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def _assert_clean(run: Path, launcher) -> None:
+def _assert_clean(run: Path, reached: int) -> None:
+    """No orphan process, and the bag holds every rod sample from the first to ``reached`` (the
+    progress seen before the interruption: lockstep streams are reliable, the recorder stops first)."""
     from rps3.bag import read_messages
     pids = json.loads((run / "processes.json").read_text())
     assert not [label for label, pid in pids.items() if _alive(pid)], "orphan nodes"
-    topics = [t for t, _, _ in read_messages(run / "bag", {"/joint_states"})]
-    assert topics, "the interrupted run's bag holds its samples"
+    stamps = sorted({c.stamp_to_ns(msg.header.stamp)
+                     for _, _, msg in read_messages(run / "bag", {c.full_name(c.JOINT_STATES)})})
+    assert len(stamps) > reached, f"the interrupted run's bag holds {len(stamps)} rod samples, not {reached + 1}"
+    steps = np.diff(stamps)
+    assert (steps == steps[0]).all(), "rod samples missing from the bag before the interruption"
 
 
 @pytest.mark.parametrize("how", ["ctrl-c", "crashed-node"])
@@ -172,7 +181,8 @@ def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, ho
     launcher = _start_launch(tmp_path, 60.0)
     run = tmp_path / "run"
     try:
-        _wait_for(run / "logs" / "root" / "sequencer.log", "PROGRESS 0 ", 180)
+        # past the start (the recorder matched, samples flowing), well before the end
+        reached = _wait_for_progress(run / "logs" / "root" / "sequencer.log", 0, 1000, 180)
         if how == "ctrl-c":
             os.kill(launcher.pid, signal.SIGINT)
         else:
@@ -185,4 +195,4 @@ def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, ho
     assert launcher.returncode == (130 if how == "ctrl-c" else 1), err[-2000:]
     if how == "crashed-node":
         assert "node controller exited with code -9" in err
-    _assert_clean(run, launcher)
+    _assert_clean(run, reached)
