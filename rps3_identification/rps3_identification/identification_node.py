@@ -3,12 +3,32 @@
 During an identification episode it collects every measurement(k) (rod positions and chamber
 pressures, matched by stamp). The ``identify`` service (std_srvs/Trigger) answers at once ("solving")
 and hands the least-squares solve to a worker thread, so the node keeps collecting and answering
-while it runs; the worker waits until all samples of the episode are in, solves, and publishes
-``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets it) and
-``identification_report`` (JSON). A second request while a solve runs is refused with a message.
+while it runs; the worker waits until the episode's collection is over, checks that every sample
+k = 0..N-1 of both streams is in (a missing one fails the solve, naming the samples), solves, and
+publishes ``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets
+it) and ``identification_report`` (JSON). A second request while a solve runs is refused.
+
+The 1 kHz readers (``joint_states``, ``pressures``) exist only while the node may need them, since
+each costs this process and every publisher a reception per sample (issue 4):
+
+* from start-up until the first sample arrives while the latest announced episode is not an
+  identification one: the plant starts the run's first episode only when its expected joint_states
+  readers (rps3_msgs_py.contract.joint_states_subscribers, this node among them) have matched, and
+  any sample proves it has started;
+* from an identification episode's announcement (created then if absent: the EventsExecutor picks
+  up entities created after the node was added) until its collection is over: both streams' last
+  sample k = N-1 is in, or a later episode is announced.
+
+In lockstep the streams are reliable, transient local with a deep history, so a reader created at
+the announcement still receives the episode from k = 0, and a reliable reader delivers in order:
+once a stream's last sample is in, an earlier one still missing (matched too late, or lagged beyond
+the writer's history) will never come, and the solve says so at once instead of waiting for it.
+Real time: best effort, as before; a dropped sample fails the solve the same way.
+``keep_listening`` keeps the readers for the whole run.
 
 /diagnostics (beside the base report): ``state`` idle | collecting | solving | done | failed,
-samples collected against the episode's, the condition number of the last solve (against
+samples collected against the episode's, the latest episode announced (``announced``, any phase),
+whether the stream readers exist (``listening``), the condition number of the last solve (against
 estimation.yaml's refusal limit), its residual and identified mass, and the last error;
 ``identification.level`` ERROR after a failed solve.
 """
@@ -31,21 +51,31 @@ from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
 
 IDLE, COLLECTING, SOLVING, DONE, FAILED = "idle", "collecting", "solving", "done", "failed"
+STREAMS = (c.JOINT_STATES.name, c.PRESSURES.name)
 
 
 class IdentificationNode(ros.GraphNode):
     def __init__(self):
         super().__init__(c.IDENTIFICATION_NODE.node_name)
         self.declare_parameter("solve_timeout", 120.0, ros.describe(
-            "longest wait (wall s) for the episode's last samples before a solve gives up", 1.0, 3600.0))
+            "longest wait (wall s) for the end of the episode's collection before a solve gives up",
+            1.0, 3600.0))
         self.solve_timeout = self.get_parameter("solve_timeout").value
+        self.declare_parameter("keep_listening", False, ros.describe(
+            "keep the 1 kHz subscriptions for the whole run (by default they exist only until the "
+            "first episode has started and during an identification episode: each costs a "
+            "reception per sample here and in the publisher)"))
+        self.keep_listening = self.get_parameter("keep_listening").value
         self.settings = settings_of(self.options)
         self.scenario = scenario_of(self.options)
-        self.episode: c.Episode | None = None
+        self.announced: c.Episode | None = None     # the latest episode of any phase
+        self.episode: c.Episode | None = None       # the latest identification episode
         self.lock = threading.Lock()
         self.complete = threading.Condition(self.lock)
         self.rods: dict[int, np.ndarray] = {}
         self.pressures: dict[int, tuple] = {}
+        self.last_in: set[str] = set()              # streams whose sample k = N-1 is in
+        self.collection_over = False                # nothing more of the episode will be collected
         self.worker: threading.Thread | None = None
         self.rejected = 0
         self.state = IDLE
@@ -58,57 +88,97 @@ class IdentificationNode(ros.GraphNode):
         self.pub_report = self.publisher(c.IDENTIFICATION_REPORT, String)
         self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.sample_subscriptions = [
-            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True),
-            self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)]
-        self.declare_parameter("keep_listening", False, ros.describe(
-            "keep the 1 kHz subscriptions after the identification episode (only one runs per "
-            "run; dropping them saves two receptions per sample during tracking)"))
-        self.keep_listening = self.get_parameter("keep_listening").value
+        self.sample_subscriptions: list = []
+        self.listen()                 # the plant's first episode waits for this joint_states reader
         self.create_service(Trigger, c.IDENTIFY_SERVICE, self.on_identify)
 
+    # ---- the stream readers (created and destroyed from executor callbacks only) -------------
+    def listen(self) -> None:
+        if not self.sample_subscriptions:
+            self.sample_subscriptions = [
+                self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True),
+                self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)]
+
+    def stop_listening(self) -> None:
+        if self.keep_listening or not self.sample_subscriptions:
+            return
+        for sub in self.sample_subscriptions:
+            self.destroy_subscription(sub)
+        self.sample_subscriptions = []
+        with self.lock:
+            self.close_collection()
+
+    def close_collection(self) -> None:
+        """Nothing more of the identification episode will come (the caller holds the lock)."""
+        self.collection_over = True
+        self.complete.notify_all()
+
+    # ---- episodes and samples ----------------------------------------------------------------
     def on_episode(self, msg: String) -> None:
         episode = c.Episode.from_json(msg.data)
+        if self.announced is not None and episode.index <= self.announced.index:
+            return
+        first = self.announced is None
+        self.announced = episode
         if episode.phase != "identification":
+            with self.lock:
+                self.close_collection()
+            if not first:                 # the plant gates only its first episode on our reader
+                self.stop_listening()
             return
         with self.lock:
-            if self.episode is not None and episode.index <= self.episode.index:
-                return
             self.episode = episode
             self.trajectory = trajectory_of(episode, self.scenario, self.settings)
             self.rods = {}
             self.pressures = {}
+            self.last_in = set()
+            self.collection_over = False
             self.state = COLLECTING
+        self.listen()
 
     def on_rods(self, msg: JointState) -> None:
-        self._collect(msg, self.rods, convert.rod_positions)
+        self._collect(msg, c.JOINT_STATES.name, self.rods, convert.rod_positions)
 
     def on_pressures(self, msg: JointState) -> None:
-        self._collect(msg, self.pressures, convert.pressures)
+        self._collect(msg, c.PRESSURES.name, self.pressures, convert.pressures)
 
-    def _collect(self, raw, buffer, read) -> None:
+    def _collect(self, raw, stream: str, buffer, read) -> None:
         """Outside its identification episode the node only reads a sample's stamp."""
-        episode = self.episode
-        if episode is None:
-            return
+        announced, episode = self.announced, self.episode
         try:
-            if episode.index_of(cdr.stamp_ns(raw)) is None:
+            stamp = cdr.stamp_ns(raw)
+            if announced is None or announced.phase != "identification":
+                self.stop_listening()     # a sample: the plant is past its first-episode gate
                 return
+            k = episode.index_of(stamp)
+            if k is None:
+                return                    # another episode's (a transient-local replay)
             msg = cdr.JointStateView(raw)
-            stamp = msg.stamp
             value = read(msg)
         except (convert.MessageLayoutError, cdr.CdrError, ValueError) as exc:
             self.rejected += 1
             self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
             return
         with self.lock:
+            if self.episode is not episode:
+                return                    # announced meanwhile (not on this thread: defensive)
             buffer[stamp] = value
-            if len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples:
-                self.complete.notify_all()
-                if not self.keep_listening and self.sample_subscriptions:
-                    for sub in self.sample_subscriptions:
-                        self.destroy_subscription(sub)
-                    self.sample_subscriptions = []
+            if k == episode.samples - 1:
+                self.last_in.add(stream)
+            over = self.last_in == set(STREAMS)
+            if over:
+                self.close_collection()
+        if over:
+            self.stop_listening()
+
+    def missing(self, episode: c.Episode) -> dict[str, list[int]]:
+        """Samples k absent per stream (the caller holds the lock)."""
+        out = {}
+        for stream, buffer in zip(STREAMS, (self.rods, self.pressures)):
+            ks = [k for k in range(episode.samples) if episode.stamp_ns(k) not in buffer]
+            if ks:
+                out[stream] = ks
+        return out
 
     # ---- the service -------------------------------------------------------------------------
     def on_identify(self, request, response):
@@ -131,12 +201,11 @@ class IdentificationNode(ros.GraphNode):
         from rps3.identification import IdentificationSamples, identify
         started = monotonic()
         with self.lock:
-            ready = self.complete.wait_for(
-                lambda: len(self.rods) >= episode.samples and len(self.pressures) >= episode.samples,
-                timeout=self.solve_timeout)
-            if not ready:
-                self.report({"episode": episode.index, "error": f"only {len(self.rods)} of "
-                             f"{episode.samples} samples arrived"})
+            over = self.complete.wait_for(lambda: self.collection_over, timeout=self.solve_timeout)
+            missing = self.missing(episode)
+            if missing:
+                self.report({"episode": episode.index, "error": _missing_text(
+                    missing, episode.samples, over, self.solve_timeout)})
                 return
             stamps = [episode.stamp_ns(k) for k in range(episode.samples)]
             rods = np.array([self.rods[s] for s in stamps])
@@ -185,8 +254,10 @@ class IdentificationNode(ros.GraphNode):
         with self.lock:
             episode = self.episode
             out = {"state": self.state, "episode": -1 if episode is None else episode.index,
+                   "announced": -1 if self.announced is None else self.announced.index,
                    "samples_expected": 0 if episode is None else episode.samples,
                    "samples_rods": len(self.rods), "samples_pressures": len(self.pressures),
+                   "listening": bool(self.sample_subscriptions),
                    "condition_number": f"{self.condition_number:.2f}",
                    "condition_limit": f"{self.settings.estimation.identification.max_condition_number:g}",
                    "residual_rms": f"{self.residual_rms:.4g} N",
@@ -205,6 +276,25 @@ class IdentificationNode(ros.GraphNode):
     def close(self) -> None:
         if self.worker is not None:
             self.worker.join(timeout=1.0)
+
+
+def _ranges(ks: list[int]) -> str:
+    """[0, 1, 2, 7] -> '0-2, 7'."""
+    parts, start = [], ks[0]
+    for prev, k in zip(ks, ks[1:] + [None]):
+        if k != prev + 1:
+            parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+            start = k
+    return ", ".join(parts)
+
+
+def _missing_text(missing: dict[str, list[int]], samples: int, over: bool, timeout: float) -> str:
+    gaps = "; ".join(f"{stream} lacks {len(ks)} of {samples} samples (k = {_ranges(ks)})"
+                     for stream, ks in missing.items())
+    why = ("the collection is over: they will not come (a reader that matched late or lagged "
+           "beyond the writer's history, or a dropped best-effort sample)" if over else
+           f"no end of the collection within solve_timeout = {timeout:g} s")
+    return f"incomplete identification episode: {gaps}; {why}"
 
 
 def main(args=None) -> int:
