@@ -131,3 +131,40 @@ def test_cdr_views_equal_rclpy_deserialisation():
     assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     with pytest.raises(cdr.CdrError):
         cdr.JointStateView(b"\x00\x00\x00\x00" + raw[4:])       # big-endian header: refused
+
+
+def test_cdr_encoders_write_what_rclpy_reads_as_the_filled_message():
+    """The 1 kHz publishers' CDR bytes (ros.encode_*) deserialise, in rclpy, to exactly the message
+    the fill_* writers build from the same numbers (names, frame_id, stamp, every array)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+    from rps3.config.scenario import load_scenario
+    from rps3.experiment import Settings, geometry_of
+    from rps3.trajectory import build_joint_trajectory
+    rng = np.random.default_rng(1)
+    rods, p_a, p_b, u, theta, theta_b = (rng.random(3), rng.random(3) * 6e5, rng.random(3) * 6e5,
+                                         rng.random(3) * 10, rng.normal(size=(3, 3)), rng.random(3))
+    truth = rng.normal(size=len(c.GROUND_TRUTH_NAMES))
+    stamp = 7 * 10**9 + 123_456_789
+    cases = [
+        (c.ROD_NAMES, lambda e: ros.encode_joint_states(e, stamp, rods), lambda m: ros.fill_joint_states(m, stamp, rods)),
+        (c.PRESSURE_NAMES, lambda e: ros.encode_pressures(e, stamp, p_a, p_b, 7e5),
+         lambda m: ros.fill_pressures(m, stamp, p_a, p_b, 7e5)),
+        (c.ESTIMATE_NAMES, lambda e: ros.encode_estimates(e, stamp, theta, theta_b),
+         lambda m: ros.fill_estimates(m, stamp, theta, theta_b)),
+        (c.GROUND_TRUTH_NAMES, lambda e: ros.encode_vector(e, stamp, truth), lambda m: ros.fill_vector(m, stamp, truth)),
+    ]
+    cases += [(c.VALVE_NAMES, lambda e, n=epoch: ros.encode_valve_voltages(e, stamp, u, n),
+               lambda m, n=epoch: ros.fill_valve_voltages(m, stamp, u, n)) for epoch in (0, 7, 123456)]
+    for names, encode, fill in cases:
+        raw = encode(ros.state_encoder(names))
+        assert deserialize_message(raw, JointState) == fill(ros.named_state(names)), names
+        assert cdr.JointStateView(raw).name == tuple(names)
+    settings = Settings.default()
+    traj = build_joint_trajectory(geometry_of(settings.platform), load_scenario("compound").trajectory, 1.0,
+                                  settings.platform.simulation.control_period, settings.control.trajectory)
+    for k in (0, 123, 999):
+        raw = ros.encode_desired(ros.desired_encoder(), stamp, k, traj.reference(k))
+        assert deserialize_message(raw, JointTrajectory) == ros.fill_desired(ros.desired_message(), stamp, k,
+                                                                              traj.reference(k))

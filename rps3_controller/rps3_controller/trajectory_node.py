@@ -37,7 +37,7 @@ class TrajectoryNode(ros.GraphNode):
         self.next_k = 0
         self.last_status: dict | None = None      # the plant's newest episode_status
         self.pub = self.publisher(c.DESIRED, JointTrajectory)
-        self.msg = ros.desired_message()
+        self.encoder = ros.desired_encoder()
         self.declare_parameter("lead", 1000, ros.describe(
             "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
             c.LOCKSTEP.depth // 2, integer=True))
@@ -109,8 +109,8 @@ class TrajectoryNode(ros.GraphNode):
             self.next_k = max(self.next_k, k)      # real time: no backlog of stale samples
         while self.next_k <= k:
             j = self.next_k
-            self.pub.publish(ros.fill_desired(self.msg, episode.stamp_ns(j), j,
-                                              self.trajectory.reference(j)))
+            self.pub.publish(ros.encode_desired(self.encoder, episode.stamp_ns(j), j,
+                                                self.trajectory.reference(j)))
             self.next_k += 1
             self.published += 1
 

@@ -1,4 +1,5 @@
-"""Direct NumPy reads of the contract's CDR payloads (raw subscriptions, bag analysis).
+"""Direct NumPy reads and writes of the contract's CDR payloads (raw subscriptions and
+publications, bag analysis).
 
 On this class of machine rclpy spends about 50 us per message turning CDR into Python message
 objects, on top of about 40 us of dispatch; at 1 kHz with several streams per node that is the
@@ -6,6 +7,12 @@ graph's largest cost. The 1 kHz subscribers therefore take the raw CDR bytes (``
 read the few fields the contract defines straight from the buffer. Only the layouts below are
 read (sensor_msgs/JointState, trajectory_msgs/JointTrajectory with one point); the test suite
 checks every reader against rclpy's own deserialisation.
+
+The 1 kHz publishers go the other way: an encoder holds the fixed part of its message (joint
+names) already in CDR and writes the stamp and the arrays around it; ``publisher.publish(bytes)``
+hands the payload to the middleware as it is. Measured here: a JointState publish costs about
+25 us less as bytes than as a message object (no Python-to-C conversion, no serialisation). The
+test suite checks every encoder byte for byte against rclpy's serialisation of the same message.
 
 XCDR1 (what rmw_fastrtps writes): 4-byte encapsulation header (``00 01`` = little endian), then
 fields with natural alignment counted from the end of that header.
@@ -137,3 +144,90 @@ class JointTrajectoryView:
     @property
     def header(self):
         return _Header(self.stamp)
+
+
+# ---- writers -------------------------------------------------------------------------------------
+_ENCAPSULATION = b"\x00\x01\x00\x00"       # XCDR1, little endian, no options
+
+
+def _padding(length: int, alignment: int) -> bytes:
+    """Zero bytes that align the payload written so far (``length`` bytes, encapsulation
+    header included) to ``alignment``, counted from the end of that header."""
+    return bytes(-(length - 4) % alignment)
+
+
+def _string(text: str) -> bytes:
+    """A CDR string (length with its NUL, the bytes, the NUL), for a 4-aligned position."""
+    data = text.encode() + b"\x00"
+    return _U32.pack(len(data)) + data
+
+
+def _strings(texts) -> bytes:
+    """A CDR sequence<string> for a 4-aligned position (each string is padded to the next one)."""
+    out = bytearray(_U32.pack(len(texts)))
+    for text in texts:
+        out += bytes(-len(out) % 4) + _string(text)
+    return bytes(out)
+
+
+def _append_doubles(out: bytearray, values) -> None:
+    out += _padding(len(out), 4)
+    n = len(values)
+    out += _U32.pack(n)
+    if n:
+        out += _padding(len(out), 8)
+        out += np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+class JointStateEncoder:
+    """sensor_msgs/JointState with fixed joint names, as CDR bytes (the inverse of JointStateView)."""
+    __slots__ = ("names", "_names_block", "_frames")
+
+    def __init__(self, names):
+        self.names = tuple(names)
+        self._names_block = _strings(self.names)
+        self._frames: dict[str, bytes] = {}     # frame_id -> header's string + names, encoded once
+
+    def _after_stamp(self, frame_id: str) -> bytes:
+        block = self._frames.get(frame_id)
+        if block is None:
+            text = _string(frame_id)
+            # after the encapsulation header and the 8-byte stamp: names start 4-aligned
+            block = text + _padding(12 + len(text), 4) + self._names_block
+            self._frames[frame_id] = block
+        return block
+
+    def encode(self, stamp_ns: int, position=(), velocity=(), effort=(), frame_id: str = "") -> bytes:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        out = bytearray(_ENCAPSULATION)
+        out += _STAMP.pack(sec, nsec)
+        out += self._after_stamp(frame_id)
+        _append_doubles(out, position)
+        _append_doubles(out, velocity)
+        _append_doubles(out, effort)
+        return bytes(out)
+
+
+class JointTrajectoryEncoder:
+    """trajectory_msgs/JointTrajectory with fixed joint names and one point, as CDR bytes (the
+    inverse of JointTrajectoryView)."""
+    __slots__ = ("joint_names", "_prefix")
+
+    def __init__(self, joint_names, frame_id: str = ""):
+        self.joint_names = tuple(joint_names)
+        text = _string(frame_id)
+        prefix = text + _padding(12 + len(text), 4) + _strings(self.joint_names)
+        prefix += _padding(12 + len(prefix), 4) + _U32.pack(1)       # one point
+        self._prefix = prefix
+
+    def encode(self, stamp_ns: int, positions, velocities, accelerations, effort,
+               time_from_start_ns: int) -> bytes:
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        out = bytearray(_ENCAPSULATION)
+        out += _STAMP.pack(sec, nsec)
+        out += self._prefix
+        for values in (positions, velocities, accelerations, effort):
+            _append_doubles(out, values)
+        out += _padding(len(out), 4)
+        out += _STAMP.pack(*divmod(int(time_from_start_ns), 1_000_000_000))
+        return bytes(out)

@@ -1,7 +1,10 @@
-"""The contract on rclpy: QoS profiles, message writers (NumPy -> message), node boilerplate.
+"""The contract on rclpy: QoS profiles, message writers (NumPy -> message or CDR bytes), node
+boilerplate.
 
-Writers fill a message built once per publisher (names set once), so the 1 kHz path only copies
-the stamp and the numbers.
+Two kinds of writer with one payload layout per stream (the ``*_payload`` functions): ``fill_*``
+fill a message object built once per publisher (names set once; tests and occasional messages),
+``encode_*`` write the same message as CDR bytes through a rps3_msgs_py.cdr encoder (the 1 kHz
+publishers: ``publisher.publish(bytes)`` skips rclpy's conversion and serialisation).
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from . import contract as c
+from . import cdr, contract as c
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
@@ -53,6 +56,26 @@ def time_msg(stamp_ns: int) -> Time:
 
 
 # ---- writers -------------------------------------------------------------------------------------
+def pressure_payload(p_a, p_b, p_s: float) -> np.ndarray:
+    """The pressure stream's effort: p_a (3), p_b (3), p_s, in Pa (contract.PRESSURE_NAMES)."""
+    return np.concatenate([p_a, p_b, [p_s]])
+
+
+def estimate_payload(theta, theta_b) -> np.ndarray:
+    """The estimate stream's position: theta row by row, then theta_b (contract.ESTIMATE_NAMES)."""
+    return np.concatenate([np.ravel(theta), np.ravel(theta_b)])
+
+
+def desired_payload(ref) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The desired-trajectory stream's point: rods then posture, for the positions, velocities,
+    accelerations and (jerk) effort fields (contract.DESIRED_NAMES); ``ref`` a
+    rps3.trajectory.JointReference."""
+    return (np.concatenate([ref.position, ref.posture]),
+            np.concatenate([ref.velocity, ref.posture_dot]),
+            np.concatenate([ref.acceleration, ref.posture_ddot]),
+            np.concatenate([ref.jerk, ref.source.posture_dddot[ref.index]]))
+
+
 def named_state(names) -> JointState:
     msg = JointState()
     msg.name = list(names)
@@ -67,7 +90,7 @@ def fill_joint_states(msg: JointState, stamp_ns: int, rods) -> JointState:
 
 def fill_pressures(msg: JointState, stamp_ns: int, p_a, p_b, p_s: float) -> JointState:
     set_stamp(msg.header, stamp_ns)
-    msg.effort = doubles(np.concatenate([p_a, p_b, [p_s]]))
+    msg.effort = doubles(pressure_payload(p_a, p_b, p_s))
     return msg
 
 
@@ -82,7 +105,7 @@ def fill_valve_voltages(msg: JointState, stamp_ns: int, u, epoch: int | None = N
 
 def fill_estimates(msg: JointState, stamp_ns: int, theta, theta_b) -> JointState:
     set_stamp(msg.header, stamp_ns)
-    msg.position = doubles(np.concatenate([np.ravel(theta), np.ravel(theta_b)]))
+    msg.position = doubles(estimate_payload(theta, theta_b))
     return msg
 
 
@@ -100,16 +123,44 @@ def desired_message() -> JointTrajectory:
 
 
 def fill_desired(msg: JointTrajectory, stamp_ns: int, k: int, ref) -> JointTrajectory:
-    """``ref``: a rps3.trajectory.JointReference (rods and posture with their derivatives)."""
     set_stamp(msg.header, stamp_ns)
     p = msg.points[0]
-    p.positions = doubles(np.concatenate([ref.position, ref.posture]))
-    p.velocities = doubles(np.concatenate([ref.velocity, ref.posture_dot]))
-    p.accelerations = doubles(np.concatenate([ref.acceleration, ref.posture_ddot]))
-    p.effort = doubles(np.concatenate([ref.jerk, ref.source.posture_dddot[ref.index]]))
+    p.positions, p.velocities, p.accelerations, p.effort = (doubles(v) for v in desired_payload(ref))
     sec, nsec = divmod(k * c.CONTROL_PERIOD_NS, 1_000_000_000)
     p.time_from_start = Duration(sec=sec, nanosec=nsec)
     return msg
+
+
+def state_encoder(names) -> cdr.JointStateEncoder:
+    return cdr.JointStateEncoder(names)
+
+
+def encode_joint_states(encoder: cdr.JointStateEncoder, stamp_ns: int, rods) -> bytes:
+    return encoder.encode(stamp_ns, position=rods)
+
+
+def encode_pressures(encoder: cdr.JointStateEncoder, stamp_ns: int, p_a, p_b, p_s: float) -> bytes:
+    return encoder.encode(stamp_ns, effort=pressure_payload(p_a, p_b, p_s))
+
+
+def encode_valve_voltages(encoder: cdr.JointStateEncoder, stamp_ns: int, u, epoch: int) -> bytes:
+    return encoder.encode(stamp_ns, effort=u, frame_id=c.epoch_frame_id(epoch))
+
+
+def encode_estimates(encoder: cdr.JointStateEncoder, stamp_ns: int, theta, theta_b) -> bytes:
+    return encoder.encode(stamp_ns, position=estimate_payload(theta, theta_b))
+
+
+def encode_vector(encoder: cdr.JointStateEncoder, stamp_ns: int, values) -> bytes:
+    return encoder.encode(stamp_ns, position=values)
+
+
+def desired_encoder() -> cdr.JointTrajectoryEncoder:
+    return cdr.JointTrajectoryEncoder(c.DESIRED_NAMES)
+
+
+def encode_desired(encoder: cdr.JointTrajectoryEncoder, stamp_ns: int, k: int, ref) -> bytes:
+    return encoder.encode(stamp_ns, *desired_payload(ref), k * c.CONTROL_PERIOD_NS)
 
 
 # ---- parameters ----------------------------------------------------------------------------------

@@ -103,9 +103,9 @@ class PlantNode(ros.GraphNode):
         self.pub_status = self.publisher(c.EPISODE_STATUS, String)
         self.pub_gate = self.publisher(c.VALVE_GATE, String)
         self.gate_key = None
-        self.msg_rods = ros.named_state(c.ROD_NAMES)
-        self.msg_pressures = ros.named_state(c.PRESSURE_NAMES)
-        self.msg_truth = ros.named_state(c.GROUND_TRUTH_NAMES)
+        self.rods_encoder = ros.state_encoder(c.ROD_NAMES)
+        self.pressures_encoder = ros.state_encoder(c.PRESSURE_NAMES)
+        self.truth_encoder = ros.state_encoder(c.GROUND_TRUTH_NAMES)
         self.msg_clock = Clock()
         self.subscription(c.EPISODE, String, self.on_episode)
         self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
@@ -181,11 +181,11 @@ class PlantNode(ros.GraphNode):
         if m is None:            # the position sensor dropped out (real time only): nothing to read
             m = self.measurement
         else:
-            self.pub_rods.publish(ros.fill_joint_states(self.msg_rods, stamp, m.rod_position))
-        self.pub_pressures.publish(ros.fill_pressures(self.msg_pressures, stamp, m.pressure_a,
-                                                      m.pressure_b, m.supply_pressure))
-        self.pub_truth.publish(ros.fill_vector(self.msg_truth, stamp,
-                                               convert.ground_truth_vector(self.plant.ground_truth())))
+            self.pub_rods.publish(ros.encode_joint_states(self.rods_encoder, stamp, m.rod_position))
+        self.pub_pressures.publish(ros.encode_pressures(self.pressures_encoder, stamp, m.pressure_a,
+                                                        m.pressure_b, m.supply_pressure))
+        self.pub_truth.publish(ros.encode_vector(self.truth_encoder, stamp,
+                                                 convert.ground_truth_vector(self.plant.ground_truth())))
         if self.timing_log:
             self.timing["k"].append(self.k)
             self.timing["publish_ns"].append(time.monotonic_ns())

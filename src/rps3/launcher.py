@@ -113,6 +113,8 @@ class GraphLauncher:
         self.processes: list[ManagedProcess] = []
         self.done: set[str] = set()
         self.recorded: set[str] = set()
+        # (namespace, episode, k, {label: (main thread, other threads) CPU s}) at each progress line
+        self.cpu_marks: list[tuple[str, int, int, dict[str, tuple[float, float]]]] = []
         self._stop = threading.Event()
 
     # ---- start -------------------------------------------------------------------------------
@@ -231,6 +233,7 @@ class GraphLauncher:
         where = f"[{proc.namespace}] " if proc.namespace else ""
         if words[0] == "PROGRESS":
             episode, k, n = int(words[1]), int(words[2]), int(words[3])
+            self.cpu_marks.append((proc.namespace, episode, k, self.thread_cpu_seconds()))
             self.progress(f"{where}episode {episode}: {100.0 * (k + 1) / n:5.1f} % ({(k + 1) / 1000:.1f} s simulated)")
         elif words[0] == "EPISODE":
             self.progress(f"{where}episode {words[1]}: {words[2]} with {words[3]} ({int(words[4]) / 1000:.1f} s)")
@@ -272,14 +275,23 @@ class GraphLauncher:
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU time (user + system) each node has used so far (Linux /proc; {} elsewhere)."""
-        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
         out = {}
         for proc in self.processes:
-            try:
-                fields = Path(f"/proc/{proc.popen.pid}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            out[proc.label] = (int(fields[11]) + int(fields[12])) / tick
+            used = _stat_cpu_seconds(Path(f"/proc/{proc.popen.pid}/stat"))
+            if used is not None:
+                out[proc.label] = used
+        return out
+
+    def thread_cpu_seconds(self) -> dict[str, tuple[float, float]]:
+        """{label: (CPU s of the node's main thread, which runs its Python and rclpy calls; CPU s
+        of all its other threads, the middleware's, ended ones included)} (Linux /proc)."""
+        out = {}
+        for proc in self.processes:
+            pid = proc.popen.pid
+            total = _stat_cpu_seconds(Path(f"/proc/{pid}/stat"))
+            main = _stat_cpu_seconds(Path(f"/proc/{pid}/task/{pid}/stat"))
+            if total is not None and main is not None:
+                out[proc.label] = (main, max(total - main, 0.0))
         return out
 
     # ---- stop --------------------------------------------------------------------------------
@@ -291,6 +303,15 @@ class GraphLauncher:
         for group in (recorders, others):
             codes.update(_stop_all(group))
         return codes
+
+
+def _stat_cpu_seconds(stat: Path) -> float | None:
+    """user + system CPU s from a /proc stat file (None once the process or thread is gone)."""
+    try:
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _signal_group(proc: ManagedProcess, sig) -> None:
@@ -355,4 +376,5 @@ def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[P
     if failure is not None:
         raise failure
     bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGINT)}
-    return {"codes": codes, "failed": bad, "cpu_seconds": cpu, "wall_seconds": time.monotonic() - started}
+    return {"codes": codes, "failed": bad, "cpu_seconds": cpu, "cpu_marks": launcher.cpu_marks,
+            "wall_seconds": time.monotonic() - started}

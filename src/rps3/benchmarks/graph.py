@@ -17,6 +17,7 @@ readers of the streams, which bounds any lockstep real-time factor on this machi
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -61,6 +62,40 @@ def register(subparsers) -> None:
     p.set_defaults(func=main)
 
 
+def cpu_per_sample(marks, episode: int = 0) -> tuple[dict[str, tuple[float, float]], int]:
+    """CPU per simulated sample of each node over the episode's steady part (between its first and
+    last progress line: start-up and shutdown excluded), as {label: (main thread us, other threads
+    us)}, and the number of samples that window spans."""
+    window = [(k, cpu) for _, index, k, cpu in marks if index == episode]
+    if len(window) < 2 or window[-1][0] <= window[0][0]:
+        return {}, 0
+    (k0, first), (k1, last) = window[0], window[-1]
+    samples = k1 - k0
+    per = {label: tuple(1e6 * (b - a) / samples for a, b in zip(first[label], last[label]))
+           for label in last if label in first}
+    return per, samples
+
+
+def print_cpu_per_sample(marks, real_time: bool, episode: int = 0) -> None:
+    """The CPU budget: what every node costs per sample and what the machine's cores allow at that
+    cost whatever the scheduling: lockstep, a real-time factor of at most cores x 1 ms / total CPU
+    per sample; real time (one sample per wall ms), the share of the cores the graph needs."""
+    per, samples = cpu_per_sample(marks, episode)
+    if not per:
+        print("  CPU per sample: no steady window (too few progress lines)")
+        return
+    total = sum(a + b for a, b in per.values())
+    cores = os.cpu_count() or 1
+    print(f"  CPU per simulated sample over {samples} steady samples (main thread + middleware threads, us):")
+    print("    " + ", ".join(f"{label} {a:.0f}+{b:.0f}" for label, (a, b) in per.items()))
+    if real_time:
+        print(f"    all nodes {total:.0f} us per sample: {100 * total / (cores * 1000.0):.0f} % of "
+              f"{cores} cores at 1 kHz")
+    else:
+        print(f"    all nodes {total:.0f} us per sample: {cores} cores allow at most "
+              f"{cores * 1000.0 / total:.2f} x real time")
+
+
 def _pct(values, q) -> float:
     return float(np.percentile(values, q)) if len(values) else float("nan")
 
@@ -70,6 +105,9 @@ def main(args) -> int:
     from rps3_msgs_py.run import RunOptions
     from ..config.graph import load_graph_config
     args.graph = load_graph_config(args.graph_config)
+    # A graph of its own: another graph in the same DDS domain (a test, a second bench) would
+    # cross-talk on the same topic names and stall or skew the figures (seen here).
+    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     args.env = {"RPS3_PROFILE_DIR": str(args.profile.resolve())} if args.profile else {}
     if args.profile:
         args.profile.mkdir(parents=True, exist_ok=True)
@@ -145,6 +183,7 @@ def real_time(args, root: Path, log) -> None:
     wall = outcome["wall_seconds"]
     print("  CPU per node (s of CPU per s of run, startup included): "
           + ", ".join(f"{n} {v / wall:.2f}" for n, v in outcome["cpu_seconds"].items()))
+    print_cpu_per_sample(outcome["cpu_marks"], real_time=True)
     print(f"  recorder lost: {lost_states} joint_states samples the plant published, "
           f"{lost_commands} commands the plant received (target 0)")
 
@@ -168,9 +207,10 @@ def lockstep(args, root: Path, log) -> None:
     ref = run_controller(args.controller, settings, scenario, keep_record=False)
     in_process_wall = time.perf_counter() - started
     log("lockstep: the messaging floor (plant and controller round trip, no computation)")
-    from .messaging_floor import measure
+    from .messaging_floor import measure, wake_cost_us
     bare = measure(passive_readers=0)
     floor = measure(passive_readers=3)
+    wake = wake_cost_us()
     same = graph.errors == ref.errors and graph.rail_share == ref.rail_share and graph.ripple == ref.ripple
     rtf = stats["real_time_factor"].get(0, float("nan"))
     print(f"\n== lockstep: full graph with recorder, {seconds:g} s of {args.controller} ==")
@@ -178,6 +218,8 @@ def lockstep(args, root: Path, log) -> None:
     print(f"  messaging floor          {floor['round_trips_per_s'] / 1000:6.2f} (the contract's round trip alone, no "
           f"computation, {floor['passive_readers']} passive readers: {floor['round_trips_per_s']:.0f} round trips/s; "
           f"{bare['round_trips_per_s']:.0f} with none)")
+    print(f"  wake-up cost             {wake:6.1f} us CPU per sleep and wake of one thread at 1 kHz (paid by "
+          f"every idle process a message wakes, before any work)")
     print(f"  whole run                {outcome['wall_seconds']:.1f} s wall (process start-up and shutdown included)")
     print(f"  every 1 kHz stream complete in the bag: {stats['complete']}")
     print(f"  tables equal to the in-process runner's (same seed): {same}")
@@ -187,3 +229,4 @@ def lockstep(args, root: Path, log) -> None:
               f"e_F graph {g['e_F']:.6g}  in-process {r['e_F']:.6g}")
     print(f"  in-process runner: {seconds / in_process_wall:.2f} x real time")
     print("  CPU per node (s): " + ", ".join(f"{n} {v:.1f}" for n, v in outcome["cpu_seconds"].items()))
+    print_cpu_per_sample(outcome["cpu_marks"], real_time=False)

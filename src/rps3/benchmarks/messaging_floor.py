@@ -15,6 +15,7 @@ import json
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 WARMUP = 200
@@ -125,3 +126,14 @@ if __name__ == "__main__":      # python -m rps3.benchmarks.messaging_floor
     for readers in (0, 3):
         r = measure(passive_readers=readers)
         print(f"{readers} passive readers: {r['round_trips_per_s']:.0f} round trips/s")
+
+
+def wake_cost_us(sleeps: int = 2000, period: float = 1e-3) -> float:
+    """CPU (us) one thread spends per sleep and wake-up at 1 kHz, on its own account: what an
+    idle process pays, before any work, for each message that wakes it (on a virtual machine the
+    timer and the wake-up are trapped and costly: measured here 70-95 us, against ~15 us for a
+    whole publish to four readers that are already awake)."""
+    started = time.thread_time()
+    for _ in range(sleeps):
+        time.sleep(period)
+    return 1e6 * (time.thread_time() - started) / sleeps
