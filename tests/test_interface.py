@@ -149,3 +149,21 @@ def test_schedule_follows_the_in_process_protocol():
     assert ident.end_ns < arc.start_ns and arc.end_ns < arcpi.start_ns
     assert all(e.start_ns % 1_000_000_000 == 0 and e.start_ns > 0 for e in plan)
     assert episodes(scenario, settings, ["PID"])[0].phase == "tracking"
+
+
+def test_ground_truth_vector_puts_each_named_field_of_the_plant_state_in_its_place():
+    from rps3.config.platform import load_platform_config
+    from rps3.plant import Plant
+    cfg = load_platform_config()
+    plant = Plant(cfg, cfg.load("50kg"), seed=3)
+    plant.reset(np.array([0.02, -0.01, 0.005]))
+    for _ in range(50):
+        plant.step(np.array([6.5, 4.0, 5.5]))         # moving: every field differs from rest
+    truth = plant.ground_truth()
+    vector = convert.ground_truth_vector(truth)
+    assert vector.shape == (len(c.GROUND_TRUTH_NAMES),)
+    for j, (name, attr, i) in enumerate(c.GROUND_TRUTH_FIELDS):
+        value = getattr(truth, attr)
+        assert vector[j] == (value if i is None else value[i]), name
+    with pytest.raises(ValueError, match="GROUND_TRUTH_FIELDS"):
+        convert._whole_attributes([("a", "a", 0), ("b", "b", 1)])

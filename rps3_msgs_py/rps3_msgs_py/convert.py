@@ -109,10 +109,25 @@ def ground_truth_from_vector(values) -> dict:
     return {k: (np.array(v) if isinstance(v, list) else v) for k, v in out.items()}
 
 
-def ground_truth_vector(truth) -> list[float]:
+def _whole_attributes(fields) -> tuple[str, ...]:
+    """The GroundTruth attributes the ground_truth fields take whole, in order (each array's
+    elements 0..n-1 in turn, a scalar once), so that the vector is one concatenation."""
+    attributes: list[str] = []
+    for _, attr, i in fields:
+        if i in (None, 0):
+            attributes.append(attr)
+        elif attributes[-1] != attr:
+            raise ValueError(f"contract.GROUND_TRUTH_FIELDS: {attr}[{i}] does not follow {attr}[{i - 1}]")
+    return tuple(attributes)
+
+
+_GROUND_TRUTH_ATTRIBUTES = _whole_attributes(c.GROUND_TRUTH_FIELDS)
+
+
+def ground_truth_vector(truth) -> np.ndarray:
     """A GroundTruth-like object (attributes) -> the ``position`` vector of ground_truth."""
-    out = []
-    for _, attr, i in c.GROUND_TRUTH_FIELDS:
-        value = getattr(truth, attr)
-        out.append(float(value if i is None else value[i]))
+    out = np.concatenate([np.ravel(getattr(truth, attr)) for attr in _GROUND_TRUTH_ATTRIBUTES])
+    if out.size != len(c.GROUND_TRUTH_FIELDS):
+        raise ValueError(f"ground truth: {out.size} values for {len(c.GROUND_TRUTH_FIELDS)} fields "
+                         "(an attribute has the wrong length)")
     return out
