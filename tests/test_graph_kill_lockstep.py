@@ -25,16 +25,22 @@ from rps3_msgs_py import contract as c  # noqa: E402
 from graph_waits import wait_until  # noqa: E402
 
 NS = "lockkill"
-SECONDS = 12.0                 # simulated tracking
-# Simulated s at which each node is killed, each judged in its own window. The controller's
-# restart at 2 s finds the whole episode in the writers' transient-local history (5000 samples)
-# and recomputes it from sample 0 to where the plant waits (the plant ignores those replays): a
-# warm restart. The trajectory node republishes its window ahead from where the plant stands. The
-# estimator's, at 8 s, finds sample 0 gone and starts from the oldest sample delivered,
-# re-initialised there (nodes_common.EpisodeNode.lockstep_resume; before that fix it waited for
-# sample 0 for ever). A controller restarted after 5 s is not tested: its replay from the oldest
-# sample can trip the tracking latch (README, "Safety and faults").
-KILL_AT = {"controller": 2.0, "trajectory": 5.0, "estimator": 8.0}
+SECONDS = 17.0                 # simulated tracking
+# (node, simulated s at which it is killed), each judged in its own window. A restarted controller
+# joins the loop at the sample the plant waits for: every older sample the writers' transient-local
+# histories (5000 samples) replay is dropped uncomputed and unjudged, and it re-initialises there
+# (new epoch, rejoin from where the rods stand; controller_node, "joining the loop"): at 2 s with
+# the whole episode still in the history, at 8 s after sample 0 left it (before that join, a replay
+# judged before its successor arrived tripped the 10 mm tracking latch in a CI run). The
+# trajectory node republishes its window ahead from where the plant stands. The estimator's, at
+# 14 s, finds sample 0 gone and starts from the oldest sample delivered, re-initialised there
+# (nodes_common.EpisodeNode.lockstep_resume; before that fix it waited for sample 0 for ever). It
+# comes last, more than 5 s after the controller's restart: it replays from the oldest rod sample
+# held and needs u(k-1) for each, and a restarted controller publishes no commands before the
+# sample it joined at, so an estimator restarted sooner waits for a command that never comes
+# (README, "Safety and faults"); and it re-learns from its initial estimate, which leaves the rods
+# about 1 mm further from the plan for the rest of the run.
+KILLS = (("controller", 2.0), ("trajectory", 5.0), ("controller", 8.0), ("estimator", 14.0))
 DEAD_FOR = 1.0                 # wall s between a kill and its restart
 RESUME_MARGIN = 0.5e-3         # m: beyond the undisturbed run's worst rod error in the same window
 
@@ -64,12 +70,12 @@ def run(tmp_path_factory):
     progress_at_kill, progress_after_outage = {}, {}
     try:
         launcher.start()
-        for node, at in KILL_AT.items():
+        for node, at in KILLS:
             _wait(lambda: _progress(logs) >= int(at * 1000), 300, f"{at} s simulated")
             launcher.kill(node, NS)
-            progress_at_kill[node] = _progress(logs)
+            progress_at_kill[node, at] = _progress(logs)
             time.sleep(DEAD_FOR)
-            progress_after_outage[node] = _progress(logs)
+            progress_after_outage[node, at] = _progress(logs)
             launcher.restart(node, NS)
         launcher.wait(timeout=180)
         launcher.wait_recorded()
@@ -98,7 +104,7 @@ def run(tmp_path_factory):
                 undisturbed=undisturbed)
 
 
-def test_the_run_completes_after_both_restarts_with_every_sample_and_no_nan(run):
+def test_the_run_completes_after_every_restart_with_every_sample_and_no_nan(run):
     e = run["episode"]
     assert not {k: v for k, v in run["codes"].items() if v not in (0, -2)}, run["codes"]
     assert len(run["rods"]) == e.samples
@@ -113,34 +119,35 @@ def test_simulated_time_stands_still_while_a_node_is_dead(run):
     """The sequencer's progress (what the plant published) does not move during the outage, but
     for one progress report still in flight (300 samples) and, for the trajectory node, the window
     of desired samples it had already published ahead."""
-    for node in KILL_AT:
-        moved = run["after_outage"][node] - run["at_kill"][node]
+    for node, at in KILLS:
+        moved = run["after_outage"][node, at] - run["at_kill"][node, at]
         allowed = 300 + (TRAJECTORY_LEAD if node == "trajectory" else 0)
-        assert moved <= allowed, f"{node} dead, yet the plant published {moved} more samples"
+        assert moved <= allowed, f"{node} dead at {at} s, yet the plant published {moved} more samples"
 
 
 def test_the_restarted_controller_takes_over_under_a_new_epoch(run):
     """The plant steps on the first valid command for its sample: up to the kill that is the old
-    controller's, from the restart on the new one's, under a larger epoch. (A restarted node also
-    recomputes the samples still in the transient-local history, under its new epoch; the plant
-    ignores those replays, and they come after the originals.)"""
+    controller's, from the restart on the new one's, under a larger epoch, exactly once per restart
+    (the restarted controller answers no replayed sample, save one the replay burst paused after,
+    which the plant ignores: it then joins again)."""
     e, commands = run["episode"], run["commands"]
     epochs = [min(commands[e.stamp_ns(k)]) for k in range(e.samples - 1)]
     changes = [k for k in range(1, len(epochs)) if epochs[k] != epochs[k - 1]]
-    kill_k = int(KILL_AT["controller"] * 1000)
-    after = [k for k in changes if k >= kill_k]
-    assert len(after) == 1, f"the epoch changed at samples {after} after the restart (once expected)"
-    assert after, "no new epoch after the controller's restart"
-    k = after[0]
-    assert epochs[k] > epochs[k - 1]
-    assert k - kill_k < 1000, f"new epoch only at sample {k}"
+    kills = [int(at * 1000) for node, at in KILLS if node == "controller"]
+    for kill_k, next_kill_k in zip(kills, kills[1:] + [e.samples]):
+        after = [k for k in changes if kill_k <= k < next_kill_k]
+        assert len(after) == 1, f"the epoch changed at samples {after} after the restart at {kill_k} (once expected)"
+        k = after[0]
+        assert epochs[k] > epochs[k - 1]
+        assert k - kill_k < 1000, f"new epoch only at sample {k}"
 
 
 def test_tracking_recovers_after_each_restart(run):
     """Once the rejoin blend is over, the rods are as close to the plan as the undisturbed run
-    (the in-process runner, same seed) within half a millimetre: in the same window after the
-    controller's restart (it replays the episode: a warm restart) and the trajectory node's (it has
-    no state to lose); after the estimator's, which re-learns from its initial estimate as at the
+    (the in-process runner, same seed) within half a millimetre: in the same window after each of
+    the controller's restarts (re-initialised where the plant waited: its observer and model state
+    start afresh, the estimate is the running estimator's) and the trajectory node's (it has no
+    state to lose); after the estimator's, which re-learns from its initial estimate as at the
     start of an episode, as in the undisturbed run's window at the same time after its own start."""
     from rps3.config.safety import load_safety_config
     rejoin = load_safety_config().resume.rejoin_time
@@ -148,7 +155,7 @@ def test_tracking_recovers_after_each_restart(run):
 
     def undisturbed(window):
         return max(float(np.max(np.abs(ref.rod_measured[k] - ref.rod_desired[k]))) for k in window)
-    for node, at in KILL_AT.items():
+    for node, at in KILLS:
         start = int((at + 0.5 + rejoin + 0.3) * 1000)      # the kill lands within 0.5 s of `at`
         window = range(start, min(start + 1000, e.samples))
         error = max(float(np.max(np.abs(rods[e.stamp_ns(k)] - plan.position[k]))) for k in window)
@@ -156,6 +163,6 @@ def test_tracking_recovers_after_each_restart(run):
         if node == "estimator":
             offset = start - int(at * 1000)
             normal = max(normal, undisturbed(range(offset, offset + len(window))))
-        print(f"\n{node} restart: worst rod error {error * 1e3:.2f} mm over samples "
+        print(f"\n{node} restart at {at} s: worst rod error {error * 1e3:.2f} mm over samples "
               f"{window.start}-{window.stop} (undisturbed run {normal * 1e3:.2f} mm)")
-        assert error < normal + RESUME_MARGIN, f"{node}: {error * 1e3:.2f} mm after the rejoin"
+        assert error < normal + RESUME_MARGIN, f"{node} at {at} s: {error * 1e3:.2f} mm after the rejoin"

@@ -30,9 +30,25 @@ once, as after a hold of its own: new epoch, rejoin from where the rods stand. H
 report instead would deadlock when the report that follows it ("awaiting a new epoch", one latched
 sample) is missed: both sides would wait for the other. A healthy lockstep run never holds at the
 plant, so its numbers do not change.
+
+Lockstep, joining the loop (every episode's start, and a restart mid-episode): the transient-local
+histories replay up to contract.LOCKSTEP.depth old samples to a (re)started controller, whose
+predecessor answered them all but the newest. The plant publishes sample k+1 only after it stepped
+on a command for k, so every sample older than the newest one published (on joint_states, pressures
+or, as estimate(k) needs measurement(k), estimates) has been answered: dropped, neither computed
+nor judged. The newest one (not older than the plant's latched episode_status) is where the plant
+may wait; the controller answers it re-initialised (new epoch; after sample 0, rejoin from where
+the rods stand) and takes nothing further until the plant's valve_gate reports that epoch accepted.
+A replay burst can pause just after a sample (no marker ends it), so that answer may have gone to a
+replayed sample, which the plant ignores: then the sample after next arrives without the
+acknowledgement (the plant cannot have stepped twice on one command), or the next one and nothing
+more for ``join_ack_timeout``, and the controller joins again at the newest sample under a new
+epoch. At sample 0 of a fresh run the same rule answers sample 0 at once: its numbers are those of
+the in-process runner.
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 
@@ -73,25 +89,46 @@ class ControllerNode(EpisodeNode):
         self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
         self.plant_gate = None                    # the plant/driver's latest GateStatus
         self.subscription(c.VALVE_GATE, String, self.on_valve_gate)
+        self.joined = False                       # lockstep: the plant took this episode's first answer
+        self.join_stamp = None                    # lockstep: the sample answered to join, not yet acknowledged
+        self.join_epoch = None
+        self.join_sent = 0.0                      # monotonic s of that answer
+        self.newest_seen = None                   # lockstep, joining: the newest sample the plant published
+        self.plant_status: dict | None = None     # the plant's latest episode_status
+        self.declare_parameter("join_ack_timeout", 1.0, ros.describe(
+            "lockstep join: wall s to wait for the plant's valve_gate to acknowledge the first "
+            "answer once the next sample is there; then that answer went to a replayed sample "
+            "and the controller joins again at the newest one", 0.05, 60.0))
+        self.join_ack_timeout = self.get_parameter("join_ack_timeout").value
+        if self.clock_mode == "lockstep":
+            self.subscription(c.EPISODE_STATUS, String, self.on_status)
+            self.join_timer = self.create_timer(min(0.1, self.join_ack_timeout / 2), self.on_join_timer,
+                                                clock=ros.steady_clock())
 
     def configure(self, episode: c.Episode) -> None:
-        from rps3.supervisor import ControllerGuard
         self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
-        inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
-        self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
-                                     initial_epoch=self.next_epoch)
-        from rps3.supervisor import MeasurementMonitor
-        self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
-        from rps3.supervisor import RejoinReference
-        self.rejoin = RejoinReference(self.safety.resume.rejoin_time)
+        self.start_over()
         self.newest_desired = None
         self.k = 0
-        self.first = True
-        self.last_estimate = None
+        self.joined = False
+        self.newest_seen = None
         for buffer in (self.desired, self.estimates):
             self.prune(buffer, episode.stamp_ns(-1))
         self.get_logger().info(f"episode {episode.index}: {episode.controller} on "
                                f"{episode.phase} ({episode.samples} samples)")
+
+    def start_over(self) -> None:
+        """Guard, monitor and rejoin as at an episode's start: the next step re-initialises the
+        controller under a new epoch."""
+        from rps3.supervisor import ControllerGuard, MeasurementMonitor, RejoinReference
+        inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
+        self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
+                                     initial_epoch=self.next_epoch)
+        self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
+        self.rejoin = RejoinReference(self.safety.resume.rejoin_time)
+        self.first = True
+        self.last_estimate = None
+        self.join_stamp = None
 
     def on_desired(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
@@ -120,6 +157,23 @@ class ControllerNode(EpisodeNode):
                                       f"{status.message}", throttle_duration_sec=1.0)
             if status.reason != GATE_ESTOP and guard.acting:
                 guard.request_reinitialisation(f"plant/driver holds null ({status.reason}: {status.message})")
+        if self.join_stamp is not None:
+            self.advance()                        # the acknowledgement may come after the next sample
+
+    def on_status(self, msg: String) -> None:
+        try:
+            status = json.loads(msg.data)
+            status = {key: int(status[key]) for key in ("episode", "k")}
+        except (TypeError, ValueError, KeyError) as exc:
+            self.reject(ValueError(f"episode_status: {exc}"))
+            return
+        self.plant_status = status
+        if not self.joined:
+            self.advance()
+
+    def on_join_timer(self) -> None:
+        if self.join_stamp is not None:
+            self.advance()
 
     def plant_hold_reason(self) -> str:
         """Why the plant/driver holds this controller's commands at null (an e-stop), else ''."""
@@ -135,8 +189,8 @@ class ControllerNode(EpisodeNode):
         if core is None:
             return
         lockstep = self.clock_mode == "lockstep"
-        if lockstep:
-            self.lockstep_resume(episode)
+        if lockstep and not self.joined and not self.join(episode):
+            return
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
@@ -147,72 +201,118 @@ class ControllerNode(EpisodeNode):
             if stamp not in self.rods or stamp not in self.pressures:
                 return
             want = self.desired.get(stamp)
-            estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS) if core.adaptive else None
-            if lockstep and self.first and self.before_histories(stamp, want, estimate, core.adaptive):
-                self.rods.pop(stamp, None)
-                self.pressures.pop(stamp, None)
-                self.k += 1
-                continue
             if want is None and lockstep:
                 return
+            estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS) if core.adaptive else None
             if core.adaptive:
                 if estimate is None and not lockstep:        # real time: the newest estimate held
                     older = [s for s in self.estimates if s < stamp]
                     estimate = self.estimates[max(older)] if older else self.last_estimate
                 if estimate is None:
                     return
-                self.last_estimate = estimate
-            if want is not None and not self.matches_plan(want):
-                self.desired.pop(stamp)
+            if self.control(stamp, want, estimate) is None:
                 return
-            measurement = self.measurement(stamp, self.k)
-            theta, theta_b = estimate if estimate is not None else (None, None)
-            now = stamp * 1e-9
-            reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
-            plant_hold = self.plant_hold_reason()
-            desired_rod = None       # unobservable while held (the valves, not the controller, decide)
-            # Lockstep, restarted: a sample the plant has already stepped past is a replay from the
-            # transient-local history (its command will never be applied; the predecessor drove
-            # those rods), so it is not judged for tracking. A running loop never has the next
-            # sample before it answered this one.
-            replay = lockstep and (stamp + c.CONTROL_PERIOD_NS) in self.rods
-            if episode.phase == "tracking" and self.guard.acting and not plant_hold and not replay:
-                desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
-            verdict = self.monitor.check(measurement, desired_rod)
-            hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
-                    else verdict.reason if verdict.safe else "")
-            if plant_hold:
-                hold = f"{hold}; {plant_hold}" if hold else plant_hold
-            decision = self.guarded(stamp, want is not None, hold)
-            u = None
-            if decision.act:
-                if decision.reinitialise and self.k > 0:
-                    # after a hold (or a restart mid-episode): start at rest where the rods stand
-                    self.rejoin.start(now, measurement.rod_position)
-                    reference = self.rejoin.apply(self.trajectory.reference(self.k), now)
-                first = self.first or decision.reinitialise
-                u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference)
-                self.first = False
-            self.next_epoch = decision.epoch + 1
-            self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, self.guard.command(decision, u),
-                                                       decision.epoch))
-            self.desired.pop(stamp, None)
-            self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
             self.k += 1
             if not lockstep:
                 for buffer in (self.rods, self.pressures, self.desired):
                     self.prune(buffer, stamp)
                 self.prune(self.estimates, stamp - c.CONTROL_PERIOD_NS)
 
-    def before_histories(self, stamp: int, want, estimate, adaptive: bool) -> bool:
-        """Lockstep, restarted mid-episode (lockstep_resume): the sample at ``stamp`` comes from
-        the plant's transient-local history, but the trajectory's or the estimator's history
-        already starts after it (they run ahead), so its desired or estimate will never come: skip
-        to the first sample that has all its inputs."""
-        missing_desired = want is None and any(s > stamp for s in self.desired)
-        previous = stamp - c.CONTROL_PERIOD_NS
-        missing_estimate = adaptive and estimate is None and any(s > previous for s in self.estimates)
-        return missing_desired or missing_estimate
+    def control(self, stamp: int, want, estimate, judge: bool = True):
+        """Step ``self.k`` (sample ``stamp``, its inputs at hand): the guard's decision, with the
+        command (or null) published; None when desired(k) differs from the plan (refused).
+        ``judge``: check the rods against the reference (the tracking-error limit)."""
+        episode, core = self.episode, self.core
+        if estimate is not None:
+            self.last_estimate = estimate
+        if want is not None and not self.matches_plan(want):
+            self.desired.pop(stamp)
+            return None
+        measurement = self.measurement(stamp, self.k)
+        theta, theta_b = estimate if estimate is not None else (None, None)
+        now = stamp * 1e-9
+        reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
+        plant_hold = self.plant_hold_reason()
+        desired_rod = None       # unobservable while held (the valves, not the controller, decide)
+        if episode.phase == "tracking" and judge and self.guard.acting and not plant_hold:
+            desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
+        verdict = self.monitor.check(measurement, desired_rod)
+        hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
+                else verdict.reason if verdict.safe else "")
+        if plant_hold:
+            hold = f"{hold}; {plant_hold}" if hold else plant_hold
+        decision = self.guarded(stamp, want is not None, hold)
+        u = None
+        if decision.act:
+            if decision.reinitialise and self.k > 0:
+                # after a hold (or joining mid-episode): start at rest where the rods stand
+                self.rejoin.start(now, measurement.rod_position)
+                reference = self.rejoin.apply(self.trajectory.reference(self.k), now)
+            first = self.first or decision.reinitialise
+            u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference)
+            self.first = False
+        self.next_epoch = decision.epoch + 1
+        self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, self.guard.command(decision, u),
+                                                   decision.epoch))
+        self.desired.pop(stamp, None)
+        self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
+        return decision
+
+    def join(self, episode: c.Episode) -> bool:
+        """Lockstep: True once the plant has accepted this controller's first answer of the episode
+        (the loop then runs on from ``self.k``); until then, answer the sample the plant waits for
+        (module docstring, "joining the loop"), dropping every older one uncomputed."""
+        newest = self.newest_published(episode)
+        period = c.CONTROL_PERIOD_NS
+        if self.join_stamp is not None:
+            gate = self.plant_gate
+            if gate is not None and gate.epoch == self.join_epoch:
+                self.joined = True
+                self.join_stamp = None
+                if self.k > 1:
+                    self.get_logger().info(f"joined the loop at sample {self.k - 1} (epoch {self.join_epoch})")
+                return True
+            waiting = time.monotonic() - self.join_sent < self.join_ack_timeout
+            if newest == self.join_stamp or (newest == self.join_stamp + period and waiting):
+                return False
+            self.get_logger().warning(
+                f"sample {episode.index_of(self.join_stamp)} was a replay (the plant did not take its "
+                f"answer, epoch {self.join_epoch}): joining again at sample {episode.index_of(newest)}")
+            self.start_over()
+        status = self.plant_status
+        if (newest is None or status is None or status["episode"] != episode.index
+                or episode.stamp_ns(status["k"]) > newest):
+            return False                          # the newest sample, or the plant's progress, still to come
+        if newest not in self.rods or newest not in self.pressures or newest not in self.desired:
+            return False
+        estimate = self.estimates.get(newest - period) if self.core.adaptive else None
+        if self.core.adaptive and estimate is None:
+            return False
+        self.prune(self.desired, newest)
+        self.k = episode.index_of(newest)
+        decision = self.control(newest, self.desired[newest], estimate, judge=False)
+        if decision is None:
+            return False
+        self.join_stamp, self.join_epoch, self.join_sent = newest, decision.epoch, time.monotonic()
+        self.k += 1
+        return False
+
+    def newest_published(self, episode: c.Episode) -> int | None:
+        """Lockstep, joining: the newest sample the plant is known to have published (None: none
+        yet), every older one dropped from the buffers (a predecessor answered it: the plant
+        stepped past it)."""
+        inside = episode.index_of
+        stamps = [s for buffer in (self.rods, self.pressures, self.estimates) for s in buffer
+                  if inside(s) is not None]
+        if self.newest_seen is not None:
+            stamps.append(self.newest_seen)
+        if not stamps:
+            return None
+        newest = self.newest_seen = max(stamps)
+        for buffer in (self.rods, self.pressures):
+            self.prune(buffer, newest)
+        self.prune(self.estimates, newest - c.CONTROL_PERIOD_NS)
+        return newest
 
     def guarded(self, stamp: int, desired_now: bool, hold_reason: str = ""):
         """The guard's decision for the step at ``stamp``: the state is judged on the gap since the
@@ -232,6 +332,9 @@ class ControllerNode(EpisodeNode):
 
     def diagnostic_values(self) -> dict:
         out = {"sample": self.k}
+        if self.clock_mode == "lockstep":
+            out["joined"] = ("yes" if self.joined else "no" if self.join_stamp is None
+                             else f"awaiting the plant's acknowledgement of sample {self.k - 1}")
         if self.guard is not None:
             episode = self.episode
             now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0
