@@ -196,3 +196,18 @@ def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, ho
     if how == "crashed-node":
         assert "node controller exited with code -9" in err
     _assert_clean(run, reached)
+
+
+def test_a_failed_identification_ends_the_run_naming_its_cause(tmp_path):
+    """An excitation too short for the solve: the identification node reports the failure, the
+    sequencer ends the run (exit code 3) and the launcher says why, instead of the graph waiting
+    for initial parameters that will never come (the launcher's timeout is below the node's
+    120 s solve_timeout, so a wait would fail this test as "did not finish")."""
+    from rps3.launcher import LaunchError, Platform, run_graph
+    run = tmp_path / "run"
+    options = RunOptions(duration=1.0, identification_duration=0.05)
+    with pytest.raises(LaunchError) as failure:
+        run_graph(options, ["ARCPI"], run, [Platform("", run / "bag")], timeout=100, progress=lambda _: None)
+    text = str(failure.value)
+    assert "sequencer exited with code 3" in text and "identification failed" in text, text
+    assert "too short" in text, text

@@ -2,7 +2,8 @@
 
 1. announces the identification episode (PID on the excitation, carrying the told load);
 2. when the command for its last sample has been sent, calls the ``identify`` service (which
-   answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``;
+   answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``
+   (a refused request, or a failed solve in ``identification_report``, ends the run: exit code 3);
 3. announces one tracking episode per controller (ARCPI starts from the identified model);
 4. finishes (exit code 0) after the last command of the last episode.
 
@@ -51,13 +52,13 @@ class SequencerNode(ros.GraphNode):
         self.pub_config = self.publisher(c.RUN_CONFIG, String)
         self.subscription(c.EPISODE_STATUS, String, self.on_status)
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
+        self.subscription(c.IDENTIFICATION_REPORT, String, self.on_identification_report)
         self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
         self.identify_due = False
         self.progress = (0, 0)                # (k, samples) of the current episode, from the plant
         self.identified_at: int | None = None  # episode the identification result came after
         self.failure = ""
         self.finished = False
-        # every timer exists before the executor sees the node (EventsExecutor registers entities then)
         # (on the steady clock: under lockstep, sim time stands still until the first episode runs)
         self.tick = self.create_timer(0.05, self.on_tick, clock=ros.steady_clock())
         self.config = {"options": self.options.ros_parameters(), "controllers": controllers,
@@ -120,6 +121,19 @@ class SequencerNode(ros.GraphNode):
             self.get_logger().error(self.failure)
             self.publish_diagnostics()
             self.finish(3)
+
+    def on_identification_report(self, msg: String) -> None:
+        """A solve that failed after the service accepted the request (too few or missing
+        samples, an ill-conditioned regressor) ends the run: no initial_parameters will come."""
+        report = json.loads(msg.data)
+        if not self.waiting_identification or "error" not in report \
+                or report.get("episode") != self.current:
+            return
+        self.waiting_identification = False
+        self.failure = f"identification failed: {report['error']}"
+        self.get_logger().error(self.failure)
+        self.publish_diagnostics()
+        self.finish(3)
 
     def on_initial_parameters(self, msg: JointState) -> None:
         if not self.waiting_identification:

@@ -258,8 +258,10 @@ def run(factory: Callable, args=None) -> int:
 class GraphNode(rclpy.node.Node):
     """Base of the rps3 nodes: the run's common parameters, contract-typed pub/sub, a done future.
 
-    Subclasses create every entity in ``__init__`` (the EventsExecutor sees the entities a node has
-    when it is added) and call :meth:`finish` when their work is over.
+    Subclasses create their entities in ``__init__`` and call :meth:`finish` when their work is
+    over. The EventsExecutor of this rclpy build also serves subscriptions created or destroyed
+    later (measured: a reader created mid-stream receives the transient-local history; the
+    identification node relies on it).
     """
 
     def __init__(self, name: str, **kwargs):
