@@ -166,3 +166,113 @@ def test_tracking_recovers_after_each_restart(run):
         print(f"\n{node} restart at {at} s: worst rod error {error * 1e3:.2f} mm over samples "
               f"{window.start}-{window.stop} (undisturbed run {normal * 1e3:.2f} mm)")
         assert error < normal + RESUME_MARGIN, f"{node} at {at} s: {error * 1e3:.2f} mm after the rejoin"
+
+
+class _JoiningController:
+    """A controller node in this process, fed by hand as a restart's replay burst feeds it: each
+    stream's history in order, one stream after another (samples up to ``k`` per call), its
+    valve commands captured as (k, epoch) instead of sent. Nothing else on the graph listens."""
+
+    def __init__(self, seconds: float):
+        import rclpy
+        from rps3.experiment import trajectory_for
+        from rps3_msgs_py import ros
+        from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+        rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}"])
+        from rps3_controller.controller_node import ControllerNode
+        self.node = ControllerNode()
+        options = RunOptions(duration=seconds)
+        settings, scenario = settings_of(options), scenario_of(options)
+        self.plan = trajectory_for(settings, scenario.trajectory, scenario.duration)
+        self.episode = c.Episode(0, "tracking", "ARC", scenario.load, scenario.seed, len(self.plan),
+                                 1_000_000_000, initial_posture=tuple(float(v) for v in self.plan.posture[0]))
+        self.sent = []
+        self.node.pub_u = type("Capture", (), {"publish": lambda _, msg: self.sent.append(self._command(msg))})()
+        from std_msgs.msg import String
+        self.String = String
+        self.node.on_episode(String(data=self.episode.to_json()))
+        self.theta = (np.asarray(self.node.core.controller.initial_theta, float), np.zeros(3))
+        air = settings.platform.air
+        self.pressure = (np.full(3, 4e5), np.full(3, 3e5), air.supply_pressure)
+        self.ros = ros
+        self.fed = {"rods": -1, "pressures": -1, "estimates": -1, "desired": -1}
+
+    def _command(self, msg):
+        from rps3_msgs_py import cdr
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            view = cdr.JointStateView(bytes(msg))
+            return self.episode.index_of(view.stamp), c.epoch_of(view.frame_id)
+        return self.episode.index_of(c.stamp_to_ns(msg.header.stamp)), c.epoch_of(msg.header.frame_id)
+
+    def feed(self, stream: str, up_to: int) -> None:
+        ros, node, e = self.ros, self.node, self.episode
+        for k in range(self.fed[stream] + 1, up_to + 1):
+            stamp = e.stamp_ns(k)
+            if stream == "rods":
+                node.on_rods(ros.encode_joint_states(ros.state_encoder(c.ROD_NAMES), stamp, self.plan.position[k]))
+            elif stream == "pressures":
+                node.on_pressures(ros.encode_pressures(ros.state_encoder(c.PRESSURE_NAMES), stamp, *self.pressure))
+            elif stream == "estimates":
+                node.on_estimates(ros.encode_estimates(ros.state_encoder(c.ESTIMATE_NAMES), stamp, *self.theta))
+            else:
+                node.on_desired(ros.encode_desired(ros.desired_encoder(), stamp, k, self.plan.reference(k)))
+        self.fed[stream] = max(self.fed[stream], up_to)
+
+    def burst(self, up_to: int) -> None:
+        for stream in ("desired", "rods", "pressures", "estimates"):
+            self.feed(stream, min(up_to + 1000, self.episode.samples - 1) if stream == "desired" else up_to)
+
+    def status(self, k: int) -> None:
+        self.node.on_status(self.String(data=json.dumps({"episode": 0, "k": k, "samples": self.episode.samples,
+                                                         "done": False})))
+
+    def acknowledge(self, epoch: int, k: int) -> None:
+        from rps3.supervisor import GateStatus
+        self.node.on_valve_gate(self.String(data=GateStatus("passing", "", epoch, self.episode.stamp_ns(k)).to_json()))
+
+    def close(self) -> None:
+        import rclpy
+        self.node.destroy_node()
+        rclpy.shutdown()
+
+
+def test_a_restarted_controller_answers_only_the_sample_the_plant_waits_for():
+    """No graph: the join protocol against a replay burst as the DDS histories deliver it. The
+    plant waits at sample 2500; the burst pauses at 2450 (all four streams caught up there), so
+    the controller answers 2450 (it cannot know better) and then nothing while only 2451 follows
+    unacknowledged; once 2452 shows 2450 was a replay, it joins again at the newest sample only
+    when the slowest stream reaches it (no answer to anything between), under a new epoch; it
+    takes the next sample only once the plant acknowledged that epoch. A replay that ends one
+    sample after the answered one is resolved by the acknowledgement's timeout instead."""
+    harness = _JoiningController(3.0)
+    try:
+        harness.status(2400)
+        harness.burst(2450)
+        assert [k for k, _ in harness.sent] == [2450], harness.sent
+        first_epoch = harness.sent[0][1]
+        harness.burst(2451)
+        harness.node.on_join_timer()
+        assert len(harness.sent) == 1, "answered while the plant may be stepping on its first answer"
+        harness.status(2500)
+        harness.burst(2500)
+        assert [k for k, _ in harness.sent] == [2450, 2500], harness.sent
+        epoch = harness.sent[1][1]
+        assert epoch > first_epoch
+        harness.feed("rods", 2501)                 # the plant stepped on it ...
+        harness.feed("pressures", 2501)
+        assert len(harness.sent) == 2, "went on before the plant acknowledged the epoch"
+        harness.acknowledge(epoch, 2500)           # ... and says so
+        assert harness.sent[2:] == [(2501, epoch)], harness.sent
+        # the other way a paused burst shows: one more sample, then nothing
+        harness.node.configure(harness.episode)
+        harness.sent.clear()
+        harness.node.join_ack_timeout = 0.05
+        harness.fed = {"rods": 2899, "pressures": 2899, "estimates": 2898, "desired": 2899}
+        harness.status(2800)
+        harness.burst(2900)
+        harness.burst(2901)
+        time.sleep(0.1)
+        harness.node.on_join_timer()
+        assert [k for k, _ in harness.sent] == [2900, 2901] and harness.sent[1][1] > harness.sent[0][1], harness.sent
+    finally:
+        harness.close()
