@@ -308,3 +308,73 @@ def test_reset_and_set_equivalent_mass():
     np.testing.assert_array_equal(est.psi[0], np.diag(cfg.rls.initial_covariance))
     est.set_equivalent_mass([10.0, 20.0, 30.0])
     np.testing.assert_array_equal(est.mass, [10.0, 20.0, 30.0])
+
+
+# ---- the validated fast path (graph nodes, issue 4) ---------------------------------------------
+
+def _exciting_inputs(cfg, samples, scale=1.0):
+    """Per-sample (x, xdot_hat, p_L, q_L, F_p): the model's data plus sensor-like noise, so
+    the regressor excites every parameter and the bounds and rate limit come into play."""
+    x, v, p_load = _model_data(cfg, TRUE, samples * DT, [(0.01, 0.7), (0.004, 3.1)])
+    rng = np.random.default_rng(5)
+    legs = np.array([1.0, -0.7, 0.4])
+    for k in range(samples):
+        yield (x[k] * legs, v[k] * legs + rng.normal(0, 1e-3, 3), scale * p_load[k] * legs,
+               rng.normal(0, 0.5, 3), rng.normal(0, 0.1, 3))
+
+
+@pytest.mark.parametrize("start, scale", [("inside", 1.0), ("near the lower bounds", -40.0),
+                                          ("near the upper bounds", 40.0)])
+def test_the_validated_path_computes_what_update_computes_to_the_last_bit(start, scale):
+    cfg = load_estimation_config()
+    lo, hi = np.array(cfg.bounds.theta_min), np.array(cfg.bounds.theta_max)
+    theta0 = {"inside": np.array([100.0, 20.0, 10.0]), "near the lower bounds": lo + 1e-3 * (hi - lo),
+              "near the upper bounds": hi - 1e-3 * (hi - lo)}[start]
+    make = lambda: OnlineEstimator(cfg, np.array([20.0, 30.0, 45.0]), ABAR, np.tile(theta0, (3, 1)),
+                                   np.zeros(3), dt=DT)
+    checked, validated = make(), make()
+    active = np.zeros(3, dtype=int)          # samples with the rate bound, projection, Psi bound on
+    for inputs in _exciting_inputs(cfg, 3000, scale):
+        checked.update(*inputs, DT)
+        validated.update_validated(*inputs, DT)
+        active += checked._flags[:3].any(axis=1)
+    for attr in ("theta", "theta_b_state", "psi", "psi_b", "_information", "_mean_sq_eps",
+                 "_mean_sq_eps_b", "_flags"):
+        assert getattr(checked, attr).tobytes() == getattr(validated, attr).tobytes(), attr
+    assert validated.updates == checked.updates == 3000
+    if start != "inside":                    # every branch of the adaptation law was taken
+        assert (active > 0).all(), active
+
+
+@pytest.mark.parametrize("field", ["x", "xdot_hat", "p_L", "q_L", "F_p"])
+def test_the_validated_path_still_refuses_bad_input_naming_the_field(field):
+    cfg = load_estimation_config()
+    est = OnlineEstimator(cfg, np.full(3, MASS), ABAR, np.tile([100.0, 20.0, 10.0], (3, 1)),
+                          np.zeros(3), dt=DT)
+    names = ("x", "xdot_hat", "p_L", "q_L", "F_p")
+    for _ in range(3):                      # past the first sample, which always takes update
+        est.update_validated(*(np.zeros(3) for _ in names), DT)
+    before = (est.theta.copy(), est.psi.copy(), est.updates)
+    for bad in (math.nan, math.inf):
+        inputs = {name: np.zeros(3) for name in names}
+        inputs[field][2] = bad
+        with pytest.raises(EstimatorInputError, match=rf"{field}\[2\]"):
+            est.update_validated(*inputs.values(), DT)
+    inputs = {name: np.zeros(3) for name in names}
+    inputs[field] = np.zeros(2)
+    with pytest.raises(EstimatorInputError, match=rf"{field}: expected shape"):
+        est.update_validated(*inputs.values(), DT)
+    with pytest.raises(EstimatorInputError, match="dt"):
+        est.update_validated(*(np.zeros(3) for _ in names), 2 * DT)
+    np.testing.assert_array_equal(est.theta, before[0])
+    np.testing.assert_array_equal(est.psi, before[1])
+    assert est.updates == before[2]
+
+
+def test_the_scaled_eigenvalue_of_a_one_by_one_covariance_is_its_scaled_entry():
+    for value, bound in ((0.1, 10.0), (3e-7, 2.5), (123.0, 1e-3)):
+        inv = np.array([1.0 / math.sqrt(bound)])
+        assert scaled_max_eigenvalue(np.array([[value]]), inv) == np.linalg.eigvalsh(
+            np.array([[value * inv[0] * inv[0]]]))[-1]
+    with pytest.raises(Exception):
+        scaled_max_eigenvalue(np.array([[math.nan]]), np.array([1.0]))

@@ -167,5 +167,8 @@ class EstimatorCore:
                          self.p_l, self.q_l, self.f_p)
         # the estimator's filter is discretised for one period (it refuses another): a skipped
         # sample costs the regressor one period of filtering, not a wrong velocity
-        self.estimator.update(measurement.rod_position, velocity, self.p_l, self.q_l, self.f_p, self.dt)
-        return self.estimator.theta.copy(), self.estimator.theta_b.copy()
+        # the node validated the measurement and the command where they arrived (nodes_common):
+        # the estimator's own per-argument checks would only repeat that
+        self.estimator.update_validated(measurement.rod_position, velocity, self.p_l, self.q_l,
+                                        self.f_p, self.dt)
+        return self.estimator.theta.copy(), self.estimator.theta_b_state[:, 0].copy()

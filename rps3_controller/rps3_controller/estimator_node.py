@@ -24,7 +24,7 @@ from rps3_msgs_py import convert, ros
 from rps3.experiment import ADAPTIVE
 
 from .episode import EstimatorCore
-from .nodes_common import EpisodeNode
+from .nodes_common import EpisodeNode, command_reader
 
 
 class EstimatorNode(EpisodeNode):
@@ -35,6 +35,7 @@ class EstimatorNode(EpisodeNode):
         self.k = 0
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
+        self.command_reader = command_reader(*self.voltage_range)
         self.null_voltage = np.full(3, valve.null_voltage)
         self.declare_parameter("safety_config", "", ros.describe(
             "safety YAML path ('' = the packaged safety.yaml): the plant's command_timeout"))
@@ -63,7 +64,8 @@ class EstimatorNode(EpisodeNode):
         self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
 
     def on_command(self, raw: bytes) -> None:
-        stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands)
+        stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands,
+                           fast=self.command_reader)
         if stamp is not None:
             if self.newest_command is None or stamp > self.newest_command[0]:
                 self.newest_command = (stamp, self.commands[stamp])

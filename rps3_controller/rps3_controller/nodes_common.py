@@ -1,12 +1,205 @@
-"""What the controller-side nodes share: episode bookkeeping and stamp-matched sample buffers."""
+"""What the controller-side nodes share: episode bookkeeping, stamp-matched sample buffers, and
+the 1 kHz streams' fast readers.
+
+Fast readers (issue 4): a 1 kHz payload is checked once, at this boundary, against the layout the
+contract fixes for its stream. Its joint names are compared as raw CDR bytes (a precompiled pattern
+per stream) instead of being decoded to strings, and its numbers are read with one struct unpack
+and judged finite as Python floats. Any payload the fast reader does not recognise - other names,
+lengths, a non-finite value, a truncated or odd buffer - goes through the full reader
+(rps3_msgs_py.cdr views, rps3_msgs_py.convert), which accepts it or refuses it naming the field,
+exactly as before; so the fast reader changes what a message costs, never what it means.
+"""
 from __future__ import annotations
 
+import re
+import struct
+
+import numpy as np
 from std_msgs.msg import String
 from sensor_msgs.msg import JointState
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_MALFORMED = (convert.MessageLayoutError, cdr.CdrError, struct.error, UnicodeDecodeError)
+
+
+def names_pattern(names) -> re.Pattern:
+    """The CDR of the sequence<string> ``names`` written from a 4-aligned offset, as a pattern:
+    padding bytes are wildcards (Fast DDS leaves them uninitialised) and so is each string's NUL
+    (the full reader, rps3_msgs_py.cdr, drops that byte unread)."""
+    parts = [re.escape(_U32.pack(len(names)))]
+    offset = 4
+    for name in names:
+        pad = -offset % 4
+        data = name.encode()
+        parts.append(b"." * pad + re.escape(_U32.pack(len(data) + 1) + data) + b".")
+        offset += pad + 4 + len(data) + 1
+    return re.compile(b"".join(parts), re.DOTALL)
+
+
+def state_arrays(raw: bytes, names: re.Pattern):
+    """(stamp ns, ((count, offset) of position, velocity, effort)) of a sensor_msgs/JointState
+    payload whose joint names match ``names``, read as rps3_msgs_py.cdr.JointStateView reads it;
+    None for anything else (names, truncation, an odd header)."""
+    size = len(raw)
+    if size < 16 or raw[0] != 0 or raw[1] != 1:
+        return None
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    n = _U32.unpack_from(raw, 12)[0]              # header.frame_id, with its NUL
+    pos = 16 + n
+    if n == 0 or pos > size:
+        return None
+    if n > 1:
+        raw[16:pos - 1].decode()                  # refused (UnicodeDecodeError) as the full reader does
+    pos += -pos % 4
+    match = names.match(raw, pos)
+    if match is None:
+        return None
+    pos = match.end()
+    fields = []
+    for _ in range(3):
+        pos += -pos % 4
+        if pos + 4 > size:
+            return None
+        count = _U32.unpack_from(raw, pos)[0]
+        pos += 4
+        start = pos
+        if count:
+            start += -(start - 4) % 8
+            pos = start + 8 * count
+            if pos > size:
+                return None
+        fields.append((count, start))
+    return sec * 1_000_000_000 + nsec, fields
+
+
+def finite_doubles(raw: bytes, count: int, start: int, unpack: struct.Struct):
+    """``count`` doubles at ``start`` as Python floats, or None if one is NaN or infinite (a sum
+    of finite values that overflows also gives None: the full reader then decides)."""
+    values = unpack.unpack_from(raw, start)
+    total = sum(values)
+    return values if total - total == 0.0 else None
+
+
+class StateReader:
+    """Fast reader of one JointState stream: names, the one array the contract uses and its
+    length; ``decode(values)`` turns its finite floats into what rps3_msgs_py.convert returns
+    (or None to refuse them, e.g. out of range: the full reader then says why)."""
+    __slots__ = ("names", "field", "length", "unpack", "decode")
+
+    def __init__(self, names, field: int, length: int, decode):
+        self.names = names_pattern(names)
+        self.field, self.length = field, length
+        self.unpack = struct.Struct(f"<{length}d")
+        self.decode = decode
+
+    def read(self, raw: bytes):
+        """(stamp, value) or None: see :func:`state_arrays`."""
+        layout = state_arrays(raw, self.names)
+        if layout is None:
+            return None
+        count, start = layout[1][self.field]
+        if count != self.length:
+            return None
+        values = finite_doubles(raw, count, start, self.unpack)
+        if values is None:
+            return None
+        value = self.decode(values)
+        return None if value is None else (layout[0], value)
+
+
+POSITION, EFFORT = 0, 2
+
+
+def _rods(values):
+    return np.array(values)
+
+
+def _pressures(values):
+    array = np.array(values)
+    return array[0:3], array[3:6], float(array[6])
+
+
+def _estimates(values):
+    array = np.array(values)
+    return array[:9].reshape(3, 3), array[9:]
+
+
+def command_reader(low: float, high: float) -> StateReader:
+    """valve_voltages -> u (3,) V as convert.valve_voltages(msg, low, high) reads it."""
+    def voltages(values):
+        for v in values:
+            if not low <= v <= high:
+                return None
+        return np.array(values)
+    return StateReader(c.VALVE_NAMES, EFFORT, 3, voltages)
+
+
+class DesiredReader:
+    """Fast reader of trajectory_msgs/JointTrajectory ``desired`` (one point of four 6-vectors),
+    returning convert.desired's dict; None for anything else (see :class:`StateReader`)."""
+
+    def __init__(self):
+        self.names = names_pattern(c.DESIRED_NAMES)
+        self.unpack = struct.Struct("<6d")
+
+    def read(self, raw: bytes):
+        size = len(raw)
+        if size < 16 or raw[0] != 0 or raw[1] != 1:
+            return None
+        sec, nsec = _STAMP.unpack_from(raw, 4)
+        n = _U32.unpack_from(raw, 12)[0]
+        pos = 16 + n
+        if n == 0 or pos > size:
+            return None
+        if n > 1:
+            raw[16:pos - 1].decode()
+        pos += -pos % 4
+        match = self.names.match(raw, pos)
+        if match is None:
+            return None
+        pos = match.end()
+        pos += -pos % 4
+        if pos + 4 > size or _U32.unpack_from(raw, pos)[0] != 1:      # one point
+            return None
+        pos += 4
+        arrays = []
+        for _ in range(4):
+            pos += -pos % 4
+            if pos + 4 > size or _U32.unpack_from(raw, pos)[0] != 6:
+                return None
+            pos += 4
+            pos += -(pos - 4) % 8
+            if pos + 48 > size:
+                return None
+            values = finite_doubles(raw, 6, pos, self.unpack)
+            if values is None:
+                return None
+            arrays.append(np.array(values))
+            pos += 48
+        pos += -pos % 4
+        if pos + 8 > size:
+            return None
+        t_sec, t_nsec = _STAMP.unpack_from(raw, pos)
+        q, v, a, j = arrays
+        return sec * 1_000_000_000 + nsec, {
+            "time_from_start_ns": t_sec * 1_000_000_000 + t_nsec,
+            "position": q[:3], "velocity": v[:3], "acceleration": a[:3], "jerk": j[:3],
+            "posture": q[3:], "posture_dot": v[3:], "posture_ddot": a[3:], "posture_dddot": j[3:]}
+
+
+# The full reader (view, decode) each fast reader stands for (EpisodeNode.store).
+FAST_READERS = {
+    (cdr.JointStateView, convert.rod_positions): StateReader(c.ROD_NAMES, POSITION, 3, _rods),
+    (cdr.JointStateView, convert.pressures): StateReader(c.PRESSURE_NAMES, EFFORT, 7, _pressures),
+    (cdr.JointStateView, convert.estimates): StateReader(c.ESTIMATE_NAMES, POSITION, 12, _estimates),
+    (cdr.JointTrajectoryView, convert.desired): DesiredReader(),
+}
 
 
 class EpisodeNode(ros.GraphNode):
@@ -77,13 +270,24 @@ class EpisodeNode(ros.GraphNode):
         raise NotImplementedError
 
     # ---- samples -----------------------------------------------------------------------------
-    def store(self, raw: bytes, view, decode, buffer: dict) -> int | None:
+    def store(self, raw: bytes, view, decode, buffer: dict, fast=None) -> int | None:
         """Decode one raw 1 kHz sample into ``buffer`` under its stamp and return the stamp; a
-        malformed sample is refused (counted, logged) and gives None."""
+        malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
+        reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
+        recognise goes through ``view`` and ``decode``."""
         try:
+            if fast is None:
+                fast = FAST_READERS.get((view, decode))
+            got = fast.read(raw) if fast is not None else None
+            if got is not None:
+                buffer[got[0]] = got[1]
+                return got[0]
             msg = view(raw)
             buffer[msg.stamp] = decode(msg)
-        except (convert.MessageLayoutError, cdr.CdrError) as exc:
+        except _MALFORMED as exc:
+            if not isinstance(exc, (convert.MessageLayoutError, cdr.CdrError)):
+                # a truncated buffer or a frame_id that is not UTF-8: refused, not a crash
+                exc = cdr.CdrError(f"malformed CDR payload ({type(exc).__name__}: {exc})")
             self.reject(exc)
             return None
         return msg.stamp

@@ -242,6 +242,12 @@ def scaled_max_eigenvalue(psi, inv_sqrt_bound):
     covers both (it is Eq. 20 when all rho_M are equal) and implies Psi_jj <= rho_M,j.
     """
     n = psi.shape[0]
+    if n == 1:
+        # theta_b's 1x1 Psi: LAPACK's eigenvalue of a 1x1 matrix is its entry, exactly (its
+        # quick return); a non-finite entry takes eigvalsh below, which refuses it
+        value = psi[0, 0] * inv_sqrt_bound[0] * inv_sqrt_bound[0]
+        if math.isfinite(value):
+            return value
     scaled = np.empty((n, n))
     for a in range(n):
         for b in range(n):
@@ -360,6 +366,41 @@ def _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisat
     return rejected
 
 
+@njit(cache=True)
+def _validated_step(x, xdot_hat, p_L, coulomb, q_L, F_p,
+                    state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation, sign, weight,
+                    theta, psi, inv_sqrt_bound, rate_bound, theta_min, theta_max,
+                    theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min, b_max,
+                    eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information):
+    """:meth:`OnlineEstimator.update_validated` in one call: the five (3,) inputs judged finite
+    together, assembled into G_f's input as :meth:`OnlineEstimator.update` assembles them
+    (``coulomb`` = S_f(xdot_hat), computed by the caller), :func:`_estimator_step`, and whether
+    G_f's state stayed finite. Returns (rejected axes, G_f finite), or (-1, True) with nothing
+    changed when an input is not finite (the caller then lets :meth:`OnlineEstimator.update`
+    name it)."""
+    if (x.shape[0] != 3 or xdot_hat.shape[0] != 3 or p_L.shape[0] != 3 or coulomb.shape[0] != 3
+            or q_L.shape[0] != 3 or F_p.shape[0] != 3):
+        return -1, True
+    for i in range(3):
+        if not (math.isfinite(x[i]) and math.isfinite(xdot_hat[i]) and math.isfinite(p_L[i])
+                and math.isfinite(q_L[i]) and math.isfinite(F_p[i])):
+            return -1, True
+    for i in range(3):
+        u[i] = x[i]
+        u[3 + i] = p_L[i]
+        u[6 + i] = coulomb[i]
+        u[9 + i] = q_L[i] + F_p[i]
+    rejected = _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation,
+                               sign, weight, theta, psi, inv_sqrt_bound, rate_bound, theta_min,
+                               theta_max, theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min,
+                               b_max, eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information)
+    for r in range(state.shape[0]):
+        for c in range(state.shape[1]):
+            if not math.isfinite(state[r, c]):
+                return rejected, False
+    return rejected, True
+
+
 # --------------------------------------------------------------------------------------------
 # The estimator
 # --------------------------------------------------------------------------------------------
@@ -400,6 +441,8 @@ class OnlineEstimator:
         self._range = self._theta_max[0] - self._theta_min[0]
         self._filter: FilterGf | None = None
         self._dt = dt
+        self._coulomb_velocity = rls.coulomb_velocity
+        self._kernel_constants = (rls.fading_factor, rls.normalisation, self._sign)
         self.theta = np.empty((AXES, 3))
         self.psi = np.empty((AXES, 3, 3))
         self.theta_b_state = np.empty((AXES, 1))
@@ -483,6 +526,36 @@ class OnlineEstimator:
             self._filter_started = False   # absurd input overflowed G_f: restart it at the next sample
         self.updates += 1
 
+    def update_validated(self, x, xdot_hat, p_L, q_L, F_p, dt: float) -> None:
+        """:meth:`update` for a caller that validated its inputs at its own boundary (a graph
+        node: every message is checked once, where it arrives), the 1 kHz fast path.
+
+        x, xdot_hat, p_L, q_L, F_p must be 1-D float64 arrays (the dtype is not checked); their
+        lengths and finiteness are judged once, together, in the kernel, and anything unusual -
+        a wrong length, a non-finite value, another period than the filter's, the first sample,
+        a restart of G_f - takes :meth:`update`, which refuses bad input naming the field. The numbers are
+        those of :meth:`update` to the last bit (same assembly, same kernel).
+        """
+        gf = self._filter
+        if gf is None or not self._filter_started or dt != gf.dt:
+            self.update(x, xdot_hat, p_L, q_L, F_p, dt)
+            return
+        rejected, finite = _validated_step(
+            x, xdot_hat, p_L, np.tanh(xdot_hat / self._coulomb_velocity), q_L, F_p,
+            gf.state, gf.a_d, gf.b_d, gf.gain, self._u, self.mass, self.bore_area_bar, dt,
+            *self._kernel_constants, min(1.0, dt / self.cfg.rls.health_time_constant),
+            self.theta, self.psi, self._inv_sqrt_bound, self._rate_bound,
+            self._theta_min, self._theta_max, self.theta_b_state, self.psi_b,
+            self._b_inv_sqrt_bound, self._b_rate_bound, self._b_min, self._b_max, self._eps,
+            self._eps_b, self._flags, self._mean_sq_eps, self._mean_sq_eps_b, self._information)
+        if rejected < 0:
+            self.update(x, xdot_hat, p_L, q_L, F_p, dt)      # raises, naming the field
+            return
+        self._rejected += rejected
+        if not finite:
+            self._filter_started = False
+        self.updates += 1
+
     # ---- outputs -------------------------------------------------------------------------------
     @property
     def theta_a(self) -> np.ndarray:
@@ -551,7 +624,7 @@ class OnlineEstimator:
         array = np.asarray(value, dtype=float)
         if array.shape != shape:
             raise EstimatorInputError(f"{name}: expected shape {shape}, got {array.shape}")
-        if not np.all(np.isfinite(array)):
+        if not np.isfinite(array).all():
             bad = np.argwhere(~np.isfinite(array))[0]
             index = "][".join(str(int(k)) for k in bad)
             raise EstimatorInputError(f"{name}[{index}] = {array[tuple(bad)]}: must be finite")

@@ -95,6 +95,16 @@ def _observer_predict(state, dt, steps, a_force):
             state[i, 1] += dt * acc
 
 
+@numba.njit(cache=True)
+def _observer_update(state, gain, dt, z, a_prev, use_force, mass_inverse, area_a, area_b, pa, pb,
+                     a_force_out):
+    """:meth:`RodVelocityObserver.update`'s correction and, with the force input, the force
+    acceleration of the new pressures (held over the next period), in one call."""
+    _observer_step(state, gain, dt, z, a_prev)
+    if use_force:
+        _force_acceleration_kernel(mass_inverse, area_a, area_b, pa, pb, a_force_out)
+
+
 class RodVelocityObserver:
     """Velocity of the three rods from measured positions (and pressures with force_input)."""
 
@@ -150,12 +160,13 @@ class RodVelocityObserver:
             if gain is None:
                 gain = self._gap_gains[missed] = gap_gain(self.dt, self._variance, self._bandwidth, missed)
             _observer_predict(self.state, self.dt, missed, a_prev)
-        _observer_step(self.state, gain, self.dt, measurement.rod_position, a_prev)
         if self.use_force:
-            _force_acceleration_kernel(self.mass_inverse, self.area_a, self.area_b,
-                                       np.asarray(measurement.pressure_a, float),
-                                       np.asarray(measurement.pressure_b, float),
-                                       self._a_force_prev)
+            pa = np.asarray(measurement.pressure_a, float)
+            pb = np.asarray(measurement.pressure_b, float)
+        else:
+            pa = pb = self._a_force          # unused
+        _observer_update(self.state, gain, self.dt, measurement.rod_position, a_prev, self.use_force,
+                         self.mass_inverse, self.area_a, self.area_b, pa, pb, self._a_force_prev)
         return self.state[:, 1]
 
     @property
