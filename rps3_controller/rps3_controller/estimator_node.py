@@ -46,7 +46,7 @@ class EstimatorNode(EpisodeNode):
         from rps3.supervisor import LoopTiming
         self.loop_timing = LoopTiming(self.dt)
         self.pub = self.publisher(c.ESTIMATES, JointState)
-        self.msg = ros.named_state(c.ESTIMATE_NAMES)
+        self.encoder = ros.state_encoder(c.ESTIMATE_NAMES)     # published as CDR bytes (1 kHz)
         self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
 
     def configure(self, episode: c.Episode) -> None:
@@ -61,7 +61,7 @@ class EstimatorNode(EpisodeNode):
             return
         self.core = EstimatorCore(episode, self.settings, self.trajectory, self.identified)
         theta, theta_b = self.core.initial()
-        self.pub.publish(ros.fill_estimates(self.msg, episode.stamp_ns(-1), theta, theta_b))
+        self.pub.publish(ros.encode_estimates(self.encoder, episode.stamp_ns(-1), theta, theta_b))
 
     def on_command(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands,
@@ -115,7 +115,7 @@ class EstimatorNode(EpisodeNode):
                 return
             theta, theta_b = core.step(self.k, measurement, u_previous, first=self.first)
             self.first = False
-            self.pub.publish(ros.fill_estimates(self.msg, stamp, theta, theta_b))
+            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
             self.loop_timing.tick(time.monotonic())
             self.commands.pop(previous, None)
             self.k += 1

@@ -92,6 +92,9 @@ class MeasurementMonitor:
         self.false_alarm_bound = frozen_false_alarm_bound(
             self.window, platform.sensors.position_noise, platform.sensors.position_resolution)
         self.recovery_samples = int(round(self.cfg.recovery_time / self.period))
+        # the fast validation's limits (check_vector's, as plain floats); it needs them finite
+        self._fast_limits = (-self.rod_limit, self.rod_limit, 0.0, self.full_scale)
+        self._fast = all(math.isfinite(v) for v in self._fast_limits)
         self.rejections = RejectionLog()
         self.stamps = StampGuard("measurement.time")
         self.accepted = 0
@@ -100,8 +103,8 @@ class MeasurementMonitor:
 
     def reset(self) -> None:
         """Forget every fault, latched ones included (an operator's reset)."""
-        self._last_rods: np.ndarray | None = None
-        self._repeats = np.zeros(3, dtype=int)
+        self._last_rods: list[float] | None = None
+        self._repeats = [0, 0, 0]
         self.longest_repeat = 0
         self._active: dict[str, str] = {}
         self._clear_for: dict[str, int] = {}
@@ -142,22 +145,40 @@ class MeasurementMonitor:
         if envelope:
             found[ENVELOPE] = envelope
         if desired_rod is not None:
-            error = rods - np.asarray(desired_rod, dtype=float)
-            worst = int(np.argmax(np.abs(error)))
-            if abs(error[worst]) > self.cfg.tracking_error_limit:
-                found[TRACKING] = (f"rod_position[{worst}] is {abs(error[worst]) * 1e3:.1f} mm from "
+            worst, distance = self._worst_error(rods, desired_rod)
+            if distance > self.cfg.tracking_error_limit:
+                found[TRACKING] = (f"rod_position[{worst}] is {distance * 1e3:.1f} mm from "
                                    f"its reference (limit {self.cfg.tracking_error_limit * 1e3:.1f} mm; "
                                    f"latched until reset)")
-        self._update(found)
+        if found or self._active:
+            self._update(found)
         return Verdict(True, self.safe, self.causes)
+
+    @staticmethod
+    def _worst_error(rods: list, desired_rod) -> tuple[int, float]:
+        """(leg, |rod - reference|) of the largest tracking error (the first leg on a tie)."""
+        desired = np.asarray(desired_rod, dtype=float)
+        if desired.shape == (3,):
+            distance = [abs(r - d) for r, d in zip(rods, desired.tolist())]
+            if distance[0] == distance[0] and distance[1] == distance[1] and distance[2] == distance[2]:
+                worst = distance.index(max(distance))
+                return worst, distance[worst]
+        error = np.array(rods) - desired         # NaN or a broadcast: NumPy's argmax decides
+        worst = int(np.argmax(np.abs(error)))
+        return worst, abs(error[worst])
 
     # ---- validation -------------------------------------------------------------------------
     def _validated(self, m):
+        """(rods, {"pressure_a", "pressure_b"}, supply) as lists of floats and a float, or
+        InputRejected naming the field."""
         if m is None:
             raise InputRejected("measurement", "missing")
+        fast = self._fast_validated(m) if self._fast else None
+        if fast is not None:
+            return fast
         try:
-            rods = np.array(check_vector(m.rod_position, "rod_position", 3, -self.rod_limit,
-                                         self.rod_limit, "m"))
+            rods = check_vector(m.rod_position, "rod_position", 3, -self.rod_limit,
+                                self.rod_limit, "m")
             pa = check_vector(m.pressure_a, "pressure_a", 3, 0.0, self.full_scale, "Pa")
             pb = check_vector(m.pressure_b, "pressure_b", 3, 0.0, self.full_scale, "Pa")
             supply = check_vector([m.supply_pressure], "supply_pressure", 1, 0.0, self.full_scale,
@@ -169,8 +190,35 @@ class MeasurementMonitor:
             raise InputRejected("measurement", f"malformed: {error}") from None
         return rods, {"pressure_a": pa, "pressure_b": pb}, supply
 
+    def _fast_validated(self, m):
+        """What :meth:`_validated` returns, for the usual measurement (three (3,) float64 arrays,
+        every value inside check_vector's limits), judged on plain floats; None for anything
+        else, which :meth:`_validated` then judges value by value and refuses naming the field."""
+        try:
+            rp, pa, pb = m.rod_position, m.pressure_a, m.pressure_b
+            supply, time = float(m.supply_pressure), float(m.time)
+        except (TypeError, ValueError, AttributeError):
+            return None
+        if not (type(rp) is np.ndarray and type(pa) is np.ndarray and type(pb) is np.ndarray
+                and rp.shape == pa.shape == pb.shape == (3,)
+                and rp.dtype == pa.dtype == pb.dtype == np.float64):
+            return None
+        rods, a, b = rp.tolist(), pa.tolist(), pb.tolist()
+        rod_lo, rod_hi, lo, hi = self._fast_limits
+        # NaN fails every comparison and the limits are finite: inside means finite
+        if not (rod_lo <= rods[0] <= rod_hi and rod_lo <= rods[1] <= rod_hi and rod_lo <= rods[2] <= rod_hi
+                and lo <= a[0] <= hi and lo <= a[1] <= hi and lo <= a[2] <= hi
+                and lo <= b[0] <= hi and lo <= b[1] <= hi and lo <= b[2] <= hi
+                and lo <= supply <= hi):
+            return None
+        self.stamps.check(time)                   # last: a refused message must not move the stamp
+        return rods, {"pressure_a": a, "pressure_b": b}, supply
+
     # ---- detections -------------------------------------------------------------------------
     def _saturation(self, pressures) -> str:
+        full = self.full_scale
+        if max(pressures["pressure_a"]) < full and max(pressures["pressure_b"]) < full:
+            return ""
         for name, values in pressures.items():
             for i, value in enumerate(values):
                 if value >= self.full_scale:
@@ -178,21 +226,27 @@ class MeasurementMonitor:
                             f"{self.full_scale / 1e5:.2f} bar: saturated sensor")
         return ""
 
-    def _frozen(self, rods: np.ndarray) -> str:
+    def _frozen(self, rods: list) -> str:
+        repeats = self._repeats
         if self._last_rods is not None:
-            same = rods == self._last_rods
-            self._repeats = np.where(same, self._repeats + 1, 0)
-            self.longest_repeat = max(self.longest_repeat, int(self._repeats.max()) + 1)
-        self._last_rods = rods.copy()
-        leg = int(np.argmax(self._repeats))
-        if self._repeats[leg] + 1 >= self.window:
-            return (f"rod_position[{leg}] bit-identical for {(self._repeats[leg] + 1) * self.period * 1e3:.0f} ms "
+            repeats = [n + 1 if now == last else 0
+                       for now, last, n in zip(rods, self._last_rods, repeats)]
+            self._repeats = repeats
+            self.longest_repeat = max(self.longest_repeat, max(repeats) + 1)
+        self._last_rods = list(rods)
+        most = max(repeats)
+        if most + 1 >= self.window:
+            leg = repeats.index(most)
+            return (f"rod_position[{leg}] bit-identical for {(most + 1) * self.period * 1e3:.0f} ms "
                     f"(window {self.window * self.period * 1e3:.0f} ms; a live sensor repeats that long "
                     f"with probability < {self.false_alarm_bound:.1g}): frozen sensor")
         return ""
 
     def _envelope(self, pressures) -> str:
         lo, hi = self.cfg.pressure_min, self.cfg.pressure_max
+        a, b = pressures["pressure_a"], pressures["pressure_b"]
+        if lo <= min(a) and max(a) <= hi and lo <= min(b) and max(b) <= hi:
+            return ""
         for name, values in pressures.items():
             for i, value in enumerate(values):
                 if not lo <= value <= hi:
