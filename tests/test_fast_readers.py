@@ -192,3 +192,45 @@ def test_a_truncated_or_undecodable_payload_is_refused_not_raised():
     with pytest.raises(UnicodeDecodeError):
         STATE_STREAMS["rods"][0].read(bad_utf8)
     assert isinstance(struct.error(), nc._MALFORMED)
+
+
+@pytest.fixture
+def estimator_node():
+    import rclpy
+    rclpy.init(args=["--ros-args", "-p", "duration:=1.0"])
+    from rps3_controller.estimator_node import EstimatorNode
+    node = EstimatorNode()
+    yield node
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def test_the_node_boundary_stores_good_samples_and_refuses_bad_ones_naming_the_field(estimator_node):
+    """EpisodeNode.store on the estimator's three 1 kHz streams: a good sample lands in its buffer
+    under its stamp, a bad one is counted and logged (never raised), the field named."""
+    node = estimator_node
+    refused = []
+    node.reject = lambda exc: refused.append(str(exc))
+    stamp = 3_000_000_000
+    node.on_rods(state_payload(c.ROD_NAMES, "position", [0.01, -0.02, 0.03], stamp=stamp))
+    node.on_pressures(state_payload(c.PRESSURE_NAMES, "effort", [3e5] * 6 + [7e5], stamp=stamp))
+    node.on_command(state_payload(c.VALVE_NAMES, "effort", [5.0, 5.5, 4.5], stamp=stamp,
+                                  frame_id="epoch:12"))
+    assert refused == []
+    assert node.rods[stamp].tolist() == [0.01, -0.02, 0.03]
+    assert node.pressures[stamp][2] == 7e5 and node.commands[stamp].tolist() == [5.0, 5.5, 4.5]
+    bad = [(node.on_rods, state_payload(c.ROD_NAMES, "position", [0.0, math.nan, 0.0], stamp=stamp + 1),
+            "joint_states.position[1]"),
+           (node.on_pressures, state_payload(c.PRESSURE_NAMES, "effort", [3e5] * 6, stamp=stamp + 1),
+            "pressures.effort: expected 7 values"),
+           (node.on_command, state_payload(c.VALVE_NAMES, "effort", [5.0, 12.0, 5.0], stamp=stamp + 1),
+            "valve_voltages.effort[1] = 12 V"),
+           (node.on_command, state_payload(c.ROD_NAMES, "effort", [5.0] * 3, stamp=stamp + 1),
+            "valve_voltages.name"),
+           (node.on_rods, state_payload(c.ROD_NAMES, "position", [0.0] * 3)[:30], "malformed CDR payload"),
+           (node.on_rods, b"\x00\x01\x00\x00" + bytes(4), "not a little-endian CDR payload")]
+    for callback, raw, field in bad:
+        callback(raw)
+        assert field in refused[-1], (field, refused[-1])
+    assert len(refused) == len(bad)
+    assert stamp + 1 not in node.rods and stamp + 1 not in node.pressures and stamp + 1 not in node.commands
