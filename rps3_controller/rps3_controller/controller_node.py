@@ -36,7 +36,8 @@ histories replay up to contract.LOCKSTEP.depth old samples to a (re)started cont
 predecessor answered them all but the newest. The plant publishes sample k+1 only after it stepped
 on a command for k, so every sample older than the newest one published (on joint_states, pressures
 or, as estimate(k) needs measurement(k), estimates) has been answered: dropped, neither computed
-nor judged. The newest one (not older than the plant's latched episode_status) is where the plant
+nor judged (the predecessor's own valve_voltages history died with its process, so it cannot
+tell). The newest one (not older than the plant's latched episode_status) is where the plant
 may wait; the controller answers it re-initialised (new epoch; after sample 0, rejoin from where
 the rods stand) and takes nothing further until the plant's valve_gate reports that epoch accepted.
 A replay burst can pause just after a sample (no marker ends it), so that answer may have gone to a
