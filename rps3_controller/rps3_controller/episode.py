@@ -148,7 +148,9 @@ class EstimatorCore:
         air = self.settings.platform.air
         p_mid = 0.5 * (air.supply_pressure + air.atmospheric_pressure)
         m = measurement_of(0, self.dt, np.zeros(3), np.full(3, p_mid), np.full(3, p_mid), air.supply_pressure)
-        copy.deepcopy(self).step(0, m, None, first=True)
+        warm = copy.deepcopy(self)
+        warm.step(0, m, None, first=True)
+        warm.step(1, m, None)           # the first sample takes update, the next update_validated
 
     def step(self, k: int, measurement: Measurement, u_previous,
              first: bool = False) -> tuple[np.ndarray, np.ndarray]:
