@@ -252,3 +252,27 @@ def test_resume_without_the_rejoin_jumps(resumes):
     assert np.abs(u - run["null"]).max() > 2 * band_before
     assert np.abs(run["rods"][k1] - run["followed"][k1]).max() > 10 * error_before
     assert run["off_plan"] == 0
+
+
+def test_pid_re_initialised_after_a_hold_starts_as_a_fresh_pid(settings):
+    """PID holds an integral (the valve offsets it learnt while tracking); re-initialised after a
+    hold it must not carry it into the first command (a jump off null): its first command equals
+    that of a PID that never ran, for the same measurement and rejoin reference."""
+    c = pytest.importorskip("rps3_msgs_py.contract")
+    episode_mod = pytest.importorskip("rps3_controller.episode")
+    scenario = load_scenario("compound")
+    traj = trajectory_for(settings, scenario.trajectory, 2.0)
+    episode = c.Episode(0, "tracking", "PID", scenario.load, scenario.seed, len(traj), 0)
+    ran, fresh = (episode_mod.ControllerCore(episode, settings, traj, None) for _ in range(2))
+    plant = Plant(settings.platform, scenario.load, seed=scenario.seed)
+    measurement = plant.reset(traj.posture[0])
+    k1 = 1000
+    for k in range(k1):
+        measurement = plant.step(ran.step(k, measurement, None, None))
+    assert np.abs(ran.pid.integral).max() > 0.01, "the premise: tracking left an integral"
+    now = k1 * settings.platform.simulation.control_period
+    rejoin = RejoinReference(load_safety_config().resume.rejoin_time)
+    rejoin.start(now, measurement.rod_position)
+    reference = rejoin.apply(traj.reference(k1), now)
+    first = ran.step(k1, measurement, None, None, first=True, reference=reference)
+    assert np.array_equal(first, fresh.step(k1, measurement, None, None, first=True, reference=reference))

@@ -85,7 +85,7 @@ class ControllerNode(EpisodeNode):
         self.newest_desired = None
         self.newest_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
-        self.msg_u = ros.named_state(c.VALVE_NAMES)
+        self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
         self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
         self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
         self.plant_gate = None                    # the plant/driver's latest GateStatus
@@ -253,8 +253,8 @@ class ControllerNode(EpisodeNode):
             u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference)
             self.first = False
         self.next_epoch = decision.epoch + 1
-        self.pub_u.publish(ros.fill_valve_voltages(self.msg_u, stamp, self.guard.command(decision, u),
-                                                   decision.epoch))
+        self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, self.guard.command(decision, u),
+                                                     decision.epoch))
         self.desired.pop(stamp, None)
         self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
         return decision

@@ -92,6 +92,8 @@ class ControllerCore:
         if restart and self.observer is not None:
             self.observer.reset(measurement)
             self.controller.reset(measurement)
+        if restart and self.pid is not None:
+            self.pid.reset()       # an integral from before a hold would jump the valves off null
         # Real time skips samples that came late: integrate over the time that really passed.
         missed = 0 if restart or self.last_k is None else max(k - self.last_k - 1, 0)
         self.last_k = k

@@ -54,6 +54,7 @@ class EstimatorNode(EpisodeNode):
         self.newest_command = None
         self.k = 0
         self.first = True
+        self.folded = False         # a command folded in since the (re)start
         self.get_logger().info(f"episode {episode.index}: {episode.controller} on {episode.phase}"
                                + ("" if episode.controller in ADAPTIVE else " (nothing to estimate)"))
         if episode.controller not in ADAPTIVE:
@@ -87,10 +88,13 @@ class EstimatorNode(EpisodeNode):
         episode, core = self.episode, self.core
         if episode is None:
             return
-        if core is None:                 # not adaptive: keep the buffers from growing
-            self.rods.clear()
-            self.pressures.clear()
-            self.commands.clear()
+        if core is None:
+            # not adaptive: drop this episode's samples (the buffers must not grow) but keep a
+            # later episode's, which can arrive before its announcement is configured (an ARCPI
+            # episode waits for the identification result): clearing them lost sample 0 and
+            # stalled the lockstep loop at the start of the tracking episode
+            for buffer in (self.rods, self.pressures, self.commands):
+                self.prune(buffer, episode.end_ns + 1)
             return
         lockstep = self.clock_mode == "lockstep"
         if lockstep:
@@ -107,9 +111,18 @@ class EstimatorNode(EpisodeNode):
             if self.k > 0 and not self.first:      # the first sample re-initialises: no u(k-1) needed
                 u_previous = self.commands.get(previous)
                 if u_previous is None and lockstep:
-                    return
-                if u_previous is None:                        # real time: see applied_command
+                    later = [s for s in self.commands if s > previous]
+                    if not later:
+                        return                                # still to come
+                    # u(k-1) will never come: a restarted controller answers from the sample it
+                    # joined at, and its predecessor's last command can die with it on the way
+                    if not self.folded:                       # replaying from before the commands
+                        self.k, self.first = episode.index_of(min(later)) + 1, True
+                        continue
+                    # mid-run: the valves held a command we never saw; fold in the last one known
+                elif u_previous is None:                      # real time: see applied_command
                     u_previous = self.applied_command(stamp)
+            self.folded = self.folded or u_previous is not None
             measurement = self.measurement(stamp, self.k)
             if measurement is None:
                 return
