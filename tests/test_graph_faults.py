@@ -328,7 +328,10 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     assert lag is not None and np.all(run.at_null[k_estop + lag:k_reset]), "controller acted under the e-stop"
     # ... and re-initialised by itself after the reset: new epoch, acting again to the end
     assert run.epoch[k_resume] == resumed_g["epoch"] > run.epoch[k_reset - 1]
-    assert not run.at_null[k_resume] and not run.at_null[-100:].all()
+    # (a PID re-initialised at rest where the rods stand may answer its first sample with exactly
+    # the null voltage: no error, no integral yet; it acts from the samples after)
+    assert not run.at_null[k_resume:k_resume + 20].all() and not run.at_null[-100:].all()
+    assert np.abs(run.u[k_resume] - run.null).max() < 0.5, "the first command after the reset jumped off null"
     # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
     # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag,
     # the rods must follow that blend within the monitor's tracking-error limit; a controller that
