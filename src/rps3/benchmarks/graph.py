@@ -86,7 +86,8 @@ def print_cpu_per_sample(marks, real_time: bool, episode: int = 0) -> None:
         return
     total = sum(a + b for a, b in per.values())
     cores = os.cpu_count() or 1
-    print(f"  CPU per simulated sample over {samples} steady samples (main thread + middleware threads, us):")
+    print(f"  CPU per simulated sample over {samples} steady samples, us (main thread + the "
+          f"process's other threads: the middleware's, and the real-time plant's loop):")
     print("    " + ", ".join(f"{label} {a:.0f}+{b:.0f}" for label, (a, b) in per.items()))
     if real_time:
         print(f"    all nodes {total:.0f} us per sample: {100 * total / (cores * 1000.0):.0f} % of "
