@@ -9,9 +9,6 @@ tests/test_graph_kill.py.) Starts ROS 2 processes in the test session's own DDS 
 (tests/conftest.py), loopback only.
 """
 import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -21,7 +18,6 @@ import pytest
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 rclpy = pytest.importorskip("rclpy")
-import rclpy.task  # noqa: E402
 from rps3_msgs_py import cdr, contract as c  # noqa: E402
 
 # A command a little above null on every valve (the rods creep, far from the stops): the null
@@ -123,7 +119,7 @@ class FakeController:
             return self.latest_stamp
 
 
-from graph_waits import wait_until as _wait  # noqa: E402
+from graph_waits import node_beside_test, wait_until as _wait  # noqa: E402
 
 
 def _wait_samples(fake, count, timeout=20.0):
@@ -163,34 +159,8 @@ def plant(tmp_path_factory):
                ROS_LOG_DIR=str(logs))
     args = find_executable(c.PLANT_NODE) + ["--ros-args", "-p", "clock_mode:=real_time",
                                             "-p", "diagnostics_period:=0.2"]
-    log = open(logs / "plant.log", "w")
-    proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    rclpy.init()
-    node = rclpy.create_node("safety_test")
-    fake = FakeController(node)
-    from rclpy.experimental import EventsExecutor
-    executor = EventsExecutor()
-    executor.add_node(node)
-    stop = rclpy.task.Future()
-
-    def spin():
-        while not stop.done():
-            executor.spin_until_future_complete(stop, timeout_sec=0.1)
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
-    yield proc, node, fake, logs
-    stop.set_result(True)
-    spinner.join(timeout=5)
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-    log.close()
+    with node_beside_test(args, env, logs / "plant.log", "safety_test", FakeController) as (proc, node, fake):
+        yield proc, node, fake, logs
 
 
 def test_plant_gate_watchdog_epoch_and_estop(plant):

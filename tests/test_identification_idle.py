@@ -10,8 +10,6 @@ Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py),
 """
 import json
 import os
-import signal
-import subprocess
 import threading
 from dataclasses import replace
 
@@ -20,11 +18,10 @@ import pytest
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 rclpy = pytest.importorskip("rclpy")
-import rclpy.task  # noqa: E402
 from rps3_msgs_py import contract as c  # noqa: E402
 from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
 
-from graph_waits import wait_until  # noqa: E402
+from graph_waits import node_beside_test, wait_until  # noqa: E402
 
 OPTIONS = RunOptions(duration=1.0, identification_duration=1.0)
 SOLVE_TIMEOUT = 600.0          # far beyond every wait below: a solve that waits for it fails the test
@@ -97,34 +94,9 @@ def graph(tmp_path):
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", f"duration:={OPTIONS.duration}",
         "-p", f"identification_duration:={OPTIONS.identification_duration}",
         "-p", f"solve_timeout:={SOLVE_TIMEOUT}", "-p", "diagnostics_period:=0.2"]
-    log = open(tmp_path / "identification.log", "w")
-    proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    rclpy.init()
-    node = rclpy.create_node("identification_idle_test")
-    fake = FakeGraph(node)
-    from rclpy.experimental import EventsExecutor
-    executor = EventsExecutor()
-    executor.add_node(node)
-    stop = rclpy.task.Future()
-
-    def spin():
-        while not stop.done():
-            executor.spin_until_future_complete(stop, timeout_sec=0.1)
-    spinner = threading.Thread(target=spin, daemon=True)
-    spinner.start()
-    yield proc, fake, tmp_path / "identification.log"
-    stop.set_result(True)
-    spinner.join(timeout=5)
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-    log.close()
+    with node_beside_test(args, env, tmp_path / "identification.log", "identification_idle_test",
+                          FakeGraph) as (proc, _, fake):
+        yield proc, fake, tmp_path / "identification.log"
 
 
 def test_stream_readers_exist_only_while_the_node_may_need_them(graph):
