@@ -12,7 +12,8 @@ The 1 kHz publishers go the other way: an encoder holds the fixed part of its me
 names) already in CDR and writes the stamp and the arrays around it; ``publisher.publish(bytes)``
 hands the payload to the middleware as it is. Measured here: a JointState publish costs about
 25 us less as bytes than as a message object (no Python-to-C conversion, no serialisation). The
-test suite checks every encoder byte for byte against rclpy's serialisation of the same message.
+test suite checks that rclpy deserialises every encoder's bytes to exactly the message the
+``ros.fill_*`` writers build (not byte for byte: rclpy leaves its padding bytes uninitialised).
 
 XCDR1 (what rmw_fastrtps writes): 4-byte encapsulation header (``00 01`` = little endian), then
 fields with natural alignment counted from the end of that header.
@@ -181,21 +182,21 @@ def _append_doubles(out: bytearray, values) -> None:
 
 class JointStateEncoder:
     """sensor_msgs/JointState with fixed joint names, as CDR bytes (the inverse of JointStateView)."""
-    __slots__ = ("names", "_names_block", "_frames")
+    __slots__ = ("names", "_names_block", "_frame")
 
     def __init__(self, names):
         self.names = tuple(names)
         self._names_block = _strings(self.names)
-        self._frames: dict[str, bytes] = {}     # frame_id -> header's string + names, encoded once
+        # (frame_id, its string + the names) of the last message: frame_id changes only with the
+        # controller's epoch, so one entry is enough and nothing grows over a run
+        self._frame: tuple[str, bytes] | None = None
 
     def _after_stamp(self, frame_id: str) -> bytes:
-        block = self._frames.get(frame_id)
-        if block is None:
+        if self._frame is None or self._frame[0] != frame_id:
             text = _string(frame_id)
             # after the encapsulation header and the 8-byte stamp: names start 4-aligned
-            block = text + _padding(12 + len(text), 4) + self._names_block
-            self._frames[frame_id] = block
-        return block
+            self._frame = (frame_id, text + _padding(12 + len(text), 4) + self._names_block)
+        return self._frame[1]
 
     def encode(self, stamp_ns: int, position=(), velocity=(), effort=(), frame_id: str = "") -> bytes:
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
