@@ -119,6 +119,8 @@ def test_launcher_kills_and_restarts_a_process_with_the_same_command_and_a_new_l
         launcher.kill("worker", "ns")
         third = launcher.restart("worker", "ns")
         assert third.log.name == "worker.restart2.log"
+        # up before it is stopped: a SIGINT during interpreter start-up exits 1, not -SIGINT
+        _until(lambda: "up marked arg" in third.log.read_text())
     finally:
         codes = launcher.shutdown()
     assert codes == {"ns/worker": -signal.SIGINT}             # the restarted process is stopped too
