@@ -198,22 +198,59 @@ def declare_common(node) -> dict:
 
 
 # ---- node life cycle -----------------------------------------------------------------------------
+class StopRequest:
+    """SIGINT/SIGTERM end the node between two callbacks, never inside one.
+
+    rclpy's own handlers let Python raise KeyboardInterrupt wherever the main thread stands: in
+    the recorder that was once the middle of ``BagWriter.write``, and close() then wrote the half
+    message record into the bag (seen in CI: a segment rosbags could not read). Here the first
+    signal only sets :attr:`requested`; a steady timer of the node's (:meth:`watch`) sees it
+    between two callbacks and completes the node's ``done`` future, which ends the spin. (A flag
+    checked between spin slices would not do: the EventsExecutor honours a spin timeout only
+    when its queue runs empty, which a loaded 1 kHz node's never does.) A second signal raises
+    KeyboardInterrupt as usual, for a user whose node hangs in a callback.
+    """
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+    POLL_PERIOD = 0.1           # s: how soon a stop request is seen
+
+    def __init__(self):
+        import signal
+        self.requested = False
+        for name in self.SIGNALS:
+            signal.signal(getattr(signal, name), self._handle)
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def watch(self, node) -> None:
+        def check() -> None:
+            if self.requested and not node.done.done():
+                node.done.set_result(0)
+        node.create_timer(self.POLL_PERIOD, check, clock=steady_clock())
+
+
 def run(factory: Callable, args=None) -> int:
     """rclpy.init, build the node, spin an EventsExecutor until the node says it is done or the
-    process is interrupted (SIGINT/SIGTERM), then destroy and shut down.
+    process is asked to stop (SIGINT/SIGTERM: :class:`StopRequest`), then destroy and shut down.
 
     EventsExecutor.spin() of this rclpy build stops dispatching after the first timer event, and
-    spin_until_future_complete() without a timeout busy-loops and never lets Python see SIGINT;
+    spin_until_future_complete() without a timeout busy-loops and never lets Python see a signal;
     so the loop spins on the node's ``done`` future in 0.1 s slices.
     """
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    stop = StopRequest()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     code = 0
     try:
         node = factory()
+        stop.watch(node)
         executor = EventsExecutor()
         executor.add_node(node)
         node.on_executor(executor) if hasattr(node, "on_executor") else None
