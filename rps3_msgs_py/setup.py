@@ -14,7 +14,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
-        ("lib/" + package_name, ["bin/recorder"]),
+        ("lib/" + package_name, ["bin/recorder", "bin/container"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "rps3-recorder = rps3_msgs_py.recorder_node:main",
+            "rps3-container = rps3_msgs_py.container:main",
         ],
     },
 )

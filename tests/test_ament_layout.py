@@ -39,7 +39,7 @@ def test_package_is_indexed_with_its_manifest(package):
     assert manifest.find("export/build_type").text == "ament_python"
 
 
-@pytest.mark.parametrize("spec", c.GRAPH_NODES, ids=lambda s: f"{s.package}/{s.executable}")
+@pytest.mark.parametrize("spec", c.GRAPH_NODES + (c.CONTAINER,), ids=lambda s: f"{s.package}/{s.executable}")
 def test_every_node_has_a_ros2_run_executable_and_a_console_script(spec):
     prefix = Path(ament.get_package_prefix(spec.package))
     exe = prefix / "lib" / spec.package / spec.executable
@@ -47,7 +47,30 @@ def test_every_node_has_a_ros2_run_executable_and_a_console_script(spec):
     assert spec.module in exe.read_text()
     console = Path(sys.prefix) / "bin" / f"rps3-{spec.executable}"
     assert console.is_file() and os.access(console, os.X_OK), console
-    __import__(spec.module)
+    module = __import__(spec.module, fromlist=["_"])
+    if isinstance(spec, c.NodeSpec):           # what a container builds by name
+        import rclpy.node
+        assert issubclass(getattr(module, spec.node_class), rclpy.node.Node)
+
+
+def _container(tmp_path, *args):
+    exe = Path(ament.get_package_prefix("rps3_msgs_py")) / "lib" / "rps3_msgs_py" / "container"
+    env = dict(os.environ, ROS_LOG_DIR=str(tmp_path), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=60)
+
+
+def test_container_refuses_an_unknown_node_by_name(tmp_path):
+    done = _container(tmp_path, "--nodes", "plant,pilot", "--ros-args")
+    assert done.returncode == 2
+    assert "'pilot': not a node of the graph" in done.stderr and "recorder" in done.stderr
+
+
+def test_container_builds_its_nodes_with_the_process_ros_arguments(tmp_path):
+    """The container hands its --ros-args to its nodes and ends with a node's own start-up error:
+    here the recorder's, which refuses a missing bag_path by name (the sequencer beside it starts)."""
+    done = _container(tmp_path, "--nodes", "sequencer,recorder", "--ros-args")
+    assert done.returncode == 1
+    assert "parameter bag_path: required" in done.stdout + done.stderr
 
 
 def test_ros2_run_style_launch_reaches_the_node(tmp_path):

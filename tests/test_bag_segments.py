@@ -102,7 +102,7 @@ def test_launcher_kills_and_restarts_a_process_with_the_same_command_and_a_new_l
     script = "import os, sys, time; print('up', os.environ['RPS3_MARK'], sys.argv[1], flush=True); time.sleep(60)"
     env = dict(os.environ, RPS3_MARK="marked")
     first = launcher._spawn("worker", "ns", [sys.executable, "-c", script, "arg"], env,
-                            tmp_path / "run" / "worker.log")
+                            tmp_path / "run" / "worker.log", ("worker",))
     launcher.processes.append(first)
     try:
         _until(lambda: "up marked arg" in first.log.read_text())

@@ -1,6 +1,7 @@
-"""The graph as separate processes (lockstep): bag contents, stamps, tracking, equality with the
-in-process runner, clean shutdown on Ctrl-C and on a crashed node. Starts ROS 2 processes in the
-test session's own DDS domain (tests/conftest.py), loopback only."""
+"""The graph in lockstep, as separate processes and composed in one container process: bag
+contents, stamps, tracking, equality with the in-process runner, every node's health report;
+clean shutdown on Ctrl-C and on a crashed node. Starts ROS 2 processes in the test session's own
+DDS domain (tests/conftest.py), loopback only."""
 import json
 import os
 import signal
@@ -23,19 +24,28 @@ IDENTIFICATION = 10.0        # s of excitation: enough rows for the least square
 NAMESPACE = "t1"
 
 
-@pytest.fixture(scope="module")
-def lockstep_run(tmp_path_factory):
+@pytest.fixture(scope="module", params=["separate", "composed"])
+def lockstep_run(request, tmp_path_factory):
+    from rps3.config.graph import load_graph_config
     from rps3.launcher import Platform, run_graph
-    run = tmp_path_factory.mktemp("graph") / "run"
+    graph = load_graph_config()
+    assert graph.containers == ()               # the packaged default: a process per node
+    if request.param == "composed":
+        graph = graph.composed()
+    run = tmp_path_factory.mktemp(f"graph-{request.param}") / "run"
     options = RunOptions(duration=DURATION, identification_duration=IDENTIFICATION)
-    outcome = run_graph(options, ["ARCPI"], run, [Platform(NAMESPACE, run / "bag")], timeout=400)
+    outcome = run_graph(options, ["ARCPI"], run, [Platform(NAMESPACE, run / "bag")], timeout=400,
+                        graph_config=graph)
     return run, options, outcome
 
 
-def test_every_node_stopped_cleanly(lockstep_run):
-    _, _, outcome = lockstep_run
+def test_every_process_stopped_cleanly(lockstep_run):
+    run, _, outcome = lockstep_run
     assert outcome["failed"] == {}
-    assert set(outcome["codes"]) == {f"{NAMESPACE}/{s.node_name}" for s in c.GRAPH_NODES}
+    layout = "composed" if "composed" in run.parent.name else "separate"
+    expected = ({f"{NAMESPACE}/container"} if layout == "composed" else
+                {f"{NAMESPACE}/{s.node_name}" for s in c.GRAPH_NODES})
+    assert set(outcome["codes"]) == expected
 
 
 def test_bag_holds_every_topic_every_sample_on_the_stamp_grid(lockstep_run):

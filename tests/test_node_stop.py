@@ -1,7 +1,9 @@
-"""A node asked to stop (SIGINT, SIGTERM) finishes the callback it is in, closes and exits 0.
+"""How a node process ends (rps3_msgs_py.ros.run_nodes, one node or a container of several).
 
-The recorder once took a SIGINT in the middle of writing a message; close() then wrote the half
-record into the bag. rps3_msgs_py.ros.run must stop a node only between callbacks.
+Asked to stop (SIGINT, SIGTERM), a node finishes the callback it is in, closes and exits 0: the
+recorder once took a SIGINT in the middle of writing a message, and close() then wrote the half
+record into the bag. In a container, a node done with code 0 leaves the others running; one done
+with another code ends the process with it, every node closed (as its own process would exit).
 """
 import os
 import signal
@@ -56,3 +58,73 @@ def test_a_signal_lands_between_callbacks(tmp_path, sig):
     lines = text.splitlines()
     # the interrupted callback ran to its end, and close() came after it
     assert lines.index("callback finished") < lines.index("closed"), text
+
+
+SEVERAL = textwrap.dedent("""
+    import sys
+    import rclpy.node, rclpy.task
+    from rps3_msgs_py import ros
+
+    class TimedNode(rclpy.node.Node):
+        def __init__(self, name, finish_after, code):
+            super().__init__(name)
+            self.done = rclpy.task.Future()
+            self.ticks = 0
+            self.create_timer(0.05, lambda: self.tick(finish_after, code))
+
+        def tick(self, finish_after, code):
+            self.ticks += 1
+            if self.ticks == 1:
+                print(self.get_name(), "running", flush=True)
+            if finish_after and self.ticks == finish_after and not self.done.done():
+                self.done.set_result(code)
+
+        def close(self):
+            print(self.get_name(), "closed after", self.ticks, "ticks", flush=True)
+
+    code = int(sys.argv[1])
+    sys.exit(ros.run_nodes([lambda: TimedNode("finishes_test_node", 4, code),
+                            lambda: TimedNode("goes_on_test_node", 0, 0)]))
+""")
+
+
+def _several(tmp_path, code: int):
+    log = tmp_path / "container.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-c", SEVERAL, str(code)], stdout=out,
+                                stderr=subprocess.STDOUT, env=dict(os.environ))
+    return proc, log
+
+
+def _closed_ticks(text: str, name: str) -> int:
+    line = next(l for l in text.splitlines() if l.startswith(f"{name} closed after"))
+    return int(line.split()[3])
+
+
+def test_a_node_done_with_code_0_leaves_the_others_of_its_process_running(tmp_path):
+    proc, log = _several(tmp_path, 0)
+    try:
+        wait_until(lambda: "finishes_test_node closed" in log.read_text(), 30.0, "the first node's end")
+        time.sleep(0.5)
+        assert proc.poll() is None, log.read_text()          # the other node goes on
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=20.0)
+    finally:
+        proc.kill()
+    text = log.read_text()
+    assert code == 0, text
+    assert _closed_ticks(text, "finishes_test_node") == 4
+    # it ticked on after its neighbour was closed: ~0.5 s at 20 Hz
+    assert _closed_ticks(text, "goes_on_test_node") >= 4 + 5, text
+
+
+def test_a_node_done_with_another_code_ends_its_process_with_that_code(tmp_path):
+    proc, log = _several(tmp_path, 3)
+    try:
+        code = proc.wait(timeout=30.0)
+    finally:
+        proc.kill()
+    text = log.read_text()
+    assert code == 3, text
+    assert _closed_ticks(text, "finishes_test_node") == 4
+    assert "goes_on_test_node closed" in text, text            # closed with it, not left half-done

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from rps3.config.graph import load_graph_config
+from rps3.config.graph import LAYOUTS, NODE_NAMES, load_graph_config
 from rps3.config.schema import ConfigError
 from rps3.scheduling import apply_niceness
 
@@ -48,3 +48,26 @@ def test_the_packaged_graph_config_orders_the_critical_chain_first():
     assert nice.plant <= nice.controller < nice.estimator <= nice.recorder <= nice.sequencer
     with pytest.raises(ConfigError, match="niceness.plant = -30: must be >= -20"):
         load_graph_config(overrides={"niceness": {"plant": -30}})
+
+
+def test_containers_group_nodes_into_processes_and_refuse_what_cannot_run():
+    graph = load_graph_config()
+    assert graph.processes() == [(name,) for name in NODE_NAMES]       # default: a process per node
+    split = load_graph_config(overrides={"containers": [["recorder", "controller", "estimator"]]})
+    processes = split.processes()
+    assert sorted(n for members in processes for n in members) == sorted(NODE_NAMES)   # each once
+    # members in the urgency order of graph.yaml, whatever order the YAML lists them in
+    assert ("controller", "estimator", "recorder") in processes
+    assert split.niceness_of(("controller", "estimator", "recorder")) == graph.niceness.controller
+    whole = graph.composed().processes()
+    assert whole == [NODE_NAMES]
+    for layout in LAYOUTS:                       # every named layout runs every node exactly once
+        members = [n for process in graph.with_layout(layout).processes() for n in process]
+        assert sorted(members) == sorted(NODE_NAMES), layout
+    with pytest.raises(ValueError, match="layout 'fastest': must be one of separate"):
+        graph.with_layout("fastest")
+    for containers, message in (([["plant", "pilot"]], "'pilot' is not a node of the graph"),
+                                ([["plant"], ["plant", "controller"]], "'plant' is in two containers"),
+                                ([[]], r"containers\[0\]: empty")):
+        with pytest.raises(ValueError, match=message):
+            load_graph_config(overrides={"containers": containers})

@@ -306,23 +306,38 @@ class Episode:
         return cls(**data)
 
 
-# ---- nodes of the graph (package, executable, python module, node name) ---------------------------
+# ---- nodes of the graph (package, executable, python module, node name, node class) ---------------
 @dataclass(frozen=True)
-class NodeSpec:
+class ExecutableSpec:
+    """An executable as ``ros2 run <package> <executable>`` finds it, and the module it runs."""
     package: str
     executable: str
     module: str
+
+
+@dataclass(frozen=True)
+class NodeSpec(ExecutableSpec):
     node_name: str
+    node_class: str         # the rclpy Node subclass in ``module`` (a container builds it by name)
 
 
-PLANT_NODE = NodeSpec("rps3_plant", "plant", "rps3_plant.plant_node", "plant")
-TRAJECTORY_NODE = NodeSpec("rps3_controller", "trajectory", "rps3_controller.trajectory_node", "trajectory")
-ESTIMATOR_NODE = NodeSpec("rps3_controller", "estimator", "rps3_controller.estimator_node", "estimator")
-CONTROLLER_NODE = NodeSpec("rps3_controller", "controller", "rps3_controller.controller_node", "controller")
-SEQUENCER_NODE = NodeSpec("rps3_controller", "sequencer", "rps3_controller.sequencer_node", "sequencer")
+PLANT_NODE = NodeSpec("rps3_plant", "plant", "rps3_plant.plant_node", "plant", "PlantNode")
+TRAJECTORY_NODE = NodeSpec("rps3_controller", "trajectory", "rps3_controller.trajectory_node", "trajectory",
+                           "TrajectoryNode")
+ESTIMATOR_NODE = NodeSpec("rps3_controller", "estimator", "rps3_controller.estimator_node", "estimator",
+                          "EstimatorNode")
+CONTROLLER_NODE = NodeSpec("rps3_controller", "controller", "rps3_controller.controller_node", "controller",
+                           "ControllerNode")
+SEQUENCER_NODE = NodeSpec("rps3_controller", "sequencer", "rps3_controller.sequencer_node", "sequencer",
+                          "SequencerNode")
 IDENTIFICATION_NODE = NodeSpec("rps3_identification", "identification",
-                               "rps3_identification.identification_node", "identification")
-RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder")
+                               "rps3_identification.identification_node", "identification",
+                               "IdentificationNode")
+RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder", "RecorderNode")
+# several graph nodes in one process (ROS 2 composition): ``container --nodes plant,controller ...``
+CONTAINER = ExecutableSpec("rps3_msgs_py", "container", "rps3_msgs_py.container")
+
+
 def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:
     """The nodes that listen to joint_states (the plant waits for them before an episode starts).
     The trajectory node paces itself on episode_status in lockstep and on joint_states in real time."""
@@ -332,3 +347,12 @@ def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:
 
 GRAPH_NODES = (PLANT_NODE, TRAJECTORY_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, IDENTIFICATION_NODE,
                SEQUENCER_NODE, RECORDER_NODE)
+
+
+def node_spec(node_name: str) -> NodeSpec:
+    """The graph node called ``node_name``; ValueError names the known ones."""
+    for spec in GRAPH_NODES:
+        if spec.node_name == node_name:
+            return spec
+    raise ValueError(f"node {node_name!r}: not a node of the graph (known: "
+                     f"{', '.join(s.node_name for s in GRAPH_NODES)})")

@@ -226,6 +226,7 @@ class StopRequest:
         self.requested = True
 
     def watch(self, node) -> None:
+        """A steady timer of the node's completes its done future (code 0) once a stop is asked."""
         def check() -> None:
             if self.requested and not node.done.done():
                 node.done.set_result(0)
@@ -233,12 +234,23 @@ class StopRequest:
 
 
 def run(factory: Callable, args=None) -> int:
-    """rclpy.init, build the node, spin an EventsExecutor until the node says it is done or the
-    process is asked to stop (SIGINT/SIGTERM: :class:`StopRequest`), then destroy and shut down.
+    """One node, one process: :func:`run_nodes` with a single factory."""
+    return run_nodes([factory], args)
+
+
+def run_nodes(factories: list[Callable], args=None) -> int:
+    """rclpy.init, build the nodes, spin them on one EventsExecutor until they are done or the
+    process is asked to stop (SIGINT/SIGTERM: :class:`StopRequest`), then close, destroy and shut
+    down. Returns the process's exit code.
+
+    A node that finishes with code 0 while others still run (the sequencer at the end of a run) is
+    closed and removed on its own; a node that finishes with another code, or an exception out of
+    any callback, ends the process with that code (1 for an exception), every node closed: as a
+    node of its own process would have exited, which is what the launcher supervises.
 
     EventsExecutor.spin() of this rclpy build stops dispatching after the first timer event, and
     spin_until_future_complete() without a timeout busy-loops and never lets Python see a signal;
-    so the loop spins on the node's ``done`` future in 0.1 s slices.
+    so the loop spins on a future any node's completion completes, in 0.1 s slices.
     """
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
@@ -246,50 +258,80 @@ def run(factory: Callable, args=None) -> int:
 
     stop = StopRequest()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
+    nodes: list = []
     code = 0
+    profiler = None
     try:
-        node = factory()
-        stop.watch(node)
         executor = EventsExecutor()
-        executor.add_node(node)
-        node.on_executor(executor) if hasattr(node, "on_executor") else None
+        for factory in factories:
+            node = factory()
+            nodes.append(node)
+            executor.add_node(node)
+            node.on_executor(executor) if hasattr(node, "on_executor") else None
+            stop.watch(node)
+        changed = [rclpy.task.Future()]
+
+        def on_done(_future) -> None:
+            if not changed[0].done():
+                changed[0].set_result(None)
+        for node in nodes:
+            node.done.add_done_callback(on_done)
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
-        profiler = None
-        if profile_dir:           # developer aid: one cProfile dump per node (rps3 bench graph --profile)
+        if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
             import cProfile
             profiler = cProfile.Profile()
             profiler.enable()
-        try:
-            while not node.done.done():
-                executor.spin_until_future_complete(node.done, timeout_sec=0.1)
-        finally:
-            if profiler is not None:
-                profiler.disable()
-                profiler.dump_stats(os.path.join(profile_dir, f"{node.get_name()}-{os.getpid()}.prof"))
-        code = int(node.done.result() or 0) if node.done.done() else 0
+        running = list(nodes)
+        while running:
+            for node in [n for n in running if n.done.done()]:
+                result = int(node.done.result() or 0)
+                if result != 0:
+                    code = result
+                    running = []
+                    break
+                running.remove(node)
+                if running:                 # the others go on without it
+                    executor.remove_node(node)
+                    _close(node)
+                    nodes.remove(node)
+            if running:
+                if changed[0].done():
+                    changed[0] = rclpy.task.Future()
+                executor.spin_until_future_complete(changed[0], timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     except Exception as exc:  # report, then exit non-zero so the launcher sees the crash
-        print(f"{getattr(node, 'get_name', lambda: 'rps3 node')()}: {type(exc).__name__}: {exc}",
-              file=sys.stderr, flush=True)
+        names = ", ".join(n.get_name() for n in nodes) or "rps3 node"
+        print(f"{names}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
         import traceback
         traceback.print_exc()
         code = 1
     finally:
-        if node is not None:
-            try:
-                node.close()
-            except Exception as exc:
-                print(f"rps3 node close: {exc}", file=sys.stderr)
-                code = code or 1
-            node.destroy_node()
+        if profiler is not None:
+            profiler.disable()
+            label = "+".join(n.get_name() for n in nodes) or "process"
+            profiler.dump_stats(os.path.join(os.environ["RPS3_PROFILE_DIR"], f"{label}-{os.getpid()}.prof"))
+        for node in nodes:
+            failed = _close(node)
+            code = code or failed
         try:
             rclpy.try_shutdown()
-        except RuntimeError as exc:     # SIGINT's handler shut the context down meanwhile (a race in rclpy)
+        except RuntimeError as exc:     # the context was shut down meanwhile (a race in rclpy)
             if "already called" not in str(exc):
                 raise
     return code
+
+
+def _close(node) -> int:
+    """The node's close() (files, bags), then destroy_node; 1 when close() failed, else 0."""
+    failed = 0
+    try:
+        node.close()
+    except Exception as exc:
+        print(f"{node.get_name()} close: {exc}", file=sys.stderr)
+        failed = 1
+    node.destroy_node()
+    return failed
 
 
 class GraphNode(rclpy.node.Node):

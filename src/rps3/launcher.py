@@ -68,10 +68,11 @@ class Platform:
 
 @dataclass
 class ManagedProcess:
-    name: str
+    name: str                 # the node's name, or the container's (its nodes joined by "+")
     namespace: str
     popen: subprocess.Popen
     log: Path
+    nodes: tuple = ()         # the graph nodes this process runs
     lines: list = field(default_factory=list)
     args: list = field(default_factory=list)      # what was started, for a restart
     env: dict = field(default_factory=dict)
@@ -126,9 +127,10 @@ class GraphLauncher:
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
         }
-        niceness = self.graph_config.niceness
+        process_niceness = {name: self.graph_config.niceness_of(members)
+                            for members in self.graph_config.processes() for name in members}
         for spec in c.GRAPH_NODES:
-            params = {"niceness": niceness.of(spec.node_name), **per_node.get(spec.node_name, {})}
+            params = {"niceness": process_niceness[spec.node_name], **per_node.get(spec.node_name, {})}
             params.update(self.node_parameters.get(spec.node_name, {}))
             if sim and spec is not c.PLANT_NODE:
                 params["use_sim_time"] = True
@@ -155,43 +157,46 @@ class GraphLauncher:
             log_dir = self.run_dir / "logs" / (platform.namespace or "root")
             log_dir.mkdir(parents=True, exist_ok=True)
             env = self.environment(log_dir)
-            for spec in c.GRAPH_NODES:
-                args = find_executable(spec) + ["--ros-args", "--params-file", str(params)]
+            for members in self.graph_config.processes():
+                name, args = process_command(members)
+                args += ["--ros-args", "--params-file", str(params)]
                 if platform.namespace:
                     args += ["-r", f"__ns:=/{platform.namespace}"]
                 if several or platform.namespace:
                     args += c.clock_remap(platform.namespace)
-                if spec is c.RECORDER_NODE:
+                if c.RECORDER_NODE.node_name in members:
                     args += ["-p", f"bag_path:={platform.bag}"]
-                log = log_dir / f"{spec.node_name}.log"
-                self.processes.append(self._spawn(spec.node_name, platform.namespace, args, env, log))
+                log = log_dir / f"{name}.log"
+                self.processes.append(self._spawn(name, platform.namespace, args, env, log, members))
         self._write_processes()
 
     def _write_processes(self) -> None:
         (self.run_dir / "processes.json").write_text(json.dumps(
             {p.label: p.popen.pid for p in self.processes}, indent=1))
 
-    def _spawn(self, name, namespace, args, env, log: Path) -> ManagedProcess:
+    def _spawn(self, name, namespace, args, env, log: Path, nodes) -> ManagedProcess:
         handle = open(log, "w")
         popen = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1)
-        proc = ManagedProcess(name, namespace, popen, log, args=list(args), env=dict(env))
+        proc = ManagedProcess(name, namespace, popen, log, tuple(nodes), args=list(args), env=dict(env))
         threading.Thread(target=self._pump, args=(proc, handle), daemon=True).start()
         return proc
 
     # ---- faults ------------------------------------------------------------------------------
     def process(self, node_name: str, namespace: str = "") -> ManagedProcess:
-        """The entry of one node (its latest incarnation); LaunchError names an unknown one."""
+        """The process that runs one node (its latest incarnation: the node's own, or the container
+        that holds it); LaunchError names an unknown one."""
         for proc in self.processes:
-            if proc.name == node_name and proc.namespace == namespace:
+            if node_name in proc.nodes and proc.namespace == namespace:
                 return proc
         known = ", ".join(p.label for p in self.processes) or "none started"
         raise LaunchError(f"node {namespace + '/' if namespace else ''}{node_name}: not started "
                           f"by this launcher (known: {known})")
 
     def kill(self, node_name: str, namespace: str = "", timeout: float = 10.0) -> int:
-        """SIGKILL the node's process group (no clean-up runs in it), wait for it and return its
-        exit code (-9; a node that had already exited keeps its own code)."""
+        """SIGKILL the node's process group (no clean-up runs in it; a container dies with every
+        node it holds), wait for it and return its exit code (-9; a node that had already exited
+        keeps its own code)."""
         proc = self.process(node_name, namespace)
         _signal_group(proc, signal.SIGKILL)
         try:
@@ -209,8 +214,8 @@ class GraphLauncher:
             raise LaunchError(f"node {old.label} (pid {old.popen.pid}) is still running: kill it "
                               f"before restarting it")
         restarts = old.restarts + 1
-        log = old.log.with_name(f"{node_name}.restart{restarts}.log")
-        new = self._spawn(old.name, old.namespace, old.args, old.env, log)
+        log = old.log.with_name(f"{old.name}.restart{restarts}.log")
+        new = self._spawn(old.name, old.namespace, old.args, old.env, log, old.nodes)
         new.restarts = restarts
         self.processes[self.processes.index(old)] = new
         self._write_processes()
@@ -224,9 +229,9 @@ class GraphLauncher:
                 handle.flush()
                 words = line.split()
                 word = words[0] if words else ""
-                if proc.name == c.SEQUENCER_NODE.node_name and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
+                if c.SEQUENCER_NODE.node_name in proc.nodes and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
                     self._sequencer_line(proc, line.split())
-                elif proc.name == c.RECORDER_NODE.node_name and word == "RECORDED":
+                elif c.RECORDER_NODE.node_name in proc.nodes and word == "RECORDED":
                     self.recorded.add(proc.namespace)
 
     def _sequencer_line(self, proc: ManagedProcess, words: list[str]) -> None:
@@ -252,7 +257,7 @@ class GraphLauncher:
                 code = proc.popen.poll()
                 if code is None:
                     continue
-                if proc.name == c.SEQUENCER_NODE.node_name and proc.namespace in self.done and code == 0:
+                if proc.nodes == (c.SEQUENCER_NODE.node_name,) and proc.namespace in self.done and code == 0:
                     continue
                 raise LaunchError(f"node {proc.label} exited with code {code} before the run ended "
                                   f"(log: {proc.log}){_tail(proc.log)}")
@@ -297,12 +302,24 @@ class GraphLauncher:
     # ---- stop --------------------------------------------------------------------------------
     def shutdown(self) -> dict[str, int]:
         """Stop every process (recorders first); returns {label: exit code}."""
-        recorders = [p for p in self.processes if p.name == c.RECORDER_NODE.node_name]
-        others = [p for p in self.processes if p.name != c.RECORDER_NODE.node_name]
+        recorders = [p for p in self.processes if c.RECORDER_NODE.node_name in p.nodes]
+        others = [p for p in self.processes if c.RECORDER_NODE.node_name not in p.nodes]
         codes = {}
         for group in (recorders, others):
             codes.update(_stop_all(group))
         return codes
+
+
+def process_command(members: tuple[str, ...]) -> tuple[str, list[str]]:
+    """(process name, command) of a process running ``members``: a lone node's own executable, or
+    the container executable with its node list (the container is named by its nodes, or
+    "container" when it holds the whole graph)."""
+    if len(members) == 1:
+        spec = c.node_spec(members[0])
+        return spec.node_name, find_executable(spec)
+    whole = set(members) == {spec.node_name for spec in c.GRAPH_NODES}
+    name = "container" if whole else "+".join(members)
+    return name, find_executable(c.CONTAINER) + ["--nodes", ",".join(members)]
 
 
 def _stat_cpu_seconds(stat: Path) -> float | None:

@@ -12,7 +12,13 @@ Lockstep (the full graph with recorder): real-time factor (simulated s per wall 
 and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed;
 in the same run, the messaging floor (rps3.benchmarks.messaging_floor): the contract's round trip
 between a plant and a controller process with no computation, with and without the three other
-readers of the streams, which bounds any lockstep real-time factor on this machine.
+readers of the streams, which bounds the real-time factor of a graph of separate processes.
+
+Both measured for each process layout (``--layouts``, rps3.config.graph.LAYOUTS), one after the
+other in the same run: ``separate``, every node its own process (the contract's graph);
+``composed``, every node in one container process (rps3_msgs_py.container); ``plant-apart``, the
+plant alone and the rest in one container. The nice values come from the graph configuration; its
+``containers`` are replaced by the layout's.
 """
 from __future__ import annotations
 
@@ -25,6 +31,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from ..config.graph import LAYOUTS
 
 BARE_LOOP = r"""
 import sys, time, numpy as np
@@ -55,6 +63,8 @@ def register(subparsers) -> None:
                    help="tracking controller of both runs (ARCPI would add a 30 s identification)")
     p.add_argument("--skip", choices=("real_time", "lockstep"), default=None)
     p.add_argument("--keep", type=Path, default=None, help="keep the runs' bags and logs here")
+    p.add_argument("--layouts", nargs="+", choices=tuple(LAYOUTS), default=list(LAYOUTS),
+                   help="process layouts to measure (rps3/config/graph.py LAYOUTS; default all)")
     p.add_argument("--graph-config", type=Path, default=None,
                    help="graph YAML (process nice values; default: the packaged config/graph.yaml)")
     p.add_argument("--profile", type=Path, default=None,
@@ -93,8 +103,10 @@ def print_cpu_per_sample(marks, real_time: bool, episode: int = 0) -> None:
         print(f"    all nodes {total:.0f} us per sample: {100 * total / (cores * 1000.0):.0f} % of "
               f"{cores} cores at 1 kHz")
     else:
+        busiest = max(per, key=lambda label: per[label][0])
         print(f"    all nodes {total:.0f} us per sample: {cores} cores allow at most "
-              f"{cores * 1000.0 / total:.2f} x real time")
+              f"{cores * 1000.0 / total:.2f} x real time, and one process's main thread (one core; "
+              f"{busiest} {per[busiest][0]:.0f} us) at most {1000.0 / per[busiest][0]:.2f} x")
 
 
 def _pct(values, q) -> float:
@@ -116,14 +128,16 @@ def main(args) -> int:
     root.mkdir(parents=True, exist_ok=True)
     log = lambda text: print(f"rps3 bench graph: {text}", file=sys.stderr, flush=True)
     if args.skip != "real_time":
-        real_time(args, root, log)
+        for layout in args.layouts:
+            real_time(args, layout, root / layout, log)
     if args.skip != "lockstep":
-        lockstep(args, root, log)
+        for layout in args.layouts:
+            lockstep(args, layout, root / layout, log, reference=layout == args.layouts[0])
     print(f"(runs under {root})")
     return 0
 
 
-def real_time(args, root: Path, log) -> None:
+def real_time(args, layout: str, root: Path, log) -> None:
     from ..launcher import Platform, run_graph
     from rps3_msgs_py.run import RunOptions
     from rps3_msgs_py import contract as c
@@ -135,7 +149,7 @@ def real_time(args, root: Path, log) -> None:
     options = RunOptions(clock_mode="real_time", duration=max(seconds, 1.0))
     floor_out = run / "bare_loop.npy"
     plant_niceness = args.graph.niceness.plant     # the floor runs as the plant does
-    log(f"real time: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
+    log(f"real time, {layout}: {args.controller} for {seconds:g} s with recorder; bare 1 kHz loop alongside")
     bare = None
 
     def progress(text):
@@ -145,7 +159,8 @@ def real_time(args, root: Path, log) -> None:
                                      str(plant_niceness)])
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=600,
                         node_parameters={c.PLANT_NODE.node_name: {"timing_log": str(timing)}},
-                        progress=progress, graph_config=args.graph, extra_env=args.env)
+                        progress=progress, graph_config=args.graph.with_layout(layout),
+                        extra_env=args.env)
     if bare is not None:
         bare.wait(timeout=seconds + 30)
     t = np.load(timing)
@@ -167,7 +182,7 @@ def real_time(args, root: Path, log) -> None:
     commanded = {episode.stamp_ns(int(i)) for i in k[have]}
     lost_states = len(published - recorded.get("/joint_states", set()))
     lost_commands = len(commanded - recorded.get("/valve_voltages", set()))
-    print("\n== real time: full graph with recorder, plant at 1 kHz on the wall clock ==")
+    print(f"\n== real time, {LAYOUT_TITLES[layout]}: full graph with recorder, plant at 1 kHz on the wall clock ==")
     print(f"  achieved rate            {len(k) / span:8.1f} Hz ({len(k)} of {expected} samples published; "
           f"{int(t['missed'])} deadlines missed by the plant itself)")
     print(f"  period jitter |T - 1 ms| p50 {_pct(jitter, 50) * 1e3:7.1f} us   p99 {_pct(jitter, 99) * 1e3:8.1f} us")
@@ -189,7 +204,13 @@ def real_time(args, root: Path, log) -> None:
           f"{lost_commands} commands the plant received (target 0)")
 
 
-def lockstep(args, root: Path, log) -> None:
+LAYOUT_TITLES = {"separate": "a process per node", "composed": "one container process",
+                 "plant-apart": "the plant's process and one container"}
+
+
+def lockstep(args, layout: str, root: Path, log, reference: bool) -> None:
+    """The lockstep figures of one layout; the in-process runner, the messaging floor and the
+    wake-up cost only with ``reference`` (the first layout measured)."""
     from ..commands.analyze import analyze_bag
     from ..experiment import run_controller
     from ..launcher import Platform, run_graph
@@ -197,9 +218,10 @@ def lockstep(args, root: Path, log) -> None:
     run = root / "lockstep"
     seconds = max(args.lockstep_seconds, 10.0)
     options = RunOptions(duration=seconds)
-    log(f"lockstep: {args.controller} for {seconds:g} simulated s with recorder")
+    log(f"lockstep, {layout}: {args.controller} for {seconds:g} simulated s with recorder")
     outcome = run_graph(options, [args.controller], run, [Platform("", run / "bag")], timeout=1800,
-                        progress=lambda text: None, graph_config=args.graph, extra_env=args.env)
+                        progress=lambda text: None, graph_config=args.graph.with_layout(layout),
+                        extra_env=args.env)
     result, stats = analyze_bag(run / "bag")
     graph = result.controllers[args.controller]
     log("lockstep: the same run in process")
@@ -207,20 +229,21 @@ def lockstep(args, root: Path, log) -> None:
     settings, scenario = settings_of(options), scenario_of(options)
     ref = run_controller(args.controller, settings, scenario, keep_record=False)
     in_process_wall = time.perf_counter() - started
-    log("lockstep: the messaging floor (plant and controller round trip, no computation)")
-    from .messaging_floor import measure, wake_cost_us
-    bare = measure(passive_readers=0)
-    floor = measure(passive_readers=3)
-    wake = wake_cost_us()
     same = graph.errors == ref.errors and graph.rail_share == ref.rail_share and graph.ripple == ref.ripple
     rtf = stats["real_time_factor"].get(0, float("nan"))
-    print(f"\n== lockstep: full graph with recorder, {seconds:g} s of {args.controller} ==")
+    print(f"\n== lockstep, {LAYOUT_TITLES[layout]}: full graph with recorder, {seconds:g} s of {args.controller} ==")
     print(f"  real-time factor         {rtf:6.2f} (target >= 1.5; simulated s per wall s while the episode ran)")
-    print(f"  messaging floor          {floor['round_trips_per_s'] / 1000:6.2f} (the contract's round trip alone, no "
-          f"computation, {floor['passive_readers']} passive readers: {floor['round_trips_per_s']:.0f} round trips/s; "
-          f"{bare['round_trips_per_s']:.0f} with none)")
-    print(f"  wake-up cost             {wake:6.1f} us CPU per sleep and wake of one thread at 1 kHz (paid by "
-          f"every idle process a message wakes, before any work)")
+    if reference:
+        log("lockstep: the messaging floor (plant and controller round trip, no computation)")
+        from .messaging_floor import measure, wake_cost_us
+        bare = measure(passive_readers=0)
+        floor = measure(passive_readers=3)
+        wake = wake_cost_us()
+        print(f"  messaging floor          {floor['round_trips_per_s'] / 1000:6.2f} (the contract's round trip between "
+              f"two processes alone, no computation, {floor['passive_readers']} passive reader processes: "
+              f"{floor['round_trips_per_s']:.0f} round trips/s; {bare['round_trips_per_s']:.0f} with none)")
+        print(f"  wake-up cost             {wake:6.1f} us CPU per sleep and wake of one thread at 1 kHz (paid by "
+              f"every idle process a message wakes, before any work)")
     print(f"  whole run                {outcome['wall_seconds']:.1f} s wall (process start-up and shutdown included)")
     print(f"  every 1 kHz stream complete in the bag: {stats['complete']}")
     print(f"  tables equal to the in-process runner's (same seed): {same}")

@@ -10,6 +10,12 @@ seed) or ``--clock real_time`` (the plant on the wall clock at 1 kHz, holding th
 Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, then SIGKILL per process
 group) and still leaves a readable bag.
 
+Processes: every node its own process (the default), or ``--layout composed``: every node of a
+platform in one container process (rps3_msgs_py.container; same topics, bag and tables; in
+lockstep about 3x faster on a 2-core VM, README "Graph timing"; a crash takes the whole
+container), or ``--layout plant-apart``: the plant alone, the rest in one container (the best
+real-time figures here). Any other grouping: ``containers`` in ``--graph-config``.
+
 ``--fault-scenario NAME|YAML`` (issue 5) has the plant node apply a fault scenario of
 ``rps3 faults`` (src/rps3/config/faults/) in every tracking episode, times from the episode's
 start; it is checked before any process starts (lockstep refuses a position dropout, and node
@@ -20,6 +26,8 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
+
+from ..config.graph import LAYOUTS
 
 
 def add_run_arguments(p, controllers_default=("ARCPI",)) -> None:
@@ -44,6 +52,11 @@ def add_run_arguments(p, controllers_default=("ARCPI",)) -> None:
     p.add_argument("--out", type=Path, default=None, help="analysis folder (default: <run>/analysis)")
     p.add_argument("--no-analysis", action="store_true", help="record only")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--layout", choices=tuple(LAYOUTS), default=None,
+                   help="which nodes share a process: separate (a process each), composed (one "
+                        "container), plant-apart (default: the graph YAML's containers, none)")
+    p.add_argument("--graph-config", type=Path, default=None,
+                   help="graph YAML: nice values and containers (default: the packaged config/graph.yaml)")
 
 
 def register(subparsers) -> None:
@@ -73,6 +86,7 @@ def platforms_of(args, run_dir: Path):
 def main(args) -> int:
     from rps3_msgs_py import contract as c
     from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    from ..config.graph import load_graph_config
     from ..launcher import LaunchError, run_graph
 
     if args.platforms < 1:
@@ -83,6 +97,9 @@ def main(args) -> int:
                          rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed)
     fault_scenario = getattr(args, "fault_scenario", "")
     try:
+        graph_config = load_graph_config(args.graph_config)
+        if args.layout:
+            graph_config = graph_config.with_layout(args.layout)
         scenario = scenario_of(options)          # refuse bad configuration before any process starts
         settings_of(options).platform.load(scenario.load)
         if fault_scenario:
@@ -98,13 +115,16 @@ def main(args) -> int:
         print(f"rps3 launch: {run_dir} already exists (choose another --name)", file=sys.stderr)
         return 2
     platforms = platforms_of(args, run_dir)
-    _log(f"{len(platforms)} platform(s), clock {args.clock}, controllers {' '.join(args.controllers)}; "
-         f"run directory {run_dir}")
+    layout = ("a process per node" if not graph_config.containers else
+              f"{len(graph_config.processes())} processes per platform")
+    _log(f"{len(platforms)} platform(s), clock {args.clock}, controllers {' '.join(args.controllers)}, "
+         f"{layout}; run directory {run_dir}")
     started = time.monotonic()
     try:
         plant_parameters = {c.PLANT_NODE.node_name: {"fault_scenario": fault_scenario}} if fault_scenario else None
         outcome = run_graph(options, args.controllers, run_dir, platforms,
-                            timeout=args.timeout or None, node_parameters=plant_parameters, progress=_log)
+                            timeout=args.timeout or None, node_parameters=plant_parameters, progress=_log,
+                            graph_config=graph_config)
     except KeyboardInterrupt:
         _log(f"interrupted: every node stopped; the bag(s) under {run_dir} hold what was recorded")
         return 130

@@ -1,7 +1,8 @@
-"""Configuration of the graph's processes (``graph.yaml``): the nice value of each node's process."""
+"""Configuration of the graph's processes (``graph.yaml``): which nodes share a process, and the
+nice value of each process."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from .schema import load_config, quantity
@@ -28,9 +29,60 @@ class NicenessConfig:
         return int(getattr(self, node_name, 0))
 
 
+NODE_NAMES = tuple(f.name for f in fields(NicenessConfig))     # every node of the graph
+
+
 @dataclass(frozen=True)
 class GraphConfig:
     niceness: NicenessConfig
+    # Nodes that share one process (a container, rps3_msgs_py.container), per platform; every
+    # node not listed runs in a process of its own. Default: none shared.
+    containers: tuple[tuple[str, ...], ...] = ()
+
+    def validate(self, where: str) -> None:
+        seen: set[str] = set()
+        for i, members in enumerate(self.containers):
+            if not members:
+                raise ValueError(f"{where}.containers[{i}]: empty (name the nodes it holds)")
+            for name in members:
+                if name not in NODE_NAMES:
+                    raise ValueError(f"{where}.containers[{i}]: {name!r} is not a node of the graph "
+                                     f"(known: {', '.join(NODE_NAMES)})")
+                if name in seen:
+                    raise ValueError(f"{where}.containers[{i}]: {name!r} is in two containers")
+                seen.add(name)
+
+    def processes(self) -> list[tuple[str, ...]]:
+        """The node names of each process, in the graph's order (a lone node is a process of one)."""
+        grouped = [tuple(sorted(m, key=NODE_NAMES.index)) for m in self.containers]
+        alone = [(name,) for name in NODE_NAMES if not any(name in m for m in grouped)]
+        return sorted(grouped + alone, key=lambda m: NODE_NAMES.index(m[0]))
+
+    def niceness_of(self, members: tuple[str, ...]) -> int:
+        """A process's nice value: its most urgent node's (the lowest value)."""
+        return min(self.niceness.of(name) for name in members)
+
+    def composed(self) -> "GraphConfig":
+        """The same configuration with every node of a platform in one container."""
+        return replace(self, containers=(NODE_NAMES,))
+
+    def with_layout(self, layout: str) -> "GraphConfig":
+        """The same nice values with the processes of a named layout (:data:`LAYOUTS`)."""
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout {layout!r}: must be one of {', '.join(LAYOUTS)}")
+        return replace(self, containers=LAYOUTS[layout])
+
+
+# Named process layouts (``rps3 launch --layout``, ``rps3 bench graph --layouts``):
+LAYOUTS = {
+    # every node its own process: the issue's contract; a crash takes one node
+    "separate": (),
+    # every node in one container: the fastest lockstep simulation
+    "composed": (NODE_NAMES,),
+    # the plant (or hardware driver) alone, the rest in one container: the driver's 1 kHz loop
+    # keeps its process's interpreter to itself, and its watchdog outlives a crash of the rest
+    "plant-apart": (tuple(name for name in NODE_NAMES if name != "plant"),),
+}
 
 
 def load_graph_config(path: str | Path | None = None, overrides: dict | None = None) -> GraphConfig:
