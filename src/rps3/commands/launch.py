@@ -115,8 +115,9 @@ def main(args) -> int:
         print(f"rps3 launch: {run_dir} already exists (choose another --name)", file=sys.stderr)
         return 2
     platforms = platforms_of(args, run_dir)
+    count = len(graph_config.processes())
     layout = ("a process per node" if not graph_config.containers else
-              f"{len(graph_config.processes())} processes per platform")
+              f"{count} process{'es' if count > 1 else ''} per platform")
     _log(f"{len(platforms)} platform(s), clock {args.clock}, controllers {' '.join(args.controllers)}, "
          f"{layout}; run directory {run_dir}")
     started = time.monotonic()
