@@ -188,10 +188,15 @@ def test_a_truncated_or_undecodable_payload_is_refused_not_raised():
     raw = state_payload(c.ROD_NAMES, "position", [0.0, 0.0, 0.0], frame_id="ab")
     assert full_read(cdr.JointStateView, convert.rod_positions, raw[:14])[0] == "refused"
     bad_utf8 = raw.replace(b"ab\x00", b"\xff\xfe\x00")
-    assert full_read(cdr.JointStateView, convert.rod_positions, bad_utf8)[0] == "refused"
-    with pytest.raises(UnicodeDecodeError):
-        STATE_STREAMS["rods"][0].read(bad_utf8)
-    assert isinstance(struct.error(), nc._MALFORMED)
+    verdict, text = full_read(cdr.JointStateView, convert.rod_positions, bad_utf8)
+    assert verdict == "refused" and "not UTF-8" in text
+    assert STATE_STREAMS["rods"][0].read(bad_utf8) is None          # left to the full reader
+    # cut anywhere, the payload is refused (a CdrError naming the field, never another exception),
+    # or read as the whole one when the cut only took the serialiser's trailing bytes
+    whole = full_read(cdr.JointStateView, convert.rod_positions, raw)
+    verdicts = [full_read(cdr.JointStateView, convert.rod_positions, raw[:size]) for size in range(len(raw))]
+    assert all(v[0] == "refused" or same_value(v, whole) for v in verdicts)
+    assert sum(v[0] == "refused" for v in verdicts) >= len(raw) - 8
 
 
 @pytest.fixture
@@ -227,7 +232,7 @@ def test_the_node_boundary_stores_good_samples_and_refuses_bad_ones_naming_the_f
             "valve_voltages.effort[1] = 12 V"),
            (node.on_command, state_payload(c.ROD_NAMES, "effort", [5.0] * 3, stamp=stamp + 1),
             "valve_voltages.name"),
-           (node.on_rods, state_payload(c.ROD_NAMES, "position", [0.0] * 3)[:30], "malformed CDR payload"),
+           (node.on_rods, state_payload(c.ROD_NAMES, "position", [0.0] * 3)[:30], "truncated string at byte"),
            (node.on_rods, b"\x00\x01\x00\x00" + bytes(4), "not a little-endian CDR payload")]
     for callback, raw, field in bad:
         callback(raw)

@@ -25,7 +25,7 @@ from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
-_MALFORMED = (convert.MessageLayoutError, cdr.CdrError, struct.error, UnicodeDecodeError)
+_MALFORMED = (convert.MessageLayoutError, cdr.CdrError)
 
 
 def names_pattern(names) -> re.Pattern:
@@ -55,7 +55,10 @@ def state_arrays(raw: bytes, names: re.Pattern):
     if n == 0 or pos > size:
         return None
     if n > 1:
-        raw[16:pos - 1].decode()                  # refused (UnicodeDecodeError) as the full reader does
+        try:
+            raw[16:pos - 1].decode()
+        except UnicodeDecodeError:
+            return None                           # the full reader refuses it, naming why
     pos += -pos % 4
     match = names.match(raw, pos)
     if match is None:
@@ -158,7 +161,10 @@ class DesiredReader:
         if n == 0 or pos > size:
             return None
         if n > 1:
-            raw[16:pos - 1].decode()
+            try:
+                raw[16:pos - 1].decode()
+            except UnicodeDecodeError:
+                return None                       # the full reader refuses it, naming why
         pos += -pos % 4
         match = self.names.match(raw, pos)
         if match is None:
@@ -284,10 +290,7 @@ class EpisodeNode(ros.GraphNode):
                 return got[0]
             msg = view(raw)
             buffer[msg.stamp] = decode(msg)
-        except _MALFORMED as exc:
-            if not isinstance(exc, (convert.MessageLayoutError, cdr.CdrError)):
-                # a truncated buffer or a frame_id that is not UTF-8: refused, not a crash
-                exc = cdr.CdrError(f"malformed CDR payload ({type(exc).__name__}: {exc})")
+        except _MALFORMED as exc:                  # a truncated buffer, a frame_id not UTF-8...
             self.reject(exc)
             return None
         return msg.stamp

@@ -46,23 +46,33 @@ class _Reader:
         if rem:
             self.pos += n - rem
 
+    def _need(self, size: int, what: str) -> None:
+        if self.pos + size > len(self.buf):
+            raise CdrError(f"truncated {what} at byte {self.pos} of {len(self.buf)}")
+
     def u32(self) -> int:
         self.align(4)
+        self._need(4, "uint32")
         value = _U32.unpack_from(self.buf, self.pos)[0]
         self.pos += 4
         return value
 
     def stamp(self) -> int:
         self.align(4)
+        self._need(8, "stamp")
         sec, nsec = _STAMP.unpack_from(self.buf, self.pos)
         self.pos += 8
         return sec * 1_000_000_000 + nsec
 
     def string(self) -> str:
         n = self.u32()
+        self._need(n, "string")
         text = self.buf[self.pos:self.pos + n - 1]
         self.pos += n
-        return text.decode()
+        try:
+            return text.decode()
+        except UnicodeDecodeError as exc:
+            raise CdrError(f"string at byte {self.pos - n} is not UTF-8 ({exc.reason})") from None
 
     def strings(self) -> tuple[str, ...]:
         return tuple(self.string() for _ in range(self.u32()))
