@@ -174,20 +174,23 @@ def _alive(pid: int) -> bool:
 
 
 def _assert_clean(run: Path) -> None:
-    """No orphan process, and a readable bag whose rod samples run without a gap from the
-    episode's first sample (lockstep streams are reliable and in order). An interruption stops the
-    recorder where it stands: what it had not yet received when it was stopped (its backlog under
-    load, up to a few hundred samples here) is not in the bag."""
-    from rps3.bag import read_messages
+    """No orphan process, and a readable bag that holds every rod sample the plant published, in
+    order from the episode's first (lockstep streams are reliable; the launcher stops the plant
+    first and the recorder writes its backlog before it closes the bag)."""
+    from rps3.bag import custom_data, read_messages
     pids = json.loads((run / "processes.json").read_text())
     assert not [label for label, pid in pids.items() if _alive(pid)], "orphan nodes"
     stamps = sorted({c.stamp_to_ns(msg.header.stamp)
                      for _, _, msg in read_messages(run / "bag", {c.full_name(c.JOINT_STATES)})})
     assert len(stamps) > 1, f"the interrupted run's bag holds {len(stamps)} rod samples"
-    from rps3.bag import custom_data
+    last = [int(line.rsplit(":", 1)[1]) for line in (run / "logs" / "root" / "plant.log").read_text().splitlines()
+            if line.startswith("plant: last joint_states sample published:")]
+    assert len(last) == 1, "the plant did not say what it published last"
     first = c.Episode.from_json(json.dumps(custom_data(run / "bag")["rps3_run"]["episodes"][0]))
-    assert stamps[0] == first.stamp_ns(0), "the bag lacks the episode's first samples"
-    assert stamps == [first.stamp_ns(k) for k in range(len(stamps))], "rod samples missing inside the bag"
+    published = [first.stamp_ns(k) for k in range(first.samples) if first.stamp_ns(k) <= last[0]]
+    assert stamps[0] == published[0], "the bag lacks the episode's first samples"
+    assert stamps == published, (f"{len(published) - len(stamps)} of the {len(published)} rod samples "
+                                 f"the plant published are not in the bag")
 
 
 @pytest.mark.parametrize("how", ["ctrl-c", "crashed-node"])

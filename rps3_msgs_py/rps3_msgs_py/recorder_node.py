@@ -3,7 +3,8 @@
 Subscribes raw (CDR bytes, no deserialisation on the 1 kHz path) with a deeper reader queue
 than the graph's own subscriptions, writes each message with its receive time, embeds the run's
 configuration (the latched ``run_config``) in metadata.yaml's custom_data, and closes the bag
-(index, summary, metadata.yaml) when the node stops (SIGINT/SIGTERM or the end of the run).
+(index, summary, metadata.yaml) when the node stops (SIGINT/SIGTERM or the end of the run). Asked
+to stop, it first drains what is still queued for it (:meth:`RecorderNode.ready_to_stop`).
 
 Issue 5, recording that survives: the bag directory is checked (writable, ``min_free_mb`` free)
 before anything is recorded, and the chunk in progress is written out every ``flush_period``
@@ -39,6 +40,8 @@ from . import cdr, ros
 
 
 MIN_FREE_MB = 50.0          # a 60 s run of one platform records ~20 MB
+DRAIN_IDLE = 0.3            # s without a message: the backlog is written, the recorder may stop
+DRAIN_LIMIT = 3.0           # s: at most this long after a stop request (the launcher's SIGINT grace is 5 s)
 
 
 def message_class(type_name: str):
@@ -75,6 +78,8 @@ class RecorderNode(ros.GraphNode):
         self.flush_timer = self.create_timer(self.get_parameter("flush_period").value, self.flush,
                                              clock=ros.steady_clock())
         self.final_stamp = None
+        self.last_write = time.monotonic()
+        self.stop_seen = None           # when a stop was first asked (rps3_msgs_py.ros.StopRequest)
         for topic in c.TOPICS:
             spec = c.qos_for(topic, self.clock_mode, recorder=False)
             wanted = ros.topic_qos(topic, self.clock_mode, recorder=True)
@@ -92,6 +97,7 @@ class RecorderNode(ros.GraphNode):
 
         def record(raw: bytes) -> None:
             writer.write(name, time.time_ns(), raw)
+            self.last_write = time.monotonic()
             if topic is c.RUN_CONFIG:
                 config = json.loads(deserialize_message(raw, String).data)
                 writer.custom_data["rps3_run"] = config
@@ -102,6 +108,15 @@ class RecorderNode(ros.GraphNode):
                 if cdr.stamp_ns(raw) == self.final_stamp:
                     print("RECORDED", flush=True)      # the launcher waits for this line
         return record
+
+    def ready_to_stop(self) -> bool:
+        """Asked to stop, the recorder first writes what is still queued for it: it stops once no
+        message has come for DRAIN_IDLE s (the launcher stops the plant first, so the samples run
+        out), or DRAIN_LIMIT s after the request whatever comes."""
+        now = time.monotonic()
+        if self.stop_seen is None:
+            self.stop_seen = now
+        return now - self.last_write >= DRAIN_IDLE or now - self.stop_seen >= DRAIN_LIMIT
 
     def flush(self) -> None:
         """Write the chunk in progress to disk (BagWriter has no flush of its own: its MCAP writer's)."""

@@ -226,9 +226,12 @@ class StopRequest:
         self.requested = True
 
     def watch(self, node) -> None:
-        """A steady timer of the node's completes its done future (code 0) once a stop is asked."""
+        """A steady timer of the node's completes its done future (code 0) once a stop is asked
+        and the node is ready to stop (``ready_to_stop()``, if it has one: the recorder drains)."""
+        ready = getattr(node, "ready_to_stop", lambda: True)
+
         def check() -> None:
-            if self.requested and not node.done.done():
+            if self.requested and not node.done.done() and ready():
                 node.done.set_result(0)
         node.create_timer(self.POLL_PERIOD, check, clock=steady_clock())
 

@@ -122,6 +122,7 @@ class PlantNode(ros.GraphNode):
         self.rejected = 0
         self.lock = threading.Lock()
         self.realtime_thread = None
+        self.last_published = -1      # stamp (ns) of the newest joint_states sample published; -1: none
         self.stop_event = threading.Event()
         self.timing = {"k": [], "publish_ns": [], "command_ns": {}, "missed": 0}
         self.report_gate(0.0, 0)                 # holding: no command yet (latched for late joiners)
@@ -182,6 +183,7 @@ class PlantNode(ros.GraphNode):
             m = self.measurement
         else:
             self.pub_rods.publish(ros.encode_joint_states(self.rods_encoder, stamp, m.rod_position))
+            self.last_published = stamp
         self.pub_pressures.publish(ros.encode_pressures(self.pressures_encoder, stamp, m.pressure_a,
                                                         m.pressure_b, m.supply_pressure))
         self.pub_truth.publish(ros.encode_vector(self.truth_encoder, stamp,
@@ -368,6 +370,8 @@ class PlantNode(ros.GraphNode):
         self.stop_event.set()
         if self.realtime_thread is not None:
             self.realtime_thread.join(timeout=2.0)
+        # what a bag of the run should hold up to (the interruption test reads this line)
+        print(f"plant: last joint_states sample published: {self.last_published}", file=sys.stderr, flush=True)
         if self.timing_log:
             ks = np.array(self.timing["k"], dtype=np.int64)
             cmd = self.timing["command_ns"]

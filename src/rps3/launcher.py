@@ -12,9 +12,10 @@ AMENT_PREFIX_PATH), in its own session / process group, with
   by the node itself: rps3.scheduling).
 
 Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each process group, then
-SIGTERM, then SIGKILL, with a grace period each; the recorder is stopped first, after it reported
-that it holds the run's last command, so the bag is closed (index, metadata.yaml) before its
-publishers go away.
+SIGTERM, then SIGKILL, with a grace period each; the plant first (no new samples), then the
+recorder, which writes what is still queued for it and closes the bag (index, metadata.yaml),
+then the rest. At the end of a run the recorder has reported that it holds the run's last
+command before any of this starts.
 
 Faults (issue 5): :meth:`GraphLauncher.kill` SIGKILLs one node's process group mid-run and
 :meth:`GraphLauncher.restart` starts the same executable with the same arguments and environment
@@ -301,11 +302,15 @@ class GraphLauncher:
 
     # ---- stop --------------------------------------------------------------------------------
     def shutdown(self) -> dict[str, int]:
-        """Stop every process (recorders first); returns {label: exit code}."""
-        recorders = [p for p in self.processes if c.RECORDER_NODE.node_name in p.nodes]
-        others = [p for p in self.processes if c.RECORDER_NODE.node_name not in p.nodes]
+        """Stop every process: the plants' first (no new samples), then the recorders' (each drains
+        what is queued for it before it closes its bag), then the rest; returns {label: exit code}."""
+        def holding(node):
+            return [p for p in self.processes if node.node_name in p.nodes]
+        plants = [p for p in holding(c.PLANT_NODE) if c.RECORDER_NODE.node_name not in p.nodes]
+        recorders = holding(c.RECORDER_NODE)
+        others = [p for p in self.processes if p not in plants and p not in recorders]
         codes = {}
-        for group in (recorders, others):
+        for group in (plants, recorders, others):
             codes.update(_stop_all(group))
         return codes
 
