@@ -40,7 +40,7 @@ from . import cdr, ros
 
 
 MIN_FREE_MB = 50.0          # a 60 s run of one platform records ~20 MB
-DRAIN_IDLE = 0.3            # s without a message: the backlog is written, the recorder may stop
+DRAIN_IDLE = 0.3            # s without a 1 kHz stream message: the backlog is written, it may stop
 DRAIN_LIMIT = 3.0           # s: at most this long after a stop request (the launcher's SIGINT grace is 5 s)
 
 
@@ -95,9 +95,12 @@ class RecorderNode(ros.GraphNode):
         name = self.resolve_topic_name(topic.name)
         writer = self.writer
 
+        stream = topic.kind == "stream"
+
         def record(raw: bytes) -> None:
             writer.write(name, time.time_ns(), raw)
-            self.last_write = time.monotonic()
+            if stream:
+                self.last_write = time.monotonic()
             if topic is c.RUN_CONFIG:
                 config = json.loads(deserialize_message(raw, String).data)
                 writer.custom_data["rps3_run"] = config
@@ -111,8 +114,9 @@ class RecorderNode(ros.GraphNode):
 
     def ready_to_stop(self) -> bool:
         """Asked to stop, the recorder first writes what is still queued for it: it stops once no
-        message has come for DRAIN_IDLE s (the launcher stops the plant first, so the samples run
-        out), or DRAIN_LIMIT s after the request whatever comes."""
+        1 kHz stream message has come for DRAIN_IDLE s (the launcher stops the plant with it, so the
+        samples run out; /diagnostics at about 1 Hz per node would never fall idle), or
+        DRAIN_LIMIT s after the request whatever comes."""
         now = time.monotonic()
         if self.stop_seen is None:
             self.stop_seen = now

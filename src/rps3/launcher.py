@@ -11,11 +11,11 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
   by the node itself: rps3.scheduling).
 
-Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to each process group, then
-SIGTERM, then SIGKILL, with a grace period each; the plant first (no new samples), then the
-recorder, which writes what is still queued for it and closes the bag (index, metadata.yaml),
-then the rest. At the end of a run the recorder has reported that it holds the run's last
-command before any of this starts.
+Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to every process group at
+once, then SIGTERM, then SIGKILL, with a grace period each. The recorder writes what is still
+queued for it (the plant's samples stop within 0.1 s of the SIGINT) before it closes the bag
+(index, metadata.yaml); at the end of a run it has reported that it holds the run's last command
+before any of this starts.
 
 Faults (issue 5): :meth:`GraphLauncher.kill` SIGKILLs one node's process group mid-run and
 :meth:`GraphLauncher.restart` starts the same executable with the same arguments and environment
@@ -302,17 +302,11 @@ class GraphLauncher:
 
     # ---- stop --------------------------------------------------------------------------------
     def shutdown(self) -> dict[str, int]:
-        """Stop every process: the plants' first (no new samples), then the recorders' (each drains
-        what is queued for it before it closes its bag), then the rest; returns {label: exit code}."""
-        def holding(node):
-            return [p for p in self.processes if node.node_name in p.nodes]
-        plants = [p for p in holding(c.PLANT_NODE) if c.RECORDER_NODE.node_name not in p.nodes]
-        recorders = holding(c.RECORDER_NODE)
-        others = [p for p in self.processes if p not in plants and p not in recorders]
-        codes = {}
-        for group in (plants, recorders, others):
-            codes.update(_stop_all(group))
-        return codes
+        """Stop every process at once; returns {label: exit code}. Nothing recorded is lost: the
+        plant stops publishing within a tenth of a second, and the recorder writes what is still
+        queued for it until its 1 kHz streams fall idle before it closes its bag
+        (rps3_msgs_py.recorder_node)."""
+        return _stop_all(self.processes)
 
 
 def process_command(members: tuple[str, ...]) -> tuple[str, list[str]]:
