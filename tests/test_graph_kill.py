@@ -349,10 +349,13 @@ def _back_ns(r: KillRun, kill: Kill, stream: Stream) -> int:
 def _held_by_the_controller(r: KillRun, kill: Kill, stream: Stream, last_stamp: int, timeout: float) -> None:
     """While an input is dead the controller sends exactly the null voltage: every command recorded
     from ``timeout`` (+ 5 ms) after the dead node's last sample until 50 ms before its restarted
-    successor's first message was recorded."""
+    successor said it runs, or before its first message was recorded if that is earlier (the
+    best-effort recorder can miss the successor's first messages: seen in CI, the controller
+    acting on fresh estimates for 0.8 s before the first recorded one)."""
     commands = r.streams[c.VALVE_VOLTAGES.name]
+    back = min(_back_ns(r, kill, stream), kill.up_ns)
     during = ((commands.stamps > last_stamp + int((timeout + 0.005) * 1e9))
-              & (commands.log_ns < _back_ns(r, kill, stream) - 50_000_000))
+              & (commands.log_ns < back - 50_000_000))
     assert np.count_nonzero(during) >= 100, (f"{kill.node}: only {np.count_nonzero(during)} controller commands "
                                              f"recorded while it was dead")
     acting = np.count_nonzero(_acting(commands, r.null)[during])
