@@ -295,14 +295,14 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                 running.remove(node)
                 if running:                 # the others go on without it
                     executor.remove_node(node)
-                    _close(node)
+                    code = code or _close(node)
                     nodes.remove(node)
             if running:
                 if changed[0].done():
                     changed[0] = rclpy.task.Future()
                 executor.spin_until_future_complete(changed[0], timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
+        pass                      # a second stop signal, or the context shut down: an ordinary end
     except Exception as exc:  # report, then exit non-zero so the launcher sees the crash
         names = ", ".join(n.get_name() for n in nodes) or "rps3 node"
         print(f"{names}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
