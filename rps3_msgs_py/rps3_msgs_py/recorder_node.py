@@ -80,6 +80,7 @@ class RecorderNode(ros.GraphNode):
         self.final_stamp = None
         self.last_write = time.monotonic()
         self.stop_seen = None           # when a stop was first asked (rps3_msgs_py.ros.StopRequest)
+        self.rods_topic = self.resolve_topic_name(c.JOINT_STATES.name)
         for topic in c.TOPICS:
             spec = c.qos_for(topic, self.clock_mode, recorder=False)
             wanted = ros.topic_qos(topic, self.clock_mode, recorder=True)
@@ -113,14 +114,17 @@ class RecorderNode(ros.GraphNode):
         return record
 
     def ready_to_stop(self) -> bool:
-        """Asked to stop, the recorder first writes what is still queued for it: it stops once no
-        1 kHz stream message has come for DRAIN_IDLE s (the launcher stops the plant with it, so the
-        samples run out; /diagnostics at about 1 Hz per node would never fall idle), or
-        DRAIN_LIMIT s after the request whatever comes."""
+        """Asked to stop, the recorder first writes what is still queued for it: it stops once the
+        plant's writers are gone (they wait for every reader's acknowledgement before they go:
+        rps3_msgs_py.ros._close) and no 1 kHz stream message has come for DRAIN_IDLE s since
+        (/diagnostics at about 1 Hz per node would never fall idle), or DRAIN_LIMIT s after the
+        request whatever comes (a plant that goes on, or was killed)."""
         now = time.monotonic()
         if self.stop_seen is None:
             self.stop_seen = now
-        return now - self.last_write >= DRAIN_IDLE or now - self.stop_seen >= DRAIN_LIMIT
+        if now - self.stop_seen >= DRAIN_LIMIT:
+            return True
+        return now - self.last_write >= DRAIN_IDLE and self.count_publishers(self.rods_topic) == 0
 
     def flush(self) -> None:
         """Write the chunk in progress to disk (BagWriter has no flush of its own: its MCAP writer's)."""

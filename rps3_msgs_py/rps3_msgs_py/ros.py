@@ -325,14 +325,29 @@ def run_nodes(factories: list[Callable], args=None) -> int:
     return code
 
 
+ACK_WAIT = 1.0       # s, per node at shutdown: for its readers to acknowledge what it published
+
+
 def _close(node) -> int:
-    """The node's close() (files, bags), then destroy_node; 1 when close() failed, else 0."""
+    """The node's close() (files, bags), then destroy_node; 1 when close() failed, else 0.
+
+    Before its writers go away, each reliable one waits (ACK_WAIT in all) until every reader still
+    matched has acknowledged every sample: a sample the recorder has not yet received could no
+    longer be repaired once its writer is gone (seen under load: the last 2 rod samples of an
+    interrupted run missing from the bag). Best-effort writers return at once."""
     failed = 0
     try:
         node.close()
     except Exception as exc:
         print(f"{node.get_name()} close: {exc}", file=sys.stderr)
         failed = 1
+    from rclpy.duration import Duration
+    deadline = time.monotonic() + ACK_WAIT
+    for publisher in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            break
+        publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
     node.destroy_node()
     return failed
 
