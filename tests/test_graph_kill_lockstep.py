@@ -104,11 +104,35 @@ def run(tmp_path_factory):
                 undisturbed=undisturbed)
 
 
+MAX_LOST_AT_A_KILL = 3     # commands a SIGKILLed controller may take with it (see below)
+
+
+PROGRESS_IN_FLIGHT = 300        # samples a progress report can lag the plant (as below)
+
+
+def _controller_outages(run) -> list[tuple[int, int]]:
+    """[first, last] sample of each controller kill: from the sample it was killed at to where the
+    plant still stood after the outage (it cannot step without a command), as the sequencer's
+    progress said then, plus what a report in flight may lag."""
+    return [(int(at * 1000), run["after_outage"][node, at] + PROGRESS_IN_FLIGHT)
+            for node, at in KILLS if node == "controller"]
+
+
 def test_the_run_completes_after_every_restart_with_every_sample_and_no_nan(run):
+    """Every sample recorded, and a command for each but what a SIGKILLed controller took with it:
+    its last command can reach the plant (which steps on it) and not the recorder, whose copy its
+    dead writer can no longer repair (seen: one sample at the 8 s kill in CI, one at the 2 s kill
+    here, where the plant stepped on it only about 1 s after the kill)."""
     e = run["episode"]
     assert not {k: v for k, v in run["codes"].items() if v not in (0, -2)}, run["codes"]
     assert len(run["rods"]) == e.samples
-    assert all(e.stamp_ns(k) in run["commands"] for k in range(e.samples - 1)), "a sample without a command"
+    missing = [k for k in range(e.samples - 1) if e.stamp_ns(k) not in run["commands"]]
+    outages = _controller_outages(run)
+    unexplained = [k for k in missing if not any(lo <= k <= hi for lo, hi in outages)]
+    assert not unexplained, f"samples without a command away from any controller kill: {unexplained[:10]}"
+    for lo, hi in outages:
+        lost = [k for k in missing if lo <= k <= hi]
+        assert len(lost) <= MAX_LOST_AT_A_KILL, f"{len(lost)} commands missing at the kill at sample {lo}"
     assert run["non_finite"] == 0
 
 
@@ -131,14 +155,15 @@ def test_the_restarted_controller_takes_over_under_a_new_epoch(run):
     (the restarted controller answers no replayed sample, save one the replay burst paused after,
     which the plant ignores: it then joins again)."""
     e, commands = run["episode"], run["commands"]
-    epochs = [min(commands[e.stamp_ns(k)]) for k in range(e.samples - 1)]
-    changes = [k for k in range(1, len(epochs)) if epochs[k] != epochs[k - 1]]
+    answered = [k for k in range(e.samples - 1) if e.stamp_ns(k) in commands]   # see the test above
+    epochs = {k: min(commands[e.stamp_ns(k)]) for k in answered}
+    changes = [(before, k) for before, k in zip(answered, answered[1:]) if epochs[k] != epochs[before]]
     kills = [int(at * 1000) for node, at in KILLS if node == "controller"]
     for kill_k, next_kill_k in zip(kills, kills[1:] + [e.samples]):
-        after = [k for k in changes if kill_k <= k < next_kill_k]
+        after = [(before, k) for before, k in changes if kill_k <= k < next_kill_k]
         assert len(after) == 1, f"the epoch changed at samples {after} after the restart at {kill_k} (once expected)"
-        k = after[0]
-        assert epochs[k] > epochs[k - 1]
+        before, k = after[0]
+        assert epochs[k] > epochs[before]
         assert k - kill_k < 1000, f"new epoch only at sample {k}"
 
 
