@@ -209,6 +209,13 @@ def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, ho
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
+            # the nodes run in sessions of their own: a launcher killed here leaves them behind
+            listed = run / "processes.json"
+            for pid in (json.loads(listed.read_text()).values() if listed.exists() else ()):
+                try:
+                    os.killpg(pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
     assert launcher.returncode == (130 if how == "ctrl-c" else 1), err[-2000:]
     if how == "crashed-node":
         assert "node controller exited with code -9" in err

@@ -42,10 +42,11 @@ def names_pattern(names) -> re.Pattern:
     return re.compile(b"".join(parts), re.DOTALL)
 
 
-def state_arrays(raw: bytes, names: re.Pattern):
-    """(stamp ns, ((count, offset) of position, velocity, effort)) of a sensor_msgs/JointState
-    payload whose joint names match ``names``, read as rps3_msgs_py.cdr.JointStateView reads it;
-    None for anything else (names, truncation, an odd header)."""
+def header_and_names(raw: bytes, names: re.Pattern):
+    """(stamp ns, offset after the names) of a payload that starts with a std_msgs/Header and then
+    the sequence<string> ``names`` matches (JointState's name, JointTrajectory's joint_names), read
+    as rps3_msgs_py.cdr reads them; None for anything else (the full reader then refuses it, naming
+    why: truncation, an odd encapsulation, a frame_id that is not UTF-8, other names)."""
     size = len(raw)
     if size < 16 or raw[0] != 0 or raw[1] != 1:
         return None
@@ -58,12 +59,23 @@ def state_arrays(raw: bytes, names: re.Pattern):
         try:
             raw[16:pos - 1].decode()
         except UnicodeDecodeError:
-            return None                           # the full reader refuses it, naming why
+            return None
     pos += -pos % 4
     match = names.match(raw, pos)
     if match is None:
         return None
-    pos = match.end()
+    return sec * 1_000_000_000 + nsec, match.end()
+
+
+def state_arrays(raw: bytes, names: re.Pattern):
+    """(stamp ns, ((count, offset) of position, velocity, effort)) of a sensor_msgs/JointState
+    payload whose joint names match ``names``, read as rps3_msgs_py.cdr.JointStateView reads it;
+    None for anything else (names, truncation, an odd header)."""
+    head = header_and_names(raw, names)
+    if head is None:
+        return None
+    stamp, pos = head
+    size = len(raw)
     fields = []
     for _ in range(3):
         pos += -pos % 4
@@ -78,7 +90,7 @@ def state_arrays(raw: bytes, names: re.Pattern):
             if pos > size:
                 return None
         fields.append((count, start))
-    return sec * 1_000_000_000 + nsec, fields
+    return stamp, fields
 
 
 def finite_doubles(raw: bytes, count: int, start: int, unpack: struct.Struct):
@@ -152,24 +164,11 @@ class DesiredReader:
         self.unpack = struct.Struct("<6d")
 
     def read(self, raw: bytes):
+        head = header_and_names(raw, self.names)
+        if head is None:
+            return None
+        stamp, pos = head
         size = len(raw)
-        if size < 16 or raw[0] != 0 or raw[1] != 1:
-            return None
-        sec, nsec = _STAMP.unpack_from(raw, 4)
-        n = _U32.unpack_from(raw, 12)[0]
-        pos = 16 + n
-        if n == 0 or pos > size:
-            return None
-        if n > 1:
-            try:
-                raw[16:pos - 1].decode()
-            except UnicodeDecodeError:
-                return None                       # the full reader refuses it, naming why
-        pos += -pos % 4
-        match = self.names.match(raw, pos)
-        if match is None:
-            return None
-        pos = match.end()
         pos += -pos % 4
         if pos + 4 > size or _U32.unpack_from(raw, pos)[0] != 1:      # one point
             return None
@@ -193,7 +192,7 @@ class DesiredReader:
             return None
         t_sec, t_nsec = _STAMP.unpack_from(raw, pos)
         q, v, a, j = arrays
-        return sec * 1_000_000_000 + nsec, {
+        return stamp, {
             "time_from_start_ns": t_sec * 1_000_000_000 + t_nsec,
             "position": q[:3], "velocity": v[:3], "acceleration": a[:3], "jerk": j[:3],
             "posture": q[3:], "posture_dot": v[3:], "posture_ddot": a[3:], "posture_dddot": j[3:]}
