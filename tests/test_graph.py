@@ -193,19 +193,32 @@ def _assert_clean(run: Path) -> None:
                                  f"the plant published are not in the bag")
 
 
-@pytest.mark.parametrize("how", ["ctrl-c", "crashed-node"])
+def _wait_for_nodes_to_end(run: Path, timeout: float) -> None:
+    pids = json.loads((run / "processes.json").read_text())
+    deadline = time.monotonic() + timeout
+    while [pid for pid in pids.values() if _alive(pid)] and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "crashed-node", "killed-launcher"])
 def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, how):
+    """Ctrl-C, a node that dies, or a launcher SIGKILLed (which can stop nothing: its nodes see
+    their parent gone and stop themselves as on Ctrl-C) all end every process with the bag whole."""
     launcher = _start_launch(tmp_path, 60.0)
     run = tmp_path / "run"
     try:
         # past the start (the recorder matched, samples flowing), well before the end
         _wait_for_progress(run / "logs" / "root" / "sequencer.log", 0, 1000, 180)
+        pids = json.loads((run / "processes.json").read_text())
         if how == "ctrl-c":
             os.kill(launcher.pid, signal.SIGINT)
-        else:
-            pids = json.loads((run / "processes.json").read_text())
+        elif how == "crashed-node":
             os.kill(pids["controller"], signal.SIGKILL)
+        else:
+            os.kill(launcher.pid, signal.SIGKILL)
         out, err = launcher.communicate(timeout=60)
+        if how == "killed-launcher":
+            _wait_for_nodes_to_end(run, 30.0)
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
@@ -216,9 +229,12 @@ def test_interruption_stops_every_process_and_leaves_a_readable_bag(tmp_path, ho
                     os.killpg(pid, signal.SIGKILL)
                 except (ProcessLookupError, PermissionError):
                     pass
-    assert launcher.returncode == (130 if how == "ctrl-c" else 1), err[-2000:]
+    assert launcher.returncode == {"ctrl-c": 130, "crashed-node": 1, "killed-launcher": -9}[how], err[-2000:]
     if how == "crashed-node":
         assert "node controller exited with code -9" in err
+    if how == "killed-launcher":
+        plant_log = (run / "logs" / "root" / "plant.log").read_text()
+        assert "supervisor (pid" in plant_log and "is gone: stopping" in plant_log, plant_log[-2000:]
     _assert_clean(run)
 
 

@@ -177,6 +177,10 @@ ESTOP_SERVICE_TYPE = "std_srvs/srv/SetBool"
 
 EPOCH_PREFIX = "epoch:"
 
+# A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
+# parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
+SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
+
 
 def epoch_frame_id(epoch: int) -> str:
     """``valve_voltages.header.frame_id`` carrying the controller's initialisation epoch."""

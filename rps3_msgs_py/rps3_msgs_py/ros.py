@@ -209,6 +209,10 @@ class StopRequest:
     checked between spin slices would not do: the EventsExecutor honours a spin timeout only
     when its queue runs empty, which a loaded 1 kHz node's never does.) A second signal raises
     KeyboardInterrupt as usual, for a user whose node hangs in a callback.
+
+    A process started by a supervisor (``contract.SUPERVISOR_PID_ENV``, set by rps3.launcher) is
+    asked to stop the same way once its parent is no longer that supervisor: a launcher killed
+    with SIGKILL cannot stop its nodes, and they would otherwise run on as orphans.
     """
 
     SIGNALS = ("SIGINT", "SIGTERM")
@@ -217,6 +221,8 @@ class StopRequest:
     def __init__(self):
         import signal
         self.requested = False
+        supervisor = os.environ.get(c.SUPERVISOR_PID_ENV, "")
+        self.supervisor_pid = int(supervisor) if supervisor.isdigit() else None
         for name in self.SIGNALS:
             signal.signal(getattr(signal, name), self._handle)
 
@@ -225,12 +231,18 @@ class StopRequest:
             raise KeyboardInterrupt
         self.requested = True
 
+    def supervisor_gone(self) -> bool:
+        return self.supervisor_pid is not None and os.getppid() != self.supervisor_pid
+
     def watch(self, node) -> None:
         """A steady timer of the node's completes its done future (code 0) once a stop is asked
         and the node is ready to stop (``ready_to_stop()``, if it has one: the recorder drains)."""
         ready = getattr(node, "ready_to_stop", lambda: True)
 
         def check() -> None:
+            if not self.requested and self.supervisor_gone():
+                self.requested = True
+                node.get_logger().warning(f"supervisor (pid {self.supervisor_pid}) is gone: stopping")
             if self.requested and not node.done.done() and ready():
                 node.done.set_result(0)
         node.create_timer(self.POLL_PERIOD, check, clock=steady_clock())

@@ -7,7 +7,10 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unless the caller set it), its own ``ROS_LOG_DIR``,
 * its parameters from one generated YAML file (``--ros-args --params-file``), the namespace of its
   platform (``-r __ns:=/p1``) and, for several lockstep platforms, its platform's own ``/clock``,
-* stdout/stderr in ``<run>/logs/<namespace>/<node>.log``,
+* stdout/stderr in ``<run>/logs/<namespace>/<node>.log``, written by the node itself (the
+  launcher follows the file for the sequencer's and recorder's status lines),
+* the launcher's pid in ``RPS3_SUPERVISOR_PID``: a node whose launcher is gone (SIGKILLed, say)
+  stops itself as on SIGINT instead of running on as an orphan (rps3_msgs_py.ros.StopRequest),
 * the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
   by the node itself: rps3.scheduling).
 
@@ -74,7 +77,7 @@ class ManagedProcess:
     popen: subprocess.Popen
     log: Path
     nodes: tuple = ()         # the graph nodes this process runs
-    lines: list = field(default_factory=list)
+    follower: threading.Thread | None = None      # reads the log for status lines (_follow)
     args: list = field(default_factory=list)      # what was started, for a restart
     env: dict = field(default_factory=dict)
     restarts: int = 0
@@ -176,11 +179,16 @@ class GraphLauncher:
             {p.label: p.popen.pid for p in self.processes}, indent=1))
 
     def _spawn(self, name, namespace, args, env, log: Path, nodes) -> ManagedProcess:
-        handle = open(log, "w")
-        popen = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL, start_new_session=True, text=True, bufsize=1)
+        # The node writes its log file itself, not a pipe to us: if this launcher dies, the node's
+        # output still has somewhere to go while it notices and stops (contract.SUPERVISOR_PID_ENV).
+        with open(log, "w") as handle:
+            popen = subprocess.Popen(args, env={**env, c.SUPERVISOR_PID_ENV: str(os.getpid())},
+                                     stdout=handle, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
         proc = ManagedProcess(name, namespace, popen, log, tuple(nodes), args=list(args), env=dict(env))
-        threading.Thread(target=self._pump, args=(proc, handle), daemon=True).start()
+        if {c.SEQUENCER_NODE.node_name, c.RECORDER_NODE.node_name} & set(nodes):
+            proc.follower = threading.Thread(target=self._follow, args=(proc,), daemon=True)
+            proc.follower.start()
         return proc
 
     # ---- faults ------------------------------------------------------------------------------
@@ -222,18 +230,15 @@ class GraphLauncher:
         self._write_processes()
         return new
 
-    def _pump(self, proc: ManagedProcess, handle) -> None:
-        """Copy a node's output to its log; act on the sequencer's and recorder's status lines."""
-        with handle:
-            for line in proc.popen.stdout:
-                handle.write(line)
-                handle.flush()
-                words = line.split()
-                word = words[0] if words else ""
-                if c.SEQUENCER_NODE.node_name in proc.nodes and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
-                    self._sequencer_line(proc, line.split())
-                elif c.RECORDER_NODE.node_name in proc.nodes and word == "RECORDED":
-                    self.recorded.add(proc.namespace)
+    def _follow(self, proc: ManagedProcess) -> None:
+        """Follow a node's log as it grows; act on the sequencer's and recorder's status lines."""
+        for line in _follow_lines(proc.log, proc.popen):
+            words = line.split()
+            word = words[0] if words else ""
+            if c.SEQUENCER_NODE.node_name in proc.nodes and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
+                self._sequencer_line(proc, words)
+            elif c.RECORDER_NODE.node_name in proc.nodes and word == "RECORDED":
+                self.recorded.add(proc.namespace)
 
     def _sequencer_line(self, proc: ManagedProcess, words: list[str]) -> None:
         where = f"[{proc.namespace}] " if proc.namespace else ""
@@ -258,6 +263,8 @@ class GraphLauncher:
                 code = proc.popen.poll()
                 if code is None:
                     continue
+                if proc.follower is not None:
+                    proc.follower.join(timeout=5.0)   # its last status lines (DONE) read first
                 if proc.nodes == (c.SEQUENCER_NODE.node_name,) and proc.namespace in self.done and code == 0:
                     continue
                 raise LaunchError(f"node {proc.label} exited with code {code} before the run ended "
@@ -351,6 +358,26 @@ def _stop_all(procs: list[ManagedProcess]) -> dict[str, int]:
     for p in procs:
         _signal_group(p, signal.SIGKILL)   # whatever a node left behind in its group
     return {p.label: p.popen.wait() for p in procs}
+
+
+def _follow_lines(path: Path, popen: subprocess.Popen, poll: float = 0.05):
+    """The complete lines of a file another process is writing, as they come, until that process
+    has exited and everything it wrote has been read."""
+    pending = ""
+    with open(path, errors="replace") as log:
+        while True:
+            exited = popen.poll() is not None          # before the read: nothing written after it
+            chunk = log.read()
+            if chunk:
+                pending += chunk
+                *lines, pending = pending.split("\n")
+                yield from lines
+            elif exited:
+                if pending:
+                    yield pending
+                return
+            else:
+                time.sleep(poll)
 
 
 def _tail(path: Path, lines: int = 12) -> str:
