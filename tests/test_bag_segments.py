@@ -127,6 +127,34 @@ def test_launcher_kills_and_restarts_a_process_with_the_same_command_and_a_new_l
     assert third.popen.poll() is not None
 
 
+def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path):
+    """startup_timeout (graph.yaml): a process that has not printed contract.UP_STATUS in time is
+    reported by name and log; one that has, however long it then runs, is not."""
+    from dataclasses import replace
+    from rps3.config.graph import load_graph_config
+    from rps3.launcher import GraphLauncher, LaunchError
+    from rps3_msgs_py import contract as c
+    from rps3_msgs_py.run import RunOptions
+    launcher = GraphLauncher(RunOptions(), [], tmp_path / "run", [], progress=lambda _: None,
+                             graph_config=replace(load_graph_config(), startup_timeout=1.0))
+    (tmp_path / "run").mkdir()
+    spawn = lambda name, script: launcher._spawn(name, "", [sys.executable, "-c", script], dict(os.environ),
+                                                 tmp_path / "run" / f"{name}.log", (name,))
+    ready = f"import time; print('{c.UP_STATUS} ready', flush=True); time.sleep(60)"
+    hung = "import time; print('starting', flush=True); time.sleep(60)"
+    launcher.processes += [spawn("ready", ready), spawn("hung", hung)]
+    try:
+        _until(lambda: launcher.processes[0].check_up())
+        time.sleep(1.2)
+        with pytest.raises(LaunchError, match=r"node hung \(pid \d+\) not up within 1 s") as failure:
+            launcher.check_started()
+        assert "starting" in str(failure.value)                  # its log's tail comes with it
+        launcher.kill("hung")
+        launcher.check_started()                                 # a dead process is wait()'s to judge
+    finally:
+        launcher.shutdown()
+
+
 def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
     from rps3.launcher import Platform
     _write(tmp_path / "bag", 0, 10)

@@ -180,6 +180,9 @@ EPOCH_PREFIX = "epoch:"
 # A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
 # parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
 SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
+# The line a node process prints once every node it holds is built and spinning:
+# "UP <node>[,<node>...]" (the launcher's start-up deadline, graph.yaml startup_timeout).
+UP_STATUS = "UP"
 
 
 def epoch_frame_id(epoch: int) -> str:

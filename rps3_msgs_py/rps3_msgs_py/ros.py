@@ -291,6 +291,7 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                 changed[0].set_result(None)
         for node in nodes:
             node.done.add_done_callback(on_done)
+        print(f"{c.UP_STATUS} {','.join(node.get_name() for node in nodes)}", flush=True)
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
         if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
             import cProfile

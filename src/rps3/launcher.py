@@ -81,10 +81,20 @@ class ManagedProcess:
     args: list = field(default_factory=list)      # what was started, for a restart
     env: dict = field(default_factory=dict)
     restarts: int = 0
+    started: float = field(default_factory=time.monotonic)
+    up: bool = False          # it printed contract.UP_STATUS: every node it holds spins
 
     @property
     def label(self) -> str:
         return f"{self.namespace}/{self.name}" if self.namespace else self.name
+
+    def check_up(self) -> bool:
+        if not self.up:
+            try:
+                self.up = any(line.startswith(c.UP_STATUS + " ") for line in self.log.read_text().splitlines())
+            except OSError:
+                pass
+        return self.up
 
 
 def node_environment(log_dir: Path, extra_env: dict | None = None) -> dict:
@@ -254,11 +264,23 @@ class GraphLauncher:
             self.done.add(proc.namespace)
 
     # ---- supervise ---------------------------------------------------------------------------
+    def check_started(self) -> None:
+        """LaunchError naming a running process that has not said it is up (contract.UP_STATUS)
+        within graph.yaml's ``startup_timeout`` of its start or restart: a node that hangs while
+        it starts (a middleware participant that never comes up) ends the run with its name."""
+        limit = self.graph_config.startup_timeout
+        for proc in self.processes:
+            if proc.popen.poll() is None and not proc.check_up() and time.monotonic() - proc.started > limit:
+                raise LaunchError(f"node {proc.label} (pid {proc.popen.pid}) not up within {limit:g} s of "
+                                  f"its start (startup_timeout; log: {proc.log}){_tail(proc.log)}")
+
     def wait(self, timeout: float | None = None) -> None:
-        """Until every platform's sequencer is done; raises LaunchError when a node dies first."""
+        """Until every platform's sequencer is done; raises LaunchError when a node dies first or
+        does not come up in time (:meth:`check_started`)."""
         deadline = None if timeout is None else time.monotonic() + timeout
         wanted = {p.namespace for p in self.platforms}
         while True:
+            self.check_started()
             for proc in self.processes:
                 code = proc.popen.poll()
                 if code is None:

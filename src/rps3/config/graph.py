@@ -38,6 +38,10 @@ class GraphConfig:
     # Nodes that share one process (a container, rps3_msgs_py.container), per platform; every
     # node not listed runs in a process of its own. Default: none shared.
     containers: tuple[tuple[str, ...], ...] = ()
+    # How long a node process may take from its start (or restart) to spinning every node it
+    # holds; the launcher ends the run naming a process that is not up by then.
+    startup_timeout: float = quantity(60.0, unit="s", lo=1.0, hi=3600.0,
+                                      doc="start of a node process -> all its nodes spinning")
 
     def validate(self, where: str) -> None:
         seen: set[str] = set()

@@ -27,3 +27,8 @@ niceness:
 # `rps3 launch --layout composed|plant-apart|separate` overrides this with a named layout
 # (rps3/config/graph.py LAYOUTS).
 containers: []
+
+# A node process that has not built and started spinning its nodes this long after its start (or
+# restart) ends the run with an error naming it, instead of a run that waits for it forever. Cold
+# start here: 3-10 s (imports, numba kernels); a Fast DDS participant that hangs at creation never.
+startup_timeout: 60 s
