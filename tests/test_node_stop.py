@@ -128,3 +128,42 @@ def test_a_node_done_with_another_code_ends_its_process_with_that_code(tmp_path)
     assert code == 3, text
     assert _closed_ticks(text, "finishes_test_node") == 4
     assert "goes_on_test_node closed" in text, text            # closed with it, not left half-done
+
+
+GC_NODE = textwrap.dedent("""
+    import gc, sys
+    import numpy, scipy.linalg, rclpy.node, rclpy.task
+    from rps3_msgs_py import ros
+
+    class GcNode(rclpy.node.Node):
+        def __init__(self):
+            super().__init__("gc_test_node")
+            print("oldest generation at start-up:", len(gc.get_objects(generation=2)), flush=True)
+            self.done = rclpy.task.Future()
+            self.create_timer(0.05, self.report)
+
+        def report(self):
+            print("oldest generation spinning:", len(gc.get_objects(generation=2)),
+                  "frozen:", gc.get_freeze_count(), flush=True)
+            self.done.set_result(0)
+
+        def close(self):
+            pass
+
+    sys.exit(ros.run(GcNode))
+""")
+
+
+def test_what_exists_at_start_up_is_out_of_the_collectors_reach_once_the_nodes_spin():
+    """A full collection walks the oldest generation; on this VM one over the 100k+ objects of a
+    node's imports took 60-330 ms and, on the real-time graph, stalled a controller past the
+    plant's 20 ms watchdog. Once run_nodes spins, they are frozen (gc.freeze): the oldest
+    generation a later collection would walk holds only what was made since."""
+    done = subprocess.run([sys.executable, "-c", GC_NODE], capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ))
+    assert done.returncode == 0, done.stdout + done.stderr
+    numbers = {line.split(":")[0]: line.split(":")[1:] for line in done.stdout.splitlines() if ":" in line}
+    at_start = int(numbers["oldest generation at start-up"][0])
+    spinning, frozen = int(numbers["oldest generation spinning"][0].split()[0]), int(numbers["oldest generation spinning"][1])
+    assert at_start > 20_000, done.stdout          # imports alone make tens of thousands
+    assert frozen >= at_start and spinning < at_start / 20, done.stdout

@@ -248,6 +248,20 @@ class StopRequest:
         node.create_timer(self.POLL_PERIOD, check, clock=steady_clock())
 
 
+def freeze_startup_objects() -> None:
+    """Move every object that exists once the nodes are built out of the cyclic collector's reach.
+
+    Left alone, Python runs full collections over everything the imports made (100-160 thousand
+    objects per node process here, 60-330 ms per collection on this VM) in the first seconds of a
+    run: on the real-time graph a controller stalled 166 ms by one tripped the plant's 20 ms
+    command watchdog. Frozen, they are never traversed again, and later collections see only the
+    objects made since (``gc.freeze``; the objects themselves live on as usual).
+    """
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
 def run(factory: Callable, args=None) -> int:
     """One node, one process: :func:`run_nodes` with a single factory."""
     return run_nodes([factory], args)
@@ -291,6 +305,7 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                 changed[0].set_result(None)
         for node in nodes:
             node.done.add_done_callback(on_done)
+        freeze_startup_objects()
         print(f"{c.UP_STATUS} {','.join(node.get_name() for node in nodes)}", flush=True)
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
         if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
