@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -101,6 +102,50 @@ def test_graph_equals_the_in_process_runner_and_tracks(lockstep_run):
     rms = np.sqrt(np.mean(graph.error[last] ** 2, axis=0))
     span = np.ptp(graph.posture_desired[last], axis=0)
     assert np.all(rms < 0.2 * span), (rms, span)
+
+
+def _split_into_segments(bag: Path, first: Path, overlap: int = 200) -> None:
+    """Copy ``bag`` into two segments (``first`` and ``first.1``) as a recorder restarted halfway
+    would leave it: the latched topics in both, the streams split at the middle of the run with
+    ``overlap`` messages of each stream in both (a transient-local replay to the new recorder)."""
+    from mcap.reader import make_reader
+    from rps3.bag import BagWriter, custom_data, segment_path
+    [mcap_file] = bag.glob("*.mcap")
+    with open(mcap_file, "rb") as f:
+        records = [(schema.name, channel.topic, yaml.safe_load(channel.metadata["offered_qos_profiles"]),
+                    message.log_time, message.data) for schema, channel, message in make_reader(f).iter_messages()]
+    streams = {c.full_name(t, NAMESPACE) for t in c.STREAMS}
+    times = sorted(t for _, topic, _, t, _ in records if topic in streams)
+    middle = times[len(times) // 2]
+    per_stream = overlap * len(streams)
+    low, high = times[len(times) // 2 - per_stream // 2], times[len(times) // 2 + per_stream // 2]
+    for index, keep in enumerate((lambda t: t < high, lambda t: t >= low)):
+        writer = BagWriter(segment_path(first, index), custom_data=custom_data(bag))
+        for type_name, topic, qos, log_time, data in records:
+            if topic not in streams or keep(log_time):
+                writer.add_topic(topic, type_name, qos)
+                writer.write(topic, log_time, data)
+        writer.close()
+    assert low < middle < high
+
+
+def test_analysis_reads_every_segment_of_a_recording(lockstep_run, tmp_path):
+    """A recorder restarted mid-run leaves its recording in segments (BAG, BAG.1): the analysis of
+    the segmented copy equals the analysis of the original, samples both hold counted once."""
+    from rps3.commands.analyze import ShortRun, analyze_bag
+    run, _, _ = lockstep_run
+    _split_into_segments(run / "bag", tmp_path / "bag")
+    records = {}
+    for name, bag in (("original", run / "bag"), ("segmented", tmp_path / "bag")):
+        with pytest.raises(ShortRun) as short:
+            analyze_bag(bag)
+        records[name] = short.value.records["ARCPI"]
+    for field in ("time", "posture", "rod_measured", "voltage", "theta", "posture_desired"):
+        assert np.array_equal(getattr(records["segmented"], field), getattr(records["original"], field)), field
+    from rps3.bag import read_messages        # and each segment alone holds only part of the run
+    rods = c.full_name(c.JOINT_STATES, NAMESPACE)
+    counts = [sum(1 for _ in read_messages(bag, {rods})) for bag in (run / "bag", tmp_path / "bag", tmp_path / "bag.1")]
+    assert counts[1] < counts[0] and counts[2] < counts[0] and counts[1] + counts[2] > counts[0], counts
 
 
 NODE_KEYS = {   # node-specific /diagnostics keys (besides the base report's) of each node

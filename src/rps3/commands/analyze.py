@@ -5,6 +5,8 @@ Reads the bag with rosbags (no rclpy), rebuilds each tracking episode's record f
 pressures, valve voltages, estimates) and runs the same analysis as ``rps3 experiment``
 (rps3.experiment.analyse, Eq. 52 over the last 10 s), so a graph run and the in-process runner
 print comparable tables. The run's configuration comes from the bag's metadata (custom_data).
+A recording a restarted recorder continued in further segments (``BAG.1``, ``BAG.2``...) is read
+whole, every segment in order.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError, custom_data, read_messages
+from ..bag import BagError, custom_data, read_recording
 from ..metrics import WINDOW
 
 
@@ -73,7 +75,9 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     documents = {t.name: [] for t in latched.values()}
     receive = {}
     count = 0
-    for topic, log_time, msg in read_messages(path, set(by_name) | set(latched)):
+    # every segment (a restarted recorder continues in <bag>.1, ...): samples are keyed by stamp,
+    # so one that two segments both hold (a transient-local replay) counts once
+    for topic, log_time, msg in read_recording(path, set(by_name) | set(latched)):
         count += 1
         if topic in by_name:
             t = by_name[topic]
