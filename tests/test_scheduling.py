@@ -18,7 +18,7 @@ def worker():
     ready.set()
     stop.wait()
 early = threading.Thread(target=worker, daemon=True); early.start(); ready.wait()
-report = apply_niceness(int(sys.argv[1]))
+report = apply_niceness(*(int(a) for a in sys.argv[1:]))
 def late_worker():
     ids["late"] = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
 late = threading.Thread(target=late_worker); late.start(); late.join()
@@ -37,10 +37,25 @@ def test_every_thread_of_the_process_gets_the_nice_value_and_new_threads_inherit
     assert nice == [7, 7, 7]       # the main thread, one that existed before, one created after
 
 
+def test_the_middleware_threads_can_run_at_another_value_than_the_main_thread():
+    """The recorder's receive threads run above its Python thread (graph.yaml
+    recorder_middleware_niceness): threads that exist get the middleware value, the calling
+    thread and what it creates later keep the node's."""
+    out = subprocess.run([sys.executable, "-c", CHILD, "7", "3"], capture_output=True, text=True, check=True).stdout
+    report, values = out.strip().splitlines()
+    assert [int(v) for v in values.split()] == [7, 3, 7]
+    assert report == "nice 7 (main thread), 3 (its 1 other threads)"
+
+
 def test_a_value_outside_the_range_is_refused_naming_the_field():
     for bad in (-21, 20, 1.5, True):
         with pytest.raises(ValueError, match="niceness"):
             apply_niceness(bad)
+        with pytest.raises(ValueError, match="middleware_niceness"):
+            apply_niceness(0, bad)
+    assert load_graph_config().recorder_middleware_niceness < load_graph_config().niceness.recorder
+    with pytest.raises(ConfigError, match="recorder_middleware_niceness = 25: must be <= 19"):
+        load_graph_config(overrides={"recorder_middleware_niceness": 25})
 
 
 def test_the_packaged_graph_config_orders_the_critical_chain_first():

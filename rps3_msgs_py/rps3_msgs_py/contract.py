@@ -125,9 +125,12 @@ LOCKSTEP = QosSpec("reliable", "transient_local", 5000)
 REAL_TIME = QosSpec("best_effort", "volatile", 1)
 LATCHED = QosSpec("reliable", "transient_local", 1)
 DIAGNOSTICS = QosSpec("reliable", "volatile", 10)
-# The recorder keeps more samples in its reader: it is never on the critical path.
+# The recorder keeps more samples in its reader: it is never on the critical path, and on 2 busy
+# cores its Python thread can go without the CPU for a few hundred ms; a best-effort sample not
+# taken before the reader's history overflows is lost. Real time: 2 s of each stream (measured
+# with the figures in graph.yaml, recorder_middleware_niceness).
 RECORDER_LOCKSTEP = QosSpec("reliable", "transient_local", 10000)
-RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 200)
+RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 2000)
 
 CLOCK_MODES = ("lockstep", "real_time")
 

@@ -401,8 +401,12 @@ class GraphNode(rclpy.node.Node):
             "nice value of every thread of this process, -20 (first) .. 19 (0 = default); a negative "
             "value without CAP_SYS_NICE is refused by the OS and the node says so (rps3.scheduling)",
             -20, 19, integer=True))
+        niceness = self.get_parameter("niceness").value
+        self.declare_parameter("middleware_niceness", niceness, describe(
+            "nice value of the process's other threads (the middleware's receive threads), -20 .. 19; "
+            "default: niceness (rps3.scheduling)", -20, 19, integer=True))
         from rps3.scheduling import apply_niceness
-        self.scheduling = apply_niceness(self.get_parameter("niceness").value)
+        self.scheduling = apply_niceness(niceness, self.get_parameter("middleware_niceness").value)
         if "refused" in self.scheduling:
             self.get_logger().warning(f"scheduling: {self.scheduling}")
         self.declare_parameter("diagnostics_period", 1.0, describe(

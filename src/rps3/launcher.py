@@ -140,6 +140,7 @@ class GraphLauncher:
         per_node = {
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
+            c.RECORDER_NODE.node_name: {"middleware_niceness": self.graph_config.recorder_middleware_niceness},
         }
         process_niceness = {name: self.graph_config.niceness_of(members)
                             for members in self.graph_config.processes() for name in members}

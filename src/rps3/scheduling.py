@@ -29,25 +29,39 @@ def _threads() -> list[int]:
         return [0]
 
 
-def apply_niceness(niceness: int) -> str:
-    """Give every thread of this process the nice value ``niceness`` (-20 .. 19; 0 = the default).
-    Threads created later inherit it from their creator.
+def _check(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not NICE_MIN <= value <= NICE_MAX:
+        raise ValueError(f"{name} = {value!r}: must be an integer in {NICE_MIN}..{NICE_MAX}")
+
+
+def apply_niceness(niceness: int, middleware: int | None = None) -> str:
+    """Give every thread of this process the nice value ``niceness`` (-20 .. 19; 0 = the default),
+    or, with ``middleware``, the calling (main) thread ``niceness`` and every other thread (the
+    middleware's, which exist once the node does) ``middleware``. Threads created later inherit
+    the value of the thread that creates them.
 
     Returns what was done, for logs and /diagnostics. A refusal by the OS (a negative value needs
     CAP_SYS_NICE) is reported in the text, not raised: the node still runs, at the default
     priority. An out-of-range value is a ValueError naming the field and the limit.
     """
-    if isinstance(niceness, bool) or not isinstance(niceness, int) or not NICE_MIN <= niceness <= NICE_MAX:
-        raise ValueError(f"niceness = {niceness!r}: must be an integer in {NICE_MIN}..{NICE_MAX}")
-    if niceness == 0:
+    _check("niceness", niceness)
+    if middleware is None:
+        middleware = niceness
+    _check("middleware_niceness", middleware)
+    if niceness == middleware == 0:
         return "nice 0 (default)"
+    import threading
+    main = threading.get_native_id()
     threads = _threads()
     try:
         for tid in threads:
-            try:
-                os.setpriority(os.PRIO_PROCESS, tid, niceness)     # Linux: per thread
+            try:                             # Linux: per thread (tid 0: the calling thread)
+                os.setpriority(os.PRIO_PROCESS, tid, niceness if tid in (0, main) else middleware)
             except ProcessLookupError:       # a thread that ended meanwhile
                 pass
     except PermissionError as exc:
-        return f"nice 0 (nice {niceness} refused: {exc.strerror}; a negative value needs CAP_SYS_NICE)"
-    return f"nice {niceness} ({len(threads)} threads)"
+        return (f"nice 0 (nice {min(niceness, middleware)} refused: {exc.strerror}; a negative value "
+                f"needs CAP_SYS_NICE)")
+    if middleware == niceness:
+        return f"nice {niceness} ({len(threads)} threads)"
+    return f"nice {niceness} (main thread), {middleware} (its {len(threads) - 1} other threads)"

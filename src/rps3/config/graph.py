@@ -40,6 +40,10 @@ class GraphConfig:
     containers: tuple[tuple[str, ...], ...] = ()
     # How long a node process may take from its start (or restart) to spinning every node it
     # holds; the launcher ends the run naming a process that is not up by then.
+    # Nice value of the recorder's middleware (receive) threads; its Python thread has
+    # niceness.recorder (graph.yaml says why and what it was measured with).
+    recorder_middleware_niceness: int = quantity(-10, unit="1", lo=-20, hi=19,
+                                                 doc="nice value of the recorder's receive threads")
     startup_timeout: float = quantity(60.0, unit="s", lo=1.0, hi=3600.0,
                                       doc="start of a node process -> all its nodes spinning")
 

@@ -18,6 +18,15 @@ niceness:
   identification: 0
   sequencer: 0
 
+# The recorder's middleware threads (Fast DDS's receive threads: each moves an arriving sample
+# from the shared-memory port into the reader's history, a few tens of us) run at this value, its
+# Python thread at niceness.recorder. Starved, a receive thread lets the port overflow and samples
+# are lost. Real-time bench, separate processes, 20 s runs on this VM: with the receive threads at
+# -3 the recorder lost samples in 5 of 9 runs; at -10 with a 200-sample reader history in 2 of 3
+# (the Python thread fell behind by more than that); at -10 with 2000 (contract.RECORDER_REAL_TIME)
+# in none of 6, the loop's own timing unchanged.
+recorder_middleware_niceness: -10
+
 # Nodes that share one process: a container (rps3_msgs_py.container, ROS 2 composition), one
 # list of node names per container, per platform. Every node not listed runs in a process of its
 # own (the default: none shared). Shared, a message between two nodes stays inside the process
