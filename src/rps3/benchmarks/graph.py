@@ -12,7 +12,9 @@ Lockstep (the full graph with recorder): real-time factor (simulated s per wall 
 and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed;
 in the same run, the messaging floor (rps3.benchmarks.messaging_floor): the contract's round trip
 between a plant and a controller process with no computation, with and without the three other
-readers of the streams, which bounds the real-time factor of a graph of separate processes.
+readers of the streams, which bounds the real-time factor of a graph of separate processes; the
+CPU one thread pays per sleep and wake at 1 kHz; and the CPU of one publish to one reader process,
+back to back and after a 1 ms sleep (what a 1 kHz node pays per message on this machine).
 
 Both measured for each process layout (``--layouts``, rps3.config.graph.LAYOUTS), one after the
 other in the same run: ``separate``, every node its own process (the contract's graph);
@@ -235,15 +237,18 @@ def lockstep(args, layout: str, root: Path, log, reference: bool) -> None:
     print(f"  real-time factor         {rtf:6.2f} (target >= 1.5; simulated s per wall s while the episode ran)")
     if reference:
         log("lockstep: the messaging floor (plant and controller round trip, no computation)")
-        from .messaging_floor import measure, wake_cost_us
+        from .messaging_floor import measure, publish_cost, wake_cost_us
         bare = measure(passive_readers=0)
         floor = measure(passive_readers=3)
         wake = wake_cost_us()
+        publish = publish_cost()
         print(f"  messaging floor          {floor['round_trips_per_s'] / 1000:6.2f} (the contract's round trip between "
               f"two processes alone, no computation, {floor['passive_readers']} passive reader processes: "
               f"{floor['round_trips_per_s']:.0f} round trips/s; {bare['round_trips_per_s']:.0f} with none)")
         print(f"  wake-up cost             {wake:6.1f} us CPU per sleep and wake of one thread at 1 kHz (paid by "
               f"every idle process a message wakes, before any work)")
+        print(f"  publish cost             {publish['paced_us']:6.1f} us CPU per joint_states publish to one reader "
+              f"process at 1 kHz (a 1 ms sleep before each), {publish['back_to_back_us']:.1f} us back to back")
     print(f"  whole run                {outcome['wall_seconds']:.1f} s wall (process start-up and shutdown included)")
     print(f"  every 1 kHz stream complete in the bag: {stats['complete']}")
     print(f"  tables equal to the in-process runner's (same seed): {same}")

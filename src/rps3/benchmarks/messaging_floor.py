@@ -69,12 +69,30 @@ elif role == "controller":
             pub_u.publish(stamped(command, state["got"] // 2))
     for name in (c.JOINT_STATES.name, c.PRESSURES.name):
         node.create_subscription(JointState, name, on_sample, qos, raw=True)
+elif role == "publisher":                   # publish() cost, back to back and paced at 1 kHz
+    pub_rods = node.create_publisher(JointState, c.JOINT_STATES.name, qos)
 else:                                       # a passive reader of all three streams
     for name in topics:
         node.create_subscription(JointState, name, lambda raw: None, qos, raw=True)
 executor = EventsExecutor()
 executor.add_node(node)
 deadline = time.monotonic() + seconds
+if role == "publisher":
+    while pub_rods.get_subscription_count() < 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)                          # the reader's side of the match settles
+    def cost_us(pause):
+        spent = 0.0
+        for k in range(cycles):
+            if pause:
+                time.sleep(pause)
+            data = stamped(rods, k)
+            started = time.thread_time()
+            pub_rods.publish(data)
+            spent += time.thread_time() - started
+        return 1e6 * spent / cycles
+    print(json.dumps({"back_to_back_us": cost_us(0.0), "paced_us": cost_us(1e-3)}))
+    done.set_result(True)
 if role == "plant":
     time.sleep(2.0)                          # discovery
     executor.spin_until_future_complete(done, timeout_sec=0.5)
@@ -122,6 +140,32 @@ def measure(cycles: int = 5000, passive_readers: int = 3, timeout: float = 120.0
     return {"round_trips_per_s": rate, "passive_readers": passive_readers, "cycles": result["cycles"]}
 
 
+def publish_cost(cycles: int = 2000, timeout: float = 120.0) -> dict:
+    """CPU (us, the publishing thread's) of one publish() of joint_states to one reader process,
+    back to back and with a 1 ms sleep before each, as a 1 kHz node publishes: on a virtual
+    machine a thread that slept comes back cold, and the same call costs several times more."""
+    from ..launcher import node_environment
+    environment = node_environment(Path(tempfile.mkdtemp(prefix="rps3-publish-")))
+
+    def command(role):
+        return [sys.executable, "-c", ROLE, role, str(cycles), str(timeout), "0"]
+    reader = subprocess.Popen(command("passive"), env=environment, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run(command("publisher"), env=environment, capture_output=True, text=True,
+                             timeout=timeout + 30)
+    finally:
+        reader.terminate()
+        try:
+            reader.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            reader.kill()
+    lines = [line for line in out.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"publish cost: the publisher printed no result ({out.stderr[-500:]})")
+    return json.loads(lines[-1])
+
+
 if __name__ == "__main__":      # python -m rps3.benchmarks.messaging_floor
     for readers in (0, 3):
         r = measure(passive_readers=readers)
@@ -131,7 +175,7 @@ if __name__ == "__main__":      # python -m rps3.benchmarks.messaging_floor
 def wake_cost_us(sleeps: int = 2000, period: float = 1e-3) -> float:
     """CPU (us) one thread spends per sleep and wake-up at 1 kHz, on its own account: what an
     idle process pays, before any work, for each message that wakes it (on a virtual machine the
-    timer and the wake-up are trapped and costly: measured here 70-95 us, against ~15 us for a
+    timer and the wake-up are trapped and costly: measured here 45-125 us, against ~15 us for a
     whole publish to four readers that are already awake)."""
     started = time.thread_time()
     for _ in range(sleeps):

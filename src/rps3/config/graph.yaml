@@ -24,7 +24,7 @@ niceness:
 # are lost. Real-time bench, separate processes, 20 s runs on this VM: with the receive threads at
 # -3 the recorder lost samples in 5 of 9 runs; at -10 with a 200-sample reader history in 2 of 3
 # (the Python thread fell behind by more than that); at -10 with 2000 (contract.RECORDER_REAL_TIME)
-# in none of 6, the loop's own timing unchanged.
+# in 1 of 9 (41 consecutive samples), the loop's own timing unchanged.
 recorder_middleware_niceness: -10
 
 # Nodes that share one process: a container (rps3_msgs_py.container, ROS 2 composition), one
