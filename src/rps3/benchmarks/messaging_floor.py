@@ -106,24 +106,13 @@ if role == "plant":
 """.replace("WARMUP", str(WARMUP))
 
 
-def measure(cycles: int = 5000, passive_readers: int = 3, timeout: float = 120.0) -> dict:
-    """Round trips per second of the contract's critical path with ``passive_readers`` extra
-    readers of every stream (the estimator, identification and recorder of the graph)."""
-    from ..config.graph import load_graph_config
-    from ..launcher import node_environment          # the environment the graph's nodes get
-    log_dir = Path(tempfile.mkdtemp(prefix="rps3-floor-"))
-    environment = node_environment(log_dir)
-    nice = load_graph_config().niceness              # and the nice values of the roles they stand for
-    niceness = {"plant": nice.plant, "controller": nice.controller, "passive": nice.recorder}
-
-    def command(role):
-        return [sys.executable, "-c", ROLE, role, str(cycles), str(timeout), str(niceness[role])]
-    others = [subprocess.Popen(command(role), env=environment, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
-              for role in ["controller"] + ["passive"] * passive_readers]
+def _role_result(main: list[str], beside: list[list[str]], environment: dict, timeout: float) -> dict:
+    """Run the role command ``main`` while the roles ``beside`` run in processes of their own;
+    return the JSON result ``main`` printed last."""
+    others = [subprocess.Popen(command, env=environment, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+              for command in beside]
     try:
-        out = subprocess.run(command("plant"), env=environment, capture_output=True, text=True,
-                             timeout=timeout + 30)
+        out = subprocess.run(main, env=environment, capture_output=True, text=True, timeout=timeout + 30)
     finally:
         for proc in others:
             proc.terminate()
@@ -134,8 +123,23 @@ def measure(cycles: int = 5000, passive_readers: int = 3, timeout: float = 120.0
                 proc.kill()
     lines = [line for line in out.stdout.splitlines() if line.startswith("{")]
     if not lines:
-        raise RuntimeError(f"messaging floor: the plant process printed no result ({out.stderr[-500:]})")
-    result = json.loads(lines[-1])
+        raise RuntimeError(f"messaging floor: the {main[3]} process printed no result ({out.stderr[-500:]})")
+    return json.loads(lines[-1])
+
+
+def measure(cycles: int = 5000, passive_readers: int = 3, timeout: float = 120.0) -> dict:
+    """Round trips per second of the contract's critical path with ``passive_readers`` extra
+    readers of every stream (the estimator, identification and recorder of the graph)."""
+    from ..config.graph import load_graph_config
+    from ..launcher import node_environment          # the environment the graph's nodes get
+    environment = node_environment(Path(tempfile.mkdtemp(prefix="rps3-floor-")))
+    nice = load_graph_config().niceness              # and the nice values of the roles they stand for
+    niceness = {"plant": nice.plant, "controller": nice.controller, "passive": nice.recorder}
+
+    def command(role):
+        return [sys.executable, "-c", ROLE, role, str(cycles), str(timeout), str(niceness[role])]
+    result = _role_result(command("plant"), [command(r) for r in ["controller"] + ["passive"] * passive_readers],
+                          environment, timeout)
     rate = result["cycles"] / result["wall"] if result["wall"] > 0 else float("nan")
     return {"round_trips_per_s": rate, "passive_readers": passive_readers, "cycles": result["cycles"]}
 
@@ -149,21 +153,7 @@ def publish_cost(cycles: int = 2000, timeout: float = 120.0) -> dict:
 
     def command(role):
         return [sys.executable, "-c", ROLE, role, str(cycles), str(timeout), "0"]
-    reader = subprocess.Popen(command("passive"), env=environment, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-    try:
-        out = subprocess.run(command("publisher"), env=environment, capture_output=True, text=True,
-                             timeout=timeout + 30)
-    finally:
-        reader.terminate()
-        try:
-            reader.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            reader.kill()
-    lines = [line for line in out.stdout.splitlines() if line.startswith("{")]
-    if not lines:
-        raise RuntimeError(f"publish cost: the publisher printed no result ({out.stderr[-500:]})")
-    return json.loads(lines[-1])
+    return _role_result(command("publisher"), [command("passive")], environment, timeout)
 
 
 if __name__ == "__main__":      # python -m rps3.benchmarks.messaging_floor
