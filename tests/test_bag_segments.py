@@ -128,7 +128,7 @@ def test_launcher_kills_and_restarts_a_process_with_the_same_command_and_a_new_l
 
 
 def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path):
-    """startup_timeout (graph.yaml): a process that has not printed contract.UP_STATUS in time is
+    """startup_timeout (graph.yaml): a process that has not printed contract.Status.UP in time is
     reported by name and log; one that has, however long it then runs, is not."""
     from dataclasses import replace
     from rps3.config.graph import load_graph_config
@@ -140,7 +140,7 @@ def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path
     (tmp_path / "run").mkdir()
     spawn = lambda name, script: launcher._spawn(name, "", [sys.executable, "-c", script], dict(os.environ),
                                                  tmp_path / "run" / f"{name}.log", (name,))
-    ready = f"import time; print('{c.UP_STATUS} ready', flush=True); time.sleep(60)"
+    ready = f"import time; print('{c.Status.UP} ready', flush=True); time.sleep(60)"
     hung = "import time; print('starting', flush=True); time.sleep(60)"
     launcher.processes += [spawn("ready", ready), spawn("hung", hung)]
     try:

@@ -203,7 +203,7 @@ def _wait_for_progress(path: Path, episode: int, samples: int, timeout: float) -
         if path.exists():
             for line in path.read_text().splitlines():
                 words = line.split()
-                if words[:2] == ["PROGRESS", str(episode)] and int(words[2]) >= samples:
+                if words[:2] == [c.Status.PROGRESS, str(episode)] and int(words[2]) >= samples:
                     return int(words[2])
         time.sleep(0.2)
     raise AssertionError(f"episode {episode} not at sample {samples} in {path} within {timeout} s")

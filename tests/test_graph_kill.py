@@ -106,7 +106,7 @@ def _log_has(path: Path, text: str) -> bool:
 def _published(logs: Path) -> int:
     """k of the newest sample the plant published, from the sequencer's PROGRESS lines (-1: none)."""
     path = logs / "sequencer.log"
-    lines = [line.split() for line in path.read_text().splitlines() if line.startswith("PROGRESS ")] \
+    lines = [line.split() for line in path.read_text().splitlines() if line.startswith(c.Status.PROGRESS + " ")] \
         if path.exists() else []
     return int(lines[-1][2]) if lines else -1
 
@@ -212,7 +212,7 @@ def kill_run(tmp_path_factory) -> KillRun:
     kills = {}
     try:
         launcher.start()
-        _wait(lambda: _log_has(logs / "sequencer.log", "PROGRESS 0 "), 120, "run started")
+        _wait(lambda: _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120, "run started")
         _let_the_plant_publish(logs, TRACK_AFTER)
         for node in KILL_ORDER[:-1]:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")

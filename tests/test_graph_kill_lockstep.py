@@ -49,7 +49,7 @@ def _progress(logs):
     path = logs / "sequencer.log"
     if not path.exists():
         return -1
-    lines = [line.split() for line in path.read_text().splitlines() if line.startswith("PROGRESS ")]
+    lines = [line.split() for line in path.read_text().splitlines() if line.startswith(c.Status.PROGRESS + " ")]
     return int(lines[-1][2]) if lines else -1
 
 

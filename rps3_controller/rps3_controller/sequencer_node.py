@@ -78,7 +78,7 @@ class SequencerNode(ros.GraphNode):
         episode = self.schedule[index]
         self.progress = (0, episode.samples)
         self.pub_episode.publish(String(data=episode.to_json()))
-        print(f"EPISODE {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
+        print(f"{c.Status.EPISODE} {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
 
     def on_status(self, msg: String) -> None:
         if self.current < 0 or self.waiting_identification:
@@ -92,14 +92,14 @@ class SequencerNode(ros.GraphNode):
         step = max(1, int(self.progress_every * episode.samples))
         if k // step > self.last_progress:
             self.last_progress = k // step
-            print(f"PROGRESS {episode.index} {k} {episode.samples}", flush=True)
+            print(f"{c.Status.PROGRESS} {episode.index} {k} {episode.samples}", flush=True)
         if not status["done"]:
             return
         if episode.phase == "identification":
             self.waiting_identification = True
             self.call_identify()
         elif episode.final:
-            print(f"DONE {episode.index}", flush=True)
+            print(f"{c.Status.DONE} {episode.index}", flush=True)
             self.finished = True
             self.finish(0)
         else:
@@ -140,7 +140,7 @@ class SequencerNode(ros.GraphNode):
             return
         self.waiting_identification = False
         self.identified_at = self.current
-        print("IDENTIFIED", flush=True)
+        print(c.Status.IDENTIFIED, flush=True)
         self.announce(self.current + 1)
 
     def waiting_for(self) -> str:

@@ -183,9 +183,18 @@ EPOCH_PREFIX = "epoch:"
 # A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
 # parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
 SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
-# The line a node process prints once every node it holds is built and spinning:
-# "UP <node>[,<node>...]" (the launcher's start-up deadline, graph.yaml startup_timeout).
-UP_STATUS = "UP"
+
+
+class Status:
+    """First words of the status lines nodes print on stdout for their supervisor (rps3.launcher
+    follows the log file for them)."""
+    UP = "UP"                   # UP <node>[,<node>...]: every node of the process spins (startup_timeout)
+    EPISODE = "EPISODE"         # EPISODE <index> <phase> <controller> <samples>: the sequencer starts one
+    PROGRESS = "PROGRESS"       # PROGRESS <index> <k> <samples>: sample k of the episode is done
+    IDENTIFIED = "IDENTIFIED"   # theta_0 handed to estimator and controller
+    DONE = "DONE"               # DONE <index>: the run's last episode ended
+    RECORDED = "RECORDED"       # the recorder holds the run's last command
+    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE)
 
 
 def epoch_frame_id(epoch: int) -> str:

@@ -110,7 +110,7 @@ class RecorderNode(ros.GraphNode):
                 self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
                 if cdr.stamp_ns(raw) == self.final_stamp:
-                    print("RECORDED", flush=True)      # the launcher waits for this line
+                    print(c.Status.RECORDED, flush=True)      # the launcher waits for this line
         return record
 
     def ready_to_stop(self) -> bool:

@@ -306,7 +306,7 @@ def run_nodes(factories: list[Callable], args=None) -> int:
         for node in nodes:
             node.done.add_done_callback(on_done)
         freeze_startup_objects()
-        print(f"{c.UP_STATUS} {','.join(node.get_name() for node in nodes)}", flush=True)
+        print(f"{c.Status.UP} {','.join(node.get_name() for node in nodes)}", flush=True)
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
         if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
             import cProfile

@@ -82,7 +82,7 @@ class ManagedProcess:
     env: dict = field(default_factory=dict)
     restarts: int = 0
     started: float = field(default_factory=time.monotonic)
-    up: bool = False          # it printed contract.UP_STATUS: every node it holds spins
+    up: bool = False          # it printed contract.Status.UP: every node it holds spins
 
     @property
     def label(self) -> str:
@@ -91,7 +91,7 @@ class ManagedProcess:
     def check_up(self) -> bool:
         if not self.up:
             try:
-                self.up = any(line.startswith(c.UP_STATUS + " ") for line in self.log.read_text().splitlines())
+                self.up = any(line.startswith(c.Status.UP + " ") for line in self.log.read_text().splitlines())
             except OSError:
                 pass
         return self.up
@@ -248,27 +248,27 @@ class GraphLauncher:
         for line in _follow_lines(proc.log, proc.popen):
             words = line.split()
             word = words[0] if words else ""
-            if c.SEQUENCER_NODE.node_name in proc.nodes and word in ("PROGRESS", "EPISODE", "IDENTIFIED", "DONE"):
+            if c.SEQUENCER_NODE.node_name in proc.nodes and word in c.Status.SEQUENCER:
                 self._sequencer_line(proc, words)
-            elif c.RECORDER_NODE.node_name in proc.nodes and word == "RECORDED":
+            elif c.RECORDER_NODE.node_name in proc.nodes and word == c.Status.RECORDED:
                 self.recorded.add(proc.namespace)
 
     def _sequencer_line(self, proc: ManagedProcess, words: list[str]) -> None:
         where = f"[{proc.namespace}] " if proc.namespace else ""
-        if words[0] == "PROGRESS":
+        if words[0] == c.Status.PROGRESS:
             episode, k, n = int(words[1]), int(words[2]), int(words[3])
             self.cpu_marks.append((proc.namespace, episode, k, self.thread_cpu_seconds()))
             self.progress(f"{where}episode {episode}: {100.0 * (k + 1) / n:5.1f} % ({(k + 1) / 1000:.1f} s simulated)")
-        elif words[0] == "EPISODE":
+        elif words[0] == c.Status.EPISODE:
             self.progress(f"{where}episode {words[1]}: {words[2]} with {words[3]} ({int(words[4]) / 1000:.1f} s)")
-        elif words[0] == "IDENTIFIED":
+        elif words[0] == c.Status.IDENTIFIED:
             self.progress(f"{where}identification solved; switching to the tracking episode")
-        elif words[0] == "DONE":
+        elif words[0] == c.Status.DONE:
             self.done.add(proc.namespace)
 
     # ---- supervise ---------------------------------------------------------------------------
     def check_started(self) -> None:
-        """LaunchError naming a running process that has not said it is up (contract.UP_STATUS)
+        """LaunchError naming a running process that has not said it is up (contract.Status.UP)
         within graph.yaml's ``startup_timeout`` of its start or restart: a node that hangs while
         it starts (a middleware participant that never comes up) ends the run with its name."""
         limit = self.graph_config.startup_timeout
