@@ -155,36 +155,6 @@ def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path
         launcher.shutdown()
 
 
-def test_a_restart_removes_the_shared_memory_files_only_of_dead_processes(tmp_path):
-    """remove_dead_shared_memory (called by GraphLauncher.restart): a Fast DDS file that a live
-    process has mapped, or open, stays; one nobody holds (a SIGKILLed node's) goes; other files
-    are not touched."""
-    from rps3.launcher import remove_dead_shared_memory
-    for name in ("fastrtps_port7411", "sem.fastrtps_port7411_mutex", "fastrtps_0123456789abcdef",
-                 "fastrtps_0123456789abcdef_el", "fastrtps_port7413", "someone_else"):
-        (tmp_path / name).write_bytes(b"\0" * 4096)
-    holder = textwrap.dedent(f"""
-        import mmap, sys, time
-        mapped = open({str(tmp_path / "fastrtps_port7413")!r}, "r+b")
-        view = mmap.mmap(mapped.fileno(), 4096)
-        mapped.close()                                   # mapped only, no descriptor left
-        lock = open({str(tmp_path / "fastrtps_0123456789abcdef_el")!r}, "rb")   # open only
-        print("holding", flush=True)
-        time.sleep(60)
-    """)
-    proc = subprocess.Popen([sys.executable, "-c", holder], stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().strip() == "holding"
-        removed = remove_dead_shared_memory(tmp_path)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert sorted(removed) == ["fastrtps_0123456789abcdef", "fastrtps_port7411", "sem.fastrtps_port7411_mutex"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fastrtps_0123456789abcdef_el", "fastrtps_port7413",
-                                                         "someone_else"]
-    assert remove_dead_shared_memory(tmp_path / "missing") == []
-
-
 def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
     from rps3.launcher import Platform
     _write(tmp_path / "bag", 0, 10)

@@ -234,7 +234,6 @@ class GraphLauncher:
         if old.popen.poll() is None:
             raise LaunchError(f"node {old.label} (pid {old.popen.pid}) is still running: kill it "
                               f"before restarting it")
-        remove_dead_shared_memory()
         restarts = old.restarts + 1
         log = old.log.with_name(f"{old.name}.restart{restarts}.log")
         new = self._spawn(old.name, old.namespace, old.args, old.env, log, old.nodes)
@@ -383,58 +382,6 @@ def _stop_all(procs: list[ManagedProcess]) -> dict[str, int]:
     for p in procs:
         _signal_group(p, signal.SIGKILL)   # whatever a node left behind in its group
     return {p.label: p.popen.wait() for p in procs}
-
-
-FAST_DDS_SHM_PREFIXES = ("fastrtps_", "sem.fastrtps_")
-
-
-def _files_in_use(directory: Path) -> set[str]:
-    """Paths under ``directory`` that some process has mapped or open (Linux /proc)."""
-    prefix = str(directory).rstrip("/") + "/"
-    used: set[str] = set()
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            for line in (proc / "maps").read_text().splitlines():
-                at = line.find(prefix)
-                if at >= 0:
-                    used.add(line[at:].removesuffix(" (deleted)"))
-            for fd in (proc / "fd").iterdir():
-                target = os.readlink(fd)
-                if target.startswith(prefix):
-                    used.add(target)
-        except OSError:             # gone meanwhile, or not ours to read
-            continue
-    return used
-
-
-def remove_dead_shared_memory(directory: Path = Path("/dev/shm")) -> list[str]:
-    """Remove the Fast DDS shared-memory files (segments, ports, their lock files and named
-    mutexes) of this user that no live process has mapped or open: what a SIGKILLed node leaves.
-
-    Called before a restart (:meth:`GraphLauncher.restart`), so the new process creates its port
-    afresh instead of opening its dead predecessor's: a named port mutex a killed process held stays
-    locked, and Fast DDS 2.14 participants have hung at creation and at destruction after such
-    kills (Fast-DDS issues #1144, #5053, #6117; seen twice in this project's kill tests).
-    eProsima's ``fastdds shm clean`` does the same from the lock files, but leaves the port files
-    and mutexes whose lock files are already gone. Returns the names removed.
-    """
-    try:
-        names = [n for n in os.listdir(directory) if n.startswith(FAST_DDS_SHM_PREFIXES)]
-    except OSError:
-        return []
-    used = _files_in_use(directory)
-    removed = []
-    for name in names:
-        path = directory / name
-        try:
-            if path.stat().st_uid == os.getuid() and str(path) not in used:
-                path.unlink()
-                removed.append(name)
-        except OSError:             # removed by its owner meanwhile, or not ours
-            pass
-    return removed
 
 
 def _follow_lines(path: Path, popen: subprocess.Popen, poll: float = 0.05):
