@@ -228,8 +228,7 @@ class GraphLauncher:
     def restart(self, node_name: str, namespace: str = "") -> ManagedProcess:
         """Start a dead node again: same executable, arguments and environment, a new log file
         (``<node>.restart<n>.log``). Replaces the entry in :attr:`processes` (shutdown stops the new
-        process) and returns it. A node still running is refused (kill it first). The dead
-        processes' Fast DDS shared-memory files go first (:func:`remove_dead_shared_memory`)."""
+        process) and returns it. A node still running is refused (kill it first)."""
         old = self.process(node_name, namespace)
         if old.popen.poll() is None:
             raise LaunchError(f"node {old.label} (pid {old.popen.pid}) is still running: kill it "
