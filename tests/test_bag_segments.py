@@ -155,6 +155,52 @@ def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path
         launcher.shutdown()
 
 
+def test_a_process_that_does_not_connect_is_restarted_then_the_run_ends_naming_what_it_lacks(tmp_path):
+    """connect_timeout / connect_attempts (graph.yaml): a process that is up but has not printed
+    contract.Status.CONNECTED in time is stopped and started again with the same command; one
+    that connects on its second start is left alone from then on; one that never connects ends
+    the run after connect_attempts starts, naming the topics its log says it has no publisher on."""
+    from dataclasses import replace
+    from rps3.config.graph import load_graph_config
+    from rps3.launcher import GraphLauncher, LaunchError
+    from rps3_msgs_py import contract as c
+    from rps3_msgs_py.run import RunOptions
+    said = []
+    launcher = GraphLauncher(RunOptions(), [], tmp_path / "run", [], progress=said.append,
+                             graph_config=replace(load_graph_config(), connect_timeout=1.0, connect_attempts=2))
+    (tmp_path / "run").mkdir()
+    marker = tmp_path / "started-once"
+    # connects only when the marker exists, i.e. on its second start
+    second_time = (f"import pathlib, time; m = pathlib.Path({str(marker)!r}); print('{c.Status.UP} late', flush=True)\n"
+                   f"if m.exists(): print('{c.Status.CONNECTED} late', flush=True)\n"
+                   f"m.touch(); time.sleep(60)")
+    deaf = (f"import time; print('{c.Status.UP} deaf', flush=True); "
+            f"print('[WARN] [deaf]: waiting 5 s {c.WAITING_FOR_PUBLISHERS}/episode, /clock', flush=True); time.sleep(60)")
+    spawn = lambda name, script: launcher._spawn(name, "", [sys.executable, "-c", script], dict(os.environ),
+                                                 tmp_path / "run" / f"{name}.log", (name,))
+    launcher.processes += [spawn("late", second_time), spawn("deaf", deaf)]
+    first_late = launcher.processes[0]
+    try:
+        _until(lambda: all(p.check_up() for p in launcher.processes))
+        launcher.check_connected()                       # within the timeout: nothing happens
+        assert launcher.processes[0] is first_late and said == []
+        time.sleep(1.2)
+        launcher.check_connected()                       # both restarted once
+        late, deaf_again = launcher.process("late"), launcher.process("deaf")
+        assert late is not first_late and first_late.popen.poll() is not None
+        assert late.log.name == "late.restart1.log" and deaf_again.log.name == "deaf.restart1.log"
+        assert [line.split(":")[0] for line in said] == ["late", "deaf"]
+        assert "no publisher on /episode, /clock" in said[1] and "start 2 of at most 2" in said[1]
+        _until(lambda: late.check_up() and deaf_again.check_up())
+        time.sleep(1.2)
+        with pytest.raises(LaunchError, match=r"node deaf \(pid \d+\) not connected 1 s after it came up, "
+                                              r"in 2 starts .*: no publisher on /episode, /clock"):
+            launcher.check_connected()
+        assert late.connected and launcher.process("late") is late     # connected: left alone
+    finally:
+        launcher.shutdown()
+
+
 def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
     from rps3.launcher import Platform
     _write(tmp_path / "bag", 0, 10)

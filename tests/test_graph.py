@@ -188,6 +188,31 @@ def test_every_node_reports_its_health_on_diagnostics(lockstep_run):
                for r in node(c.SEQUENCER_NODE))
 
 
+def test_the_run_started_only_once_every_node_was_connected(lockstep_run):
+    """Every node of the platform said on node_status that it was connected (each input had a
+    publisher; the bag holds the statuses), and each logged it before any node logged taking up
+    the first episode, which the sequencer announces only then (log times: one machine's clock)."""
+    import re
+    from rps3.bag import read_messages
+    run, _, outcome = lockstep_run
+    last: dict[str, c.NodeStatus] = {}
+    for _, _, msg in read_messages(run / "bag", {c.full_name(c.NODE_STATUS, NAMESPACE)}):
+        status = c.NodeStatus.from_json(msg.data)
+        last[status.node] = status
+    assert set(last) == {s.node_name for s in c.GRAPH_NODES}
+    assert all(status.connected for status in last.values()), last
+    line = lambda what: re.compile(r"\[(\d+\.\d+)\] \[[\w.]+\]: " + what)
+    connected, first_episode = [], []
+    for label in outcome["codes"]:                  # one log per process (a container's holds all)
+        log = run / "logs" / NAMESPACE / f"{label.split('/')[-1]}.log"
+        text = log.read_text()
+        assert f"\n{c.Status.CONNECTED} " in text, log
+        connected += [float(t) for t in line("connected: ").findall(text)]
+        first_episode += [float(t) for t in line("episode 0[: ]").findall(text)]
+    assert len(connected) == len(c.GRAPH_NODES) and len(first_episode) >= 4   # plant, trajectory, estimator, controller
+    assert max(connected) < min(first_episode)
+
+
 def _start_launch(tmp_path, duration):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     cmd = [sys.executable, "-m", "rps3.cli", "launch", "--controllers", "PID", "--duration", str(duration),

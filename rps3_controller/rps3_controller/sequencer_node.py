@@ -1,5 +1,8 @@
 """Sequencer node: runs the paper's protocol on the graph, episode by episode.
 
+0. waits until every node of its platform says on ``node_status`` that it is connected (each of
+   its inputs has a publisher), and is connected itself: a node that did not discover the others
+   must not miss the start of the run (the launcher restarts a node not connected in time);
 1. announces the identification episode (PID on the excitation, carrying the told load);
 2. when the command for its last sample has been sent, calls the ``identify`` service (which
    answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``
@@ -10,7 +13,7 @@
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
 The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
 /diagnostics (beside the base report): the current episode (index, phase, controller), its progress
-and what the sequencer waits for (``waiting_for``: start, episode_status, identify_service,
+and what the sequencer waits for (``waiting_for``: graph, start, episode_status, identify_service,
 initial_parameters, nothing once done); ``protocol.level`` WARN while the identify service is not
 there, ERROR when the identification was refused.
 """
@@ -42,6 +45,11 @@ class SequencerNode(ros.GraphNode):
             if name not in CONTROLLERS:
                 raise ValueError(f"parameter controllers: {name!r} unknown (known: {', '.join(CONTROLLERS)})")
         self.progress_every = self.get_parameter("progress_every").value
+        self.declare_parameter("expected_nodes", [s.node_name for s in c.GRAPH_NODES if s is not c.SEQUENCER_NODE],
+                               ros.describe("nodes of this platform that must say they are connected "
+                                            "(node_status) before the first episode ([] = none)"))
+        self.expected_nodes = [str(n) for n in self.get_parameter("expected_nodes").value if str(n)]
+        self.node_connected: dict[str, bool] = {}
         settings, scenario = settings_of(self.options), scenario_of(self.options)
         self.schedule = episodes(scenario, settings, controllers)
         self.current = -1
@@ -53,6 +61,8 @@ class SequencerNode(ros.GraphNode):
         self.subscription(c.EPISODE_STATUS, String, self.on_status)
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
         self.subscription(c.IDENTIFICATION_REPORT, String, self.on_identification_report)
+        status = self.subscription(c.NODE_STATUS, String, self.on_node_status)
+        self.expect_publishers(status.topic_name, len(self.expected_nodes) + 1)   # + its own
         self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
         self.identify_due = False
         self.progress = (0, 0)                # (k, samples) of the current episode, from the plant
@@ -67,10 +77,27 @@ class SequencerNode(ros.GraphNode):
 
     def on_tick(self) -> None:
         if self.current < 0:
+            if not self.graph_connected():
+                return
             self.pub_config.publish(String(data=json.dumps(self.config, sort_keys=True)))
             self.announce(0)
         elif self.identify_due:
             self.call_identify()
+
+    def on_node_status(self, msg: String) -> None:
+        try:
+            status = c.NodeStatus.from_json(msg.data)
+        except ValueError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"refused: {exc}")
+            return
+        self.node_connected[status.node] = status.connected
+
+    def nodes_not_connected(self) -> list[str]:
+        return [n for n in self.expected_nodes if not self.node_connected.get(n, False)]
+
+    def graph_connected(self) -> bool:
+        return self.connected.done() and not self.nodes_not_connected()
 
     def announce(self, index: int) -> None:
         self.current = index
@@ -147,7 +174,7 @@ class SequencerNode(ros.GraphNode):
         if self.finished or self.failure:
             return "nothing"
         if self.current < 0:
-            return "start"
+            return "start" if self.graph_connected() else "graph"
         if self.identify_due:
             return "identify_service"
         if self.waiting_identification:
@@ -158,6 +185,9 @@ class SequencerNode(ros.GraphNode):
         waiting = self.waiting_for()
         if self.failure:
             level, message = "ERROR", self.failure
+        elif waiting == "graph":
+            waiting_on = self.nodes_not_connected() + ([] if self.connected.done() else [self.get_name()])
+            level, message = "OK", f"waiting for the graph: not connected yet: {', '.join(waiting_on)}"
         elif waiting == "identify_service":
             level, message = "WARN", "the identify service is not available"
         elif self.finished:

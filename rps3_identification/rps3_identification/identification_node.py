@@ -189,12 +189,23 @@ class IdentificationNode(ros.GraphNode):
         else:
             with self.lock:
                 self.state = SOLVING
-            self.worker = threading.Thread(target=self.solve, args=(self.episode,), daemon=True)
+            self.worker = threading.Thread(target=self.solve_or_report, args=(self.episode,), daemon=True)
             self.worker.start()
             response.success = True
             response.message = (f"solving episode {self.episode.index}; the result is published "
                                 f"latched on {c.INITIAL_PARAMETERS.name}")
         return response
+
+    def solve_or_report(self, episode: c.Episode) -> None:
+        """The worker thread: :meth:`solve`, and any error it did not expect is reported as a
+        failed solve (the sequencer then ends the run) instead of dying with the thread unseen."""
+        try:
+            self.solve(episode)
+        except Exception as exc:
+            import traceback
+            self.get_logger().error(traceback.format_exc())
+            with self.lock:
+                self.report({"episode": episode.index, "error": f"{type(exc).__name__}: {exc}"})
 
     def solve(self, episode: c.Episode) -> None:
         from rps3.experiment import geometry_of

@@ -125,6 +125,10 @@ LOCKSTEP = QosSpec("reliable", "transient_local", 5000)
 REAL_TIME = QosSpec("best_effort", "volatile", 1)
 LATCHED = QosSpec("reliable", "transient_local", 1)
 DIAGNOSTICS = QosSpec("reliable", "volatile", 10)
+# Latched, with every node of a platform writing: a keep-last reader history holds the newest
+# samples of all its writers together (a keyless topic is one instance), so depth 1 would keep one
+# node's status out of the several a late reader is sent at once (seen: 1 of 5 kept).
+NODE_STATUSES = QosSpec("reliable", "transient_local", 100)
 # The recorder keeps more samples in its reader: it is never on the critical path, and on 2 busy
 # cores its Python thread can go without the CPU for a few hundred ms; a best-effort sample not
 # taken before the reader's history overflows is lost. Real time: 2 s of each stream (measured
@@ -139,7 +143,7 @@ CLOCK_MODES = ("lockstep", "real_time")
 class Topic:
     name: str             # relative unless it starts with "/"
     type: str             # ROS 2 type name "pkg/msg/Type"
-    kind: str             # "stream" (1 kHz, QoS by clock mode) | "latched" | "diagnostics" | "clock"
+    kind: str             # "stream" (1 kHz, QoS by clock mode) | "latched" | "status" | "diagnostics" | "clock"
     doc: str
 
     @property
@@ -166,12 +170,24 @@ TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JS
 RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
 ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null, False resets")
 VALVE_GATE = Topic("valve_gate", "std_msgs/msg/String", "latched", "JSON plant/driver command gate state on change")
+NODE_STATUS = Topic("node_status", "std_msgs/msg/String", "status",
+                    "JSON connection state of one node: its inputs that have no publisher yet")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
           INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
-          ESTOP, VALVE_GATE, DIAGNOSTICS_TOPIC)
+          ESTOP, VALVE_GATE, NODE_STATUS, DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
+# Published by an operator or a tool, by no node of the graph: a node does not wait for them.
+OPERATOR_TOPICS = (ESTOP,)
+
+
+def published_in_graph(topic: Topic, clock_mode: str) -> bool:
+    """Whether a node of the graph publishes ``topic`` under ``clock_mode`` (the plant's /clock
+    exists in lockstep only): a node is connected once each such input of it has a publisher."""
+    if topic in OPERATOR_TOPICS:
+        return False
+    return topic is not CLOCK or clock_mode == "lockstep"
 
 IDENTIFY_SERVICE = "identify"          # std_srvs/srv/Trigger
 IDENTIFY_SERVICE_TYPE = "std_srvs/srv/Trigger"
@@ -189,12 +205,17 @@ class Status:
     """First words of the status lines nodes print on stdout for their supervisor (rps3.launcher
     follows the log file for them)."""
     UP = "UP"                   # UP <node>[,<node>...]: every node of the process spins (startup_timeout)
+    CONNECTED = "CONNECTED"     # CONNECTED <node>[,...]: each input of each node has a publisher (connect_timeout)
     EPISODE = "EPISODE"         # EPISODE <index> <phase> <controller> <samples>: the sequencer starts one
     PROGRESS = "PROGRESS"       # PROGRESS <index> <k> <samples>: sample k of the episode is done
     IDENTIFIED = "IDENTIFIED"   # theta_0 handed to estimator and controller
     DONE = "DONE"               # DONE <index>: the run's last episode ended
     RECORDED = "RECORDED"       # the recorder holds the run's last command
     SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE)
+
+
+# In the line a node logs while some of its inputs have no publisher: the topics follow it.
+WAITING_FOR_PUBLISHERS = "for publishers on: "
 
 
 def epoch_frame_id(epoch: int) -> str:
@@ -219,6 +240,8 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
         raise ValueError(f"clock_mode = {clock_mode!r}: must be one of {', '.join(CLOCK_MODES)}")
     if topic.kind == "latched":
         return LATCHED
+    if topic.kind == "status":
+        return NODE_STATUSES
     if topic.kind == "diagnostics":
         return DIAGNOSTICS
     if topic.kind == "clock":
@@ -323,6 +346,36 @@ class Episode:
         if "initial_posture" in data:
             data["initial_posture"] = tuple(float(v) for v in data["initial_posture"])
         return cls(**data)
+
+
+# ---- connection state ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NodeStatus:
+    """What a node says on ``node_status`` (latched) each time it changes: ``node`` its name (in
+    its namespace), ``missing`` the inputs (absolute topic names) that do not have the publishers
+    it waits for yet. ``connected`` once nothing is missing: from then on it hears every node it
+    listens to (the sequencer starts the run only when every node of its platform says so)."""
+    node: str
+    missing: tuple = ()
+
+    @property
+    def connected(self) -> bool:
+        return not self.missing
+
+    def to_json(self) -> str:
+        return json.dumps({"node": self.node, "connected": self.connected, "missing": list(self.missing)})
+
+    @classmethod
+    def from_json(cls, text: str) -> "NodeStatus":
+        try:
+            data = json.loads(text)
+        except ValueError:
+            data = None
+        if not isinstance(data, dict) or not isinstance(data.get("node"), str) \
+                or not isinstance(data.get("missing"), list):
+            raise ValueError(f"node_status.data = {text[:80]!r}: expected JSON with 'node' (string) "
+                             f"and 'missing' (list of topic names)")
+        return cls(data["node"], tuple(str(m) for m in data["missing"]))
 
 
 # ---- nodes of the graph (package, executable, python module, node name, node class) ---------------

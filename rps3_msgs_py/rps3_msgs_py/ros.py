@@ -305,8 +305,17 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                 changed[0].set_result(None)
         for node in nodes:
             node.done.add_done_callback(on_done)
+        names = ",".join(node.get_name() for node in nodes)
+        waiting = list(nodes)
+
+        def on_connected(future) -> None:
+            waiting[:] = [n for n in waiting if not n.connected.done()]
+            if not waiting:
+                print(f"{c.Status.CONNECTED} {names}", flush=True)
+        for node in nodes:
+            node.connected.add_done_callback(on_connected)
         freeze_startup_objects()
-        print(f"{c.Status.UP} {','.join(node.get_name() for node in nodes)}", flush=True)
+        print(f"{c.Status.UP} {names}", flush=True)
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
         if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
             import cProfile
@@ -352,6 +361,10 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                 raise
     return code
 
+
+CONNECT_POLL = 0.2          # s between two checks of a node's inputs, until it is connected
+CONNECT_LOG_AFTER = 5.0     # s: a node still not connected then says what it waits for...
+CONNECT_LOG_EVERY = 15.0    # s: ...and again this often
 
 ACK_WAIT = 1.0       # s, per node at shutdown: for its readers to acknowledge what it published
 
@@ -416,6 +429,46 @@ class GraphNode(rclpy.node.Node):
                                                   qos_profile(c.DIAGNOSTICS))
         self._diagnostics_timer = self.create_timer(self.get_parameter("diagnostics_period").value,
                                                     self.publish_diagnostics, clock=steady_clock())
+        # Connection (contract.NodeStatus): the inputs this node waits for, {absolute topic: the
+        # publishers it needs}; ``connected`` completes once each has them.
+        from std_msgs.msg import String
+        self.input_publishers: dict[str, int] = {}
+        self.connected = rclpy.task.Future()
+        self.missing_inputs: list[str] | None = None
+        self._connect_started = time.monotonic()
+        self._connect_logged = 0.0
+        self._node_status = self.publisher(c.NODE_STATUS, String)
+        if self.get_parameter("use_sim_time").value and c.published_in_graph(c.CLOCK, self.clock_mode):
+            self.expect_publishers(self.resolve_topic_name(c.CLOCK.name))
+        self._connect_timer = self.create_timer(CONNECT_POLL, self.check_connected, clock=steady_clock())
+
+    def expect_publishers(self, topic_name: str, count: int = 1) -> None:
+        """Count ``topic_name`` (absolute) among the inputs this node waits for, with at least
+        ``count`` publishers."""
+        self.input_publishers[topic_name] = max(count, self.input_publishers.get(topic_name, 0))
+
+    def check_connected(self) -> None:
+        """Every CONNECT_POLL s until connected: which inputs lack publishers, as this node's own
+        middleware participant has discovered them (``count_publishers``: a node that discovered no
+        writer of a topic cannot receive it, whatever the writer's side believes). Each change goes
+        out on ``node_status``; a node still waiting says on what, after CONNECT_LOG_AFTER s and
+        every CONNECT_LOG_EVERY s after that."""
+        missing = sorted(name for name, count in self.input_publishers.items() if self.count_publishers(name) < count)
+        now = time.monotonic()
+        if not missing:       # logged before it is said: the log's order is then the graph's
+            self.get_logger().info(f"connected: every input has its publishers "
+                                   f"({now - self._connect_started:.1f} s after the node was built)")
+        if missing != self.missing_inputs:
+            self.missing_inputs = missing
+            from std_msgs.msg import String
+            self._node_status.publish(String(data=c.NodeStatus(self.get_name(), tuple(missing)).to_json()))
+        if not missing:
+            self.destroy_timer(self._connect_timer)
+            self.connected.set_result(True)
+        elif now - self._connect_started >= CONNECT_LOG_AFTER and now - self._connect_logged >= CONNECT_LOG_EVERY:
+            self._connect_logged = now
+            self.get_logger().warning(f"waiting {now - self._connect_started:.0f} s "
+                                      f"{c.WAITING_FOR_PUBLISHERS}{', '.join(missing)}")
 
     def diagnostic_values(self) -> dict:
         """Node-specific health for /diagnostics (subclasses extend it)."""
@@ -425,6 +478,7 @@ class GraphNode(rclpy.node.Node):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         values = {"rejected_messages": self.rejected, "clock_mode": self.clock_mode,
                   "scheduling": self.scheduling,
+                  "inputs_without_publishers": ", ".join(self.missing_inputs or []) or "-",
                   **self.diagnostic_values()}
         status = DiagnosticStatus(level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
                                   name=self.get_fully_qualified_name(), hardware_id="rps3",
@@ -438,8 +492,12 @@ class GraphNode(rclpy.node.Node):
         return self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))
 
     def subscription(self, topic: c.Topic, msg_type, callback, raw: bool = False):
-        return self.create_subscription(msg_type, topic.name, callback,
-                                        topic_qos(topic, self.clock_mode), raw=raw)
+        """A contract subscription; one the graph publishes counts among the inputs the node waits for."""
+        sub = self.create_subscription(msg_type, topic.name, callback,
+                                       topic_qos(topic, self.clock_mode), raw=raw)
+        if c.published_in_graph(topic, self.clock_mode):
+            self.expect_publishers(sub.topic_name)
+        return sub
 
     def finish(self, code: int = 0) -> None:
         if not self.done.done():

@@ -83,17 +83,36 @@ class ManagedProcess:
     restarts: int = 0
     started: float = field(default_factory=time.monotonic)
     up: bool = False          # it printed contract.Status.UP: every node it holds spins
+    up_at: float | None = None
+    connected: bool = False   # it printed contract.Status.CONNECTED: its nodes hear their inputs
+    connect_attempt: int = 1  # its starts so far without connecting (graph.yaml connect_attempts)
+    _read: int = 0            # bytes of the log already looked at for those lines
 
     @property
     def label(self) -> str:
         return f"{self.namespace}/{self.name}" if self.namespace else self.name
 
+    def read_status(self) -> None:
+        """Take in the UP and CONNECTED lines the process wrote since the last look."""
+        if self.connected:
+            return
+        try:
+            with open(self.log, "rb") as log:
+                log.seek(self._read)
+                text = log.read()
+        except OSError:
+            return
+        text = text[:text.rfind(b"\n") + 1]          # complete lines only
+        self._read += len(text)
+        for line in text.decode(errors="replace").splitlines():
+            word = line.split(" ", 1)[0]
+            if word == c.Status.UP and not self.up:
+                self.up, self.up_at = True, time.monotonic()
+            elif word == c.Status.CONNECTED:
+                self.connected = True
+
     def check_up(self) -> bool:
-        if not self.up:
-            try:
-                self.up = any(line.startswith(c.Status.UP + " ") for line in self.log.read_text().splitlines())
-            except OSError:
-                pass
+        self.read_status()
         return self.up
 
 
@@ -265,6 +284,36 @@ class GraphLauncher:
             self.done.add(proc.namespace)
 
     # ---- supervise ---------------------------------------------------------------------------
+    def supervise(self) -> None:
+        """One look at every process's start-up: :meth:`check_started`, :meth:`check_connected`.
+        :meth:`wait` does it all along; a caller that drives the run itself calls it while it waits."""
+        self.check_started()
+        self.check_connected()
+
+    def check_connected(self) -> None:
+        """A running process that came up but has not said it is connected (contract.Status.CONNECTED:
+        every input of each of its nodes has a publisher) within graph.yaml's ``connect_timeout``
+        is stopped and started again; after ``connect_attempts`` starts, LaunchError names it and
+        the topics it still had no publisher on. The sequencer starts a run only once every node
+        of its platform is connected, so such a restart comes before the run (or replaces a node
+        restarted after a fault, which rejoins the loop as any restarted node does)."""
+        limit, attempts = self.graph_config.connect_timeout, self.graph_config.connect_attempts
+        for proc in list(self.processes):
+            if proc.popen.poll() is not None or not proc.check_up() or proc.connected:
+                continue
+            waited = time.monotonic() - proc.up_at
+            if waited <= limit:
+                continue
+            lacking = _waiting_for(proc.log)
+            if proc.connect_attempt >= attempts:
+                raise LaunchError(f"node {proc.label} (pid {proc.popen.pid}) not connected {limit:g} s after "
+                                  f"it came up, in {attempts} starts (connect_timeout, connect_attempts): "
+                                  f"{lacking} (log: {proc.log}){_tail(proc.log)}")
+            self.progress(f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking}): "
+                          f"restarting it (start {proc.connect_attempt + 1} of at most {attempts})")
+            _stop_all([proc])
+            self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
+
     def check_started(self) -> None:
         """LaunchError naming a running process that has not said it is up (contract.Status.UP)
         within graph.yaml's ``startup_timeout`` of its start or restart: a node that hangs while
@@ -277,11 +326,11 @@ class GraphLauncher:
 
     def wait(self, timeout: float | None = None) -> None:
         """Until every platform's sequencer is done; raises LaunchError when a node dies first or
-        does not come up in time (:meth:`check_started`)."""
+        does not come up or connect in time (:meth:`supervise`)."""
         deadline = None if timeout is None else time.monotonic() + timeout
         wanted = {p.namespace for p in self.platforms}
         while True:
-            self.check_started()
+            self.supervise()
             for proc in self.processes:
                 code = proc.popen.poll()
                 if code is None:
@@ -401,6 +450,15 @@ def _follow_lines(path: Path, popen: subprocess.Popen, poll: float = 0.05):
                 return
             else:
                 time.sleep(poll)
+
+
+def _waiting_for(log: Path) -> str:
+    """What a process that is not connected last said it lacks, from its log."""
+    try:
+        lines = [line for line in log.read_text(errors="replace").splitlines() if c.WAITING_FOR_PUBLISHERS in line]
+    except OSError:
+        lines = []
+    return ("no publisher on " + lines[-1].split(c.WAITING_FOR_PUBLISHERS, 1)[1]) if lines else "it did not say on what"
 
 
 def _tail(path: Path, lines: int = 12) -> str:

@@ -38,14 +38,21 @@ class GraphConfig:
     # Nodes that share one process (a container, rps3_msgs_py.container), per platform; every
     # node not listed runs in a process of its own. Default: none shared.
     containers: tuple[tuple[str, ...], ...] = ()
-    # How long a node process may take from its start (or restart) to spinning every node it
-    # holds; the launcher ends the run naming a process that is not up by then.
     # Nice value of the recorder's middleware (receive) threads; its Python thread has
     # niceness.recorder (graph.yaml says why and what it was measured with).
     recorder_middleware_niceness: int = quantity(-10, unit="1", lo=-20, hi=19,
                                                  doc="nice value of the recorder's receive threads")
+    # How long a node process may take from its start (or restart) to spinning every node it
+    # holds; the launcher ends the run naming a process that is not up by then.
     startup_timeout: float = quantity(60.0, unit="s", lo=1.0, hi=3600.0,
                                       doc="start of a node process -> all its nodes spinning")
+    # How long a process that is up may take until every node in it has the publishers of all its
+    # inputs (contract.Status.CONNECTED); the launcher restarts one that has not, at most
+    # connect_attempts - 1 times, then ends the run naming it and what it lacks.
+    connect_timeout: float = quantity(30.0, unit="s", lo=1.0, hi=3600.0,
+                                      doc="node process up -> every input of its nodes has a publisher")
+    connect_attempts: int = quantity(3, unit="1", lo=1, hi=10,
+                                     doc="starts of a process that does not connect, the first included")
 
     def validate(self, where: str) -> None:
         seen: set[str] = set()

@@ -41,3 +41,14 @@ containers: []
 # restart) ends the run with an error naming it, instead of a run that waits for it forever. Cold
 # start here: 3-10 s (imports, numba kernels); a Fast DDS participant that hangs at creation never.
 startup_timeout: 60 s
+
+# A process that is up but whose nodes have not all discovered the publishers of their inputs this
+# long after it came up (contract.Status.CONNECTED; each node says on node_status what it lacks) is
+# stopped and started again, up to connect_attempts starts in all, then the run ends naming it and
+# the topics it had no publisher on. The sequencer starts the run only once every node of its
+# platform is connected, so a restart for this never interrupts an episode. Why: the middleware
+# occasionally leaves a fresh participant deaf to another one for good (seen in CI: an estimator
+# that never received the latched episode, the lockstep loop stalled at the tracking episode);
+# connected here within 0.1-2 s of coming up.
+connect_timeout: 30 s
+connect_attempts: 3

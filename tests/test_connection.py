@@ -1,0 +1,124 @@
+"""A run starts only when the whole graph hears itself (contract.NodeStatus, node_status).
+
+The test process plays every other node of the graph against a real sequencer process: the
+sequencer says on node_status which of its inputs still lack publishers (node_status itself needs
+one per node of its platform), prints contract.Status.CONNECTED once none does, and announces the
+first episode only after every expected node has said it is connected; until then its diagnostics
+name the node it waits for. A malformed status is refused and counted, and the node runs on.
+Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
+"""
+import json
+import os
+import threading
+
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+rclpy = pytest.importorskip("rclpy")
+from rps3_msgs_py import contract as c  # noqa: E402
+
+from graph_waits import node_beside_test, wait_until  # noqa: E402
+
+OTHERS = [s.node_name for s in c.GRAPH_NODES if s is not c.SEQUENCER_NODE]
+QUIET = 3.0          # s without an episode while a node is not connected
+
+
+class FakeGraph:
+    """The sequencer's peers: a publisher of each of its inputs, one node_status writer per node."""
+
+    def __init__(self, node):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from rps3_msgs_py import ros
+        self.node, self.ros, self.String = node, ros, String
+        self.lock = threading.Lock()
+        self.episodes, self.configs, self.statuses, self.diagnostics = [], [], [], []
+        latched = ros.qos_profile(c.LATCHED)
+        self.keep = [node.create_publisher(String, c.EPISODE_STATUS.name, latched),
+                     node.create_publisher(JointState, c.INITIAL_PARAMETERS.name, latched),
+                     node.create_publisher(String, c.IDENTIFICATION_REPORT.name, latched)]
+        self.status_writers = {}
+        node.create_subscription(String, c.EPISODE.name, lambda m: self._add(self.episodes, m.data), latched)
+        node.create_subscription(String, c.RUN_CONFIG.name, lambda m: self._add(self.configs, m.data), latched)
+        node.create_subscription(String, c.NODE_STATUS.name, self.on_status,
+                                 ros.topic_qos(c.NODE_STATUS, "lockstep"))
+        node.create_subscription(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name, self.on_diagnostics,
+                                 ros.qos_profile(c.DIAGNOSTICS))
+
+    def _add(self, items, value):
+        with self.lock:
+            items.append(value)
+
+    def on_status(self, msg):
+        try:
+            status = c.NodeStatus.from_json(msg.data)
+        except ValueError:
+            return                  # the malformed one this test sends itself
+        if status.node == c.SEQUENCER_NODE.node_name:
+            self._add(self.statuses, status)
+
+    def on_diagnostics(self, msg):
+        for status in msg.status:
+            if status.name.endswith(f"/{c.SEQUENCER_NODE.node_name}"):
+                self._add(self.diagnostics, {kv.key: kv.value for kv in status.values})
+
+    def say(self, name: str, missing=(), raw: str | None = None):
+        """node_status of node ``name``, from a writer of its own (as the real node would have)."""
+        if name not in self.status_writers:
+            self.status_writers[name] = self.node.create_publisher(
+                self.String, c.NODE_STATUS.name, self.ros.topic_qos(c.NODE_STATUS, "lockstep"))
+        text = raw if raw is not None else c.NodeStatus(name, tuple(missing)).to_json()
+        self.status_writers[name].publish(self.String(data=text))
+
+    def last(self, items):
+        with self.lock:
+            return items[-1] if items else None
+
+
+@pytest.fixture
+def sequencer(tmp_path):
+    from rps3.launcher import find_executable
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+               ROS_LOG_DIR=str(tmp_path))
+    args = find_executable(c.SEQUENCER_NODE) + [
+        "--ros-args", "-p", "clock_mode:=lockstep", "-p", "duration:=1.0",
+        "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2"]
+    log = tmp_path / "sequencer.log"
+    with node_beside_test(args, env, log, "connection_test", FakeGraph) as (proc, _, fake):
+        yield proc, fake, log
+
+
+def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(sequencer):
+    proc, fake, log = sequencer
+    status_topic = c.full_name(c.NODE_STATUS)
+    for name in OTHERS[:-1]:
+        fake.say(name)
+    # one node_status writer short: the sequencer itself is not connected, and says on what
+    wait_until(lambda: fake.last(fake.statuses) is not None, 60, "the sequencer's node_status")
+    assert fake.last(fake.statuses).missing == (status_topic,)
+    assert c.Status.CONNECTED not in log.read_text()
+
+    late = OTHERS[-1]
+    fake.say(late, missing=[c.full_name(c.EPISODE)])
+    wait_until(lambda: fake.last(fake.statuses).connected, 30, "the sequencer connected")
+    wait_until(lambda: f"{c.Status.CONNECTED} {c.SEQUENCER_NODE.node_name}" in log.read_text(), 10,
+               "its CONNECTED line")
+    # connected itself, but one node of its platform is not: no run yet, and the diagnostics say who
+    wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("waiting_for") == "graph"
+               and late in fake.last(fake.diagnostics)["protocol.message"], 10, "diagnostics naming it")
+    threading.Event().wait(QUIET)
+    assert fake.episodes == [] and fake.configs == []
+
+    fake.say(late, raw="not a status")                     # refused, counted, and the node runs on
+    wait_until(lambda: int((fake.last(fake.diagnostics) or {}).get("rejected_messages", 0)) >= 1, 10,
+               "the malformed status counted")
+    assert proc.poll() is None and "node_status.data" in log.read_text()
+    fake.say(late)
+    wait_until(lambda: fake.episodes, 10, f"the first episode {fake.last(fake.diagnostics)}")
+    first = c.Episode.from_json(fake.episodes[0])
+    assert first.index == 0 and first.phase == "identification"
+    assert json.loads(fake.configs[0])["episodes"][0]["index"] == 0
+    wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("waiting_for") == "episode_status", 10,
+               "the sequencer on to the episode")
