@@ -212,7 +212,8 @@ def kill_run(tmp_path_factory) -> KillRun:
     kills = {}
     try:
         launcher.start()
-        _wait(lambda: _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120, "run started")
+        _wait(lambda: launcher.supervise() or _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120,
+              "run started")                # (supervised, as launcher.wait() would: start-up, connection)
         _let_the_plant_publish(logs, TRACK_AFTER)
         for node in KILL_ORDER[:-1]:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")

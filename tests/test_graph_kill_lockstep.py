@@ -71,7 +71,8 @@ def run(tmp_path_factory):
     try:
         launcher.start()
         for node, at in KILLS:
-            _wait(lambda: _progress(logs) >= int(at * 1000), 300, f"{at} s simulated")
+            # (supervised meanwhile, as launcher.wait() would: a process that does not connect is restarted)
+            _wait(lambda: launcher.supervise() or _progress(logs) >= int(at * 1000), 300, f"{at} s simulated")
             launcher.kill(node, NS)
             progress_at_kill[node, at] = _progress(logs)
             time.sleep(DEAD_FOR)
