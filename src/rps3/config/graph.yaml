@@ -48,7 +48,8 @@ startup_timeout: 60 s
 # the topics it had no publisher on. The sequencer starts the run only once every node of its
 # platform is connected, so a restart for this never interrupts an episode. Why: the middleware
 # occasionally leaves a fresh participant deaf to another one for good (seen in CI: an estimator
-# that never received the latched episode, the lockstep loop stalled at the tracking episode);
-# connected here within 0.1-2 s of coming up.
+# that never received the latched episode, the lockstep loop stalled at the tracking episode).
+# Measured here: nodes connected 0.2-6.8 s after they were built (127 nodes of graph tests; the
+# slow ones wait for the last process of the graph to start).
 connect_timeout: 30 s
 connect_attempts: 3
