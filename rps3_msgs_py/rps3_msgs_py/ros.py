@@ -306,16 +306,19 @@ def run_nodes(factories: list[Callable], args=None) -> int:
         for node in nodes:
             node.done.add_done_callback(on_done)
         names = ",".join(node.get_name() for node in nodes)
-        waiting = list(nodes)
+        # a node that is not a GraphNode waits for nothing (GraphNode.check_connected)
+        waiting = [n.connected for n in nodes if hasattr(n, "connected")]
 
-        def on_connected(future) -> None:
-            waiting[:] = [n for n in waiting if not n.connected.done()]
+        def on_connected(_future=None) -> None:
+            waiting[:] = [f for f in waiting if not f.done()]
             if not waiting:
                 print(f"{c.Status.CONNECTED} {names}", flush=True)
-        for node in nodes:
-            node.connected.add_done_callback(on_connected)
         freeze_startup_objects()
         print(f"{c.Status.UP} {names}", flush=True)
+        for future in list(waiting):
+            future.add_done_callback(on_connected)
+        if not waiting:
+            on_connected()
         profile_dir = os.environ.get("RPS3_PROFILE_DIR")
         if profile_dir:           # developer aid: one cProfile dump per process (rps3 bench graph --profile)
             import cProfile
