@@ -201,6 +201,38 @@ def test_a_process_that_does_not_connect_is_restarted_then_the_run_ends_naming_w
         launcher.shutdown()
 
 
+def test_a_node_the_sequencer_names_as_lagging_is_restarted_unless_it_shares_the_sequencers_process(tmp_path):
+    """contract.Status.LAGGING from a sequencer: the process holding that node (in the sequencer's
+    namespace) is restarted, as a process that does not connect; a node in the sequencer's own
+    process cannot be, and the run ends naming it."""
+    from rps3.launcher import LaunchError
+    from rps3_msgs_py import contract as c
+    said = []
+    launcher = _launcher(tmp_path)
+    launcher.progress = said.append
+    (tmp_path / "run").mkdir()
+    spawn = lambda name, nodes, script: launcher._spawn(name, "ns", [sys.executable, "-c", script], dict(os.environ),
+                                                        tmp_path / "run" / f"{name}.log", nodes)
+    names = lambda lagging: f"import time; print('{c.Status.LAGGING} {lagging} 1', flush=True); time.sleep(60)"
+    idle = "import time; time.sleep(60)"
+    worker = spawn("estimator", ("estimator",), idle)
+    launcher.processes += [spawn("sequencer", ("sequencer",), names("estimator")), worker]
+    try:
+        _until(lambda: launcher.lagging)
+        launcher.check_lagging()
+        assert launcher.process("estimator", "ns") is not worker and worker.popen.poll() is not None
+        assert launcher.process("estimator", "ns").log.name == "estimator.restart1.log"
+        assert said and said[0].startswith("ns/estimator: estimator did not take up episode 1")
+        launcher.shutdown()
+        launcher.processes = [spawn("container", ("controller", "sequencer"), names("controller"))]
+        _until(lambda: launcher.lagging)
+        with pytest.raises(LaunchError, match="controller did not take up episode 1 within takeup_timeout; "
+                                              "not restarted: it shares the sequencer's process"):
+            launcher.check_lagging()
+    finally:
+        launcher.shutdown()
+
+
 def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
     from rps3.launcher import Platform
     _write(tmp_path / "bag", 0, 10)

@@ -4,7 +4,9 @@ The test process plays every other node of the graph against a real sequencer pr
 sequencer says on node_status which of its inputs still lack publishers (node_status itself needs
 one per node of its platform), prints contract.Status.CONNECTED once none does, and announces the
 first episode only after every expected node has said it is connected; until then its diagnostics
-name the node it waits for. A malformed status is refused and counted, and the node runs on.
+name the node it waits for. A follower of episodes that has not taken up the announced episode
+within takeup_timeout is named once (contract.Status.LAGGING, for the launcher to restart it) and
+in the diagnostics until it has. A malformed status is refused and counted, and the node runs on.
 Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
 """
 import json
@@ -22,6 +24,7 @@ from graph_waits import node_beside_test, wait_until  # noqa: E402
 
 OTHERS = [s.node_name for s in c.GRAPH_NODES if s is not c.SEQUENCER_NODE]
 QUIET = 3.0          # s without an episode while a node is not connected
+TAKEUP = 2.0         # s: the sequencer's takeup_timeout here
 
 
 class FakeGraph:
@@ -64,12 +67,12 @@ class FakeGraph:
             if status.name.endswith(f"/{c.SEQUENCER_NODE.node_name}"):
                 self._add(self.diagnostics, {kv.key: kv.value for kv in status.values})
 
-    def say(self, name: str, missing=(), raw: str | None = None):
+    def say(self, name: str, missing=(), raw: str | None = None, episode: int = -1):
         """node_status of node ``name``, from a writer of its own (as the real node would have)."""
         if name not in self.status_writers:
             self.status_writers[name] = self.node.create_publisher(
                 self.String, c.NODE_STATUS.name, self.ros.topic_qos(c.NODE_STATUS, "lockstep"))
-        text = raw if raw is not None else c.NodeStatus(name, tuple(missing)).to_json()
+        text = raw if raw is not None else c.NodeStatus(name, tuple(missing), episode).to_json()
         self.status_writers[name].publish(self.String(data=text))
 
     def last(self, items):
@@ -84,7 +87,8 @@ def sequencer(tmp_path):
                ROS_LOG_DIR=str(tmp_path))
     args = find_executable(c.SEQUENCER_NODE) + [
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", "duration:=1.0",
-        "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2"]
+        "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2",
+        "-p", f"takeup_timeout:={TAKEUP}"]
     log = tmp_path / "sequencer.log"
     with node_beside_test(args, env, log, "connection_test", FakeGraph) as (proc, _, fake):
         yield proc, fake, log
@@ -122,3 +126,19 @@ def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(s
     assert json.loads(fake.configs[0])["episodes"][0]["index"] == 0
     wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("waiting_for") == "episode_status", 10,
                "the sequencer on to the episode")
+
+    # every follower but one takes the episode up: that one is named once, after takeup_timeout
+    followers = [s.node_name for s in c.EPISODE_FOLLOWERS]
+    slow = c.ESTIMATOR_NODE.node_name
+    for name in followers:
+        if name != slow:
+            fake.say(name, episode=0)
+    lagging = f"{c.Status.LAGGING} {slow} 0"
+    wait_until(lambda: lagging in log.read_text(), TAKEUP + 10, "the follower named")
+    assert all(f"{c.Status.LAGGING} {n} " not in log.read_text() for n in followers if n != slow)
+    wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("not_taken_up_by") == slow, 10,
+               "diagnostics naming it")
+    fake.say(slow, episode=0)
+    wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("not_taken_up_by") == "-", 10,
+               "every follower on the episode")
+    assert log.read_text().count(lagging) == 1

@@ -201,6 +201,9 @@ def test_the_run_started_only_once_every_node_was_connected(lockstep_run):
         last[status.node] = status
     assert set(last) == {s.node_name for s in c.GRAPH_NODES}
     assert all(status.connected for status in last.values()), last
+    # and each follower of episodes said it took up the last one (the others follow none)
+    assert {n: s.episode for n, s in last.items()} == {
+        s.node_name: (1 if s in c.EPISODE_FOLLOWERS else -1) for s in c.GRAPH_NODES}
     line = lambda what: re.compile(r"\[(\d+\.\d+)\] \[[\w.]+\]: " + what)
     connected, first_episode = [], []
     for label in outcome["codes"]:                  # one log per process (a container's holds all)

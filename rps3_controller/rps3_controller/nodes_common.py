@@ -259,6 +259,7 @@ class EpisodeNode(ros.GraphNode):
         self.configure(episode)
         if self.clock_mode != "lockstep":
             self.warm_up()
+        self.took_episode(episode.index)
         self.advance()
 
     def warm_up(self) -> None:

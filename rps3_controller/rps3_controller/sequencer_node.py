@@ -3,6 +3,10 @@
 0. waits until every node of its platform says on ``node_status`` that it is connected (each of
    its inputs has a publisher), and is connected itself: a node that did not discover the others
    must not miss the start of the run (the launcher restarts a node not connected in time);
+   Each follower of episodes (contract.EPISODE_FOLLOWERS) says on node_status which episode it has
+   taken up; one that has not taken up the current episode ``takeup_timeout`` s after it was
+   announced is named on stdout (``LAGGING <node> <index>``: the launcher restarts its process)
+   and in the diagnostics;
 1. announces the identification episode (PID on the excitation, carrying the told load);
 2. when the command for its last sample has been sent, calls the ``identify`` service (which
    answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -49,7 +54,15 @@ class SequencerNode(ros.GraphNode):
                                ros.describe("nodes of this platform that must say they are connected "
                                             "(node_status) before the first episode ([] = none)"))
         self.expected_nodes = [str(n) for n in self.get_parameter("expected_nodes").value if str(n)]
+        self.declare_parameter("takeup_timeout", 30.0, ros.describe(
+            "s (steady clock) after an episode's announcement by which each follower must have taken "
+            "it up (else: LAGGING on stdout)", 1.0, 3600.0))
+        self.takeup_timeout = self.get_parameter("takeup_timeout").value
         self.node_connected: dict[str, bool] = {}
+        self.node_episode: dict[str, int] = {}
+        self.followers = [s.node_name for s in c.EPISODE_FOLLOWERS if s.node_name in self.expected_nodes]
+        self.announced_at = 0.0
+        self.lagging_named: set[tuple[str, int]] = set()
         settings, scenario = settings_of(self.options), scenario_of(self.options)
         self.schedule = episodes(scenario, settings, controllers)
         self.current = -1
@@ -81,8 +94,20 @@ class SequencerNode(ros.GraphNode):
                 return
             self.pub_config.publish(String(data=json.dumps(self.config, sort_keys=True)))
             self.announce(0)
-        elif self.identify_due:
+            return
+        if self.identify_due:
             self.call_identify()
+        if not self.finished and time.monotonic() - self.announced_at > self.takeup_timeout:
+            for node in self.lagging():
+                if (node, self.current) not in self.lagging_named:
+                    self.lagging_named.add((node, self.current))
+                    self.get_logger().warning(f"{node} has not taken up episode {self.current} "
+                                              f"{self.takeup_timeout:g} s after it was announced")
+                    print(f"{c.Status.LAGGING} {node} {self.current}", flush=True)
+
+    def lagging(self) -> list[str]:
+        """The followers that have not taken up the current episode."""
+        return [n for n in self.followers if self.node_episode.get(n, -1) < self.current]
 
     def on_node_status(self, msg: String) -> None:
         try:
@@ -92,6 +117,7 @@ class SequencerNode(ros.GraphNode):
             self.get_logger().warning(f"refused: {exc}")
             return
         self.node_connected[status.node] = status.connected
+        self.node_episode[status.node] = status.episode
 
     def nodes_not_connected(self) -> list[str]:
         return [n for n in self.expected_nodes if not self.node_connected.get(n, False)]
@@ -101,6 +127,7 @@ class SequencerNode(ros.GraphNode):
 
     def announce(self, index: int) -> None:
         self.current = index
+        self.announced_at = time.monotonic()
         self.last_progress = -1
         episode = self.schedule[index]
         self.progress = (0, episode.samples)
@@ -203,6 +230,7 @@ class SequencerNode(ros.GraphNode):
                         "progress": f"{k}/{samples}",
                         "progress_fraction": f"{k / max(1, episode.samples - 1):.3f}"})
         out["identified_after_episode"] = "-" if self.identified_at is None else self.identified_at
+        out["not_taken_up_by"] = ", ".join(self.lagging()) or "-" if self.current >= 0 else "-"
         return out
 
 

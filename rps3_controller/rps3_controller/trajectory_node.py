@@ -79,6 +79,7 @@ class TrajectoryNode(ros.GraphNode):
         self.min_lead = None
         self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples)"
                                + (f", from sample {start}" if start else ""))
+        self.took_episode(episode.index)
         self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
 
     def on_status(self, msg: String) -> None:

@@ -125,6 +125,7 @@ class IdentificationNode(ros.GraphNode):
                 self.close_collection()
             if not first:                 # the plant gates only its first episode on our reader
                 self.stop_listening()
+            self.took_episode(episode.index)
             return
         with self.lock:
             self.episode = episode
@@ -135,6 +136,7 @@ class IdentificationNode(ros.GraphNode):
             self.collection_over = False
             self.state = COLLECTING
         self.listen()
+        self.took_episode(episode.index)
 
     def on_rods(self, msg: JointState) -> None:
         self._collect(msg, c.JOINT_STATES.name, self.rods, convert.rod_positions)

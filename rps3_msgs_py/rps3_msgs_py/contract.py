@@ -211,7 +211,8 @@ class Status:
     IDENTIFIED = "IDENTIFIED"   # theta_0 handed to estimator and controller
     DONE = "DONE"               # DONE <index>: the run's last episode ended
     RECORDED = "RECORDED"       # the recorder holds the run's last command
-    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE)
+    LAGGING = "LAGGING"         # LAGGING <node> <index>: the node has not taken up the episode (takeup_timeout)
+    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE, LAGGING)
 
 
 # In the line a node logs while some of its inputs have no publisher: the topics follow it.
@@ -353,17 +354,21 @@ class Episode:
 class NodeStatus:
     """What a node says on ``node_status`` (latched) each time it changes: ``node`` its name (in
     its namespace), ``missing`` the inputs (absolute topic names) that do not have the publishers
-    it waits for yet. ``connected`` once nothing is missing: from then on it hears every node it
-    listens to (the sequencer starts the run only when every node of its platform says so)."""
+    it waits for yet, ``episode`` the index of the newest episode it has taken up (-1: none; a
+    node that does not follow episodes stays at -1). ``connected`` once nothing is missing: from
+    then on it hears every node it listens to (the sequencer starts the run only when every node
+    of its platform says so, and names a node that does not take up an announced episode)."""
     node: str
     missing: tuple = ()
+    episode: int = -1
 
     @property
     def connected(self) -> bool:
         return not self.missing
 
     def to_json(self) -> str:
-        return json.dumps({"node": self.node, "connected": self.connected, "missing": list(self.missing)})
+        return json.dumps({"node": self.node, "connected": self.connected, "missing": list(self.missing),
+                           "episode": self.episode})
 
     @classmethod
     def from_json(cls, text: str) -> "NodeStatus":
@@ -372,10 +377,11 @@ class NodeStatus:
         except ValueError:
             data = None
         if not isinstance(data, dict) or not isinstance(data.get("node"), str) \
-                or not isinstance(data.get("missing"), list):
-            raise ValueError(f"node_status.data = {text[:80]!r}: expected JSON with 'node' (string) "
-                             f"and 'missing' (list of topic names)")
-        return cls(data["node"], tuple(str(m) for m in data["missing"]))
+                or not isinstance(data.get("missing"), list) \
+                or type(data.get("episode", -1)) is not int or data.get("episode", -1) < -1:
+            raise ValueError(f"node_status.data = {text[:80]!r}: expected JSON with 'node' (string), "
+                             f"'missing' (list of topic names) and 'episode' (integer >= -1)")
+        return cls(data["node"], tuple(str(m) for m in data["missing"]), data.get("episode", -1))
 
 
 # ---- nodes of the graph (package, executable, python module, node name, node class) ---------------
@@ -416,6 +422,9 @@ def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:
     nodes = (CONTROLLER_NODE, ESTIMATOR_NODE, IDENTIFICATION_NODE, RECORDER_NODE)
     return nodes if clock_mode == "lockstep" else nodes + (TRAJECTORY_NODE,)
 
+
+# The nodes that take up each announced episode (and say so on node_status).
+EPISODE_FOLLOWERS = (PLANT_NODE, TRAJECTORY_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, IDENTIFICATION_NODE)
 
 GRAPH_NODES = (PLANT_NODE, TRAJECTORY_NODE, ESTIMATOR_NODE, CONTROLLER_NODE, IDENTIFICATION_NODE,
                SEQUENCER_NODE, RECORDER_NODE)

@@ -437,7 +437,8 @@ class GraphNode(rclpy.node.Node):
         from std_msgs.msg import String
         self.input_publishers: dict[str, int] = {}
         self.connected = rclpy.task.Future()
-        self.missing_inputs: list[str] | None = None
+        self.missing_inputs: list[str] | None = None      # None: not checked yet
+        self.episode_taken = -1
         self._connect_started = time.monotonic()
         self._connect_logged = 0.0
         self._node_status = self.publisher(c.NODE_STATUS, String)
@@ -463,8 +464,7 @@ class GraphNode(rclpy.node.Node):
                                    f"({now - self._connect_started:.1f} s after the node was built)")
         if missing != self.missing_inputs:
             self.missing_inputs = missing
-            from std_msgs.msg import String
-            self._node_status.publish(String(data=c.NodeStatus(self.get_name(), tuple(missing)).to_json()))
+            self._publish_status()
         if not missing:
             self.destroy_timer(self._connect_timer)
             self.connected.set_result(True)
@@ -472,6 +472,18 @@ class GraphNode(rclpy.node.Node):
             self._connect_logged = now
             self.get_logger().warning(f"waiting {now - self._connect_started:.0f} s "
                                       f"{c.WAITING_FOR_PUBLISHERS}{', '.join(missing)}")
+
+    def took_episode(self, index: int) -> None:
+        """Say on node_status that this node has taken up episode ``index`` (its own state for it
+        is built): the sequencer names a follower that has not (contract.EPISODE_FOLLOWERS)."""
+        self.episode_taken = int(index)
+        self._publish_status()
+
+    def _publish_status(self) -> None:
+        from std_msgs.msg import String
+        missing = self.missing_inputs if self.missing_inputs is not None else sorted(self.input_publishers)
+        status = c.NodeStatus(self.get_name(), tuple(missing), self.episode_taken)
+        self._node_status.publish(String(data=status.to_json()))
 
     def diagnostic_values(self) -> dict:
         """Node-specific health for /diagnostics (subclasses extend it)."""

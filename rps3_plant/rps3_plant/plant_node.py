@@ -153,6 +153,7 @@ class PlantNode(ros.GraphNode):
             {"episode": episode.index, "load": episode.load, **_jsonable(truth)}, sort_keys=True)))
         self.get_logger().info(f"episode {episode.index} ({episode.phase}, {episode.controller}, "
                                f"{episode.samples} samples) ready")
+        self.took_episode(episode.index)
 
     def on_gate(self) -> None:
         """Start an episode once the graph listens (the samples must not outrun the recorder)."""

@@ -149,6 +149,7 @@ class GraphLauncher:
         self.recorded: set[str] = set()
         # (namespace, episode, k, {label: (main thread, other threads) CPU s}) at each progress line
         self.cpu_marks: list[tuple[str, int, int, dict[str, tuple[float, float]]]] = []
+        self.lagging: list[tuple[str, str, int]] = []    # (namespace, node, episode) the sequencer named
         self._stop = threading.Event()
 
     # ---- start -------------------------------------------------------------------------------
@@ -158,7 +159,8 @@ class GraphLauncher:
         doc = {"/**": {"ros__parameters": dict(common)}}
         per_node = {
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
-            c.SEQUENCER_NODE.node_name: {"controllers": self.controllers},
+            c.SEQUENCER_NODE.node_name: {"controllers": self.controllers,
+                                         "takeup_timeout": self.graph_config.takeup_timeout},
             c.RECORDER_NODE.node_name: {"middleware_niceness": self.graph_config.recorder_middleware_niceness},
         }
         process_niceness = {name: self.graph_config.niceness_of(members)
@@ -282,6 +284,8 @@ class GraphLauncher:
             self.progress(f"{where}identification solved; switching to the tracking episode")
         elif words[0] == c.Status.DONE:
             self.done.add(proc.namespace)
+        elif words[0] == c.Status.LAGGING:
+            self.lagging.append((proc.namespace, words[1], int(words[2])))    # supervise() acts on it
 
     # ---- supervise ---------------------------------------------------------------------------
     def supervise(self) -> None:
@@ -289,6 +293,7 @@ class GraphLauncher:
         :meth:`wait` does it all along; a caller that drives the run itself calls it while it waits."""
         self.check_started()
         self.check_connected()
+        self.check_lagging()
 
     def check_connected(self) -> None:
         """A running process that came up but has not said it is connected (contract.Status.CONNECTED:
@@ -311,6 +316,27 @@ class GraphLauncher:
                                   f"{lacking} (log: {proc.log}){_tail(proc.log)}")
             self.progress(f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking}): "
                           f"restarting it (start {proc.connect_attempt + 1} of at most {attempts})")
+            _stop_all([proc])
+            self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
+
+    def check_lagging(self) -> None:
+        """A node the sequencer named for not taking up an announced episode (takeup_timeout,
+        contract.Status.LAGGING) is restarted as one that does not connect (the same budget,
+        ``connect_attempts``); a restarted node takes the episode up from the latched
+        announcement and rejoins the loop. One that shares the sequencer's process cannot be
+        restarted without restarting the protocol: LaunchError names it."""
+        attempts = self.graph_config.connect_attempts
+        while self.lagging:
+            namespace, node, episode = self.lagging.pop(0)
+            proc = self.process(node, namespace)
+            if proc.popen.poll() is not None:
+                continue                      # dead: wait() judges it (or a test restarts it)
+            what = f"{proc.label}: {node} did not take up episode {episode} within takeup_timeout"
+            if c.SEQUENCER_NODE.node_name in proc.nodes or proc.connect_attempt >= attempts:
+                why = ("it shares the sequencer's process" if c.SEQUENCER_NODE.node_name in proc.nodes
+                       else f"{attempts} starts (connect_attempts)")
+                raise LaunchError(f"{what}; not restarted: {why} (log: {proc.log}){_tail(proc.log)}")
+            self.progress(f"{what}: restarting it (start {proc.connect_attempt + 1} of at most {attempts})")
             _stop_all([proc])
             self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
 

@@ -53,6 +53,10 @@ class GraphConfig:
                                       doc="node process up -> every input of its nodes has a publisher")
     connect_attempts: int = quantity(3, unit="1", lo=1, hi=10,
                                      doc="starts of a process that does not connect, the first included")
+    # How long after an episode's announcement every node that follows episodes may take to take
+    # it up (the sequencer's parameter; a node that has not is restarted, within connect_attempts).
+    takeup_timeout: float = quantity(30.0, unit="s", lo=1.0, hi=3600.0,
+                                     doc="episode announced -> every follower has taken it up")
 
     def validate(self, where: str) -> None:
         seen: set[str] = set()

@@ -53,3 +53,12 @@ startup_timeout: 60 s
 # slow ones wait for the last process of the graph to start).
 connect_timeout: 30 s
 connect_attempts: 3
+
+# Every node that follows episodes (plant, trajectory, estimator, controller, identification) says
+# on node_status which episode it has taken up. One that has not taken up an announced episode
+# this long after the announcement is named by the sequencer (LAGGING on its stdout, WARN in its
+# log, `not_taken_up_by` on /diagnostics) and restarted by the launcher like a process that does
+# not connect (within connect_attempts): connected is not yet heard, and the CI stall above was an
+# estimator that never took up an episode. Measured here: followers take an episode up within
+# about a second of its announcement (the ARCPI models take longest to build).
+takeup_timeout: 30 s
