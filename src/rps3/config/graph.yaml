@@ -59,6 +59,6 @@ connect_attempts: 3
 # this long after the announcement is named by the sequencer (LAGGING on its stdout, WARN in its
 # log, `not_taken_up_by` on /diagnostics) and restarted by the launcher like a process that does
 # not connect (within connect_attempts): connected is not yet heard, and the CI stall above was an
-# estimator that never took up an episode. Measured here: followers take an episode up within
-# about a second of its announcement (the ARCPI models take longest to build).
+# estimator that never took up an episode. Measured here (graph tests, separate and composed, the
+# recorder's receive times of the announcement and of the statuses): 0-0.25 s.
 takeup_timeout: 30 s
