@@ -138,7 +138,13 @@ def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(s
     assert all(f"{c.Status.LAGGING} {n} " not in log.read_text() for n in followers if n != slow)
     wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("not_taken_up_by") == slow, 10,
                "diagnostics naming it")
+    # restarted, as the launcher would, it has takeup_timeout again from its first word
+    fake.say(slow, missing=[c.full_name(c.EPISODE)])
+    threading.Event().wait(TAKEUP / 2)
+    assert log.read_text().count(lagging) == 1
+    wait_until(lambda: log.read_text().count(lagging) == 2, TAKEUP + 10, "the restarted follower named again")
     fake.say(slow, episode=0)
     wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("not_taken_up_by") == "-", 10,
                "every follower on the episode")
-    assert log.read_text().count(lagging) == 1
+    threading.Event().wait(TAKEUP)
+    assert log.read_text().count(lagging) == 2

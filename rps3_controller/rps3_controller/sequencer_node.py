@@ -61,7 +61,9 @@ class SequencerNode(ros.GraphNode):
         self.node_connected: dict[str, bool] = {}
         self.node_episode: dict[str, int] = {}
         self.followers = [s.node_name for s in c.EPISODE_FOLLOWERS if s.node_name in self.expected_nodes]
-        self.announced_at = 0.0
+        # steady time since which each follower has been behind the current episode: since the
+        # announcement, or since a restarted one first spoke (it gets takeup_timeout from then)
+        self.behind_since: dict[str, float] = {}
         self.lagging_named: set[tuple[str, int]] = set()
         settings, scenario = settings_of(self.options), scenario_of(self.options)
         self.schedule = episodes(scenario, settings, controllers)
@@ -97,17 +99,18 @@ class SequencerNode(ros.GraphNode):
             return
         if self.identify_due:
             self.call_identify()
-        if not self.finished and time.monotonic() - self.announced_at > self.takeup_timeout:
-            for node in self.lagging():
+        if not self.finished:
+            for node in self.lagging(self.takeup_timeout):
                 if (node, self.current) not in self.lagging_named:
                     self.lagging_named.add((node, self.current))
                     self.get_logger().warning(f"{node} has not taken up episode {self.current} "
                                               f"{self.takeup_timeout:g} s after it was announced")
                     print(f"{c.Status.LAGGING} {node} {self.current}", flush=True)
 
-    def lagging(self) -> list[str]:
-        """The followers that have not taken up the current episode."""
-        return [n for n in self.followers if self.node_episode.get(n, -1) < self.current]
+    def lagging(self, longer_than: float = 0.0) -> list[str]:
+        """The followers that have not taken up the current episode, for longer than ``longer_than`` s."""
+        now = time.monotonic()
+        return [n for n in self.followers if n in self.behind_since and now - self.behind_since[n] >= longer_than]
 
     def on_node_status(self, msg: String) -> None:
         try:
@@ -116,8 +119,20 @@ class SequencerNode(ros.GraphNode):
             self.rejected += 1
             self.get_logger().warning(f"refused: {exc}")
             return
-        self.node_connected[status.node] = status.connected
-        self.node_episode[status.node] = status.episode
+        node = status.node
+        self.node_connected[node] = status.connected
+        previous = self.node_episode.get(node)
+        self.node_episode[node] = status.episode
+        if node not in self.followers or self.current < 0:
+            return
+        if status.episode >= self.current:
+            self.behind_since.pop(node, None)
+        elif status.episode == -1 and (previous not in (None, -1) or (node, self.current) in self.lagging_named):
+            # a new incarnation (restarted after a kill, or after it was named): its time runs from now
+            self.behind_since[node] = time.monotonic()
+            self.lagging_named.discard((node, self.current))
+        else:
+            self.behind_since.setdefault(node, time.monotonic())
 
     def nodes_not_connected(self) -> list[str]:
         return [n for n in self.expected_nodes if not self.node_connected.get(n, False)]
@@ -127,7 +142,7 @@ class SequencerNode(ros.GraphNode):
 
     def announce(self, index: int) -> None:
         self.current = index
-        self.announced_at = time.monotonic()
+        self.behind_since = dict.fromkeys(self.followers, time.monotonic())
         self.last_progress = -1
         episode = self.schedule[index]
         self.progress = (0, episode.samples)
