@@ -3,16 +3,17 @@
 0. waits until every node of its platform says on ``node_status`` that it is connected (each of
    its inputs has a publisher), and is connected itself: a node that did not discover the others
    must not miss the start of the run (the launcher restarts a node not connected in time);
-   Each follower of episodes (contract.EPISODE_FOLLOWERS) says on node_status which episode it has
-   taken up; one that has not taken up the current episode ``takeup_timeout`` s after it was
-   announced is named on stdout (``LAGGING <node> <index>``: the launcher restarts its process)
-   and in the diagnostics;
 1. announces the identification episode (PID on the excitation, carrying the told load);
 2. when the command for its last sample has been sent, calls the ``identify`` service (which
    answers at once and solves in a worker thread) and waits for the latched ``initial_parameters``
    (a refused request, or a failed solve in ``identification_report``, ends the run: exit code 3);
 3. announces one tracking episode per controller (ARCPI starts from the identified model);
 4. finishes (exit code 0) after the last command of the last episode.
+
+Each follower of episodes (contract.EPISODE_FOLLOWERS) says on node_status which episode it has
+taken up; one still behind the current episode ``takeup_timeout`` s after the announcement (or
+after a restarted one first spoke) is named once on stdout (``LAGGING <node> <index>``: the
+launcher restarts its process), in the log and in the diagnostics (``not_taken_up_by``).
 
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
 The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
@@ -245,7 +246,7 @@ class SequencerNode(ros.GraphNode):
                         "progress": f"{k}/{samples}",
                         "progress_fraction": f"{k / max(1, episode.samples - 1):.3f}"})
         out["identified_after_episode"] = "-" if self.identified_at is None else self.identified_at
-        out["not_taken_up_by"] = ", ".join(self.lagging()) or "-" if self.current >= 0 else "-"
+        out["not_taken_up_by"] = (", ".join(self.lagging()) or "-") if self.current >= 0 else "-"
         return out
 
 

@@ -289,8 +289,9 @@ class GraphLauncher:
 
     # ---- supervise ---------------------------------------------------------------------------
     def supervise(self) -> None:
-        """One look at every process's start-up: :meth:`check_started`, :meth:`check_connected`.
-        :meth:`wait` does it all along; a caller that drives the run itself calls it while it waits."""
+        """One look at every process's start-up and at the sequencer's word on the nodes:
+        :meth:`check_started`, :meth:`check_connected`, :meth:`check_lagging`. :meth:`wait` does it
+        all along; a caller that drives the run itself calls it while it waits."""
         self.check_started()
         self.check_connected()
         self.check_lagging()
@@ -314,10 +315,7 @@ class GraphLauncher:
                 raise LaunchError(f"node {proc.label} (pid {proc.popen.pid}) not connected {limit:g} s after "
                                   f"it came up, in {attempts} starts (connect_timeout, connect_attempts): "
                                   f"{lacking} (log: {proc.log}){_tail(proc.log)}")
-            self.progress(f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking}): "
-                          f"restarting it (start {proc.connect_attempt + 1} of at most {attempts})")
-            _stop_all([proc])
-            self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
+            self._start_again(proc, f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking})")
 
     def check_lagging(self) -> None:
         """A node the sequencer named for not taking up an announced episode (takeup_timeout,
@@ -336,9 +334,14 @@ class GraphLauncher:
                 why = ("it shares the sequencer's process" if c.SEQUENCER_NODE.node_name in proc.nodes
                        else f"{attempts} starts (connect_attempts)")
                 raise LaunchError(f"{what}; not restarted: {why} (log: {proc.log}){_tail(proc.log)}")
-            self.progress(f"{what}: restarting it (start {proc.connect_attempt + 1} of at most {attempts})")
-            _stop_all([proc])
-            self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
+            self._start_again(proc, what)
+
+    def _start_again(self, proc: ManagedProcess, reason: str) -> None:
+        """Stop a running process and start it again, one more of its connect_attempts."""
+        self.progress(f"{reason}: restarting it (start {proc.connect_attempt + 1} of at most "
+                      f"{self.graph_config.connect_attempts})")
+        _stop_all([proc])
+        self.restart(proc.nodes[0], proc.namespace).connect_attempt = proc.connect_attempt + 1
 
     def check_started(self) -> None:
         """LaunchError naming a running process that has not said it is up (contract.Status.UP)
