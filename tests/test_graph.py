@@ -324,3 +324,33 @@ def test_a_failed_identification_ends_the_run_naming_its_cause(tmp_path):
     text = str(failure.value)
     assert "sequencer exited with code 3" in text and "identification failed" in text, text
     assert "too short" in text, text
+
+
+def test_two_platforms_run_side_by_side_each_on_its_own_clock_and_bag(tmp_path):
+    """``--platforms 2``: one graph per namespace (composed here, one container each), each with
+    its own /clock, its own connection barrier and its own bag. Both run the same scenario and seed
+    in lockstep, so their rods must agree sample for sample: a command, a clock tick or an episode
+    of one platform reaching the other would show as a difference."""
+    from rps3.bag import read_messages
+    from rps3.config.graph import load_graph_config
+    from rps3.launcher import Platform, run_graph
+    run = tmp_path / "run"
+    platforms = [Platform(ns, run / f"bag_{ns}") for ns in ("p1", "p2")]
+    outcome = run_graph(RunOptions(duration=1.0), ["PID"], run, platforms, timeout=300,
+                        graph_config=load_graph_config().composed(), progress=lambda _: None)
+    assert outcome["failed"] == {} and set(outcome["codes"]) == {"p1/container", "p2/container"}
+    rods = {}
+    for platform in platforms:
+        ns, mine = platform.namespace, {}
+        other = "p2" if ns == "p1" else "p1"
+        topics = set()
+        for topic, _, msg in read_messages(platform.bag):
+            topics.add(topic)
+            if topic == c.full_name(c.JOINT_STATES, ns):
+                mine[c.stamp_to_ns(msg.header.stamp)] = tuple(msg.position)
+            elif topic == c.full_name(c.NODE_STATUS, ns):
+                assert c.NodeStatus.from_json(msg.data).node in {s.node_name for s in c.GRAPH_NODES}
+        assert f"/{ns}/clock" in topics and not any(t.startswith(f"/{other}/") for t in topics), sorted(topics)
+        assert len(mine) == 1001, (ns, len(mine))
+        rods[ns] = mine
+    assert rods["p1"] == rods["p2"]

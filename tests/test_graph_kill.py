@@ -56,7 +56,12 @@ SPOOL_SETTLING = 0.05          # s: a 100 Hz second-order spool from anywhere to
 DEAD_FOR = 1.0                 # s between a kill and its restart
 TRACK_AFTER = 5.0              # s of samples the plant publishes after a restarted node is up, before the next kill
 REJOIN_MARGIN = 0.5            # s after the rejoin blend before tracking is judged
-JUDGED_FOR = 1.5               # s of tracking judged after a restart (and before a kill)
+JUDGED_FOR = 1.5               # s of tracking judged after a restart
+# s before a kill over which the graph must have tracked steadily (every JUDGED_FOR stretch of it
+# within RESUME_ERROR) for its recovery to be judged: on this VM the real-time graph swings between
+# a few mm and 150 mm from the plan, and a single good 1.5 s stretch before a kill was once taken
+# for tracking (CI: 1.5-4.6 mm just before the estimator's kill, 45-66 mm a second earlier).
+STEADY_FOR = 3.0
 RESUME_ERROR = 0.005           # m: median rod error after a restart (the monitor's latch is 10 mm)
 RUN_SECONDS = 150.0            # the episode: longer than the test, which stops the graph before
 PROGRESS_EVERY = 0.002         # the sequencer's PROGRESS line every 300 samples: what the plant published
@@ -496,7 +501,7 @@ def _resume_bound(r: KillRun, kill: Kill) -> int:
 @pytest.mark.parametrize("node", KILL_ORDER[:-1])
 def test_after_the_restart_tracking_resumes(kill_run, node):
     """Where the graph tracked before the kill (the controller acting on most commands and the rods
-    within RESUME_ERROR of the plan over the JUDGED_FOR before it), it tracks again after the
+    within RESUME_ERROR of the plan in every JUDGED_FOR of the STEADY_FOR before it), it tracks again after the
     restart, before the next kill: the controller acts on a new epoch (re-initialised: it rejoins
     the plan from where the rods stand, over rejoin_time), and after the blend the rods are within
     RESUME_ERROR of the plan (median) with the controller acting on most commands.
@@ -507,10 +512,14 @@ def test_after_the_restart_tracking_resumes(kill_run, node):
     recovery against a graph that never worked."""
     r = kill_run
     kill, last, old_epoch = _outage(r, node)
-    before = _tracking(r, _kill_stamp(r, kill) - int(JUDGED_FOR * 1e9), _kill_stamp(r, kill))
+    end = _kill_stamp(r, kill)
+    stretches = [_tracking(r, hi - int(JUDGED_FOR * 1e9), hi)
+                 for hi in np.linspace(end - int((STEADY_FOR - JUDGED_FOR) * 1e9), end, 4).astype(np.int64)]
+    before = max(s[0] for s in stretches), min(s[1] for s in stretches)
     if not (before[0] <= RESUME_ERROR and before[1] >= 0.5):
-        pytest.skip(f"{node}: the graph was not tracking before the kill (rods {before[0] * 1e3:.1f} mm from the "
-                    f"plan, controller acting on {before[1]:.0%} of commands): recovery not observable")
+        pytest.skip(f"{node}: the graph was not tracking steadily before the kill (over {STEADY_FOR:g} s: rods up "
+                    f"to {before[0] * 1e3:.1f} mm from the plan, median per {JUDGED_FOR:g} s; controller acting on "
+                    f"{before[1]:.0%} of commands at least): recovery not observable")
     resumed, epoch = _resumed_at(r, kill, last, old_epoch)
     lo, hi = _judged_window(r, kill, resumed)
     following = r.kills[KILL_ORDER[KILL_ORDER.index(node) + 1]]
