@@ -288,6 +288,7 @@ def run_nodes(factories: list[Callable], args=None) -> int:
     stop = StopRequest()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
+    retired: list = []            # nodes done and closed while others ran on
     code = 0
     profiler = None
     try:
@@ -334,9 +335,15 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                     break
                 running.remove(node)
                 if running:                 # the others go on without it
+                    # Its handles live on until the process ends: the EventsExecutor can still hold
+                    # an event of its timers, and a destroyed node's callback raised InvalidHandle
+                    # out of the spin (seen: a container ended 1 after its sequencer finished).
+                    for timer in node.timers:
+                        timer.cancel()
                     executor.remove_node(node)
-                    code = code or _close(node)
+                    code = code or _close(node, destroy=False)
                     nodes.remove(node)
+                    retired.append(node)
             if running:
                 if changed[0].done():
                     changed[0] = rclpy.task.Future()
@@ -357,6 +364,8 @@ def run_nodes(factories: list[Callable], args=None) -> int:
         for node in nodes:
             failed = _close(node)
             code = code or failed
+        for node in retired:
+            node.destroy_node()
         try:
             rclpy.try_shutdown()
         except RuntimeError as exc:     # the context was shut down meanwhile (a race in rclpy)
@@ -372,8 +381,8 @@ CONNECT_LOG_EVERY = 15.0    # s: ...and again this often
 ACK_WAIT = 1.0       # s, per node at shutdown: for its readers to acknowledge what it published
 
 
-def _close(node) -> int:
-    """The node's close() (files, bags), then destroy_node; 1 when close() failed, else 0.
+def _close(node, destroy: bool = True) -> int:
+    """The node's close() (files, bags), then (``destroy``) destroy_node; 1 when close() failed, else 0.
 
     Before its writers go away, each reliable one waits (ACK_WAIT in all) until every reader still
     matched has acknowledged every sample: a sample the recorder has not yet received could no
@@ -392,7 +401,8 @@ def _close(node) -> int:
         if left <= 0.0:
             break
         publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
-    node.destroy_node()
+    if destroy:
+        node.destroy_node()
     return failed
 
 
