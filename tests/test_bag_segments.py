@@ -233,6 +233,23 @@ def test_a_node_the_sequencer_names_as_lagging_is_restarted_unless_it_shares_the
         launcher.shutdown()
 
 
+def test_a_stall_the_sequencer_names_ends_the_run_with_every_process_s_last_lines(tmp_path):
+    from rps3.launcher import LaunchError
+    from rps3_msgs_py import contract as c
+    launcher = _launcher(tmp_path)
+    (tmp_path / "run").mkdir()
+    script = f"import time; print('{c.Status.STALLED} 1 2500 120', flush=True); time.sleep(60)"
+    launcher.processes.append(launcher._spawn("sequencer", "p1", [sys.executable, "-c", script], dict(os.environ),
+                                              tmp_path / "run" / "sequencer.log", ("sequencer",)))
+    try:
+        _until(lambda: launcher.stalled)
+        with pytest.raises(LaunchError, match=r"the lockstep loop of platform p1 stood at sample 2500 of "
+                                              r"episode 1 for 120 s \(graph.yaml stall_timeout\)\n p1/sequencer"):
+            launcher.supervise()
+    finally:
+        launcher.shutdown()
+
+
 def test_a_run_refuses_a_bag_that_already_exists_before_any_node_starts(tmp_path):
     from rps3.launcher import Platform
     _write(tmp_path / "bag", 0, 10)

@@ -6,7 +6,8 @@ one per node of its platform), prints contract.Status.CONNECTED once none does, 
 first episode only after every expected node has said it is connected; until then its diagnostics
 name the node it waits for. A follower of episodes that has not taken up the announced episode
 within takeup_timeout is named once (contract.Status.LAGGING, for the launcher to restart it) and
-in the diagnostics until it has. A malformed status is refused and counted, and the node runs on.
+in the diagnostics until it has; a lockstep episode standing at one sample for stall_timeout is
+named once per sample (contract.Status.STALLED). A malformed status is refused and counted, and the node runs on.
 Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
 """
 import json
@@ -25,6 +26,7 @@ from graph_waits import node_beside_test, wait_until  # noqa: E402
 OTHERS = [s.node_name for s in c.GRAPH_NODES if s is not c.SEQUENCER_NODE]
 QUIET = 3.0          # s without an episode while a node is not connected
 TAKEUP = 2.0         # s: the sequencer's takeup_timeout here
+STALL = 4.0          # s: its stall_timeout
 
 
 class FakeGraph:
@@ -88,7 +90,7 @@ def sequencer(tmp_path):
     args = find_executable(c.SEQUENCER_NODE) + [
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", "duration:=1.0",
         "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2",
-        "-p", f"takeup_timeout:={TAKEUP}"]
+        "-p", f"takeup_timeout:={TAKEUP}", "-p", f"stall_timeout:={STALL}"]
     log = tmp_path / "sequencer.log"
     with node_beside_test(args, env, log, "connection_test", FakeGraph) as (proc, _, fake):
         yield proc, fake, log
@@ -148,3 +150,18 @@ def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(s
                "every follower on the episode")
     threading.Event().wait(TAKEUP)
     assert log.read_text().count(lagging) == 2
+
+    # the plant's status: the loop stands at sample 5, then moves on
+    status = fake.keep[0]
+    said = lambda k: status.publish(fake.String(data=json.dumps({"episode": 0, "k": k, "done": False})))
+    said(5)
+    stalled = f"{c.Status.STALLED} 0 5 "
+    threading.Event().wait(STALL / 2)
+    assert stalled not in log.read_text()
+    wait_until(lambda: stalled in log.read_text(), STALL + 10, "the stall named")
+    wait_until(lambda: (fake.last(fake.diagnostics) or {}).get("protocol.level") == "ERROR", 5,
+               "diagnostics at ERROR")
+    said(6)
+    threading.Event().wait(STALL / 2)
+    text = log.read_text()
+    assert text.count(stalled) == 1 and f"{c.Status.STALLED} 0 6 " not in text

@@ -14,6 +14,10 @@ Each follower of episodes (contract.EPISODE_FOLLOWERS) says on node_status which
 taken up; one still behind the current episode ``takeup_timeout`` s after the announcement (or
 after a restarted one first spoke) is named once on stdout (``LAGGING <node> <index>``: the
 launcher restarts its process), in the log and in the diagnostics (``not_taken_up_by``).
+In lockstep, a running episode whose sample has not moved for ``stall_timeout`` s (the plant's
+``episode_status``) is named once: ``STALLED <index> <k> <s>`` on stdout (the launcher ends the run
+with every node's last words rather than wait for its timeout), an error in the log and
+``protocol.level`` ERROR on /diagnostics.
 
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
 The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
@@ -59,6 +63,12 @@ class SequencerNode(ros.GraphNode):
             "s (steady clock) after an episode's announcement by which each follower must have taken "
             "it up (else: LAGGING on stdout)", 1.0, 3600.0))
         self.takeup_timeout = self.get_parameter("takeup_timeout").value
+        self.declare_parameter("stall_timeout", 120.0, ros.describe(
+            "lockstep: s (steady clock) a running episode may stand at one sample before the "
+            "sequencer names the stall (STALLED on stdout)", 1.0, 3600.0))
+        self.stall_timeout = self.get_parameter("stall_timeout").value
+        self.moved_at = time.monotonic()          # when the current episode's sample last moved
+        self.stall_named: tuple[int, int] | None = None
         self.node_connected: dict[str, bool] = {}
         self.node_episode: dict[str, int] = {}
         self.followers = [s.node_name for s in c.EPISODE_FOLLOWERS if s.node_name in self.expected_nodes]
@@ -100,6 +110,11 @@ class SequencerNode(ros.GraphNode):
             return
         if self.identify_due:
             self.call_identify()
+        if self.stalled_for() > self.stall_timeout and self.stall_named != (self.current, self.progress[0]):
+            self.stall_named = (self.current, self.progress[0])
+            self.get_logger().error(f"the lockstep loop has stood at sample {self.progress[0]} of episode "
+                                    f"{self.current} for {self.stalled_for():.0f} s")
+            print(f"{c.Status.STALLED} {self.current} {self.progress[0]} {self.stalled_for():.0f}", flush=True)
         if not self.finished:
             for node in self.lagging(self.takeup_timeout):
                 if (node, self.current) not in self.lagging_named:
@@ -107,6 +122,14 @@ class SequencerNode(ros.GraphNode):
                     self.get_logger().warning(f"{node} has not taken up episode {self.current} "
                                               f"{self.takeup_timeout:g} s after it was announced")
                     print(f"{c.Status.LAGGING} {node} {self.current}", flush=True)
+
+    def stalled_for(self) -> float:
+        """Lockstep, an episode running (not the identification's solve, not the end): s since its
+        sample last moved; 0 otherwise."""
+        if self.clock_mode != "lockstep" or self.current < 0 or self.finished or self.failure \
+                or self.waiting_identification or self.identify_due:
+            return 0.0
+        return time.monotonic() - self.moved_at
 
     def lagging(self, longer_than: float = 0.0) -> list[str]:
         """The followers that have not taken up the current episode, for longer than ``longer_than`` s."""
@@ -144,6 +167,7 @@ class SequencerNode(ros.GraphNode):
     def announce(self, index: int) -> None:
         self.current = index
         self.behind_since = dict.fromkeys(self.followers, time.monotonic())
+        self.moved_at = time.monotonic()
         self.last_progress = -1
         episode = self.schedule[index]
         self.progress = (0, episode.samples)
@@ -158,6 +182,8 @@ class SequencerNode(ros.GraphNode):
         if status["episode"] != episode.index:
             return
         k = status["k"]
+        if k != self.progress[0]:
+            self.moved_at = time.monotonic()
         self.progress = (k, episode.samples)
         step = max(1, int(self.progress_every * episode.samples))
         if k // step > self.last_progress:
@@ -228,6 +254,9 @@ class SequencerNode(ros.GraphNode):
         waiting = self.waiting_for()
         if self.failure:
             level, message = "ERROR", self.failure
+        elif self.stall_named is not None and self.stalled_for() > self.stall_timeout:
+            level, message = "ERROR", (f"the lockstep loop has stood at sample {self.progress[0]} for "
+                                       f"{self.stalled_for():.0f} s")
         elif waiting == "graph":
             waiting_on = self.nodes_not_connected() + ([] if self.connected.done() else [self.get_name()])
             level, message = "OK", f"waiting for the graph: not connected yet: {', '.join(waiting_on)}"

@@ -212,7 +212,8 @@ class Status:
     DONE = "DONE"               # DONE <index>: the run's last episode ended
     RECORDED = "RECORDED"       # the recorder holds the run's last command
     LAGGING = "LAGGING"         # LAGGING <node> <index>: the node has not taken up the episode (takeup_timeout)
-    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE, LAGGING)
+    STALLED = "STALLED"         # STALLED <index> <k> <s>: lockstep, the episode stood at sample k (stall_timeout)
+    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE, LAGGING, STALLED)
 
 
 # In the line a node logs while some of its inputs have no publisher: the topics follow it.

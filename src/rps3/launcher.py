@@ -150,6 +150,7 @@ class GraphLauncher:
         # (namespace, episode, k, {label: (main thread, other threads) CPU s}) at each progress line
         self.cpu_marks: list[tuple[str, int, int, dict[str, tuple[float, float]]]] = []
         self.lagging: list[tuple[str, str, int]] = []    # (namespace, node, episode) the sequencer named
+        self.stalled: list[tuple[str, int, int, float]] = []    # (namespace, episode, k, s) it named
         self._stop = threading.Event()
 
     # ---- start -------------------------------------------------------------------------------
@@ -160,7 +161,8 @@ class GraphLauncher:
         per_node = {
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers,
-                                         "takeup_timeout": self.graph_config.takeup_timeout},
+                                         "takeup_timeout": self.graph_config.takeup_timeout,
+                                         "stall_timeout": self.graph_config.stall_timeout},
             c.RECORDER_NODE.node_name: {"middleware_niceness": self.graph_config.recorder_middleware_niceness},
         }
         process_niceness = {name: self.graph_config.niceness_of(members)
@@ -286,15 +288,25 @@ class GraphLauncher:
             self.done.add(proc.namespace)
         elif words[0] == c.Status.LAGGING:
             self.lagging.append((proc.namespace, words[1], int(words[2])))    # supervise() acts on it
+        elif words[0] == c.Status.STALLED:
+            self.stalled.append((proc.namespace, int(words[1]), int(words[2]), float(words[3])))
 
     # ---- supervise ---------------------------------------------------------------------------
     def supervise(self) -> None:
         """One look at every process's start-up and at the sequencer's word on the nodes:
-        :meth:`check_started`, :meth:`check_connected`, :meth:`check_lagging`. :meth:`wait` does it
-        all along; a caller that drives the run itself calls it while it waits."""
+        :meth:`check_started`, :meth:`check_connected`, :meth:`check_lagging`, and a lockstep loop
+        the sequencer named as stalled (contract.Status.STALLED) ends the run with every process's
+        last lines. :meth:`wait` does it all along; a caller that drives the run itself calls it
+        while it waits."""
         self.check_started()
         self.check_connected()
         self.check_lagging()
+        if self.stalled:
+            namespace, episode, k, seconds = self.stalled[0]
+            where = f"platform {namespace}" if namespace else "the platform"
+            tails = "".join(f"\n {proc.label} ({proc.log}):{_tail(proc.log, 4)}" for proc in self.processes)
+            raise LaunchError(f"the lockstep loop of {where} stood at sample {k} of episode {episode} for "
+                              f"{seconds:g} s (graph.yaml stall_timeout){tails}")
 
     def check_connected(self) -> None:
         """A running process that came up but has not said it is connected (contract.Status.CONNECTED:

@@ -57,6 +57,10 @@ class GraphConfig:
     # it up (the sequencer's parameter; a node that has not is restarted, within connect_attempts).
     takeup_timeout: float = quantity(30.0, unit="s", lo=1.0, hi=3600.0,
                                      doc="episode announced -> every follower has taken it up")
+    # Lockstep: how long a running episode may stand at one sample before the sequencer names the
+    # stall and the launcher ends the run (the sequencer's parameter).
+    stall_timeout: float = quantity(120.0, unit="s", lo=1.0, hi=3600.0,
+                                    doc="lockstep episode standing at one sample -> the run ends")
 
     def validate(self, where: str) -> None:
         seen: set[str] = set()

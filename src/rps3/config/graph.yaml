@@ -62,3 +62,11 @@ connect_attempts: 3
 # estimator that never took up an episode. Measured here (graph tests, separate and composed, the
 # recorder's receive times of the announcement and of the statuses): 0-0.25 s.
 takeup_timeout: 30 s
+
+# Lockstep: a running episode whose sample has not moved this long (the plant's episode_status)
+# is named by the sequencer (STALLED, an error in its log, protocol.level ERROR on /diagnostics)
+# and the launcher ends the run with every process's last lines, instead of waiting for the run's
+# own timeout (400 s in the graph tests: the CI stalls above cost that much each). Far longer than
+# a killed node's restart (a cold start is 3-10 s here, startup_timeout above); the
+# identification's solve is not an episode and does not count.
+stall_timeout: 120 s
