@@ -102,6 +102,8 @@ class SequencerNode(ros.GraphNode):
                        "namespace": self.get_namespace()}
 
     def on_tick(self) -> None:
+        if self.done.done():
+            return                  # finished: maybe destroyed already (ros.run_nodes)
         if self.current < 0:
             if not self.graph_connected():
                 return

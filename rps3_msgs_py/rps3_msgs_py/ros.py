@@ -288,7 +288,6 @@ def run_nodes(factories: list[Callable], args=None) -> int:
     stop = StopRequest()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
-    retired: list = []            # nodes done and closed while others ran on
     code = 0
     profiler = None
     try:
@@ -334,16 +333,15 @@ def run_nodes(factories: list[Callable], args=None) -> int:
                     running = []
                     break
                 running.remove(node)
-                if running:                 # the others go on without it
-                    # Its handles live on until the process ends: the EventsExecutor can still hold
-                    # an event of its timers, and a destroyed node's callback raised InvalidHandle
-                    # out of the spin (seen: a container ended 1 after its sequencer finished).
+                if running:                 # the others go on without it (and its writers go now,
+                    # so that a recorder beside it sees them gone). The EventsExecutor can still hold
+                    # an event of its timers: GraphNode's callbacks do nothing once the node is done
+                    # (seen: a destroyed sequencer's diagnostics raised InvalidHandle out of the spin).
                     for timer in node.timers:
                         timer.cancel()
                     executor.remove_node(node)
-                    code = code or _close(node, destroy=False)
+                    code = code or _close(node, time.monotonic() + ACK_WAIT)
                     nodes.remove(node)
-                    retired.append(node)
             if running:
                 if changed[0].done():
                     changed[0] = rclpy.task.Future()
@@ -361,11 +359,10 @@ def run_nodes(factories: list[Callable], args=None) -> int:
             profiler.disable()
             label = "+".join(n.get_name() for n in nodes) or "process"
             profiler.dump_stats(os.path.join(os.environ["RPS3_PROFILE_DIR"], f"{label}-{os.getpid()}.prof"))
+        acked_by = time.monotonic() + ACK_WAIT         # one budget for all the process's nodes
         for node in nodes:
-            failed = _close(node)
+            failed = _close(node, acked_by)
             code = code or failed
-        for node in retired:
-            node.destroy_node()
         try:
             rclpy.try_shutdown()
         except RuntimeError as exc:     # the context was shut down meanwhile (a race in rclpy)
@@ -378,13 +375,16 @@ CONNECT_POLL = 0.2          # s between two checks of a node's inputs, until it 
 CONNECT_LOG_AFTER = 5.0     # s: a node still not connected then says what it waits for...
 CONNECT_LOG_EVERY = 15.0    # s: ...and again this often
 
-ACK_WAIT = 1.0       # s, per node at shutdown: for its readers to acknowledge what it published
+# s at shutdown, per process (a container's nodes share it): for the readers to acknowledge what
+# its writers published. Per node, a container's 7 nodes could take 7 s, beyond the launcher's
+# SIGINT grace (rps3.launcher.GRACE_SIGINT, 5 s).
+ACK_WAIT = 1.0
 
 
-def _close(node, destroy: bool = True) -> int:
-    """The node's close() (files, bags), then (``destroy``) destroy_node; 1 when close() failed, else 0.
+def _close(node, acked_by: float) -> int:
+    """The node's close() (files, bags), then destroy_node; 1 when close() failed, else 0.
 
-    Before its writers go away, each reliable one waits (ACK_WAIT in all) until every reader still
+    Before its writers go away, each reliable one waits (until ``acked_by``, steady s) until every reader still
     matched has acknowledged every sample: a sample the recorder has not yet received could no
     longer be repaired once its writer is gone (seen under load: the last 2 rod samples of an
     interrupted run missing from the bag). Best-effort writers return at once."""
@@ -395,14 +395,12 @@ def _close(node, destroy: bool = True) -> int:
         print(f"{node.get_name()} close: {exc}", file=sys.stderr)
         failed = 1
     from rclpy.duration import Duration
-    deadline = time.monotonic() + ACK_WAIT
     for publisher in list(node.publishers):
-        left = deadline - time.monotonic()
+        left = acked_by - time.monotonic()
         if left <= 0.0:
             break
         publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
-    if destroy:
-        node.destroy_node()
+    node.destroy_node()
     return failed
 
 
@@ -467,6 +465,8 @@ class GraphNode(rclpy.node.Node):
         writer of a topic cannot receive it, whatever the writer's side believes). Each change goes
         out on ``node_status``; a node still waiting says on what, after CONNECT_LOG_AFTER s and
         every CONNECT_LOG_EVERY s after that."""
+        if self.done.done():
+            return
         missing = sorted(name for name, count in self.input_publishers.items() if self.count_publishers(name) < count)
         now = time.monotonic()
         if not missing:       # logged before it is said: the log's order is then the graph's
@@ -500,6 +500,8 @@ class GraphNode(rclpy.node.Node):
         return {}
 
     def publish_diagnostics(self) -> None:
+        if self.done.done():
+            return                  # finished: maybe destroyed already (run_nodes)
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         values = {"rejected_messages": self.rejected, "clock_mode": self.clock_mode,
                   "scheduling": self.scheduling,
