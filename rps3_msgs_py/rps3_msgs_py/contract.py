@@ -171,7 +171,7 @@ RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run con
 ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null, False resets")
 VALVE_GATE = Topic("valve_gate", "std_msgs/msg/String", "latched", "JSON plant/driver command gate state on change")
 NODE_STATUS = Topic("node_status", "std_msgs/msg/String", "status",
-                    "JSON connection state of one node: its inputs that have no publisher yet")
+                    "JSON state of one node: its inputs without a publisher yet, the episode it took up")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
