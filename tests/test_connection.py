@@ -11,7 +11,6 @@ named once per sample (contract.Status.STALLED). A malformed status is refused a
 Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
 """
 import json
-import os
 import threading
 
 import pytest
@@ -84,9 +83,8 @@ class FakeGraph:
 
 @pytest.fixture
 def sequencer(tmp_path):
-    from rps3.launcher import find_executable
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
-               ROS_LOG_DIR=str(tmp_path))
+    from rps3.launcher import find_executable, node_environment
+    env = node_environment(tmp_path)                 # as the launcher starts a node
     args = find_executable(c.SEQUENCER_NODE) + [
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", "duration:=1.0",
         "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2",

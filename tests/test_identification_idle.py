@@ -9,7 +9,6 @@ samples missing is refused at once, naming them, instead of waiting for samples 
 Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
 """
 import json
-import os
 import threading
 from dataclasses import replace
 
@@ -87,9 +86,8 @@ class FakeGraph:
 
 @pytest.fixture
 def graph(tmp_path):
-    from rps3.launcher import find_executable
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
-               ROS_LOG_DIR=str(tmp_path))
+    from rps3.launcher import find_executable, node_environment
+    env = node_environment(tmp_path)                 # as the launcher starts a node
     args = find_executable(c.IDENTIFICATION_NODE) + [
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", f"duration:={OPTIONS.duration}",
         "-p", f"identification_duration:={OPTIONS.identification_duration}",
