@@ -6,7 +6,11 @@ stamped t_k arrives at the plant), the share of cycles whose command arrived wit
 cycle the plant could not even publish counts as missed), CPU per node, and the samples the
 recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep and the
 same nice value as the plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
-that woke within 1 ms of their deadline.
+that woke within 1 ms of their deadline. Then the real-time messaging floor
+(rps3.benchmarks.messaging_floor.real_time_floor): the same loop publishing the contract's
+measurement to a controller process that answers at once, with the graph's other readers
+beside, against a bare loop of its own run: what separate Python processes can do before any
+node computes anything.
 
 Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
 and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed;
@@ -35,25 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config.graph import LAYOUTS
-
-BARE_LOOP = r"""
-import sys, time, numpy as np
-from rps3.scheduling import apply_niceness
-seconds, out, niceness = float(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-print("rps3 bench graph: bare loop", apply_niceness(niceness), file=sys.stderr, flush=True)
-period = 1_000_000
-n = int(seconds * 1000)
-wake = np.empty(n, dtype=np.int64)
-deadline = time.monotonic_ns() + period
-for i in range(n):
-    now = time.monotonic_ns()
-    if now < deadline:
-        time.sleep((deadline - now) * 1e-9)
-    wake[i] = time.monotonic_ns() - deadline      # lateness of this cycle
-    deadline += period
-np.save(out, wake)
-"""
-
+from .messaging_floor import BARE_LOOP
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("graph", help="real-time and lockstep figures of the ROS 2 graph",
@@ -131,7 +117,7 @@ def main(args) -> int:
     log = lambda text: print(f"rps3 bench graph: {text}", file=sys.stderr, flush=True)
     if args.skip != "real_time":
         for layout in args.layouts:
-            real_time(args, layout, root / layout, log)
+            real_time(args, layout, root / layout, log, reference=layout == args.layouts[0])
     if args.skip != "lockstep":
         for layout in args.layouts:
             lockstep(args, layout, root / layout, log, reference=layout == args.layouts[0])
@@ -139,7 +125,9 @@ def main(args) -> int:
     return 0
 
 
-def real_time(args, layout: str, root: Path, log) -> None:
+def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
+    """The real-time figures of one layout; the real-time messaging floor only with
+    ``reference`` (the first layout measured)."""
     from ..launcher import Platform, run_graph
     from rps3_msgs_py.run import RunOptions
     from rps3_msgs_py import contract as c
@@ -198,6 +186,15 @@ def real_time(args, layout: str, root: Path, log) -> None:
         print(f"  bare 1 kHz Python loop (floor): {100 * floor_share:6.2f} % of {wake.size} cycles woke within 1 ms "
               f"(lateness p50 {_pct(wake, 50) * 1e3:.1f} us, p99 {_pct(wake, 99) * 1e3:.1f} us, max {wake.max():.1f} ms)")
         print(f"  graph misses beyond the floor: {100 * (floor_share - graph_share):6.2f} % of cycles (target <= 1 %)")
+    if reference:
+        log("real time: the messaging floor (plant loop and an answering controller, no computation)")
+        from .messaging_floor import real_time_floor
+        floor = real_time_floor(seconds=seconds)
+        print(f"  messaging floor: {100 * floor['round_trip_share']:6.2f} % of {floor['cycles']} cycles answered within "
+              f"1 ms by a controller process that computes nothing ({floor['passive_readers']} passive reader "
+              f"processes; round trip p50 {floor['round_trip_p50_us']:.0f} us, p99 {floor['round_trip_p99_us']:.0f} us), "
+              f"bare loop {100 * floor['bare_loop_share']:.2f} % in the same run: misses "
+              f"{100 * (floor['bare_loop_share'] - floor['round_trip_share']):.2f} % beyond it before any node's work")
     wall = outcome["wall_seconds"]
     print("  CPU per node (s of CPU per s of run, startup included): "
           + ", ".join(f"{n} {v / wall:.2f}" for n, v in outcome["cpu_seconds"].items()))
