@@ -382,14 +382,8 @@ def _held_by_the_controller(r: KillRun, kill: Kill, stream: Stream, last_stamp: 
 
 
 def _judged_window(r: KillRun, kill: Kill, resumed_stamp: int) -> tuple[int, int]:
-    """[lo, hi): JUDGED_FOR after the rejoin blend (+ margin) that followed the restart. For the
-    estimator, the JUDGED_FOR before the next kill instead: a restarted estimator has no memory and
-    learns again from ARC's theta_hat(0), as at the start of a run (seen in CI: 8.8 mm right after
-    the blend, 3.3 mm before the kill), so its recovery is whether the graph tracks again by then."""
-    if kill.node == c.ESTIMATOR_NODE.node_name:
-        hi = _kill_stamp(r, r.kills[KILL_ORDER[KILL_ORDER.index(kill.node) + 1]])
-        blended = resumed_stamp + int((r.safety.resume.rejoin_time + REJOIN_MARGIN) * 1e9)
-        return max(hi - int(JUDGED_FOR * 1e9), blended), hi
+    """[lo, hi): JUDGED_FOR after the rejoin blend (+ margin) that followed the restart (the
+    estimator's too: it resumes from its checkpoint, it does not learn again from theta_hat(0))."""
     lo = resumed_stamp + int((r.safety.resume.rejoin_time + REJOIN_MARGIN) * 1e9)
     return lo, lo + int(JUDGED_FOR * 1e9)
 
@@ -465,16 +459,33 @@ def test_estimator_killed_the_controller_holds_null_until_it_is_back(kill_run):
     """Estimator SIGKILLed (ARC needs its estimates): the controller's estimate watchdog
     (estimate_timeout, 20 ms) holds null: no recorded spool off null later than estimate_timeout +
     spool settling + one freeze after the last estimate, only null sent while it is dead. Restarted,
-    it starts again (from ARC's theta_hat(0), it has no memory) and publishes finite estimates, and
-    the controller's estimate input is fresh again."""
+    it resumes from the estimate its predecessor kept (the checkpoint, at most checkpoint_every
+    samples old), not from ARC's theta_hat(0), publishes finite estimates, and the controller's
+    estimate input is fresh again."""
     r = kill_run
     kill, last, _ = _outage(r, "estimator")
     timeout = r.safety.watchdog.estimate_timeout
     _time_to_safe(r, kill, last, _resume_bound(r, kill), timeout + SPOOL_SETTLING + FREEZE)
-    _held_by_the_controller(r, kill, r.streams[c.ESTIMATES.name], last, timeout)
-    new = _before_next_kill(r, kill, r.streams[c.ESTIMATES.name])
+    estimates = r.streams[c.ESTIMATES.name]
+    _held_by_the_controller(r, kill, estimates, last, timeout)
+    new = _before_next_kill(r, kill, estimates)
     assert np.count_nonzero(new) >= 100, f"restarted estimator: {np.count_nonzero(new)} estimates recorded"
+    _resumed_where_it_died(estimates, new, last)
     _input_fresh_again(r, kill, "estimate", timeout)
+
+
+def _resumed_where_it_died(estimates: Stream, new: np.ndarray, last: int) -> None:
+    """The restarted estimator's first estimate of a sample is near its predecessor's last one,
+    and much nearer than the initial estimate (ARC's theta_hat(0), stamped before the episode's
+    first sample) is: the checkpoint carried the learning across the restart."""
+    died_with = estimates.values[np.flatnonzero(estimates.stamps == last)[0]]
+    initial = estimates.values[np.argmin(estimates.stamps)]
+    first = estimates.values[next(i for i in np.flatnonzero(new) if estimates.stamps[i] > last)]
+    learnt = np.linalg.norm(initial - died_with)
+    assert learnt > 1.0, f"the estimate had moved only {learnt:.3g} from its initial value: nothing to resume"
+    gap = np.linalg.norm(first - died_with)
+    assert gap < 0.25 * learnt, (f"restarted estimator {gap:.3g} from its predecessor's last estimate "
+                                 f"({learnt:.3g} from the initial one): it did not resume")
 
 
 def test_controller_killed_the_plant_holds_null_until_a_restart_on_a_new_epoch(kill_run):

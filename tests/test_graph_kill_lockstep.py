@@ -38,8 +38,10 @@ SECONDS = 17.0                 # simulated tracking
 # comes last, more than 5 s after the controller's restart: it replays from the oldest rod sample
 # held and needs u(k-1) for each, and a restarted controller publishes no commands before the
 # sample it joined at, so an estimator restarted sooner waits for a command that never comes
-# (README, "Safety and faults"); and it re-learns from its initial estimate, which leaves the rods
-# about 1 mm further from the plan for the rest of the run.
+# (README, "Safety and faults"). It resumes from the estimate its predecessor kept (the checkpoint,
+# rps3_controller.estimator_node), so the rods are as close to the plan as in the undisturbed run
+# at the same time (re-learning from theta_hat(0), as before the checkpoint, left them about 1 mm
+# further for the rest of the run).
 KILLS = (("controller", 2.0), ("trajectory", 5.0), ("controller", 8.0), ("estimator", 14.0))
 DEAD_FOR = 1.0                 # wall s between a kill and its restart
 RESUME_MARGIN = 0.5e-3         # m: beyond the undisturbed run's worst rod error in the same window
@@ -172,9 +174,8 @@ def test_tracking_recovers_after_each_restart(run):
     """Once the rejoin blend is over, the rods are as close to the plan as the undisturbed run
     (the in-process runner, same seed) within half a millimetre: in the same window after each of
     the controller's restarts (re-initialised where the plant waited: its observer and model state
-    start afresh, the estimate is the running estimator's) and the trajectory node's (it has no
-    state to lose); after the estimator's, which re-learns from its initial estimate as at the
-    start of an episode, as in the undisturbed run's window at the same time after its own start."""
+    start afresh, the estimate is the running estimator's), the trajectory node's (it has no
+    state to lose) and the estimator's (it resumes from its checkpoint)."""
     from rps3.config.safety import load_safety_config
     rejoin = load_safety_config().resume.rejoin_time
     e, plan, rods, ref = run["episode"], run["plan"], run["rods"], run["undisturbed"]
@@ -186,9 +187,6 @@ def test_tracking_recovers_after_each_restart(run):
         window = range(start, min(start + 1000, e.samples))
         error = max(float(np.max(np.abs(rods[e.stamp_ns(k)] - plan.position[k]))) for k in window)
         normal = undisturbed(window)
-        if node == "estimator":
-            offset = start - int(at * 1000)
-            normal = max(normal, undisturbed(range(offset, offset + len(window))))
         print(f"\n{node} restart at {at} s: worst rod error {error * 1e3:.2f} mm over samples "
               f"{window.start}-{window.stop} (undisturbed run {normal * 1e3:.2f} mm)")
         assert error < normal + RESUME_MARGIN, f"{node} at {at} s: {error * 1e3:.2f} mm after the rejoin"

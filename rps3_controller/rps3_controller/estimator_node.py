@@ -10,11 +10,25 @@ newest command while the plant would still hold it, then the null voltage its wa
 
 /diagnostics (issue 5): the estimator's health (rps3.supervisor.estimator_health: covariance,
 excitation, active bounds, rejected updates), the loop timing of its steps and refused messages.
+
+A restart resumes from the last estimate, not from theta_hat(0): every ``checkpoint_every``
+samples the node writes the estimate in force to ``checkpoint_file`` (:class:`EstimateCheckpoint`,
+replaced atomically; the launcher gives each platform's estimator one in the run directory and
+clears it when a run starts), and a node whose first sample of an episode is not sample 0 (it
+joins the episode under way: a restart) starts there from the checkpoint of that episode (the
+covariance starts afresh, as from theta_hat(0)). A file on disk, not a latched topic: transient-local data lives in its
+writer's history and dies with the process it would have to outlive. A checkpoint that is
+malformed, of another episode or run, or outside B_theta (Eq. 16) is ignored with a warning that
+says why.
 """
 from __future__ import annotations
 
+import json
+import os
 import sys
 import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -25,6 +39,59 @@ from rps3.experiment import ADAPTIVE
 
 from .episode import EstimatorCore
 from .nodes_common import EpisodeNode, command_reader
+
+
+@dataclass(frozen=True)
+class EstimateCheckpoint:
+    """The estimate in force after sample ``k`` of one episode (``episode`` index, its
+    ``start_ns``, its ``controller``): theta_hat rows [b, A_f, theta3] per axis (SI, as on
+    ``estimates``) and theta_b (bar/s)."""
+    episode: int
+    start_ns: int
+    controller: str
+    k: int
+    theta: tuple[tuple[float, float, float], ...]
+    theta_b: tuple[float, float, float]
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "EstimateCheckpoint":
+        """Parse and check one checkpoint; ValueError names the field that is wrong."""
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not JSON ({exc.msg})") from None
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+        for name, kind in (("episode", int), ("start_ns", int), ("controller", str), ("k", int)):
+            if not isinstance(data.get(name), kind) or isinstance(data.get(name), bool):
+                raise ValueError(f"{name}: {data.get(name)!r} is not a {kind.__name__}")
+        theta = _finite_array(data, "theta", (3, 3))
+        theta_b = _finite_array(data, "theta_b", (3,))
+        return cls(data["episode"], data["start_ns"], data["controller"], data["k"],
+                   tuple(map(tuple, theta.tolist())), tuple(theta_b.tolist()))
+
+    def is_for(self, episode: c.Episode) -> bool:
+        return (self.episode, self.start_ns, self.controller) == (episode.index, episode.start_ns,
+                                                                  episode.controller)
+
+    def write(self, path: Path) -> None:
+        """Replace ``path`` at once: a reader (a restart) never sees half a file."""
+        partial = path.with_name(path.name + ".partial")
+        partial.write_text(self.to_json())
+        os.replace(partial, path)
+
+
+def _finite_array(data: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        value = np.asarray(data.get(name), dtype=float)
+    except (TypeError, ValueError):
+        value = None
+    if value is None or value.shape != shape or not np.all(np.isfinite(value)):
+        raise ValueError(f"{name}: not {' x '.join(map(str, shape))} finite numbers")
+    return value
 
 
 class EstimatorNode(EpisodeNode):
@@ -42,6 +109,19 @@ class EstimatorNode(EpisodeNode):
         from rps3.config.safety import load_safety_config
         safety = load_safety_config(self.get_parameter("safety_config").value or None)
         self.command_timeout_ns = int(round(safety.watchdog.command_timeout * 1e9))
+        self.declare_parameter("checkpoint_file", "", ros.describe(
+            "file the estimate in force is kept in, and a restart resumes from ('' = none)"))
+        self.declare_parameter("checkpoint_every", 100, ros.describe(
+            "samples between two checkpoints", 1, 100000, integer=True))
+        path = self.get_parameter("checkpoint_file").value
+        self.checkpoint_file = Path(path) if path else None
+        self.checkpoint_every = self.get_parameter("checkpoint_every").value
+        if self.checkpoint_file is not None:
+            try:
+                self.checkpoint_file.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ValueError(f"checkpoint_file = {path!r}: its directory cannot be made "
+                                 f"({exc.strerror})") from None
         self.newest_command: tuple[int, np.ndarray] | None = None
         from rps3.supervisor import LoopTiming
         self.loop_timing = LoopTiming(self.dt)
@@ -63,6 +143,30 @@ class EstimatorNode(EpisodeNode):
         self.core = EstimatorCore(episode, self.settings, self.trajectory, self.identified)
         theta, theta_b = self.core.initial()
         self.pub.publish(ros.encode_estimates(self.encoder, episode.stamp_ns(-1), theta, theta_b))
+
+    def resume(self, episode: c.Episode) -> None:
+        """Start from the checkpoint of this episode, if a predecessor left one."""
+        if self.checkpoint_file is None or not self.checkpoint_file.exists():
+            return
+        try:
+            checkpoint = EstimateCheckpoint.from_json(self.checkpoint_file.read_text())
+            if not checkpoint.is_for(episode):
+                return                           # a previous episode's or run's: not this estimate
+            self.core.estimator.reset(np.array(checkpoint.theta), np.array(checkpoint.theta_b))
+        except (OSError, ValueError) as exc:
+            self.get_logger().warning(f"checkpoint {self.checkpoint_file} ignored: {exc}")
+            return
+        self.get_logger().info(f"episode {episode.index}: resumed from the estimate after sample "
+                               f"{checkpoint.k} ({self.checkpoint_file})")
+
+    def keep_checkpoint(self, episode: c.Episode, theta, theta_b) -> None:
+        try:
+            EstimateCheckpoint(episode.index, episode.start_ns, episode.controller, self.k,
+                               tuple(map(tuple, np.asarray(theta).tolist())),
+                               tuple(np.asarray(theta_b).tolist())).write(self.checkpoint_file)
+        except OSError as exc:            # a full disk must not stop the estimates
+            self.get_logger().warning(f"checkpoint {self.checkpoint_file} not written: {exc}",
+                                      throttle_duration_sec=10.0)
 
     def on_command(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands,
@@ -126,9 +230,13 @@ class EstimatorNode(EpisodeNode):
             measurement = self.measurement(stamp, self.k)
             if measurement is None:
                 return
+            if self.first and self.k > 0:
+                self.resume(episode)          # joining an episode under way: a restart
             theta, theta_b = core.step(self.k, measurement, u_previous, first=self.first)
             self.first = False
             self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:
+                self.keep_checkpoint(episode, theta, theta_b)
             self.loop_timing.tick(time.monotonic())
             self.commands.pop(previous, None)
             self.k += 1

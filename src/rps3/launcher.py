@@ -12,7 +12,9 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * the launcher's pid in ``RPS3_SUPERVISOR_PID``: a node whose launcher is gone (SIGKILLed, say)
   stops itself as on SIGINT instead of running on as an orphan (rps3_msgs_py.ros.StopRequest),
 * the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
-  by the node itself: rps3.scheduling).
+  by the node itself: rps3.scheduling),
+* for the estimator, ``<run>/state/<namespace>/estimator_checkpoint.json``, the estimate a
+  restarted estimator resumes from (rps3_controller.estimator_node; cleared when a run starts).
 
 Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to every process group at
 once, then SIGTERM, then SIGKILL, with a grace period each. The recorder writes what is still
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -189,6 +192,7 @@ class GraphLauncher:
             if Path(platform.bag).exists():
                 raise BagError(f"bag {platform.bag}: already exists (choose another name)")
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(self.run_dir / "state", ignore_errors=True)    # an earlier run's estimates
         params = self.parameters_file()
         several = len(self.platforms) > 1
         for platform in self.platforms:
@@ -204,9 +208,16 @@ class GraphLauncher:
                     args += c.clock_remap(platform.namespace)
                 if c.RECORDER_NODE.node_name in members:
                     args += ["-p", f"bag_path:={platform.bag}"]
+                if c.ESTIMATOR_NODE.node_name in members:
+                    args += ["-p", f"checkpoint_file:={self.checkpoint_file(platform)}"]
                 log = log_dir / f"{name}.log"
                 self.processes.append(self._spawn(name, platform.namespace, args, env, log, members))
         self._write_processes()
+
+    def checkpoint_file(self, platform: Platform) -> Path:
+        """Where the platform's estimator keeps the estimate a restart resumes from (a file per run:
+        the directory is cleared when the run starts)."""
+        return self.run_dir / "state" / (platform.namespace or "root") / "estimator_checkpoint.json"
 
     def _write_processes(self) -> None:
         (self.run_dir / "processes.json").write_text(json.dumps(
