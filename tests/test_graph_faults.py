@@ -158,7 +158,8 @@ class Run:
         # the rods' plan, as every node derives it from the run's configuration (rps3_msgs_py.run)
         from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
         options = RunOptions(**config["options"])
-        self.desired = trajectory_of(episode, scenario_of(options), settings_of(options)).position
+        self.plan = trajectory_of(episode, scenario_of(options), settings_of(options))
+        self.desired = self.plan.position
         from rps3.config.platform import load_platform_config
         self.null = load_platform_config().valve.null_voltage
         self.at_null = np.all(self.u == self.null, axis=1)
@@ -333,17 +334,19 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     assert not run.at_null[k_resume:k_resume + 20].all() and not run.at_null[-100:].all()
     assert np.abs(run.u[k_resume] - run.null).max() < 0.5, "the first command after the reset jumped off null"
     # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
-    # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag,
-    # the rods must follow that blend within the monitor's tracking-error limit; a controller that
-    # went for the trajectory at once would race across the offset and leave the blend behind.
-    from rps3.trajectory import smooth_ramp
+    # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag's
+    # rods (at rest after the e-stop) and the plan, the rods must follow that blend within the
+    # monitor's tracking-error limit; a controller that went for the trajectory at once would race
+    # across the offset and leave the blend behind.
+    from rps3.supervisor import RejoinReference
     rejoin = safety.resume.rejoin_time
     limit = safety.monitor.tracking_error_limit
     hold = run.truth[k_resume][ROD]
     offset = np.abs(run.desired[k_resume] - hold)
     blend = (run.time >= run.time[k_resume]) & (run.time < run.time[k_resume] + rejoin)
-    ramp = smooth_ramp(run.time[blend] - run.time[k_resume], rejoin)[0][:, None]
-    blended = hold + ramp * (run.desired[blend] - hold)
+    reference = RejoinReference(rejoin)
+    reference.start(run.time[k_resume], run.plan.reference(k_resume), hold)
+    blended = np.array([reference.apply(run.plan.reference(k), run.time[k]).position for k in np.flatnonzero(blend)])
     off_blend = float(np.max(np.abs(run.truth[blend][:, ROD] - blended)))
     speed = np.max(np.abs(run.truth[blend][:, ROD_SPEED]), axis=0)
     healthy = (run.time > 0.5) & (run.time < run.time[k_estop])

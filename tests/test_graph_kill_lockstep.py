@@ -300,3 +300,26 @@ def test_a_restarted_controller_answers_only_the_sample_the_plant_waits_for():
         assert [k for k, _ in harness.sent] == [2900, 2901] and harness.sent[1][1] > harness.sent[0][1], harness.sent
     finally:
         harness.close()
+
+
+def test_the_rods_keep_near_the_plan_through_each_controller_rejoin(run):
+    """A restarted controller joins while the rods still move with the plan (simulated time stood
+    still): its rejoin starts from their velocity and acceleration (rps3.velocity.rod_motion), so
+    through the blend the rods stay within the monitor's tracking-error limit plus the error they
+    had before the kill (the blend inherits it). Measured: 8.6 mm (error before 5.1 mm) and 7.9 mm
+    (3.0 mm); a rejoin from rest braked them to 31.5 and 14.3 mm behind the plan."""
+    from rps3.config.safety import load_safety_config
+    limit = load_safety_config().monitor.tracking_error_limit
+    e, plan, rods = run["episode"], run["plan"], run["rods"]
+
+    def worst(ks):
+        return max(float(np.max(np.abs(rods[e.stamp_ns(k)] - plan.position[k]))) for k in ks)
+    for node, at in KILLS:
+        if node != "controller":
+            continue
+        k = int(at * 1000)
+        before, through = worst(range(k - 1000, k)), worst(range(k, min(k + 2500, e.samples)))
+        print(f"\ncontroller restart at {at} s: rods at most {through * 1e3:.2f} mm off the plan through the "
+              f"rejoin (before the kill {before * 1e3:.2f} mm)")
+        assert through < limit + before, (f"controller restart at {at} s: rods {through * 1e3:.1f} mm off the plan "
+                                          f"through the rejoin")

@@ -114,7 +114,7 @@ def test_blended_reference_is_off_the_plan_and_gets_its_own_model(model, setting
     plan_ref = traj.reference(k)
     assert on_plan(plan_ref)
     rejoin = RejoinReference(1.0)
-    rejoin.start(3.8, traj.position[k] + np.array([0.02, -0.015, 0.01]))
+    rejoin.start(3.8, traj.reference(3800), traj.position[k] + np.array([0.02, -0.015, 0.01]))
     blended = rejoin.apply(plan_ref, 4.0)
     assert not on_plan(blended)
     ff_plan = cache.feedforward(plan_ref)
@@ -159,9 +159,13 @@ def arcpi(settings):
     return scenario, identified
 
 
-def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, duration: float = 6.5):
+def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, duration: float = 6.5,
+                     hold: bool = True, rods_velocity: bool = False, controller: str = "ARCPI"):
     """ARCPI tracks, holds null over HOLD (as the controller node does on a watchdog or fault),
-    re-initialises and resumes, with or without the rejoin blend."""
+    re-initialises and resumes, with or without the rejoin blend. ``hold=False``: no hold, the
+    controller re-initialises at the end of HOLD while the rods move with the plan (a lockstep
+    controller restarted while simulated time stood still); ``rods_velocity``: the observer and the
+    blend start at the rods' velocity (rps3.velocity.RodHistory, as the controller node), not at rest."""
     c = pytest.importorskip("rps3_msgs_py.contract")
     episode_mod = pytest.importorskip("rps3_controller.episode")
     safety = load_safety_config()
@@ -169,7 +173,7 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     dt = platform.simulation.control_period
     traj = trajectory_for(settings, scenario.trajectory, duration)
     n = len(traj)
-    episode = c.Episode(0, "tracking", "ARCPI", scenario.load, scenario.seed, n, 0)
+    episode = c.Episode(0, "tracking", controller, scenario.load, scenario.seed, n, 0)
     core = episode_mod.ControllerCore(episode, settings, traj, identified)
     estimator = episode_mod.EstimatorCore(episode, settings, traj, identified)
     plant = Plant(platform, scenario.load, seed=scenario.seed)
@@ -179,17 +183,30 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     theta, theta_b = estimator.initial()
     u_previous = None
     k0, k1 = (int(round(t / dt)) for t in HOLD)
+    if not hold:
+        k0 = k1
+    from rps3.velocity import RodHistory, rod_motion
+    history = RodHistory(int(round(safety.resume.motion_window / dt)), c.CONTROL_PERIOD_NS)
     voltage, rods, followed = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     for k in range(n):
+        history.add(episode.stamp_ns(k), measurement.rod_position)
         reference = None
         if k0 <= k < k1:
             u = null.copy()
         else:
+            velocity = acceleration = None
+            if k == k1 and rods_velocity:
+                stamps, past = history.window_at(episode.stamp_ns(k))
+                ks = [episode.index_of(int(s)) for s in stamps]
+                plan = traj.reference(k)
+                velocity, acceleration = rod_motion((stamps - episode.stamp_ns(k)) * 1e-9, past,
+                                                    traj.position[ks], plan.velocity, plan.acceleration)
             if k == k1 and rejoin_after_hold:
-                rejoin.start(k * dt, measurement.rod_position)
+                rejoin.start(k * dt, traj.reference(k), measurement.rod_position, velocity, acceleration)
             if rejoin.active:
                 reference = rejoin.apply(traj.reference(k), k * dt)
-            u = core.step(k, measurement, theta, theta_b, first=(k == k1), reference=reference)
+            u = core.step(k, measurement, theta, theta_b, first=(k == k1), reference=reference,
+                          velocity=velocity)
         followed[k] = traj.position[k] if reference is None else reference.position
         theta, theta_b = estimator.step(k, measurement, u_previous)
         voltage[k], rods[k] = u, measurement.rod_position
@@ -272,7 +289,100 @@ def test_pid_re_initialised_after_a_hold_starts_as_a_fresh_pid(settings):
     assert np.abs(ran.pid.integral).max() > 0.01, "the premise: tracking left an integral"
     now = k1 * settings.platform.simulation.control_period
     rejoin = RejoinReference(load_safety_config().resume.rejoin_time)
-    rejoin.start(now, measurement.rod_position)
+    rejoin.start(now, traj.reference(k1), measurement.rod_position)
     reference = rejoin.apply(traj.reference(k1), now)
     first = ran.step(k1, measurement, None, None, first=True, reference=reference)
     assert np.array_equal(first, fresh.step(k1, measurement, None, None, first=True, reference=reference))
+
+
+# ---- a rejoin while the rods move (lockstep: a controller restarted while time stood still) ----
+def _worst_off_plan(run) -> float:
+    during = slice(run["k1"], run["k1"] + run["rejoin"])
+    return float(np.abs(run["rods"][during] - run["traj"].position[during]).max())
+
+
+@pytest.fixture(scope="module", params=["ARCPI", "ARC"])
+def moving_rejoins(settings, arcpi, request):
+    """ARCPI, and ARC as the lockstep graph runs it (it learns its model online: the fast dynamic
+    compensators carry more of the load, and a restart that dropped them lost that force)."""
+    scenario, identified = arcpi
+    return {velocity: _hold_and_resume(settings, scenario, identified, True, hold=False, rods_velocity=velocity,
+                                       controller=request.param)
+            for velocity in (True, False)}
+
+
+def test_a_rejoin_while_the_rods_move_starts_at_their_motion_and_keeps_them_near_the_plan(moving_rejoins):
+    """No hold: the rods are on the plan and moving when the controller re-initialises (a lockstep
+    restart). Started from rest (the first form of the rejoin), observer and blend brake them and
+    they fall behind the plan by more than the monitor's tracking-error limit (the lockstep graph:
+    31 mm, measured). Started from their velocity and acceleration (rps3.velocity.rod_motion, as
+    the controller node does), they keep at least twice as close, and within the limit plus the
+    tracking error they carried into the restart (the blend inherits that error and lets it decay;
+    the controller's own lag comes on top of it)."""
+    from rps3.config.safety import load_safety_config
+    limit = load_safety_config().monitor.tracking_error_limit
+    moving, at_rest = moving_rejoins[True], moving_rejoins[False]
+    error_before, _, _ = _tracking_before(moving)
+    k1 = moving["k1"]
+    speed = np.abs(moving["traj"].velocity[k1]).max()
+    assert speed > 0.02, f"the plan moves at only {speed * 1e3:.0f} mm/s at the rejoin: nothing to keep"
+    print(f"\nrejoin at {speed * 1e3:.0f} mm/s: rods off the plan during the blend {_worst_off_plan(moving) * 1e3:.2f} mm "
+          f"from the rods' motion, {_worst_off_plan(at_rest) * 1e3:.2f} mm from rest "
+          f"(tracking before {error_before * 1e3:.2f} mm)")
+    assert _worst_off_plan(at_rest) > limit
+    assert _worst_off_plan(moving) < 0.5 * _worst_off_plan(at_rest)
+    assert _worst_off_plan(moving) < limit + error_before
+
+
+def test_the_blend_starts_at_the_rods_velocity_with_consistent_derivatives(model):
+    """x_r(t_r) = x_h, x_r'(t_r) = v_h, x_r''(t_r) = 0; along the blend each derivative is the
+    time derivative of the one before (central differences); after rejoin_time, the trajectory."""
+    traj = model[3]
+    dt, k, rejoin_time = 1e-3, 4000, 0.5
+    hold, velocity = traj.position[k] + np.array([0.01, -0.005, 0.0]), np.array([0.05, -0.03, 0.02])
+    rejoin = RejoinReference(rejoin_time)
+    rejoin.start(k * dt, traj.reference(k), hold, velocity)
+    first = rejoin.apply(traj.reference(k), k * dt)
+    np.testing.assert_allclose(first.position, hold, atol=1e-15)
+    np.testing.assert_allclose(first.velocity, velocity, atol=1e-12)
+    np.testing.assert_allclose(first.acceleration, 0.0, atol=1e-9)
+    blend = [rejoin.apply(traj.reference(j), j * dt) for j in range(k, k + int(rejoin_time / dt))]
+    for lower, higher in (("position", "velocity"), ("velocity", "acceleration"), ("acceleration", "jerk")):
+        values = np.array([getattr(r, lower) for r in blend])
+        rates = np.array([getattr(r, higher) for r in blend])
+        slope = (values[2:] - values[:-2]) / (2 * dt)
+        scale = np.abs(rates).max()
+        assert np.abs(slope - rates[1:-1]).max() <= 1e-3 * scale + 1e-9, f"d/dt {lower} != {higher}"
+    after = rejoin.apply(traj.reference(k + 600), (k + 600) * dt)
+    np.testing.assert_array_equal(after.position, traj.position[k + 600])
+
+
+def test_rod_motion_recovers_velocity_and_acceleration_from_noisy_samples():
+    """Rods on a parabola (or at rest) beside a sine plan, sampled with the sensor's quantisation
+    (10 um) and noise (3 um): the quadratic through the error over the history's 50 samples gives
+    the rods' velocity and acceleration at the newest sample, whatever the plan does."""
+    from rps3.velocity import RodHistory, rod_motion
+    period, dt, newest = 1_000_000, 1e-3, 199
+    rng = np.random.default_rng(3)
+    omega, amplitude = np.pi, np.array([0.03, -0.02, 0.01])
+    v, a = np.array([0.08, -0.04, 0.0]), np.array([0.3, 0.0, -0.2])
+    for moving in (True, False):
+        history = RodHistory(50, period)
+        for k in range(newest + 1):
+            t = k * dt
+            truth = 0.01 + (v * t + 0.5 * a * t * t if moving else 0.0)
+            history.add(k * period, truth + np.round(rng.normal(0.0, 3e-6, 3) / 1e-5) * 1e-5)
+        stamps, rods = history.window_at(newest * period)
+        assert len(stamps) == 50 and np.all(np.diff(stamps) == period)
+        times = stamps * 1e-9
+        t_now = newest * dt
+        plan_positions = amplitude * np.sin(omega * times[:, None])
+        velocity, acceleration = rod_motion(times - t_now, rods, plan_positions,
+                                            amplitude * omega * np.cos(omega * t_now),
+                                            -amplitude * omega ** 2 * np.sin(omega * t_now))
+        v_true, a_true = (v + a * t_now, a) if moving else (np.zeros(3), np.zeros(3))
+        assert np.abs(velocity - v_true).max() < 1e-3          # 1 mm/s
+        assert np.abs(acceleration - a_true).max() < 0.03      # 30 mm/s^2: 5 x the noise figure
+    assert rod_motion(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(3), np.zeros(3)) is None
+    with pytest.raises(ValueError, match="window"):
+        RodHistory(2, period)

@@ -222,7 +222,7 @@ def test_rejoin_starts_at_rest_where_the_rods_stopped_and_ends_on_the_trajectory
         return JointReference(int(t / DT), t, np.zeros(3), np.zeros(3), np.zeros(3), p,
                               0.1 * np.ones(3), np.zeros(3), np.zeros(3))
 
-    rejoin.start(1.0, hold)
+    rejoin.start(1.0, ref(1.0), hold)
     first = rejoin.apply(ref(1.0), 1.0)
     assert np.allclose(first.position, hold) and np.allclose(first.velocity, 0.0)
     assert np.allclose(first.acceleration, 0.0) and np.allclose(first.jerk, 0.0)

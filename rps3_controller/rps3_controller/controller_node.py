@@ -78,6 +78,10 @@ class ControllerNode(EpisodeNode):
             "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
         from rps3.config.safety import load_safety_config
         self.safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        from rps3.velocity import RodHistory
+        # from the first sample on: a restart's replay can come before its episode is configured
+        self.rod_history = RodHistory(max(round(self.safety.resume.motion_window / self.dt), 3),
+                                      c.CONTROL_PERIOD_NS)
         self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
         self.next_epoch = time.time_ns()          # a restarted process counts on from above
         self.guard = None
@@ -245,12 +249,17 @@ class ControllerNode(EpisodeNode):
         decision = self.guarded(stamp, want is not None, hold)
         u = None
         if decision.act:
+            velocity = None
             if decision.reinitialise and self.k > 0:
-                # after a hold (or joining mid-episode): start at rest where the rods stand
-                self.rejoin.start(now, measurement.rod_position)
-                reference = self.rejoin.apply(self.trajectory.reference(self.k), now)
+                # after a hold (or joining mid-episode): start where the rods are, as they move
+                plan = self.trajectory.reference(self.k)
+                motion = self.rod_motion(episode, stamp, plan)
+                velocity, acceleration = motion if motion is not None else (None, None)
+                self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
+                reference = self.rejoin.apply(plan, now)
             first = self.first or decision.reinitialise
-            u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference)
+            u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference,
+                          velocity=velocity)
             self.first = False
         self.next_epoch = decision.epoch + 1
         self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, self.guard.command(decision, u),
@@ -258,6 +267,19 @@ class ControllerNode(EpisodeNode):
         self.desired.pop(stamp, None)
         self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
         return decision
+
+    def rod_motion(self, episode: c.Episode, stamp: int, plan):
+        """The rods' (velocity, acceleration) at ``stamp`` from the samples before it
+        (rps3.velocity.rod_motion), or None."""
+        from rps3.velocity import rod_motion
+        stamps, rods = self.rod_history.window_at(stamp)
+        ks = [episode.index_of(int(s)) for s in stamps]
+        inside = [i for i, k in enumerate(ks) if k is not None]
+        if not inside:
+            return None
+        plan_positions = self.trajectory.position[[ks[i] for i in inside]]
+        return rod_motion((stamps[inside] - stamp) * 1e-9, rods[inside], plan_positions,
+                          plan.velocity, plan.acceleration)
 
     def join(self, episode: c.Episode) -> bool:
         """Lockstep: True once the plant has accepted this controller's first answer of the episode

@@ -81,17 +81,18 @@ class ControllerCore:
         warm.step(1, m, theta, theta_b, reference=replace(plan, position=plan.position + 1e-4))
 
     def step(self, k: int, measurement: Measurement, theta=None, theta_b=None,
-             first: bool = False, reference=None) -> np.ndarray:
+             first: bool = False, reference=None, velocity=None) -> np.ndarray:
         """u(k) (a copy) from measurement(k), desired(k) and the estimate of step k-1.
-        ``first``: the first sample this controller sees (k = 0, or later in real time).
+        ``first``: the first sample this controller sees (k = 0, or later in real time); the
+        observer starts there at rest, or at ``velocity`` (m/s, the rods' known motion).
         ``reference``: None to follow the plan's desired(k) (the precomputed model, as the
         in-process loop), or the reference to follow instead, e.g. the blend of
         supervisor.RejoinReference after a hold or a restart: PID and the model-based controllers
         follow it (SMC/ARC/ARCPI evaluate their model for it, arc.ReferenceModelCache.feedforward)."""
         restart = k == 0 or first
         if restart and self.observer is not None:
-            self.observer.reset(measurement)
-            self.controller.reset(measurement)
+            self.observer.reset(measurement, velocity)
+            self.controller.reset(measurement, bumpless=k > 0)     # mid-episode: a hold, a restart
         if restart and self.pid is not None:
             self.pid.reset()       # an integral from before a hold would jump the valves off null
         # Real time skips samples that came late: integrate over the time that really passed.

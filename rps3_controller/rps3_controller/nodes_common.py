@@ -221,6 +221,7 @@ class EpisodeNode(ros.GraphNode):
         self.pending: c.Episode | None = None
         self.identified: dict | None = None
         self.rods: dict[int, object] = {}
+        self.rod_history = None         # a rps3.velocity.RodHistory, for a node that needs the motion
         self.pressures: dict[int, tuple] = {}
         self.rejected = 0
         self.subscription(c.EPISODE, String, self.on_episode)
@@ -296,7 +297,10 @@ class EpisodeNode(ros.GraphNode):
         return msg.stamp
 
     def on_rods(self, raw: bytes) -> None:
-        if self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods) is not None:
+        stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods)
+        if stamp is not None:
+            if self.rod_history is not None:
+                self.rod_history.add(stamp, self.rods[stamp])
             self.advance()
 
     def on_pressures(self, raw: bytes) -> None:

@@ -409,13 +409,13 @@ class _Loop:
             computed = None
             if decision.act:
                 if decision.reinitialise:
-                    self.controller.reset(self.good)
+                    self.controller.reset(self.good, bumpless=self.guard.holds or self.controller_restarts)
                     self.observer.reset(self.good)
                     self.velocity = self.observer.velocity
                     if self.guard.holds or self.controller_restarts:
                         # after a hold; the episode's start needs none (the trajectory starts at
                         # rest where the plant was reset)
-                        self.rejoin.start(now, self.good.rod_position)
+                        self.rejoin.start(now, ref, self.good.rod_position)   # at rest: the valves held null
                 blended = self.rejoin.apply(ref, now)
                 computed = self.controller.step(self.good, self.velocity, blended,
                                                 self.estimator.theta, self.estimator.theta_b, self.dt)

@@ -577,24 +577,37 @@ def rejection_health(log: RejectionLog, what: str = "messages") -> dict:
 
 
 class RejoinReference:
-    """After a hold, the reference leaves the rods where they stopped and blends onto the trajectory.
+    """After a hold or a restart, the reference leaves the rods where they are, as they move, and
+    blends onto the trajectory.
 
-    At re-initialisation (time t_r) the rods' position x_h is taken (they stand still: the valves
-    were at null). The controller then follows x_r = x_h + r (x_d - x_h), with r(t - t_r) the C3
-    ramp of :func:`rps3.trajectory.smooth_ramp` over ``rejoin_time``; by the product rule
-    x_r' = r' D + r x_d', x_r'' = r'' D + 2 r' x_d' + r x_d'', x_r''' = r''' D + 3 r'' x_d' +
-    3 r' x_d'' + r x_d''' with D = x_d - x_h. At t_r, r = r' = r'' = r''' = 0: the reference starts
-    at rest where the rods are, so the re-initialised controller sees no error and no step in any
-    derivative ("resumes ... no jump", issue 5); after ``rejoin_time`` it is the trajectory.
+    At re-initialisation (time t_r) the rods' position x_h, velocity v_h and acceleration a_h are
+    taken (after a hold of the valves at null they stand still: v_h = a_h = 0; a lockstep
+    controller restarted while simulated time stood still finds them moving with the plan:
+    :func:`rps3.velocity.rod_motion`), and with them the tracking error's Taylor polynomial
+    E(tau) = e_0 + e_1 tau + e_2 tau^2 / 2, tau = t - t_r, e_0 = x_d - x_h, e_1 = x_d' - v_h,
+    e_2 = x_d'' - a_h at t_r. The controller follows x_r = x_d - (1 - r) E, r(tau) the C3 ramp of
+    :func:`rps3.trajectory.smooth_ramp` over ``rejoin_time``; with s = 1 - r, by the product rule
+    x_r' = x_d' + r' E - s E', x_r'' = x_d'' + r'' E + 2 r' E' - s E'',
+    x_r''' = x_d''' + r''' E + 3 r'' E' + 3 r' E''. At t_r, r = r' = r'' = r''' = 0: the reference
+    starts where the rods are, at their velocity and acceleration, so the re-initialised controller
+    sees no error and no step ("resumes ... no jump", issue 5), and the error it inherited decays
+    onto the plan; after ``rejoin_time`` it is the trajectory. (The first form, x_h + r (x_d - x_h)
+    from rest, braked rods that were moving with the plan: 26 mm behind it in process, 31 mm on the
+    lockstep graph; tests/test_rejoin.py.)
     """
 
     def __init__(self, rejoin_time: float):
         self.rejoin_time = float(rejoin_time)
-        self.hold = np.zeros(3)
+        self.error = np.zeros((3, 3))          # rows e_0, e_1, e_2 (m, m/s, m/s^2) per rod
         self.since: float | None = None
 
-    def start(self, time: float, rod_position) -> None:
-        self.hold = np.array(rod_position, dtype=float)
+    def start(self, time: float, reference, rod_position, rod_velocity=None, rod_acceleration=None) -> None:
+        """Begin at ``time`` from the rods' state (velocity and acceleration None: at rest),
+        ``reference`` the trajectory's at that time."""
+        rest = np.zeros(3)
+        self.error = np.array([reference.position - np.asarray(rod_position, float),
+                               reference.velocity - (rest if rod_velocity is None else rod_velocity),
+                               reference.acceleration - (rest if rod_acceleration is None else rod_acceleration)])
         self.since = float(time)
 
     @property
@@ -614,12 +627,14 @@ class RejoinReference:
             self.since = None
             return reference
         r0, r1, r2, r3 = (float(v[0]) for v in smooth_ramp(np.array([tau]), self.rejoin_time))
-        d = reference.position - self.hold
-        v, a, j = reference.velocity, reference.acceleration, reference.jerk
-        return replace(reference, position=self.hold + r0 * d,
-                       velocity=r1 * d + r0 * v,
-                       acceleration=r2 * d + 2.0 * r1 * v + r0 * a,
-                       jerk=r3 * d + 3.0 * r2 * v + 3.0 * r1 * a + r0 * j)
+        e0, e1, e2 = self.error
+        error = e0 + e1 * tau + 0.5 * e2 * tau * tau
+        error_rate = e1 + e2 * tau
+        s = 1.0 - r0
+        return replace(reference, position=reference.position - s * error,
+                       velocity=reference.velocity + r1 * error - s * error_rate,
+                       acceleration=reference.acceleration + r2 * error + 2.0 * r1 * error_rate - s * e2,
+                       jerk=reference.jerk + r3 * error + 3.0 * r2 * error_rate + 3.0 * r1 * e2)
 
 
 def estimator_health(health: dict) -> dict:

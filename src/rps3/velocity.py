@@ -126,10 +126,14 @@ class RodVelocityObserver:
         self._a_force = np.zeros(3)
         self._a_force_prev = np.zeros(3)
 
-    def reset(self, measurement) -> None:
-        """At rest at the measured positions; the disturbance state starts at -a_force (balance)."""
+    def reset(self, measurement, velocity=None) -> None:
+        """At the measured positions, at rest or moving at ``velocity`` (m/s, (3,): what a rejoin
+        knows of the rods' motion, :class:`RodHistory`); the disturbance state starts at -a_force
+        (balance)."""
         self.state[:] = 0.0
         self.state[:, 0] = measurement.rod_position
+        if velocity is not None:
+            self.state[:, 1] = velocity
         if self.use_force:
             self._a_force_prev = self._force_acceleration(measurement)
             self.state[:, 2] = -self._a_force_prev
@@ -176,3 +180,54 @@ class RodVelocityObserver:
     @property
     def position(self) -> np.ndarray:
         return self.state[:, 0]
+
+
+
+class RodHistory:
+    """The newest rod samples: up to ``window`` of them, each the (3,) positions at a sample stamp
+    (what a controller that re-initialises knows of the motion before its observer has run:
+    :func:`rod_motion`)."""
+
+    def __init__(self, window: int, period_ns: int):
+        if window < 3:
+            raise ValueError(f"window = {window} samples: a quadratic fit needs at least 3")
+        self.window, self.period_ns = int(window), int(period_ns)
+        self._stamps = np.full(self.window, -1, dtype=np.int64)
+        self._positions = np.zeros((self.window, 3))
+        self._next = 0
+
+    def add(self, stamp_ns: int, position) -> None:
+        slot = self._next % self.window
+        self._stamps[slot] = stamp_ns
+        self._positions[slot] = position
+        self._next += 1
+
+    def window_at(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps (n,), positions (n, 3)) of the samples within ``window`` periods up to
+        ``stamp_ns``, oldest first."""
+        lo = stamp_ns - (self.window - 1) * self.period_ns
+        inside = (self._stamps >= max(lo, 0)) & (self._stamps <= stamp_ns)
+        order = np.argsort(self._stamps[inside])
+        return self._stamps[inside][order], self._positions[inside][order]
+
+
+def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
+    """The rods' velocity and acceleration (3,) at time 0 from samples at ``times`` (s, <= 0):
+    the plan's at time 0 less the first two derivatives of a least-squares quadratic through the
+    tracking error plan_positions - rods. Fitting the error, not the rods, takes the plan's own
+    motion out exactly (over 50 ms its jerk would bias a quadratic through the rods by ~20 mm/s^2),
+    and rods at rest give the plan's derivatives back as the error's. With the sensor's 4 um
+    (quantisation and noise), 50 samples give the velocity to ~0.1 mm/s and the acceleration to
+    ~6 mm/s^2. None with fewer than 3 samples (a start, a gap in real time): take the rods at rest.
+
+    Why (RejoinReference): a lockstep controller restarted while simulated time stood still finds
+    the rods moving with the plan, and a rejoin that assumed them at rest braked them: 26 mm behind
+    the plan in process, 31 mm on the graph (measured)."""
+    times = np.asarray(times, float)
+    if times.size < 3:
+        return None
+    error = np.asarray(plan_positions, float) - np.asarray(rods, float)
+    basis = np.stack([np.ones_like(times), times, 0.5 * times * times], axis=1)
+    coefficients, *_ = np.linalg.lstsq(basis, error, rcond=None)
+    return (np.asarray(plan_velocity, float) - coefficients[1],
+            np.asarray(plan_acceleration, float) - coefficients[2])

@@ -60,6 +60,8 @@ class ResumeConfig:
     """How the controller rejoins its trajectory after a safe-state hold (supervisor.RejoinReference)."""
     rejoin_time: float = quantity(unit="s", lo=0.0, hi=30.0,
                                   doc="C3 blend from where the rods stopped back onto the trajectory")
+    motion_window: float = quantity(unit="s", lo=0.003, hi=1.0,
+                                    doc="rod samples the rods' velocity and acceleration at the rejoin are fitted to")
 
 
 @dataclass(frozen=True)

@@ -34,9 +34,15 @@ monitor:
 
 resume:
   # After a hold the rods stand where the valves stopped them while the reference has moved on (up
-  # to ~100 mm/s x the outage). The reference starts at rest where the rods are and blends onto the
+  # to ~100 mm/s x the outage). The reference starts where the rods are, at their velocity and
+  # acceleration (at rest after a hold), and the tracking error it inherits decays onto the
   # trajectory with the C3 ramp of a start from rest (supervisor.RejoinReference), so the
-  # re-initialised controller sees no error and no step in velocity, acceleration or jerk. 1 s
+  # re-initialised controller sees no error and no step in position, velocity or acceleration. 1 s
   # keeps the catch-up speed of an offset d below 2.19 d / 1 s (22 mm/s per 10 mm) on top of the
   # trajectory's own.
   rejoin_time: "1 s"
+  # The rods' velocity and acceleration at the rejoin, from a quadratic through their tracking
+  # error over this window (rps3.velocity.rod_motion): at rest after a hold at null, moving with
+  # the plan when a lockstep controller restarts (simulated time stood still). 50 samples give
+  # ~0.1 mm/s and ~6 mm/s^2 with the sensor's 4 um.
+  motion_window: "50 ms"

@@ -83,11 +83,13 @@ def _project(value, rate, bound):
 
 @numba.njit(cache=True)
 def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
-               theta, theta_b, dt, u_out, terms):
+               theta, theta_b, dt, u_out, terms, bumpless):
     """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place.
 
     ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
-    (the model acceleration); see the module doc, "Feedback mass".
+    (the model acceleration); see the module doc, "Feedback mass". ``bumpless``: d_c1_hat first
+    takes the value (within its bound) that makes the desired load pressure p_Ld the measured one
+    (ARC.reset, re-initialised mid-episode).
     """
     abar = H_P * m[P_AA]
     k = m[P_K]
@@ -117,6 +119,9 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
             mkx_ed += mass[i, j] * gains[G_KX + j] * ed[j]     # feedback mass
             mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
         ks, kx = gains[G_KS + i], gains[G_KX + i]
+        if bumpless:
+            state[i] = min(max(model_force[i] - mkx_ed - ks * es[i] - abar * terms[6, i],
+                               -gains[G_DC1M]), gains[G_DC1M])
         d1 = state[i]
         fd = model_force[i] - mkx_ed - ks * es[i] - d1
         p_ld = fd / abar
@@ -266,16 +271,23 @@ class ArcController:
         self.state = np.zeros(6)
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
+        self._bumpless = False
 
     @property
     def initial_theta(self) -> np.ndarray:
         """theta_hat(0) without initialisation (Sec. 3.4), rows per axis."""
         return np.tile(np.asarray(self.cfg.initial_theta, float), (3, 1))
 
-    def reset(self, measurement=None) -> None:
+    def reset(self, measurement=None, bumpless: bool = False) -> None:
+        """Start afresh: the fast dynamic compensators at 0 (k = 0, as in the paper) or, with
+        ``bumpless`` (re-initialised mid-episode: after a hold or a restart), d_c1_hat where the
+        next step's desired load pressure is the measured one, so the force loop takes over from
+        the pressures that hold the load now instead of from no compensation (bumpless transfer):
+        the load's unmodelled force is not lost for the time Eq. (38) takes to learn it again."""
         self.state[:] = 0.0
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
+        self._bumpless = bool(bumpless)
 
     def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float) -> np.ndarray:
         """Valve voltages (3,) for measurement(k), the reference ``ref`` and the estimate of step
@@ -299,7 +311,9 @@ class ArcController:
               theta_b, dt):
         arc_kernel(self.model, self.gains, self.state, measurement.rod_position,
                    measurement.pressure_a, measurement.pressure_b, xdot_hat, xd, xd1, xd2,
-                   ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt, self.u, self.terms)
+                   ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt, self.u, self.terms,
+                   self._bumpless)
+        self._bumpless = False
         return self.u
 
     @property

@@ -129,7 +129,9 @@ class SmcController:
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
 
-    def reset(self, measurement=None) -> None:
+    def reset(self, measurement=None, bumpless: bool = False) -> None:
+        """Start afresh (``bumpless`` as for ARC.reset changes nothing here: SMC's only state is
+        the integral of its position error, which starts at 0 after a hold too)."""
         self.state[:] = 0.0
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
