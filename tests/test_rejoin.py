@@ -185,7 +185,7 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     k0, k1 = (int(round(t / dt)) for t in HOLD)
     if not hold:
         k0 = k1
-    from rps3.velocity import RodHistory, rod_motion
+    from rps3.velocity import RodHistory, rod_motion_along
     history = RodHistory(int(round(safety.resume.motion_window / dt)), c.CONTROL_PERIOD_NS)
     voltage, rods, followed = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
     for k in range(n):
@@ -196,11 +196,7 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
         else:
             velocity = acceleration = None
             if k == k1 and rods_velocity:
-                stamps, past = history.window_at(episode.stamp_ns(k))
-                ks = [episode.index_of(int(s)) for s in stamps]
-                plan = traj.reference(k)
-                velocity, acceleration = rod_motion((stamps - episode.stamp_ns(k)) * 1e-9, past,
-                                                    traj.position[ks], plan.velocity, plan.acceleration)
+                velocity, acceleration = rod_motion_along(history, episode.stamp_ns(k), episode.index_of, traj)
             if k == k1 and rejoin_after_hold:
                 rejoin.start(k * dt, traj.reference(k), measurement.rod_position, velocity, acceleration)
             if rejoin.active:

@@ -252,8 +252,9 @@ class ControllerNode(EpisodeNode):
             velocity = None
             if decision.reinitialise and self.k > 0:
                 # after a hold (or joining mid-episode): start where the rods are, as they move
+                from rps3.velocity import rod_motion_along
                 plan = self.trajectory.reference(self.k)
-                motion = self.rod_motion(episode, stamp, plan)
+                motion = rod_motion_along(self.rod_history, stamp, episode.index_of, self.trajectory)
                 velocity, acceleration = motion if motion is not None else (None, None)
                 self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
                 reference = self.rejoin.apply(plan, now)
@@ -267,19 +268,6 @@ class ControllerNode(EpisodeNode):
         self.desired.pop(stamp, None)
         self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
         return decision
-
-    def rod_motion(self, episode: c.Episode, stamp: int, plan):
-        """The rods' (velocity, acceleration) at ``stamp`` from the samples before it
-        (rps3.velocity.rod_motion), or None."""
-        from rps3.velocity import rod_motion
-        stamps, rods = self.rod_history.window_at(stamp)
-        ks = [episode.index_of(int(s)) for s in stamps]
-        inside = [i for i, k in enumerate(ks) if k is not None]
-        if not inside:
-            return None
-        plan_positions = self.trajectory.position[[ks[i] for i in inside]]
-        return rod_motion((stamps[inside] - stamp) * 1e-9, rods[inside], plan_positions,
-                          plan.velocity, plan.acceleration)
 
     def join(self, episode: c.Episode) -> bool:
         """Lockstep: True once the plant has accepted this controller's first answer of the episode

@@ -231,3 +231,18 @@ def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
     coefficients, *_ = np.linalg.lstsq(basis, error, rcond=None)
     return (np.asarray(plan_velocity, float) - coefficients[1],
             np.asarray(plan_acceleration, float) - coefficients[2])
+
+
+def rod_motion_along(history: RodHistory, stamp_ns: int, index_of, plan):
+    """:func:`rod_motion` at ``stamp_ns`` from the samples ``history`` holds, against ``plan`` (a
+    trajectory: ``position[k]``, ``reference(k)``); ``index_of`` maps a stamp to its sample k of
+    the plan, None for a stamp outside it (another episode's). None: too few samples."""
+    stamps, rods = history.window_at(stamp_ns)
+    ks = [index_of(int(s)) for s in stamps]
+    inside = [i for i, k in enumerate(ks) if k is not None]
+    k_now = index_of(int(stamp_ns))
+    if len(inside) < 3 or k_now is None:
+        return None
+    now = plan.reference(k_now)
+    return rod_motion((stamps[inside] - stamp_ns) * 1e-9, rods[inside],
+                      plan.position[[ks[i] for i in inside]], now.velocity, now.acceleration)
