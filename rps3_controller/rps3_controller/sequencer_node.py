@@ -88,7 +88,7 @@ class SequencerNode(ros.GraphNode):
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
         self.subscription(c.IDENTIFICATION_REPORT, String, self.on_identification_report)
         status = self.subscription(c.NODE_STATUS, String, self.on_node_status)
-        self.expect_publishers(status.topic_name, len(self.expected_nodes) + 1)   # + its own
+        self.expect_publishers(status.topic_name, len(self.expected_nodes) + 1, reader=status)   # + its own
         self.client = self.create_client(Trigger, c.IDENTIFY_SERVICE)
         self.identify_due = False
         self.progress = (0, 0)                # (k, samples) of the current episode, from the plant

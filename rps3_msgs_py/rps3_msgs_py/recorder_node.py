@@ -87,7 +87,7 @@ class RecorderNode(ros.GraphNode):
             sub = self.create_subscription(message_class(topic.type), topic.name,
                                            self._callback(topic), wanted, raw=True)
             if c.published_in_graph(topic, self.clock_mode):
-                self.expect_publishers(sub.topic_name)
+                self.expect_publishers(sub.topic_name, reader=sub)
             self.writer.add_topic(self.resolve_topic_name(topic.name), topic.type,
                                   [qos_profile_dict(spec.reliability, spec.durability, spec.depth)])
             if topic is c.RUN_CONFIG:

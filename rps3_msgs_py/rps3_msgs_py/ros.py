@@ -444,6 +444,7 @@ class GraphNode(rclpy.node.Node):
         # publishers it needs}; ``connected`` completes once each has them.
         from std_msgs.msg import String
         self.input_publishers: dict[str, int] = {}
+        self._input_readers: dict[str, object] = {}     # topic -> this node's subscription on it
         self.connected = rclpy.task.Future()
         self.missing_inputs: list[str] | None = None      # None: not checked yet
         self.episode_taken = -1
@@ -454,20 +455,28 @@ class GraphNode(rclpy.node.Node):
             self.expect_publishers(self.resolve_topic_name(c.CLOCK.name))
         self._connect_timer = self.create_timer(CONNECT_POLL, self.check_connected, clock=steady_clock())
 
-    def expect_publishers(self, topic_name: str, count: int = 1) -> None:
+    def expect_publishers(self, topic_name: str, count: int = 1, reader=None) -> None:
         """Count ``topic_name`` (absolute) among the inputs this node waits for, with at least
-        ``count`` publishers."""
+        ``count`` publishers; ``reader``: this node's subscription on it, whose matched writers
+        then count (else the writers its participant has discovered)."""
         self.input_publishers[topic_name] = max(count, self.input_publishers.get(topic_name, 0))
+        if reader is not None:
+            self._input_readers[topic_name] = reader
+
+    def _publishers_of(self, topic_name: str) -> int:
+        reader = self._input_readers.get(topic_name)
+        return reader.get_publisher_count() if reader is not None else self.count_publishers(topic_name)
 
     def check_connected(self) -> None:
         """Every CONNECT_POLL s until connected: which inputs lack publishers, as this node's own
-        middleware participant has discovered them (``count_publishers``: a node that discovered no
-        writer of a topic cannot receive it, whatever the writer's side believes). Each change goes
-        out on ``node_status``; a node still waiting says on what, after CONNECT_LOG_AFTER s and
-        every CONNECT_LOG_EVERY s after that."""
+        subscription counts the writers the middleware has matched to it (a reader that discovered
+        a writer in the graph may still not be matched to it, and then receives nothing; /clock,
+        read by rclpy's own time source, counts the writers its participant has discovered).
+        Each change goes out on ``node_status``; a node still waiting says on what, after
+        CONNECT_LOG_AFTER s and every CONNECT_LOG_EVERY s after that."""
         if self.done.done():
             return
-        missing = sorted(name for name, count in self.input_publishers.items() if self.count_publishers(name) < count)
+        missing = sorted(name for name, count in self.input_publishers.items() if self._publishers_of(name) < count)
         now = time.monotonic()
         if not missing:       # logged before it is said: the log's order is then the graph's
             self.get_logger().info(f"connected: every input has its publishers "
@@ -523,7 +532,7 @@ class GraphNode(rclpy.node.Node):
         sub = self.create_subscription(msg_type, topic.name, callback,
                                        topic_qos(topic, self.clock_mode), raw=raw)
         if c.published_in_graph(topic, self.clock_mode):
-            self.expect_publishers(sub.topic_name)
+            self.expect_publishers(sub.topic_name, reader=sub)
         return sub
 
     def finish(self, code: int = 0) -> None:

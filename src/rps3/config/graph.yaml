@@ -42,7 +42,7 @@ containers: []
 # start here: 3-10 s (imports, numba kernels); a Fast DDS participant that hangs at creation never.
 startup_timeout: 60 s
 
-# A process that is up but whose nodes have not all discovered the publishers of their inputs this
+# A process that is up but whose nodes are not all matched to the publishers of their inputs this
 # long after it came up (contract.Status.CONNECTED; each node says on node_status what it lacks) is
 # stopped and started again, up to connect_attempts starts in all, then the run ends naming it and
 # the topics it had no publisher on. The sequencer starts the run only once every node of its
