@@ -49,8 +49,9 @@ startup_timeout: 60 s
 # platform is connected, so a restart for this never interrupts an episode. Why: the middleware
 # occasionally leaves a fresh participant deaf to another one for good (seen in CI: an estimator
 # that never received the latched episode, the lockstep loop stalled at the tracking episode).
-# Measured here: nodes connected 0.2-6.8 s after they were built (127 nodes of graph tests; the
-# slow ones wait for the last process of the graph to start).
+# Measured here: nodes connected 0.2-6.6 s after they were built, median 1.4 s (116 nodes of graph
+# tests, counting matched writers; 0.2-6.8 s counting discovered ones; the slow ones wait for the
+# last process of the graph to start).
 connect_timeout: 30 s
 connect_attempts: 3
 
