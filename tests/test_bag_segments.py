@@ -233,6 +233,28 @@ def test_a_node_the_sequencer_names_as_lagging_is_restarted_unless_it_shares_the
         launcher.shutdown()
 
 
+def test_the_node_the_sequencer_names_for_a_deaf_reader_is_restarted(tmp_path):
+    """contract.Status.DEAF <restart> <reader> <topic>: the process of <restart> is restarted (the
+    same budget as LAGGING), saying which reader stopped receiving what."""
+    from rps3_msgs_py import contract as c
+    said = []
+    launcher = _launcher(tmp_path)
+    launcher.progress = said.append
+    (tmp_path / "run").mkdir()
+    spawn = lambda name, script: launcher._spawn(name, "ns", [sys.executable, "-c", script], dict(os.environ),
+                                                 tmp_path / "run" / f"{name}.log", (name,))
+    deaf = f"import time; print('{c.Status.DEAF} controller plant /ns/valve_voltages', flush=True); time.sleep(60)"
+    worker = spawn("controller", "import time; time.sleep(60)")
+    launcher.processes += [spawn("sequencer", deaf), worker]
+    try:
+        _until(lambda: launcher.lagging)
+        launcher.check_lagging()
+        assert launcher.process("controller", "ns") is not worker and worker.popen.poll() is not None
+        assert said and said[0].startswith("ns/controller: plant stopped receiving /ns/valve_voltages")
+    finally:
+        launcher.shutdown()
+
+
 def test_a_stall_the_sequencer_names_ends_the_run_with_every_process_s_last_lines(tmp_path):
     from rps3.launcher import LaunchError
     from rps3_msgs_py import contract as c

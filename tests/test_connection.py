@@ -68,6 +68,16 @@ class FakeGraph:
             if status.name.endswith(f"/{c.SEQUENCER_NODE.node_name}"):
                 self._add(self.diagnostics, {kv.key: kv.value for kv in status.values})
 
+    def report(self, name: str, received: dict, sent: dict) -> None:
+        """/diagnostics of node ``name`` with the newest stamps of the streams it received and sent."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        if not hasattr(self, "diagnostics_writer"):
+            self.diagnostics_writer = self.node.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name,
+                                                                 self.ros.qos_profile(c.DIAGNOSTICS))
+        values = ([KeyValue(key=f"{c.NEWEST_IN}{t}", value=str(v)) for t, v in received.items()]
+                  + [KeyValue(key=f"{c.NEWEST_OUT}{t}", value=str(v)) for t, v in sent.items()])
+        self.diagnostics_writer.publish(DiagnosticArray(status=[DiagnosticStatus(name=f"/{name}", values=values)]))
+
     def say(self, name: str, missing=(), raw: str | None = None, episode: int = -1):
         """node_status of node ``name``, from a writer of its own (as the real node would have)."""
         if name not in self.status_writers:
@@ -81,16 +91,23 @@ class FakeGraph:
             return items[-1] if items else None
 
 
-@pytest.fixture
-def sequencer(tmp_path):
+def _sequencer_beside(tmp_path, *parameters):
     from rps3.launcher import find_executable, node_environment
     env = node_environment(tmp_path)                 # as the launcher starts a node
     args = find_executable(c.SEQUENCER_NODE) + [
         "--ros-args", "-p", "clock_mode:=lockstep", "-p", "duration:=1.0",
-        "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2",
-        "-p", f"takeup_timeout:={TAKEUP}", "-p", f"stall_timeout:={STALL}"]
+        "-p", "identification_duration:=1.0", "-p", "diagnostics_period:=0.2"]
+    for parameter in parameters:
+        args += ["-p", parameter]
     log = tmp_path / "sequencer.log"
-    with node_beside_test(args, env, log, "connection_test", FakeGraph) as (proc, _, fake):
+    return node_beside_test(args, env, log, "connection_test", FakeGraph), log
+
+
+@pytest.fixture
+def sequencer(tmp_path):
+    beside, log = _sequencer_beside(tmp_path, f"takeup_timeout:={TAKEUP}", f"stall_timeout:={STALL}",
+                                    f"deaf_timeout:={10 * STALL}")
+    with beside as (proc, _, fake):
         yield proc, fake, log
 
 
@@ -163,3 +180,41 @@ def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(s
     threading.Event().wait(STALL / 2)
     text = log.read_text()
     assert text.count(stalled) == 1 and f"{c.Status.STALLED} 0 6 " not in text
+
+
+def test_a_reader_that_stopped_receiving_in_a_stalled_loop_is_named_for_a_restart(tmp_path):
+    """Lockstep, the loop standing still for deaf_timeout: from the nodes' /diagnostics (newest
+    stamps received and sent per stream), a reader whose report, taken after the loop stopped,
+    lacks what its writer's, taken then too, says it sent is named once: DEAF <restart> <reader> <topic>,
+    the reader itself, or the writer when the reader is the plant. A reader that has everything, or
+    a writer's report from before the loop stopped, names nobody."""
+    deaf_after = 3.0
+    beside, log = _sequencer_beside(tmp_path, f"takeup_timeout:={TAKEUP}", "stall_timeout:=600.0",
+                                    f"deaf_timeout:={deaf_after}")
+    with beside as (_, _, fake):
+        for name in OTHERS:
+            fake.say(name)
+        wait_until(lambda: fake.episodes, 30, "the first episode")
+        for name in (s.node_name for s in c.EPISODE_FOLLOWERS):
+            fake.say(name, episode=0)
+        fake.keep[0].publish(fake.String(data=json.dumps({"episode": 0, "k": 5, "done": False})))
+        ms = 1_000_000
+        states, pressures, commands, desired = (c.full_name(t) for t in (c.JOINT_STATES, c.PRESSURES,
+                                                                          c.VALVE_VOLTAGES, c.DESIRED))
+        fake.report("trajectory", {}, {desired: 900 * ms})           # before the loop stopped: stale
+        threading.Event().wait(1.5)                                  # the stop's margin for what was in flight
+        for _ in range(2):                   # nodes report periodically (diagnostics_period)
+            fake.report("plant", {commands: 4 * ms}, {states: 5 * ms, pressures: 5 * ms})
+            fake.report("controller", {states: 4 * ms, pressures: 5 * ms, desired: 5 * ms}, {commands: 5 * ms})
+            fake.report("estimator", {states: 5 * ms, pressures: 5 * ms, commands: 5 * ms}, {})
+            threading.Event().wait(0.3)
+        deaf_controller = f"{c.Status.DEAF} controller controller {states}"
+        deaf_plant = f"{c.Status.DEAF} controller plant {commands}"
+        wait_until(lambda: deaf_controller in log.read_text() and deaf_plant in log.read_text(),
+                   deaf_after + 10, "the deaf readers named")
+        wait_until(lambda: "controller on" in (fake.last(fake.diagnostics) or {}).get("deaf", ""), 5,
+                   "diagnostics naming them")
+        threading.Event().wait(1.0)
+        text = log.read_text()
+        assert text.count(deaf_controller) == 1 and text.count(deaf_plant) == 1
+        assert text.count(f"{c.Status.DEAF} ") == 2            # not the estimator, not the stale /desired

@@ -188,6 +188,36 @@ def test_every_node_reports_its_health_on_diagnostics(lockstep_run):
                for r in node(c.SEQUENCER_NODE))
 
 
+def test_diagnostics_keep_the_newest_stamps_each_node_received_and_sent(lockstep_run):
+    """Every node's reports hold the newest stamp of each 1 kHz stream it reads and writes
+    (contract.NEWEST_IN / NEWEST_OUT, what the sequencer tells a deaf reader by), on the episodes'
+    grid and never going back; and they obey the lockstep protocol: the plant publishes sample k+1
+    only after the command for k, which the controller computed from joint_states(k), so a
+    controller report never shows less of joint_states than a plant report taken before it showed
+    sent, less one sample."""
+    from rps3.bag import read_messages
+    run, _, _ = lockstep_run
+    reports: dict[str, list[tuple[int, dict]]] = {}
+    for _, log_time, msg in read_messages(run / "bag", {c.DIAGNOSTICS_TOPIC.name}):
+        for status in msg.status:
+            reports.setdefault(status.name.rpartition("/")[2], []).append(
+                (log_time, {kv.key: kv.value for kv in status.values}))
+    states = c.full_name(c.JOINT_STATES, NAMESPACE)
+    sent_key, received_key = f"{c.NEWEST_OUT}{states}", f"{c.NEWEST_IN}{states}"
+    plant = [(t, int(r[sent_key])) for t, r in reports[c.PLANT_NODE.node_name] if sent_key in r]
+    controller = [(t, int(r[received_key])) for t, r in reports[c.CONTROLLER_NODE.node_name] if received_key in r]
+    assert len(plant) > 3 and len(controller) > 3
+    for series in (plant, controller):
+        stamps = [stamp for _, stamp in series]
+        assert stamps == sorted(stamps) and all(stamp % c.CONTROL_PERIOD_NS == 0 for stamp in stamps)
+    for read_at, received in controller:
+        earlier = [sent for sent_at, sent in plant if sent_at < read_at]
+        if earlier:
+            assert received >= max(earlier) - c.CONTROL_PERIOD_NS
+    for name in (c.ESTIMATOR_NODE.node_name, c.TRAJECTORY_NODE.node_name):
+        assert any(key.startswith(c.NEWEST_OUT) for _, r in reports[name] for key in r), name
+
+
 def test_the_run_started_only_once_every_node_was_connected(lockstep_run):
     """Every node of the platform said on node_status that it was connected (each input had a
     publisher; the bag holds the statuses), and each logged it before any node logged taking up

@@ -17,7 +17,13 @@ launcher restarts its process), in the log and in the diagnostics (``not_taken_u
 In lockstep, a running episode whose sample has not moved for ``stall_timeout`` s (the plant's
 ``episode_status``) is named once: ``STALLED <index> <k> <s>`` on stdout (the launcher ends the run
 with every node's last words rather than wait for its timeout), an error in the log and
-``protocol.level`` ERROR on /diagnostics.
+``protocol.level`` ERROR on /diagnostics. Before that, once it has stood for ``deaf_timeout`` s, the
+nodes' /diagnostics (contract.NEWEST_IN / NEWEST_OUT: the newest stamp of each 1 kHz stream each
+node received and sent) show a data path lost after the start: a reader that, in a report taken
+after the loop stopped, still lacks what its writer's report, taken then too, says it sent. It is named
+once per sample (``DEAF <restart> <reader> <topic>``, ``deaf`` on /diagnostics) and the launcher
+restarts ``<restart>``: the reader, or the writer when the reader is the plant (a new writer is a
+new path, and the plant keeps the platform's state).
 
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
 The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
@@ -67,6 +73,18 @@ class SequencerNode(ros.GraphNode):
             "lockstep: s (steady clock) a running episode may stand at one sample before the "
             "sequencer names the stall (STALLED on stdout)", 1.0, 3600.0))
         self.stall_timeout = self.get_parameter("stall_timeout").value
+        self.declare_parameter("deaf_timeout", 10.0, ros.describe(
+            "lockstep: s (steady clock) a running episode may stand at one sample before the "
+            "sequencer looks for a node that stopped receiving (DEAF on stdout)", 1.0, 3600.0))
+        self.deaf_timeout = self.get_parameter("deaf_timeout").value
+        # node -> (steady time of its newest /diagnostics report, {topic: newest stamp received},
+        # {topic: newest stamp sent}), for the nodes of this platform
+        self.stream_reports: dict[str, tuple[float, dict[str, int], dict[str, int]]] = {}
+        self.deaf_named: set[tuple[str, str, int, int]] = set()
+        self.deaf: list[str] = []
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.create_subscription(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name, self.on_diagnostics,
+                                 ros.qos_profile(c.DIAGNOSTICS))
         self.moved_at = time.monotonic()          # when the current episode's sample last moved
         self.stall_named: tuple[int, int] | None = None
         self.node_connected: dict[str, bool] = {}
@@ -117,6 +135,8 @@ class SequencerNode(ros.GraphNode):
             self.get_logger().error(f"the lockstep loop has stood at sample {self.progress[0]} of episode "
                                     f"{self.current} for {self.stalled_for():.0f} s")
             print(f"{c.Status.STALLED} {self.current} {self.progress[0]} {self.stalled_for():.0f}", flush=True)
+        if self.stalled_for() > self.deaf_timeout:
+            self.name_deaf_readers()
         if not self.finished:
             for node in self.lagging(self.takeup_timeout):
                 if (node, self.current) not in self.lagging_named:
@@ -124,6 +144,53 @@ class SequencerNode(ros.GraphNode):
                     self.get_logger().warning(f"{node} has not taken up episode {self.current} "
                                               f"{self.takeup_timeout:g} s after it was announced")
                     print(f"{c.Status.LAGGING} {node} {self.current}", flush=True)
+
+    def on_diagnostics(self, msg) -> None:
+        namespace = self.get_namespace().rstrip("/")
+        for status in msg.status:
+            where, _, node = status.name.rpartition("/")
+            if where != namespace or node == self.get_name():
+                continue
+            ins, outs = {}, {}
+            for kv in status.values:
+                for prefix, into in ((c.NEWEST_IN, ins), (c.NEWEST_OUT, outs)):
+                    if kv.key.startswith(prefix):
+                        try:
+                            into[kv.key[len(prefix):]] = int(kv.value)
+                        except ValueError:
+                            self.rejected += 1
+                            self.get_logger().warning(f"refused: /diagnostics {status.name} {kv.key} = "
+                                                      f"{kv.value!r} is not a stamp in ns",
+                                                      throttle_duration_sec=10.0)
+            self.stream_reports[node] = (time.monotonic(), ins, outs)
+
+    def deaf_readers(self) -> list[tuple[str, str, str]]:
+        """(node to restart, reader, topic) for each reader that lacks what its writer had sent,
+        both in reports taken after the loop stopped (and a margin for what was in flight then):
+        a stopped loop sends nothing new, so no later sample can be on its way."""
+        settled = self.moved_at + 1.0
+        found = []
+        for reader, (read_at, ins, _) in self.stream_reports.items():
+            for topic, received in ins.items():
+                for writer, (sent_at, _, outs) in self.stream_reports.items():
+                    if (writer != reader and outs.get(topic, -1) > received
+                            and read_at >= settled and sent_at >= settled):
+                        restart = writer if reader == c.PLANT_NODE.node_name else reader
+                        found.append((restart, reader, topic))
+        return found
+
+    def name_deaf_readers(self) -> None:
+        self.deaf = []
+        for restart, reader, topic in self.deaf_readers():
+            self.deaf.append(f"{reader} on {topic}")
+            key = (reader, topic, self.current, self.progress[0])
+            if key in self.deaf_named:
+                continue
+            self.deaf_named.add(key)
+            self.get_logger().error(f"{reader} has stopped receiving {topic} (the lockstep loop has stood "
+                                    f"at sample {self.progress[0]} for {self.stalled_for():.0f} s): "
+                                    f"restart {restart}")
+            print(f"{c.Status.DEAF} {restart} {reader} {topic}", flush=True)
 
     def stalled_for(self) -> float:
         """Lockstep, an episode running (not the identification's solve, not the end): s since its
@@ -278,6 +345,7 @@ class SequencerNode(ros.GraphNode):
                         "progress_fraction": f"{k / max(1, episode.samples - 1):.3f}"})
         out["identified_after_episode"] = "-" if self.identified_at is None else self.identified_at
         out["not_taken_up_by"] = (", ".join(self.lagging()) or "-") if self.current >= 0 else "-"
+        out["deaf"] = ", ".join(self.deaf) if self.stalled_for() > self.deaf_timeout and self.deaf else "-"
         return out
 
 

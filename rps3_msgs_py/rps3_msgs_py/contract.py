@@ -213,7 +213,16 @@ class Status:
     RECORDED = "RECORDED"       # the recorder holds the run's last command
     LAGGING = "LAGGING"         # LAGGING <node> <index>: the node has not taken up the episode (takeup_timeout)
     STALLED = "STALLED"         # STALLED <index> <k> <s>: lockstep, the episode stood at sample k (stall_timeout)
-    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE, LAGGING, STALLED)
+    # DEAF <restart> <reader> <topic>: lockstep, the loop stood still (deaf_timeout) while <reader>
+    # had received less of <topic> than its writer had sent: the launcher restarts <restart>
+    DEAF = "DEAF"
+    SEQUENCER = (EPISODE, PROGRESS, IDENTIFIED, DONE, LAGGING, STALLED, DEAF)
+
+
+# /diagnostics keys of every graph node: the newest header stamp (ns) of each 1 kHz stream it has
+# received (on its current subscriptions) and published, by absolute topic name.
+NEWEST_IN = "newest.in."
+NEWEST_OUT = "newest.out."
 
 
 # In the line a node logs while some of its inputs have no publisher: the topics follow it.

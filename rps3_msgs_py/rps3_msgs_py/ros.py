@@ -404,6 +404,29 @@ def _close(node, acked_by: float) -> int:
     return failed
 
 
+class _StampedPublisher:
+    """A 1 kHz stream's publisher that keeps the newest header stamp (ns) it sent; the rest of the
+    rclpy Publisher is reached through it."""
+    __slots__ = ("publisher", "newest")
+
+    def __init__(self, publisher):
+        self.publisher = publisher
+        self.newest = -1
+
+    def publish(self, msg) -> None:
+        self.publisher.publish(msg)
+        if isinstance(msg, (bytes, bytearray)):
+            sec, nsec = cdr.STAMP.unpack_from(msg, 4)
+        else:
+            sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
+        stamp = sec * 1_000_000_000 + nsec
+        if stamp > self.newest:
+            self.newest = stamp
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
 class GraphNode(rclpy.node.Node):
     """Base of the rps3 nodes: the run's common parameters, contract-typed pub/sub, a done future.
 
@@ -445,6 +468,8 @@ class GraphNode(rclpy.node.Node):
         from std_msgs.msg import String
         self.input_publishers: dict[str, int] = {}
         self._input_readers: dict[str, object] = {}     # topic -> this node's subscription on it
+        self._newest_in: dict[str, int] = {}             # 1 kHz streams: the newest stamp received
+        self._stream_publishers: list[_StampedPublisher] = []
         self.connected = rclpy.task.Future()
         self.missing_inputs: list[str] | None = None      # None: not checked yet
         self.episode_taken = -1
@@ -515,7 +540,7 @@ class GraphNode(rclpy.node.Node):
         values = {"rejected_messages": self.rejected, "clock_mode": self.clock_mode,
                   "scheduling": self.scheduling,
                   "inputs_without_publishers": ", ".join(self.missing_inputs or []) or "-",
-                  **self.diagnostic_values()}
+                  **self.stream_stamps(), **self.diagnostic_values()}
         status = DiagnosticStatus(level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
                                   name=self.get_fully_qualified_name(), hardware_id="rps3",
                                   message="ok" if not self.rejected else f"{self.rejected} messages refused",
@@ -525,15 +550,44 @@ class GraphNode(rclpy.node.Node):
         self._diagnostics.publish(array)
 
     def publisher(self, topic: c.Topic, msg_type):
-        return self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))
+        """A contract publisher; on a 1 kHz stream it keeps the newest stamp it sent (/diagnostics
+        contract.NEWEST_OUT: the sequencer tells a reader that stopped receiving by it)."""
+        publisher = self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))
+        if topic.kind != "stream":
+            return publisher
+        stamped = _StampedPublisher(publisher)
+        self._stream_publishers.append(stamped)
+        return stamped
 
     def subscription(self, topic: c.Topic, msg_type, callback, raw: bool = False):
-        """A contract subscription; one the graph publishes counts among the inputs the node waits for."""
+        """A contract subscription; one the graph publishes counts among the inputs the node waits
+        for. On a 1 kHz stream taken raw it keeps the newest stamp received (contract.NEWEST_IN)."""
+        if topic.kind == "stream" and raw:
+            callback = self._stamp_keeping(self.resolve_topic_name(topic.name), callback)
         sub = self.create_subscription(msg_type, topic.name, callback,
                                        topic_qos(topic, self.clock_mode), raw=raw)
         if c.published_in_graph(topic, self.clock_mode):
             self.expect_publishers(sub.topic_name, reader=sub)
         return sub
+
+    def _stamp_keeping(self, topic_name: str, callback):
+        newest = self._newest_in
+
+        def keep_stamp(raw: bytes) -> None:
+            if len(raw) >= 12:
+                sec, nsec = cdr.STAMP.unpack_from(raw, 4)
+                stamp = sec * 1_000_000_000 + nsec
+                if stamp > newest.get(topic_name, -1):
+                    newest[topic_name] = stamp
+            callback(raw)
+        return keep_stamp
+
+    def stream_stamps(self) -> dict:
+        """/diagnostics: the newest stamps received on the live 1 kHz subscriptions and sent."""
+        live = {sub.topic_name for sub in self.subscriptions}
+        out = {f"{c.NEWEST_IN}{name}": stamp for name, stamp in self._newest_in.items() if name in live}
+        out.update({f"{c.NEWEST_OUT}{p.topic_name}": p.newest for p in self._stream_publishers if p.newest >= 0})
+        return out
 
     def finish(self, code: int = 0) -> None:
         if not self.done.done():

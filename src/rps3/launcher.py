@@ -152,7 +152,8 @@ class GraphLauncher:
         self.recorded: set[str] = set()
         # (namespace, episode, k, {label: (main thread, other threads) CPU s}) at each progress line
         self.cpu_marks: list[tuple[str, int, int, dict[str, tuple[float, float]]]] = []
-        self.lagging: list[tuple[str, str, int]] = []    # (namespace, node, episode) the sequencer named
+        # (namespace, node, why) the sequencer named for a restart: LAGGING, DEAF
+        self.lagging: list[tuple[str, str, str]] = []
         self.stalled: list[tuple[str, int, int, float]] = []    # (namespace, episode, k, s) it named
         self._stop = threading.Event()
 
@@ -165,7 +166,8 @@ class GraphLauncher:
             c.PLANT_NODE.node_name: {"expected_subscribers": len(c.joint_states_subscribers(self.options.clock_mode))},
             c.SEQUENCER_NODE.node_name: {"controllers": self.controllers,
                                          "takeup_timeout": self.graph_config.takeup_timeout,
-                                         "stall_timeout": self.graph_config.stall_timeout},
+                                         "stall_timeout": self.graph_config.stall_timeout,
+                                         "deaf_timeout": self.graph_config.deaf_timeout},
             c.RECORDER_NODE.node_name: {"middleware_niceness": self.graph_config.recorder_middleware_niceness},
         }
         process_niceness = {name: self.graph_config.niceness_of(members)
@@ -297,8 +299,12 @@ class GraphLauncher:
             self.progress(f"{where}identification solved; switching to the tracking episode")
         elif words[0] == c.Status.DONE:
             self.done.add(proc.namespace)
-        elif words[0] == c.Status.LAGGING:
-            self.lagging.append((proc.namespace, words[1], int(words[2])))    # supervise() acts on it
+        elif words[0] == c.Status.LAGGING:                                    # supervise() acts on it
+            self.lagging.append((proc.namespace, words[1],
+                                 f"{words[1]} did not take up episode {words[2]} within takeup_timeout"))
+        elif words[0] == c.Status.DEAF:
+            self.lagging.append((proc.namespace, words[1],
+                                 f"{words[2]} stopped receiving {words[3]} (the lockstep loop stood still)"))
         elif words[0] == c.Status.STALLED:
             self.stalled.append((proc.namespace, int(words[1]), int(words[2]), float(words[3])))
 
@@ -341,18 +347,20 @@ class GraphLauncher:
             self._start_again(proc, f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking})")
 
     def check_lagging(self) -> None:
-        """A node the sequencer named for not taking up an announced episode (takeup_timeout,
-        contract.Status.LAGGING) is restarted as one that does not connect (the same budget,
-        ``connect_attempts``); a restarted node takes the episode up from the latched
-        announcement and rejoins the loop. One that shares the sequencer's process cannot be
-        restarted without restarting the protocol: LaunchError names it."""
+        """A node the sequencer named for a restart - not taking up an announced episode
+        (takeup_timeout, contract.Status.LAGGING), or, in a lockstep loop that stood still, a
+        reader that stopped receiving a stream, or its writer (contract.Status.DEAF) - is restarted
+        as one that does not connect (the same budget, ``connect_attempts``); a restarted node
+        takes the episode up from the latched announcement and rejoins the loop. One that shares
+        the sequencer's process cannot be restarted without restarting the protocol: LaunchError
+        names it."""
         attempts = self.graph_config.connect_attempts
         while self.lagging:
-            namespace, node, episode = self.lagging.pop(0)
+            namespace, node, why = self.lagging.pop(0)
             proc = self.process(node, namespace)
             if proc.popen.poll() is not None:
                 continue                      # dead: wait() judges it (or a test restarts it)
-            what = f"{proc.label}: {node} did not take up episode {episode} within takeup_timeout"
+            what = f"{proc.label}: {why}"
             if c.SEQUENCER_NODE.node_name in proc.nodes or proc.connect_attempt >= attempts:
                 why = ("it shares the sequencer's process" if c.SEQUENCER_NODE.node_name in proc.nodes
                        else f"{attempts} starts (connect_attempts)")

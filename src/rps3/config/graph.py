@@ -61,6 +61,10 @@ class GraphConfig:
     # stall and the launcher ends the run (the sequencer's parameter).
     stall_timeout: float = quantity(120.0, unit="s", lo=1.0, hi=3600.0,
                                     doc="lockstep episode standing at one sample -> the run ends")
+    # Lockstep: how long a running episode may stand at one sample before the sequencer looks for
+    # a node that stopped receiving a stream its writer sent (DEAF: the launcher restarts it).
+    deaf_timeout: float = quantity(20.0, unit="s", lo=1.0, hi=3600.0,
+                                   doc="lockstep episode standing at one sample -> a deaf reader is restarted")
 
     def validate(self, where: str) -> None:
         seen: set[str] = set()

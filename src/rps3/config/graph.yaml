@@ -71,3 +71,12 @@ takeup_timeout: 30 s
 # a killed node's restart (a cold start is 3-10 s here, startup_timeout above); the
 # identification's solve is not an episode and does not count.
 stall_timeout: 120 s
+
+# Lockstep, before that: once a running episode has stood at one sample this long, the sequencer
+# compares the nodes' /diagnostics (the newest stamp of each 1 kHz stream each node received and
+# sent): a reader that, in a report taken after the loop stopped, lacks what its writer's report
+# (taken then too: a stopped loop sends nothing new) says it sent has lost its data path after the start (connected at the start is no guarantee
+# for the rest of the run). It is named (DEAF) and the launcher restarts it, or its writer when the
+# reader is the plant (which holds the platform's state), within connect_attempts. Longer than a
+# killed node's cold restart (3-10 s), during which the dead node's stale reports do not count.
+deaf_timeout: 20 s
