@@ -25,8 +25,7 @@ import struct
 import numpy as np
 
 _U32 = struct.Struct("<I")
-STAMP = struct.Struct("<iI")     # builtin_interfaces/Time: sec, nanosec
-
+_STAMP = struct.Struct("<iI")
 
 
 class CdrError(ValueError):
@@ -61,7 +60,7 @@ class _Reader:
     def stamp(self) -> int:
         self.align(4)
         self._need(8, "stamp")
-        sec, nsec = STAMP.unpack_from(self.buf, self.pos)
+        sec, nsec = _STAMP.unpack_from(self.buf, self.pos)
         self.pos += 8
         return sec * 1_000_000_000 + nsec
 
@@ -95,7 +94,7 @@ def stamp_ns(raw: bytes) -> int:
     """header.stamp of any stamped message (the header is the first field) in ns."""
     if len(raw) < 12:
         raise CdrError("payload shorter than a header")
-    sec, nsec = STAMP.unpack_from(raw, 4)
+    sec, nsec = _STAMP.unpack_from(raw, 4)
     return sec * 1_000_000_000 + nsec
 
 
@@ -212,7 +211,7 @@ class JointStateEncoder:
     def encode(self, stamp_ns: int, position=(), velocity=(), effort=(), frame_id: str = "") -> bytes:
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
         out = bytearray(_ENCAPSULATION)
-        out += STAMP.pack(sec, nsec)
+        out += _STAMP.pack(sec, nsec)
         out += self._after_stamp(frame_id)
         _append_doubles(out, position)
         _append_doubles(out, velocity)
@@ -236,10 +235,10 @@ class JointTrajectoryEncoder:
                time_from_start_ns: int) -> bytes:
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
         out = bytearray(_ENCAPSULATION)
-        out += STAMP.pack(sec, nsec)
+        out += _STAMP.pack(sec, nsec)
         out += self._prefix
         for values in (positions, velocities, accelerations, effort):
             _append_doubles(out, values)
         out += _padding(len(out), 4)
-        out += STAMP.pack(*divmod(int(time_from_start_ns), 1_000_000_000))
+        out += _STAMP.pack(*divmod(int(time_from_start_ns), 1_000_000_000))
         return bytes(out)

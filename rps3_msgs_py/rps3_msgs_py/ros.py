@@ -415,11 +415,7 @@ class _StampedPublisher:
 
     def publish(self, msg) -> None:
         self.publisher.publish(msg)
-        if isinstance(msg, (bytes, bytearray)):
-            sec, nsec = cdr.STAMP.unpack_from(msg, 4)
-        else:
-            sec, nsec = msg.header.stamp.sec, msg.header.stamp.nanosec
-        stamp = sec * 1_000_000_000 + nsec
+        stamp = cdr.stamp_ns(msg) if isinstance(msg, (bytes, bytearray)) else c.stamp_to_ns(msg.header.stamp)
         if stamp > self.newest:
             self.newest = stamp
 
@@ -574,9 +570,8 @@ class GraphNode(rclpy.node.Node):
         newest = self._newest_in
 
         def keep_stamp(raw: bytes) -> None:
-            if len(raw) >= 12:
-                sec, nsec = cdr.STAMP.unpack_from(raw, 4)
-                stamp = sec * 1_000_000_000 + nsec
+            if len(raw) >= 12:              # a shorter one is the callback's to refuse
+                stamp = cdr.stamp_ns(raw)
                 if stamp > newest.get(topic_name, -1):
                     newest[topic_name] = stamp
             callback(raw)
