@@ -185,9 +185,11 @@ def test_the_first_episode_waits_until_every_node_of_the_platform_is_connected(s
 def test_a_reader_that_stopped_receiving_in_a_stalled_loop_is_named_for_a_restart(tmp_path):
     """Lockstep, the loop standing still for deaf_timeout: from the nodes' /diagnostics (newest
     stamps received and sent per stream), a reader whose report, taken after the loop stopped,
-    lacks what its writer's, taken then too, says it sent is named once: DEAF <restart> <reader> <topic>,
+    lacks what its writer's, taken then too, says it sent, and has received nothing new over
+    DEAF_CONFIRM s of its reports, is named once: DEAF <restart> <reader> <topic>,
     the reader itself, or the writer when the reader is the plant. A reader that has everything, or
     a writer's report from before the loop stopped, names nobody."""
+    from rps3_controller.sequencer_node import DEAF_CONFIRM
     deaf_after = 3.0
     beside, log = _sequencer_beside(tmp_path, f"takeup_timeout:={TAKEUP}", "stall_timeout:=600.0",
                                     f"deaf_timeout:={deaf_after}")
@@ -203,18 +205,24 @@ def test_a_reader_that_stopped_receiving_in_a_stalled_loop_is_named_for_a_restar
                                                                           c.VALVE_VOLTAGES, c.DESIRED))
         fake.report("trajectory", {}, {desired: 900 * ms})           # before the loop stopped: stale
         threading.Event().wait(1.5)                                  # the stop's margin for what was in flight
-        for _ in range(2):                   # nodes report periodically (diagnostics_period)
-            fake.report("plant", {commands: 4 * ms}, {states: 5 * ms, pressures: 5 * ms})
-            fake.report("controller", {states: 4 * ms, pressures: 5 * ms, desired: 5 * ms}, {commands: 5 * ms})
-            fake.report("estimator", {states: 5 * ms, pressures: 5 * ms, commands: 5 * ms}, {})
-            threading.Event().wait(0.3)
+        taken_in = [0]
+
+        def reports(seconds):                # nodes report periodically (diagnostics_period)
+            for _ in range(int(seconds / 0.4)):
+                fake.report("plant", {commands: 4 * ms}, {states: 5 * ms, pressures: 5 * ms})
+                fake.report("controller", {states: 4 * ms, pressures: 5 * ms, desired: 5 * ms}, {commands: 5 * ms})
+                # a reader still taking its samples in (a node just restarted): its gap moves
+                taken_in[0] += 1
+                fake.report("estimator", {states: 4 * ms + taken_in[0], pressures: 5 * ms, commands: 5 * ms}, {})
+                threading.Event().wait(0.4)
+        reports(deaf_after + DEAF_CONFIRM + 1.0)
         deaf_controller = f"{c.Status.DEAF} controller controller {states}"
         deaf_plant = f"{c.Status.DEAF} controller plant {commands}"
         wait_until(lambda: deaf_controller in log.read_text() and deaf_plant in log.read_text(),
-                   deaf_after + 10, "the deaf readers named")
+                   10, "the deaf readers named")
+        reports(1.0)
         wait_until(lambda: "controller on" in (fake.last(fake.diagnostics) or {}).get("deaf", ""), 5,
                    "diagnostics naming them")
-        threading.Event().wait(1.0)
         text = log.read_text()
         assert text.count(deaf_controller) == 1 and text.count(deaf_plant) == 1
         assert text.count(f"{c.Status.DEAF} ") == 2            # not the estimator, not the stale /desired

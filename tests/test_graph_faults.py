@@ -419,3 +419,35 @@ def test_a_fault_scenario_on_the_graph_meets_its_expectation(tmp_path, name):
     else:
         print(line + "; held to the end of the run (the fault latches)")
         assert run.at_null[held[0]:].all(), "resumed where the scenario expects the safe state to hold"
+
+
+def test_a_data_path_lost_mid_run_is_named_and_the_deaf_node_restarted(tmp_path):
+    """The controller stops receiving joint_states at 2 s (fault_lost_input: every message dropped,
+    as a data path lost after the start would; its subscription stays): the lockstep loop stands
+    still, the sequencer finds in the nodes' /diagnostics that the controller lacks what the plant
+    sent (deaf_timeout) and names it, the launcher restarts it, and the restarted controller (the
+    fault happens once per run) rejoins: the run ends with every sample and a command for each."""
+    from dataclasses import replace
+    from rps3.config.graph import load_graph_config
+    from rps3.launcher import GraphLauncher, Platform
+    from rps3_msgs_py.run import RunOptions
+    namespace, run = "deaf", tmp_path / "run"
+    launcher = GraphLauncher(RunOptions(duration=DURATION), ["PID"], run, [Platform(namespace, run / "bag")],
+                             node_parameters={c.CONTROLLER_NODE.node_name: {
+                                 "fault_lost_input": f"{c.JOINT_STATES.name}@2.0"}},
+                             progress=lambda text: None,
+                             graph_config=replace(load_graph_config(), deaf_timeout=3.0))
+    try:
+        launcher.start()
+        launcher.wait(timeout=300)
+        launcher.wait_recorded()
+    finally:
+        codes = launcher.shutdown()
+    logs = run / "logs" / namespace
+    said = (logs / "sequencer.log").read_text()
+    assert f"{c.Status.DEAF} controller controller /{namespace}/{c.JOINT_STATES.name}" in said
+    assert "fault injection" in (logs / "controller.log").read_text()
+    assert (logs / "controller.restart1.log").exists(), "the deaf controller was not restarted"
+    assert not {k: v for k, v in codes.items() if v not in (0, -2)}, codes
+    r = Run(run / "bag", namespace)          # every sample and a command for each (it asserts so)
+    assert len(r.time) == r.episode.samples and r.finite

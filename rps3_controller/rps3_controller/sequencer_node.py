@@ -20,7 +20,8 @@ with every node's last words rather than wait for its timeout), an error in the 
 ``protocol.level`` ERROR on /diagnostics. Before that, once it has stood for ``deaf_timeout`` s, the
 nodes' /diagnostics (contract.NEWEST_IN / NEWEST_OUT: the newest stamp of each 1 kHz stream each
 node received and sent) show a data path lost after the start: a reader that, in a report taken
-after the loop stopped, still lacks what its writer's report, taken then too, says it sent. It is named
+after the loop stopped, still lacks what its writer's report, taken then too, says it sent, and
+has received nothing new over DEAF_CONFIRM s of its reports. It is named
 once per sample (``DEAF <restart> <reader> <topic>``, ``deaf`` on /diagnostics) and the launcher
 restarts ``<restart>``: the reader, or the writer when the reader is the plant (a new writer is a
 new path, and the plant keeps the platform's state).
@@ -47,6 +48,10 @@ from rps3_msgs_py import ros
 from rps3_msgs_py.run import episodes, scenario_of, settings_of
 
 CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
+# s between the first and the last of the reports that show a reader's gap unchanged before it is
+# named deaf: two reports at the nodes' default diagnostics_period (1 s); a node restarted a
+# moment ago is still taking in its replay (seen: named for streams it had half received)
+DEAF_CONFIRM = 2.0
 
 
 class SequencerNode(ros.GraphNode):
@@ -80,7 +85,8 @@ class SequencerNode(ros.GraphNode):
         # node -> (steady time of its newest /diagnostics report, {topic: newest stamp received},
         # {topic: newest stamp sent}), for the nodes of this platform
         self.stream_reports: dict[str, tuple[float, dict[str, int], dict[str, int]]] = {}
-        self.deaf_named: set[tuple[str, str, int, int]] = set()
+        self.deaf_named: set[tuple[str, int, int]] = set()       # (reader, episode, sample)
+        self.deaf_since: dict[tuple[str, str], tuple[int, float]] = {}  # first report of a gap
         self.deaf: list[str] = []
         from diagnostic_msgs.msg import DiagnosticArray
         self.create_subscription(DiagnosticArray, c.DIAGNOSTICS_TOPIC.name, self.on_diagnostics,
@@ -164,10 +170,11 @@ class SequencerNode(ros.GraphNode):
                                                       throttle_duration_sec=10.0)
             self.stream_reports[node] = (time.monotonic(), ins, outs)
 
-    def deaf_readers(self) -> list[tuple[str, str, str]]:
-        """(node to restart, reader, topic) for each reader that lacks what its writer had sent,
-        both in reports taken after the loop stopped (and a margin for what was in flight then):
-        a stopped loop sends nothing new, so no later sample can be on its way."""
+    def deaf_readers(self) -> list[tuple[str, str, str, int, float]]:
+        """(node to restart, reader, topic, stamp received, report time) for each reader that lacks
+        what its writer had sent, both in reports taken after the loop stopped (and a margin for
+        what was in flight then): a stopped loop sends nothing new, so no later sample can be on
+        its way."""
         settled = self.moved_at + 1.0
         found = []
         for reader, (read_at, ins, _) in self.stream_reports.items():
@@ -176,15 +183,21 @@ class SequencerNode(ros.GraphNode):
                     if (writer != reader and outs.get(topic, -1) > received
                             and read_at >= settled and sent_at >= settled):
                         restart = writer if reader == c.PLANT_NODE.node_name else reader
-                        found.append((restart, reader, topic))
+                        found.append((restart, reader, topic, received, read_at))
         return found
 
     def name_deaf_readers(self) -> None:
+        """Name a deaf reader once per sample the loop stands at, when reports DEAF_CONFIRM s apart
+        show it received nothing new: a node just (re)started is still taking its replay in."""
         self.deaf = []
-        for restart, reader, topic in self.deaf_readers():
+        for restart, reader, topic, received, read_at in self.deaf_readers():
             self.deaf.append(f"{reader} on {topic}")
-            key = (reader, topic, self.current, self.progress[0])
-            if key in self.deaf_named:
+            first = self.deaf_since.get((reader, topic))
+            if first is None or first[0] != received:
+                self.deaf_since[(reader, topic)] = (received, read_at)
+                continue
+            key = (reader, self.current, self.progress[0])
+            if read_at - first[1] < DEAF_CONFIRM or key in self.deaf_named:
                 continue
             self.deaf_named.add(key)
             self.get_logger().error(f"{reader} has stopped receiving {topic} (the lockstep loop has stood "

@@ -9,9 +9,11 @@ publishers: ``publisher.publish(bytes)`` skips rclpy's conversion and serialisat
 from __future__ import annotations
 
 import array
+import math
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -466,6 +468,11 @@ class GraphNode(rclpy.node.Node):
         self._input_readers: dict[str, object] = {}     # topic -> this node's subscription on it
         self._newest_in: dict[str, int] = {}             # 1 kHz streams: the newest stamp received
         self._stream_publishers: list[_StampedPublisher] = []
+        self.declare_parameter("fault_lost_input", "", describe(
+            "fault injection: '<stream>@<s>' drops every message of that 1 kHz input from the node's "
+            "time s on, as a data path lost mid-run would; once per run (a restarted node finds the "
+            "mark in ROS_LOG_DIR and receives again); '' = none"))
+        self._lost_input = self._lost_input_fault(self.get_parameter("fault_lost_input").value)
         self.connected = rclpy.task.Future()
         self.missing_inputs: list[str] | None = None      # None: not checked yet
         self.episode_taken = -1
@@ -566,10 +573,43 @@ class GraphNode(rclpy.node.Node):
             self.expect_publishers(sub.topic_name, reader=sub)
         return sub
 
+    def _lost_input_fault(self, text: str):
+        """[absolute topic, its mark file, from s, lost yet] of fault_lost_input, or None (none, or
+        done in this run)."""
+        if not text:
+            return None
+        topic, _, at = text.partition("@")
+        names = {t.name for t in c.TOPICS if t.kind == "stream"}
+        try:
+            seconds = float(at)
+        except ValueError:
+            seconds = math.nan
+        if topic not in names or not math.isfinite(seconds):
+            raise ValueError(f"parameter fault_lost_input = {text!r}: '<stream>@<s>' expected, "
+                             f"<stream> one of {', '.join(sorted(names))}")
+        name = self.resolve_topic_name(topic)
+        mark = Path(os.environ.get("ROS_LOG_DIR", ".")) / f"{self.get_name()}.lost_input.{topic}"
+        return None if mark.exists() else [name, mark, seconds, False]
+
+    def _input_lost(self, topic_name: str) -> bool:
+        """fault_lost_input: this message of ``topic_name`` is dropped."""
+        lost = self._lost_input
+        if lost[0] != topic_name:
+            return False
+        if not lost[3]:
+            if self.get_clock().now().nanoseconds < lost[2] * 1e9:
+                return False
+            lost[1].touch()
+            lost[3] = True
+            self.get_logger().warning(f"fault injection: {topic_name} is lost from now on (fault_lost_input)")
+        return True
+
     def _stamp_keeping(self, topic_name: str, callback):
         newest = self._newest_in
 
         def keep_stamp(raw: bytes) -> None:
+            if self._lost_input is not None and self._input_lost(topic_name):
+                return
             if len(raw) >= 12:              # a shorter one is the callback's to refuse
                 stamp = cdr.stamp_ns(raw)
                 if stamp > newest.get(topic_name, -1):
