@@ -1,5 +1,5 @@
 """The estimator node's lockstep bookkeeping, in process (no graph, nothing spun): samples fed to
-its callbacks as the DDS histories deliver them, estimates captured instead of sent.
+its subscriptions' callbacks as the DDS histories deliver them, estimates captured instead of sent.
 
 Two stalls seen on the graph: (1) while configured for a non-adaptive episode the node cleared
 its buffers, so a sample 0 of the next episode that came before that episode was configured was
@@ -45,16 +45,22 @@ class _Estimator:
         self.node.on_episode(String(data=episode.to_json()))
         return episode
 
+    def deliver(self, topic: c.Topic, raw: bytes) -> None:
+        """As the executor would: through the node's subscription callback (GraphNode's wrapper
+        included)."""
+        name = self.node.resolve_topic_name(topic.name)
+        next(s for s in self.node.subscriptions if s.topic_name == name).callback(raw)
+
     def sample(self, episode: c.Episode, k: int) -> None:
         # a rod swinging about mid-stroke and pressures that follow it: something to learn from
         stamp, phase = episode.stamp_ns(k), 2 * np.pi * k / 400 + np.arange(3)
-        self.node.on_rods(ros.encode_joint_states(self.rods, stamp, 0.02 * np.sin(phase)))
-        self.node.on_pressures(ros.encode_pressures(self.pressures, stamp, 4e5 + 1e5 * np.cos(phase),
-                                                    3e5 - 1e5 * np.cos(phase), 7e5))
+        self.deliver(c.JOINT_STATES, ros.encode_joint_states(self.rods, stamp, 0.02 * np.sin(phase)))
+        self.deliver(c.PRESSURES, ros.encode_pressures(self.pressures, stamp, 4e5 + 1e5 * np.cos(phase),
+                                                       3e5 - 1e5 * np.cos(phase), 7e5))
 
     def command(self, episode: c.Episode, k: int) -> None:
         u = 5.0 + 1.5 * np.cos(2 * np.pi * k / 400 + np.arange(3))
-        self.node.on_command(ros.encode_valve_voltages(self.valves, episode.stamp_ns(k), u, 1))
+        self.deliver(c.VALVE_VOLTAGES, ros.encode_valve_voltages(self.valves, episode.stamp_ns(k), u, 1))
 
     def run(self, episode: c.Episode, ks) -> None:
         for k in ks:
@@ -175,3 +181,30 @@ def test_a_restart_with_a_bad_checkpoint_starts_afresh_and_runs_on(tmp_path):
         assert set(got) == set(afresh)
         for stamp in afresh:
             np.testing.assert_array_equal(got[stamp], afresh[stamp])
+
+
+# ---- fault injection: a lost input (rps3_msgs_py.ros.GraphNode, fault_lost_input) ----------------
+def test_a_lost_input_drops_its_messages_once_per_run_and_a_bad_one_is_refused(tmp_path, monkeypatch):
+    """fault_lost_input = 'joint_states@0': from time 0 on the node gets no rod sample (no estimate
+    of a sample, only the initial one), and leaves its mark in ROS_LOG_DIR, so the next incarnation
+    (a restart) receives again. A malformed value stops the node, naming the parameter."""
+    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path))
+    lost = _Estimator(["PID", "ARC"], fault_lost_input=f"{c.JOINT_STATES.name}@0.0")
+    try:
+        arc = lost.announce(1)
+        lost.run(arc, range(0, 5))
+        assert lost.estimates == [arc.stamp_ns(-1)]
+    finally:
+        lost.close()
+    assert (tmp_path / f"estimator.lost_input.{c.JOINT_STATES.name}").exists()
+    again = _Estimator(["PID", "ARC"], fault_lost_input=f"{c.JOINT_STATES.name}@0.0")
+    try:
+        arc = again.announce(1)
+        again.run(arc, range(0, 5))
+        assert again.estimates == [arc.stamp_ns(k) for k in range(-1, 5)]
+    finally:
+        again.close()
+    for bad in ("joint_states", "no_such_stream@1", "joint_states@soon"):
+        with pytest.raises(ValueError, match="fault_lost_input"):
+            _Estimator(["PID", "ARC"], fault_lost_input=bad)
+        rclpy.shutdown()
