@@ -233,6 +233,38 @@ def test_a_node_the_sequencer_names_as_lagging_is_restarted_unless_it_shares_the
         launcher.shutdown()
 
 
+def test_a_connected_follower_that_prints_no_took_for_the_episode_is_restarted(tmp_path):
+    """From the processes' own stdout (a node whose middleware went mute after a restart cannot
+    tell the sequencer anything): the sequencer announced episode 1; a connected follower that has
+    not printed TOOK for it takeup_timeout after the announcement (or its connection) is named for
+    a restart, once per incarnation; one that took it up is left alone."""
+    from dataclasses import replace
+    from rps3_msgs_py import contract as c
+    said = []
+    launcher = _launcher(tmp_path)
+    launcher.graph_config = replace(launcher.graph_config, takeup_timeout=1.0)
+    launcher.progress = said.append
+    (tmp_path / "run").mkdir()
+    spawn = lambda name, script: launcher._spawn(name, "ns", [sys.executable, "-c", script], dict(os.environ),
+                                                 tmp_path / "run" / f"{name}.log", (name,))
+    lines = lambda *words: "import time; " + "".join(f"print('{w}', flush=True); " for w in words) + "time.sleep(60)"
+    mute = spawn("estimator", lines(f"{c.Status.UP} estimator", f"{c.Status.CONNECTED} estimator"))
+    took = spawn("controller", lines(f"{c.Status.UP} controller", f"{c.Status.CONNECTED} controller",
+                                     f"{c.Status.TOOK} controller 1"))
+    launcher.processes += [spawn("sequencer", lines(f"{c.Status.EPISODE} 1 tracking ARC 1000")), mute, took]
+    try:
+        _until(lambda: "ns" in launcher.announced and mute.check_up() and took.check_up())
+        launcher.supervise()
+        assert launcher.process("estimator", "ns") is mute            # within takeup_timeout
+        time.sleep(1.2)
+        launcher.supervise()
+        assert launcher.process("estimator", "ns") is not mute and mute.popen.poll() is not None
+        assert launcher.process("controller", "ns") is took
+        assert said[-1].startswith("ns/estimator: estimator printed no TOOK for episode 1")
+    finally:
+        launcher.shutdown()
+
+
 def test_the_node_the_sequencer_names_for_a_deaf_reader_is_restarted(tmp_path):
     """contract.Status.DEAF <restart> <reader> <topic>: the process of <restart> is restarted (the
     same budget as LAGGING), saying which reader stopped receiving what."""

@@ -130,9 +130,16 @@ def _kill_and_restart(launcher, logs: Path, node: str, up_text: str, boot_timeou
     code = launcher.kill(node, NS)
     time.sleep(DEAD_FOR)
     restarted = time.time_ns()
-    proc = launcher.restart(node, NS)
-    _wait(lambda: _log_has(proc.log, up_text) or proc.popen.poll() is not None, boot_timeout,
-          f"restarted {node} up")
+    launcher.restart(node, NS)
+
+    def up():
+        # supervised meanwhile, as launcher.wait() would: a restarted node that connects but does
+        # not take the episode up is restarted again (seen in CI: its middleware mute after the kill)
+        launcher.supervise()
+        proc = launcher.process(node, NS)
+        return _log_has(proc.log, up_text) or proc.popen.poll() is not None
+    _wait(up, boot_timeout, f"restarted {node} up")
+    proc = launcher.process(node, NS)
     assert proc.popen.poll() is None, f"restarted {node} died:\n{proc.log.read_text()[-3000:]}"
     return Kill(node, killed, restarted, code, _logged_ns(proc.log, up_text) or time.time_ns())
 

@@ -206,6 +206,7 @@ class Status:
     follows the log file for them)."""
     UP = "UP"                   # UP <node>[,<node>...]: every node of the process spins (startup_timeout)
     CONNECTED = "CONNECTED"     # CONNECTED <node>[,...]: each input of each node has a publisher (connect_timeout)
+    TOOK = "TOOK"               # TOOK <node> <index>: the node took up the episode (takeup_timeout)
     EPISODE = "EPISODE"         # EPISODE <index> <phase> <controller> <samples>: the sequencer starts one
     PROGRESS = "PROGRESS"       # PROGRESS <index> <k> <samples>: sample k of the episode is done
     IDENTIFIED = "IDENTIFIED"   # theta_0 handed to estimator and controller

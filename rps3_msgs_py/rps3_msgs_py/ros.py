@@ -525,6 +525,9 @@ class GraphNode(rclpy.node.Node):
         is built): the sequencer names a follower that has not (contract.EPISODE_FOLLOWERS)."""
         self.episode_taken = int(index)
         self._publish_status()
+        # and on stdout, for the launcher: a node whose middleware went mute after a restart (seen:
+        # matched, yet neither the latched episode in nor its own status out) is still heard there
+        print(f"{c.Status.TOOK} {self.get_name()} {index}", flush=True)
 
     def _publish_status(self) -> None:
         from std_msgs.msg import String

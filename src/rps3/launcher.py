@@ -88,6 +88,8 @@ class ManagedProcess:
     up: bool = False          # it printed contract.Status.UP: every node it holds spins
     up_at: float | None = None
     connected: bool = False   # it printed contract.Status.CONNECTED: its nodes hear their inputs
+    connected_at: float | None = None
+    took: dict = field(default_factory=dict)      # node -> the newest episode it printed TOOK for
     connect_attempt: int = 1  # its starts so far without connecting (graph.yaml connect_attempts)
     _read: int = 0            # bytes of the log already looked at for those lines
 
@@ -96,9 +98,7 @@ class ManagedProcess:
         return f"{self.namespace}/{self.name}" if self.namespace else self.name
 
     def read_status(self) -> None:
-        """Take in the UP and CONNECTED lines the process wrote since the last look."""
-        if self.connected:
-            return
+        """Take in the UP, CONNECTED and TOOK lines the process wrote since the last look."""
         try:
             with open(self.log, "rb") as log:
                 log.seek(self._read)
@@ -111,8 +111,12 @@ class ManagedProcess:
             word = line.split(" ", 1)[0]
             if word == c.Status.UP and not self.up:
                 self.up, self.up_at = True, time.monotonic()
-            elif word == c.Status.CONNECTED:
-                self.connected = True
+            elif word == c.Status.CONNECTED and not self.connected:
+                self.connected, self.connected_at = True, time.monotonic()
+            elif word == c.Status.TOOK:
+                words = line.split()
+                if len(words) == 3 and words[2].lstrip("-").isdigit():
+                    self.took[words[1]] = max(int(words[2]), self.took.get(words[1], -1))
 
     def check_up(self) -> bool:
         self.read_status()
@@ -155,6 +159,8 @@ class GraphLauncher:
         # (namespace, node, why) the sequencer named for a restart: LAGGING, DEAF
         self.lagging: list[tuple[str, str, str]] = []
         self.stalled: list[tuple[str, int, int, float]] = []    # (namespace, episode, k, s) it named
+        self.announced: dict[str, tuple[int, float]] = {}       # namespace -> (episode, when announced)
+        self._takeup_named: set[tuple[str, str, int, int]] = set()
         self._stop = threading.Event()
 
     # ---- start -------------------------------------------------------------------------------
@@ -294,6 +300,7 @@ class GraphLauncher:
             self.cpu_marks.append((proc.namespace, episode, k, self.thread_cpu_seconds()))
             self.progress(f"{where}episode {episode}: {100.0 * (k + 1) / n:5.1f} % ({(k + 1) / 1000:.1f} s simulated)")
         elif words[0] == c.Status.EPISODE:
+            self.announced[proc.namespace] = (int(words[1]), time.monotonic())
             self.progress(f"{where}episode {words[1]}: {words[2]} with {words[3]} ({int(words[4]) / 1000:.1f} s)")
         elif words[0] == c.Status.IDENTIFIED:
             self.progress(f"{where}identification solved; switching to the tracking episode")
@@ -317,6 +324,7 @@ class GraphLauncher:
         while it waits."""
         self.check_started()
         self.check_connected()
+        self.check_taken_up()
         self.check_lagging()
         if self.stalled:
             namespace, episode, k, seconds = self.stalled[0]
@@ -345,6 +353,30 @@ class GraphLauncher:
                                   f"it came up, in {attempts} starts (connect_timeout, connect_attempts): "
                                   f"{lacking} (log: {proc.log}){_tail(proc.log)}")
             self._start_again(proc, f"{proc.label}: not connected {waited:.0f} s after it came up ({lacking})")
+
+    def check_taken_up(self) -> None:
+        """A connected process holding a follower of episodes (contract.EPISODE_FOLLOWERS) that
+        has not printed contract.Status.TOOK for its platform's current episode ``takeup_timeout``
+        after the announcement, or after it connected if later, is named for a restart as the
+        sequencer names one (LAGGING): from its own stdout, so a node whose middleware went mute
+        after a restart (the sequencer then hears nothing from it) is restarted too."""
+        limit = self.graph_config.takeup_timeout
+        followers = {s.node_name for s in c.EPISODE_FOLLOWERS}
+        now = time.monotonic()
+        for proc in self.processes:
+            announced = self.announced.get(proc.namespace)
+            if announced is None or proc.popen.poll() is not None or not proc.connected:
+                continue
+            index, at = announced
+            proc.read_status()
+            for node in followers & set(proc.nodes):
+                named = (proc.namespace, node, index, proc.popen.pid)
+                if proc.took.get(node, -1) >= index or now - max(at, proc.connected_at) <= limit \
+                        or named in self._takeup_named:
+                    continue
+                self._takeup_named.add(named)
+                self.lagging.append((proc.namespace, node, f"{node} printed no {c.Status.TOOK} for episode "
+                                                           f"{index} within takeup_timeout"))
 
     def check_lagging(self) -> None:
         """A node the sequencer named for a restart - not taking up an announced episode
