@@ -298,7 +298,7 @@ def test_pid_baseline_holds_the_heaviest_load():
     result = analyse(run_tracking("PID", settings, traj, "75kg", 0), traj.peak_to_peak, settings.platform)
     assert max(result.rail_share) < 0.01 and max(result.ripple) < CHATTER_RIPPLE
     for axis in AXES:
-        assert result.errors[axis]["e_rms_rel"] < 0.05, axis
+        assert result.errors[axis]["e_rms_rel_peak_to_peak"] < 0.05, axis
 
 
 @pytest.mark.slow

@@ -35,7 +35,9 @@ def test_tables_json_follows_the_documented_schema(settings):
     for axis in AXES:
         assert set(entry[axis]) >= {"e_F", "e_rms", "e_F_rel", "e_rms_rel", "amplitude"}
     assert entry["roll"]["e_rms_rel"] is None                  # roll does not move in `heave`
-    assert entry["heave"]["amplitude"] == pytest.approx(0.09, rel=1e-3)
+    assert entry["heave"]["amplitude"] == pytest.approx(0.045, rel=1e-3)     # A_m: half of 90 mm
+    assert entry["heave"]["peak_to_peak"] == pytest.approx(0.09, rel=1e-3)
+    assert entry["heave"]["e_rms_rel"] == pytest.approx(2 * entry["heave"]["e_rms_rel_peak_to_peak"])
     assert "identification" in run
     assert "Table 4" in format_tables(result)
 

@@ -18,9 +18,14 @@ def test_sine_error_has_known_peak_and_rms():
     for i, axis in enumerate(("roll", "pitch", "heave")):
         assert out[axis]["e_F"] == pytest.approx(amp[i], rel=1e-6)
         assert out[axis]["e_rms"] == pytest.approx(amp[i] / math.sqrt(2), rel=1e-4)
-        assert out[axis]["e_rms_rel"] == pytest.approx(amp[i] / math.sqrt(2) / ptp[i], rel=1e-4)
-        assert out[axis]["e_rms_rel_amplitude"] == pytest.approx(2 * out[axis]["e_rms_rel"])
-        assert out[axis]["amplitude"] == ptp[i]
+        # the paper's definition first: relative to the amplitude A_m, half the peak-to-peak range
+        assert out[axis]["amplitude"] == pytest.approx(ptp[i] / 2)
+        assert out[axis]["e_rms_rel"] == pytest.approx(amp[i] / math.sqrt(2) / (ptp[i] / 2), rel=1e-4)
+        assert out[axis]["e_F_rel"] == pytest.approx(amp[i] / (ptp[i] / 2), rel=1e-6)
+        assert out[axis]["e_rms_rel_amplitude"] == out[axis]["e_rms_rel"]
+        assert out[axis]["peak_to_peak"] == ptp[i]
+        assert out[axis]["e_rms_rel_peak_to_peak"] == pytest.approx(out[axis]["e_rms_rel"] / 2)
+        assert out[axis]["e_F_rel_peak_to_peak"] == pytest.approx(out[axis]["e_F_rel"] / 2)
 
 
 def test_only_the_last_ten_seconds_count_and_still_axes_have_no_relative_error():
@@ -32,6 +37,7 @@ def test_only_the_last_ten_seconds_count_and_still_axes_have_no_relative_error()
     assert out["roll"]["e_F"] == pytest.approx(0.01)
     assert out["roll"]["e_rms"] == pytest.approx(0.01 * math.sqrt(0.5), rel=1e-3)
     assert out["pitch"]["e_rms_rel"] is None and out["pitch"]["e_F"] == 0.0
+    assert out["pitch"]["e_rms_rel_peak_to_peak"] is None
 
 
 def test_too_short_a_record_is_refused():

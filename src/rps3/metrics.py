@@ -2,11 +2,12 @@
 
 * e_F = max |e| and e_rms = sqrt(1/10 int e^2 dt) over the last 10 s (Eq. 52), per workspace axis
   (roll and pitch in rad, heave in m), e = actual posture - desired posture.
-* Relative errors are e / A_m with A_m the PEAK-TO-PEAK range of the desired posture on that axis
-  (the notes: the paper's tables imply A_m of 0.28 rad, 0.32 rad and 90 mm, which fit our strokes
-  only as peak-to-peak ranges). The same errors relative to the amplitude (half the range) are
-  reported beside them (``*_rel_amplitude``, twice as large). An axis that does not move has no
-  relative error (None).
+* Relative errors are e / A_m with A_m the AMPLITUDE of the desired posture on that axis, half its
+  peak-to-peak range over the run: the paper's definition (Sec. 4: "A_m is the amplitude of the
+  trajectory"). ``e_F_rel``/``e_rms_rel`` are on that basis (``*_rel_amplitude`` are the same
+  values under an explicit name); the same errors relative to the peak-to-peak range, half as
+  large, come second (``*_rel_peak_to_peak``), as the README reported them before issue 15. An axis
+  that does not move has no relative error (None).
 * Valve rail share: the fraction of samples at which a valve command sits on its 0 V or 10 V rail;
   a pressure loop that limit-cycles against the valve shows here first (notes, H_2).
 * Chamber-pressure ripple: RMS of p_L = p_a - k_area p_b above 20 Hz (4th-order Butterworth
@@ -38,8 +39,10 @@ def analysis_window(time, window: float = WINDOW) -> np.ndarray:
 def tracking_errors(time, error, peak_to_peak, window: float = WINDOW) -> dict:
     """Eq. (52) per axis: {axis: {e_F, e_rms, e_F_rel, e_rms_rel, amplitude, ...}} (SI, fractions).
 
-    ``error`` (N,3) actual - desired posture; ``peak_to_peak`` (3,) the A_m used for ``*_rel``.
-    e_rms integrates with the trapezoidal rule over the window (Eq. 52's integral).
+    ``error`` (N,3) actual - desired posture; ``peak_to_peak`` (3,) the desired posture's range per
+    axis. ``amplitude`` = A_m = peak_to_peak / 2, the paper's basis of ``*_rel`` (module docstring);
+    ``*_rel_peak_to_peak`` = e / peak_to_peak. e_rms integrates with the trapezoidal rule over the
+    window (Eq. 52's integral).
     """
     time = np.asarray(time, float)
     error = np.asarray(error, float)
@@ -50,17 +53,21 @@ def tracking_errors(time, error, peak_to_peak, window: float = WINDOW) -> dict:
     for i, axis in enumerate(AXES):
         e_f = float(np.max(np.abs(e[:, i])))
         e_rms = float(math.sqrt(np.trapezoid(e[:, i] ** 2, t) / span)) if span > 0 else e_f
-        a_m = float(peak_to_peak[i])
-        moving = a_m > 1e-9
+        ptp = float(peak_to_peak[i])
+        a_m = 0.5 * ptp
+        moving = ptp > 1e-9
         out[axis] = {
             "e_F": e_f,
             "e_rms": e_rms,
             "e_F_rel": e_f / a_m if moving else None,
             "e_rms_rel": e_rms / a_m if moving else None,
             "amplitude": a_m,
-            "normalisation": "peak_to_peak",
-            "e_F_rel_amplitude": 2.0 * e_f / a_m if moving else None,
-            "e_rms_rel_amplitude": 2.0 * e_rms / a_m if moving else None,
+            "normalisation": "amplitude",
+            "e_F_rel_amplitude": e_f / a_m if moving else None,
+            "e_rms_rel_amplitude": e_rms / a_m if moving else None,
+            "peak_to_peak": ptp,
+            "e_F_rel_peak_to_peak": e_f / ptp if moving else None,
+            "e_rms_rel_peak_to_peak": e_rms / ptp if moving else None,
         }
     return out
 

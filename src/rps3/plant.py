@@ -17,6 +17,16 @@ node can step and a test can inspect. Integration is fixed-step RK4 (``simulatio
 period. The plant's truth (``ground_truth``, ``true_parameters``) is for tests and analysis only,
 never for a controller.
 
+Computational delay (``simulation.command_delay``, issue 15): the command given to ``step`` at t_k
+(answering the measurement of t_k) reaches the valves at t_k + d, with d a whole number of RK4
+substeps (0.1 ms grid; whole periods are multiples of it). Until then the valves keep the command
+before it (at reset: their null voltage). A period is integrated as at most two held segments: the
+previous command for d mod T, the new one for the rest (delays of whole periods shift the queue).
+d = 0 is the undelayed plant, the same kernel call, bit for bit.
+
+``plant_truth`` gives the plant its own cylinder areas, dead volume, supply pressure and sensor
+noise (factors on what the controller is told; all 1 by default).
+
 Why numba: a 1 ms step is 40 evaluations of a 33-state derivative with a 9x9 KKT solve; NumPy on
 such small arrays costs ~1.7 ms per step (notes), scalar Python ~100x the budget. The scalar kernel
 costs ~35 us per step (``rps3 bench plant``), inside the 50 us target.
@@ -26,7 +36,8 @@ and the board rises; rod positions are 0 at mid-stroke.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,9 +102,19 @@ class PlantModel:
             platform.board, load, *self.extra_loads)
         air, orifice, cyl = platform.air, platform.orifice, platform.cylinder
         vp, fp, sim = platform.valve_plant, platform.friction_plant, platform.simulation
+        truth = platform.plant_truth
+        # the plant's own copies of constants the controller is told (plant_truth, factors)
+        self.bore_area = cyl.bore_area * truth.cylinder_area_scale
+        self.annulus_area = cyl.annulus_area * truth.cylinder_area_scale
+        self.dead_volume = cyl.dead_volume * truth.dead_volume_scale
+        self.supply_pressure = air.supply_pressure * truth.supply_pressure_scale
+        scale = truth.sensor_noise_scale
+        self.sensors = replace(platform.sensors, position_noise=platform.sensors.position_noise * scale,
+                               pressure_noise=platform.sensors.pressure_noise * scale)
+        self.delay_substeps = sim.delay_substeps
         self.sonic_constant = sonic_flow_constant(air.heat_capacity_ratio, air.gas_constant)
         self.balance_pressure = balance_pressure(
-            air.supply_pressure, air.atmospheric_pressure, air.supply_temperature,
+            self.supply_pressure, air.atmospheric_pressure, air.supply_temperature,
             orifice.critical_ratio, orifice.laminar_ratio, orifice.discharge_offset,
             orifice.discharge_slope, self.sonic_constant)
         self.control_period = sim.control_period
@@ -105,8 +126,8 @@ class PlantModel:
         k[kern.K_AXIS:kern.K_AXIS + 9] = self.geometry.revolute_axes.ravel()
         k[kern.K_L0] = self.geometry.mid_stroke_length
         k[kern.K_HALF] = self.geometry.half_stroke
-        k[kern.K_AA], k[kern.K_AB] = cyl.bore_area, cyl.annulus_area
-        k[kern.K_DIAM], k[kern.K_V0], k[kern.K_ROD_MASS] = cyl.bore_diameter, cyl.dead_volume, cyl.moving_mass
+        k[kern.K_AA], k[kern.K_AB] = self.bore_area, self.annulus_area
+        k[kern.K_DIAM], k[kern.K_V0], k[kern.K_ROD_MASS] = cyl.bore_diameter, self.dead_volume, cyl.moving_mass
         k[kern.K_GAS], k[kern.K_GAMMA] = air.gas_constant, air.heat_capacity_ratio
         k[kern.K_TS], k[kern.K_PATM] = air.supply_temperature, air.atmospheric_pressure
         k[kern.K_HEAT] = air.heat_transfer_coefficient
@@ -227,7 +248,8 @@ class Plant:
         self.state = PlantState()
         self._seed = seed
         self._work = _Workspace()
-        self._command = np.zeros(3)
+        self._command = np.zeros(3)          # what the valves receive (delayed: an older command)
+        self._pending: deque = deque()       # commands given but not yet (wholly) at the valves
         self._voltage_range = (platform.valve.voltage_min, platform.valve.voltage_max)
         self._measurement: Measurement | None = None
         self.reset()
@@ -248,7 +270,7 @@ class Plant:
         inverse_kinematics(model.geometry, posture, check=True)
         if seed is not None:
             self._seed = seed
-        self._sensors = Sensors(model.platform.sensors, self._seed)
+        self._sensors = Sensors(model.sensors, self._seed)
         st.x[:] = 0.0
         st.time = 0.0
         pose = full_pose(model.geometry, posture)
@@ -256,24 +278,25 @@ class Plant:
         st.angles[:] = pose[3:]
         env = st.environment
         env[:] = 0.0
-        st.supply_pressure = model.platform.air.supply_pressure
+        st.supply_pressure = model.supply_pressure
 
-        cyl, air = model.platform.cylinder, model.platform.air
+        air = model.platform.air
+        a_a, a_b, v_0 = model.bore_area, model.annulus_area, model.dead_volume
         force = model.static_leg_forces(posture)
         p_bal, p_atm = model.balance_pressure, air.atmospheric_pressure
-        p_a = (force + p_atm * (cyl.bore_area - cyl.annulus_area) + 2.0 * p_bal * cyl.annulus_area) \
-            / (cyl.bore_area + cyl.annulus_area)
+        p_a = (force + p_atm * (a_a - a_b) + 2.0 * p_bal * a_b) / (a_a + a_b)
         p_b = 2.0 * p_bal - p_a
         rods = inverse_kinematics(model.geometry, posture, check=False)
         half = model.geometry.half_stroke
-        vol_a = cyl.dead_volume + cyl.bore_area * (half + rods)
-        vol_b = cyl.dead_volume + cyl.annulus_area * (half - rods)
+        vol_a = v_0 + a_a * (half + rods)
+        vol_b = v_0 + a_b * (half - rods)
         st.pressure_a[:], st.pressure_b[:] = p_a, p_b
         st.mass_a[:] = p_a * vol_a / (air.gas_constant * air.supply_temperature)
         st.mass_b[:] = p_b * vol_b / (air.gas_constant * air.supply_temperature)
         null = np.asarray(model.platform.valve_plant.null_voltage)
         st.spool_position[:] = null
         self._command[:] = null
+        self._pending.clear()
         self._evaluate()
         self._measurement = self._read()
         return self._measurement
@@ -294,16 +317,44 @@ class Plant:
             if not lo <= v <= hi:  # False for NaN too
                 raise ValveInputError(f"valve_voltage[{i}] = {v!r} V: must be a finite voltage in "
                                       f"{lo:g}-{hi:g} V")
-            command[i] = v
-        w, st = self._work, self.state
-        finite = kern.advance(st.x, command, self.model.constants, st.environment, self.model.substeps,
-                              w.stages, w.rot, w.arm, w.direction, w.legs, w.kkt)
+        w, st, model = self._work, self.state, self.model
+        delay = model.delay_substeps
+        if delay == 0:
+            command[:] = values
+            finite = kern.advance(st.x, command, model.constants, st.environment, model.substeps,
+                                  w.stages, w.rot, w.arm, w.direction, w.legs, w.kkt)
+        else:
+            finite = self._advance_delayed(values, delay)
         st.time += self.model.control_period
         if not finite:
             raise PlantDivergedError(f"plant state became non-finite at t = {st.time:.4f} s "
                                      f"(last valve voltages {command.tolist()} V)")
         self._measurement = self._read()
         return self._measurement
+
+    def _advance_delayed(self, values: np.ndarray, delay: int) -> bool:
+        """One period with the command acting ``delay`` substeps after it was given (see module).
+
+        The command given at period k reaches the valves at substep k S + delay: in period k the
+        valves hold the command of period k - q - 1 for r substeps, then that of k - q
+        (q, r = divmod(delay, S)); before any command has arrived they hold their null.
+        """
+        model, w, st, command = self.model, self._work, self.state, self._command
+        substeps = model.substeps
+        whole, rest = divmod(delay, substeps)
+        pending = self._pending
+        pending.append(values.copy())
+        finite = True
+        if rest:
+            # the command of period k - whole - 1 (still on the valves) for the first `rest` substeps
+            finite = kern.advance(st.x, command, model.constants, st.environment, rest,
+                                  w.stages, w.rot, w.arm, w.direction, w.legs, w.kkt)
+        if len(pending) > whole:
+            command[:] = pending.popleft()       # the command of period k - whole arrives
+        if finite:
+            finite = kern.advance(st.x, command, model.constants, st.environment, substeps - rest,
+                                  w.stages, w.rot, w.arm, w.direction, w.legs, w.kkt)
+        return finite
 
     # --- fault seam (issue 5): the physics a fault layer may change while running ----------------
     def set_supply_pressure(self, pressure: float) -> None:
@@ -401,4 +452,10 @@ class Plant:
             "valve_leakage_area": vp.leakage_area,
             "balance_pressure": float(m.balance_pressure),
             "supply_pressure": self.state.supply_pressure,
+            "bore_area": m.bore_area,
+            "annulus_area": m.annulus_area,
+            "dead_volume": m.dead_volume,
+            "valve_natural_frequency": vp.natural_frequency,
+            "command_delay": p.simulation.command_delay,
+            "sensor_noise_scale": p.plant_truth.sensor_noise_scale,
         }

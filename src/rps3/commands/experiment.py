@@ -5,9 +5,11 @@ controller, Eq. (52) over the last 10 s. Prints Tables 3 (e_F) and 4 (e_rms) bes
 figures, with each controller's valve rail share and > 20 Hz pressure ripple, and writes
 
 * ``<out>/tables.json``: ``{"runs": [{"scenario", "load_kg", "seed", "controllers": {name: {axis:
-  {"e_F", "e_rms", "e_F_rel", "e_rms_rel", "amplitude", ...}, "valve_rail_share": [3],
-  "pressure_ripple_pa": [3]}}, "identification": {"estimated", "true", "relative_error"}}],
-  "normalisation": ...}`` (SI: rad, m; relative values as fractions of the peak-to-peak range);
+  {"e_F", "e_rms", "e_F_rel", "e_rms_rel", "amplitude", "peak_to_peak", "e_F_rel_peak_to_peak",
+  "e_rms_rel_peak_to_peak", ...}, "valve_rail_share": [3], "pressure_ripple_pa": [3]}},
+  "identification": {"estimated", "true", "relative_error"}}], "normalisation": ...}`` (SI: rad, m;
+  ``*_rel`` are fractions of the trajectory's amplitude A_m, half its peak-to-peak range: the
+  paper's definition; ``*_rel_peak_to_peak`` the same errors over the peak-to-peak range);
 * ``<out>/<scenario>_<load>_{errors,tracking,parameters}.png``.
 
 Besides the issue's four controllers, ``--controllers`` takes ``SMC-integral`` (the sliding-mode
@@ -31,10 +33,11 @@ PAPER = {  # Tao et al. 2017, Tables 3-4 (50 kg, compound); Table 4 pitch SMC 0.
     "e_rms_rel": {"SMC": (0.027, 0.023, 0.023), "ARC": (0.0082, 0.0088, 0.0094), "ARCPI": (0.0057, 0.0063, 0.0060)},
 }
 AXES = ("roll", "pitch", "heave")
-NORMALISATION = ("e_*_rel = e / A_m with A_m the peak-to-peak range of the desired posture on that axis "
-                 "over the run (the paper's tables imply A_m = 0.28 rad, 0.32 rad, 90 mm, which fit "
-                 "our strokes only as peak-to-peak); e_*_rel_amplitude = e / (A_m / 2). Errors are "
-                 "true posture - desired posture over the last 10 s (Eq. 52).")
+NORMALISATION = ("e_*_rel = e / A_m with A_m the amplitude of the desired posture on that axis, half "
+                 "its peak-to-peak range over the run (the paper's definition, Sec. 4; "
+                 "e_*_rel_amplitude is the same value); e_*_rel_peak_to_peak = e / (2 A_m), half as "
+                 "large. The paper's own figures are e / A_m with its A_m. Errors are true posture - "
+                 "desired posture over the last 10 s (Eq. 52).")
 
 
 def register(subparsers) -> None:
@@ -167,22 +170,27 @@ def format_tables(result) -> str:
              f"told {result.scenario.told_load}, seed {result.seed}, {result.scenario.duration:g} s =="]
     scale = {"roll": (1.0, "rad"), "pitch": (1.0, "rad"), "heave": (1e3, "mm")}
     for table, key in (("Table 3: e_F (max |e|, last 10 s)", "e_F"), ("Table 4: e_rms (last 10 s)", "e_rms")):
-        lines.append(f"{table}; rel = / peak-to-peak A_m")
+        lines.append(f"{table}; rel = / amplitude A_m (the paper's), ptp = / peak-to-peak (2 A_m)")
         lines.append(f"{'':14s}" + "".join(f"{c:>12s}" for c in cols))
         for i, axis in enumerate(AXES):
             factor, unit = scale[axis]
             row = f"{axis + ' (' + unit + ')':14s}"
             rel = f"{axis + '_rel':14s}"
+            ptp = f"{axis + '_ptp':14s}"
+            percent = lambda v: f"{'-' if v is None else format(v * 100, '.3f') + '%':>12s}"
             for n in names:
                 e = result.controllers[n].errors[axis]
                 row += f"{e[key] * factor:12.4g}"
-                rel += f"{'-' if e[key + '_rel'] is None else format(e[key + '_rel'] * 100, '.3f') + '%':>12s}"
+                rel += percent(e[key + '_rel'])
+                ptp += percent(e.get(key + '_rel_peak_to_peak'))
             if paper:
                 for n in ("SMC", "ARC", "ARCPI"):
                     row += f"{PAPER[key][n][i] * factor:12.4g}"
                     rel += f"{PAPER[key + '_rel'][n][i] * 100:11.2f}%"
+                    ptp += f"{'-':>12s}"
             lines.append(row)
             lines.append(rel)
+            lines.append(ptp)
     lines.append("Valve rail share (0/10 V) per valve; p_L ripple > 20 Hz per cylinder (mbar):")
     for n in names:
         c = result.controllers[n]

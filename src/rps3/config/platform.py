@@ -11,7 +11,7 @@ All values are SI (Pa, not bar; m, not mm); ``platform.yaml`` says where each nu
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .schema import ConfigError, choice, load_section, merge, quantity, read_yaml
@@ -194,6 +194,37 @@ class SimulationConfig:
     gravity: float = quantity(unit="m/s^2", lo=0.0, hi=20.0, doc="|g|")
     constraint_stabilisation: float = quantity(unit="1/s", lo=0.0,
                                                doc="Baumgarte rate for the leg-plane constraints")
+    command_delay: float = quantity(0.0, unit="s", lo=0.0, hi=0.02,
+                                    doc="plant truth: a valve command acts this long after the "
+                                        "measurement it answers (the computation and messaging of "
+                                        "a real loop); a multiple of control_period / substeps")
+
+    def validate(self, where: str) -> None:
+        step = self.control_period / self.substeps
+        steps = self.command_delay / step
+        if abs(steps - round(steps)) > 1e-6:
+            raise ConfigError(f"{where}.command_delay = {self.command_delay:g} s: must be a multiple "
+                              f"of the {step:g} s substep (control_period / substeps)")
+
+    @property
+    def delay_substeps(self) -> int:
+        """command_delay in RK4 substeps (the plant's grid)."""
+        return int(round(self.command_delay * self.substeps / self.control_period))
+
+
+@dataclass(frozen=True)
+class PlantTruthConfig:
+    """The simulated plant's own copies of constants that a controller is also told (cylinder, air,
+    sensors sections): factors on the told values. All 1.0 = the plant has exactly what the
+    controller is told. Only the plant reads them (a Monte Carlo campaign perturbs them)."""
+    cylinder_area_scale: float = quantity(1.0, unit="1", lo=0.5, hi=1.5,
+                                          doc="plant A_a and A_b = told cylinder areas x this")
+    dead_volume_scale: float = quantity(1.0, unit="1", lo=0.1, hi=10.0,
+                                        doc="plant V_0 = told cylinder.dead_volume x this")
+    supply_pressure_scale: float = quantity(1.0, unit="1", lo=0.2, hi=1.7,
+                                            doc="plant p_s = told air.supply_pressure x this")
+    sensor_noise_scale: float = quantity(1.0, unit="1", lo=0.0, hi=20.0,
+                                         doc="plant rod and pressure noise = sensors' x this")
 
 
 @dataclass(frozen=True)
@@ -211,6 +242,7 @@ class PlatformConfig:
     loads: dict
     sensors: SensorConfig
     simulation: SimulationConfig
+    plant_truth: PlantTruthConfig = field(default_factory=PlantTruthConfig)
 
     def load(self, name: str) -> LoadConfig:
         """The named seat load (``loads`` in platform.yaml), e.g. ``"50kg"``."""
@@ -232,13 +264,18 @@ def _load_platform(data: dict, where: str = "") -> PlatformConfig:
              "orifice": OrificeConfig, "valve": ValveNominalConfig, "valve_plant": ValvePlantConfig,
              "friction_plant": FrictionPlantConfig, "end_stop": EndStopConfig,
              "board": RigidBodyConfig, "sensors": SensorConfig, "simulation": SimulationConfig}
-    unknown = sorted(set(data) - set(hints))
+    optional = {"plant_truth": PlantTruthConfig}      # absent: the plant has the told constants
+    unknown = sorted(set(data) - set(hints) - set(optional))
     if unknown:
-        raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(hints)}, loads)")
+        raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(hints)}, "
+                          f"{', '.join(optional)}, loads)")
     for name, cls in hints.items():
         if name not in data:
             raise ConfigError(f"{name}: required section is missing")
         sections[name] = load_section(cls, data[name], name)
+    for name, cls in optional.items():
+        if name in data:
+            sections[name] = load_section(cls, data[name] or {}, name)
     return PlatformConfig(loads=loads, **sections)
 
 

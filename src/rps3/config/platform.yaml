@@ -114,3 +114,16 @@ simulation:
   substeps: 10                   # RK4 at 0.1 ms (notes: the prototype's integrator)
   gravity: 9.81
   constraint_stabilisation: 200.0   # Baumgarte rate; drift is far below the sensor resolution
+  # Plant truth: each valve command acts this long after the measurement it answers (issue 15).
+  # On the 0.1 ms substep grid (control_period / substeps); the real-time graph has 0.5-3 ms.
+  # 0 = the command acts at once (the in-process runner before issue 15, bit for bit).
+  command_delay: "0 ms"
+
+plant_truth:
+  # The simulated plant's own copies of constants the controller is also told (cylinder, air,
+  # sensors above), as factors on the told values; 1.0 = exactly what the controller is told.
+  # Only the plant reads this section (rps3 montecarlo perturbs it, config/montecarlo.yaml).
+  cylinder_area_scale: 1.0     # A_a and A_b (bore tolerance, rod seal friction area)
+  dead_volume_scale: 1.0       # V_0 (tubing length)
+  supply_pressure_scale: 1.0   # p_s (shop supply)
+  sensor_noise_scale: 1.0      # rod and pressure noise standard deviations
