@@ -1,0 +1,433 @@
+"""Inputs of the motion cueing (issue 16): telemetry samples, the guard that makes bad input hold and
+decay instead of jump, and three sources: a CSV file, sensor_msgs/Imu in an MCAP bag, UDP packets.
+
+A :class:`VehicleSample` is the occupant's motion in the vehicle body frame (ISO 8855: x forward,
+y left, z up): specific force f (m/s^2, what an accelerometer at the head reads: [0, 0, +g] at
+rest), angular rate w (rad/s) and attitude [roll, pitch, yaw] (rad, informative only).
+
+:class:`InputGuard` takes samples as they arrive and gives the cueing one input per control
+period (:meth:`InputGuard.effective`):
+
+* refused, counted by reason (``non_finite``, ``out_of_range``, ``duplicate``, ``out_of_order``,
+  ``time_not_increasing``): the sample is dropped, the last good one stays in force;
+* ``lost``: sequence numbers skipped; ``superseded``: accepted samples never used because a newer
+  one came within the same period (a burst);
+* no accepted sample for ``input.hold_time``: the last one is held; then over ``input.decay_time``
+  it fades (C1 smoothstep) to the neutral input (at rest, level: f = [0, 0, g], w = 0), which the
+  washout brings back to neutral (``losses`` counts these);
+* the first sample after a loss (any valid sample, sequence restarted or not: ``restarts`` when
+  the sequence went back) blends from the faded input onto live data over ``input.resume_time``.
+
+Nothing here jumps the platform: the cueing after the guard is continuous in its input and C3 in
+its output whatever the input does (rps3.cueing).
+
+UDP packet (:func:`encode_packet`, :func:`decode_packet`), 96 bytes, little-endian::
+
+    offset size  type      field
+     0      4    char[4]   magic b"RPS3"
+     4      2    uint16    version = 1
+     6      2    uint16    flags (bit 0: attitude valid)
+     8      4    uint32    sequence number (+1 per packet; a sender restart may start again at 0)
+    12      8    float64   time, s (the sender's clock; must increase)
+    20     24    float64x3 specific force x, y, z, m/s^2 (body frame, +g on z at rest)
+    44     24    float64x3 angular rate x, y, z, rad/s (body frame)
+    68     24    float64x3 attitude roll, pitch, yaw, rad
+    92      4    uint32    CRC-32 (zlib.crc32) of bytes 0..91
+
+CSV telemetry (:func:`read_csv`): a header line, then one row per sample; columns by name, any
+order, extra columns ignored:
+
+    time                      s, increasing
+    ax, ay, az                m/s^2, the vehicle's kinematic acceleration in its body frame
+                              (gravity excluded); or fx, fy, fz: the specific force directly
+    wx, wy, wz                rad/s, body angular rate
+    roll, pitch, yaw          rad, attitude (optional, default 0); with ax..az the specific force
+                              is a + R(roll, pitch)^T [0, 0, g] (gravity through the attitude)
+
+A row that does not parse is counted (``malformed``) and skipped; NaN values pass to the guard,
+which refuses them by name.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import socket
+import struct
+import time as _time
+import zlib
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config.cueing import CueingConfig, InputConfig
+
+
+class TelemetryError(ValueError):
+    """A telemetry source that cannot be read at all (names the file and the cause)."""
+
+
+@dataclass(frozen=True)
+class VehicleSample:
+    time: float
+    specific_force: tuple
+    angular_rate: tuple
+    attitude: tuple = (0.0, 0.0, 0.0)
+    sequence: int | None = None
+
+
+def specific_force_of(acceleration, attitude, gravity: float) -> np.ndarray:
+    """f = a - g_vec in the body frame: a + R^T [0, 0, g] with R = Rz(yaw) Ry(pitch) Rx(roll)
+    (yaw does not change the vertical): [a_x - g sin(pitch), a_y + g sin(roll) cos(pitch),
+    a_z + g cos(roll) cos(pitch)]."""
+    roll, pitch = attitude[0], attitude[1]
+    a = np.asarray(acceleration, float)
+    return a + gravity * np.array([-math.sin(pitch), math.sin(roll) * math.cos(pitch),
+                                   math.cos(roll) * math.cos(pitch)])
+
+
+def smoothstep(x: float) -> float:
+    """3x^2 - 2x^3 on [0, 1] (C1 at both ends), 0 below, 1 above."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    return x * x * (3.0 - 2.0 * x)
+
+
+# ---- the guard ------------------------------------------------------------------------------------
+class InputGuard:
+    """Bad telemetry -> hold, then smooth decay; counters of what was refused and why (module doc)."""
+
+    REASONS = ("non_finite", "out_of_range", "duplicate", "out_of_order", "time_not_increasing")
+
+    def __init__(self, cfg: InputConfig, gravity: float):
+        self.cfg, self.gravity = cfg, gravity
+        self.neutral = np.array([0.0, 0.0, gravity, 0.0, 0.0, 0.0])
+        self.counts: Counter = Counter({k: 0 for k in self.REASONS + (
+            "accepted", "lost", "superseded", "losses", "restarts")})
+        self.live: np.ndarray | None = None     # newest accepted [f, w]
+        self.live_used = True
+        self.last_time: float | None = None
+        self.last_sequence: int | None = None
+        self.last_arrival: float | None = None
+        self.blend_from = self.neutral.copy()   # a stream (re)starts from the neutral input
+        self.blend_start: float | None = None
+        self.output = self.neutral.copy()
+        self.in_loss = True                     # no stream yet
+
+    def offer(self, sample: VehicleSample, arrival: float) -> str | None:
+        """Take a sample arrived at ``arrival`` (the guard's clock, s); returns the refusal reason
+        or None if accepted."""
+        reason = self._refusal(sample, arrival)
+        if reason is not None:
+            self.counts[reason] += 1
+            return reason
+        if self.live is not None and not self.live_used:
+            self.counts["superseded"] += 1
+        if sample.sequence is not None and self.last_sequence is not None and not self.stale(arrival):
+            self.counts["lost"] += max(0, sample.sequence - self.last_sequence - 1)
+        if self.in_loss or self.stale(arrival):
+            self.blend_from = self.output.copy()        # the input the cueing last had
+            self.blend_start = arrival
+            self.in_loss = False
+        self.live = np.concatenate([np.asarray(sample.specific_force, float),
+                                    np.asarray(sample.angular_rate, float)])
+        self.live_used = False
+        self.last_time, self.last_sequence, self.last_arrival = sample.time, sample.sequence, arrival
+        self.counts["accepted"] += 1
+        return None
+
+    def stale(self, now: float) -> bool:
+        """No accepted sample for longer than hold_time."""
+        return self.last_arrival is None or now - self.last_arrival > self.cfg.hold_time
+
+    def _refusal(self, s: VehicleSample, arrival: float) -> str | None:
+        values = (s.time, *s.specific_force, *s.angular_rate, *s.attitude)
+        if len(s.specific_force) != 3 or len(s.angular_rate) != 3 or not all(map(math.isfinite, values)):
+            return "non_finite"
+        if (max(abs(v) for v in s.specific_force) > self.cfg.max_specific_force
+                or max(abs(v) for v in s.angular_rate) > self.cfg.max_angular_rate):
+            return "out_of_range"
+        lost = self.stale(arrival) and self.last_arrival is not None and \
+            arrival - self.last_arrival > self.cfg.hold_time + self.cfg.decay_time
+        if s.sequence is not None and self.last_sequence is not None:
+            if s.sequence == self.last_sequence:
+                return "duplicate"
+            if s.sequence < self.last_sequence:
+                if not lost:
+                    return "out_of_order"
+                self.counts["restarts"] += 1      # the sender started again after a loss
+                return None
+        if self.last_time is not None and s.time <= self.last_time and not lost:
+            return "time_not_increasing" if s.sequence is not None else "out_of_order"
+        return None
+
+    def effective(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """The cueing's input at ``now``: (specific force (3,), angular rate (3,))."""
+        if self.live is None:
+            value = self.neutral.copy()
+        else:
+            self.live_used = True
+            live = self.live
+            if self.blend_start is not None:
+                s = smoothstep((now - self.blend_start) / self.cfg.resume_time) \
+                    if self.cfg.resume_time > 0.0 else 1.0
+                live = self.blend_from + s * (self.live - self.blend_from)
+                if s >= 1.0:
+                    self.blend_start = None
+            age = now - self.last_arrival
+            if age <= self.cfg.hold_time:
+                value = live
+            else:
+                if not self.in_loss:
+                    self.counts["losses"] += 1
+                    self.in_loss = True
+                w = 1.0 - smoothstep((age - self.cfg.hold_time) / self.cfg.decay_time)
+                value = self.neutral + w * (live - self.neutral)
+        self.output = value
+        return value[:3], value[3:]
+
+    @property
+    def refused(self) -> int:
+        return sum(self.counts[k] for k in self.REASONS)
+
+    def diagnostics(self) -> dict:
+        return {f"input.{k}": v for k, v in sorted(self.counts.items())}
+
+
+# ---- guard + cueing on the control clock ----------------------------------------------------------
+class CueingRunner:
+    """:class:`InputGuard` in front of :class:`rps3.cueing.MotionCueing`: samples are offered as
+    they arrive, :meth:`tick` gives one output per control period (its clock is the caller's)."""
+
+    def __init__(self, cfg: CueingConfig, dt: float):
+        from .cueing import MotionCueing
+        self.cfg, self.dt = cfg, dt
+        self.guard = InputGuard(cfg.input, cfg.gravity)
+        self.cueing = MotionCueing(cfg, dt)
+
+    def offer(self, sample: VehicleSample, arrival: float) -> str | None:
+        return self.guard.offer(sample, arrival)
+
+    def tick(self, now: float):
+        f, w = self.guard.effective(now)
+        return self.cueing.step(f, w)
+
+
+@dataclass
+class TelemetryRun:
+    """:func:`run_telemetry`'s result: the cueing series, the input the cueing had, the counters."""
+    series: object                  # rps3.cueing.CueingSeries
+    specific_force: np.ndarray      # (N, 3): the guard's output per tick
+    angular_rate: np.ndarray
+    counts: dict
+
+
+def run_telemetry(samples, cfg: CueingConfig, dt: float, duration: float | None = None,
+                  arrivals=None) -> TelemetryRun:
+    """Replay ``samples`` (in file order) through guard and cueing at ``dt``: a sample arrives at
+    its own time relative to the first one (or at ``arrivals[i]``, s), ticks run from 0 to
+    ``duration`` (default: the last arrival + hold + decay, so a lost end decays to neutral)."""
+    from .cueing import CueingSeries
+    samples = list(samples)
+    if arrivals is None:
+        t0 = next((s.time for s in samples if math.isfinite(s.time)), 0.0)
+        arrivals = [s.time - t0 if math.isfinite(s.time) else -1.0 for s in samples]
+    arrivals = np.asarray(arrivals, float)
+    if duration is None:
+        finite = arrivals[np.isfinite(arrivals)]
+        duration = (float(finite.max()) if finite.size else 0.0) + cfg.input.hold_time + cfg.input.decay_time
+    n = int(round(duration / dt)) + 1
+    runner = CueingRunner(cfg, dt)
+    names = ("posture", "posture_dot", "posture_ddot", "posture_dddot", "demand")
+    out = {k: np.empty((n, 3)) for k in names}
+    tilt, tilt_rate = np.empty((n, 2)), np.empty((n, 2))
+    f_in, w_in = np.empty((n, 3)), np.empty((n, 3))
+    j = 0
+    for k in range(n):
+        now = k * dt
+        while j < len(samples) and not arrivals[j] > now + 1e-12:
+            runner.offer(samples[j], now if arrivals[j] < 0 else float(arrivals[j]))
+            j += 1
+        s = runner.tick(now)
+        f_in[k], w_in[k] = runner.guard.output[:3], runner.guard.output[3:]
+        out["posture"][k], out["posture_dot"][k] = s.posture, s.posture_dot
+        out["posture_ddot"][k], out["posture_dddot"][k] = s.posture_ddot, s.posture_dddot
+        out["demand"][k], tilt[k], tilt_rate[k] = s.demand, s.tilt, s.tilt_rate
+    series = CueingSeries(time=np.arange(n) * dt, tilt=tilt, tilt_rate=tilt_rate, **out)
+    return TelemetryRun(series, f_in, w_in, dict(runner.guard.counts))
+
+
+# ---- CSV --------------------------------------------------------------------------------------------
+@dataclass
+class CsvTelemetry:
+    samples: list
+    malformed: int = 0
+    malformed_lines: list = field(default_factory=list)     # the first few, 1-based line numbers
+
+
+def read_csv(path, gravity: float = 9.80665) -> CsvTelemetry:
+    """Read a telemetry CSV (columns in the module doc); refuses a file without the required columns
+    (:class:`TelemetryError` naming the column); counts and skips rows that do not parse."""
+    path = Path(path)
+    try:
+        handle = open(path, newline="")
+    except OSError as exc:
+        raise TelemetryError(f"{path}: cannot read telemetry ({exc.strerror})") from None
+    with handle:
+        reader = csv.reader(handle)
+        try:
+            header = [h.strip().lower() for h in next(reader)]
+        except StopIteration:
+            raise TelemetryError(f"{path}: empty file (a header line is required)") from None
+        col = {name: i for i, name in enumerate(header)}
+        force = ("fx", "fy", "fz") if all(c in col for c in ("fx", "fy", "fz")) else ("ax", "ay", "az")
+        for name in ("time", *force, "wx", "wy", "wz"):
+            if name not in col:
+                raise TelemetryError(f"{path}: column {name!r} is missing (header: {', '.join(header)}; "
+                                     f"required: time, ax, ay, az (or fx, fy, fz), wx, wy, wz)")
+        attitude = [col.get(n) for n in ("roll", "pitch", "yaw")]
+        out = CsvTelemetry([])
+        for line, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                get = lambda name: float(row[col[name]])
+                t = get("time")
+                vec = [get(n) for n in force]
+                rate = (get("wx"), get("wy"), get("wz"))
+                att = tuple(float(row[i]) if i is not None and row[i].strip() else 0.0 for i in attitude)
+            except (ValueError, IndexError):
+                out.malformed += 1
+                if len(out.malformed_lines) < 10:
+                    out.malformed_lines.append(line)
+                continue
+            f = tuple(vec) if force[0] == "fx" else tuple(specific_force_of(vec, att, gravity))
+            out.samples.append(VehicleSample(t, f, rate, att, sequence=len(out.samples)))
+    return out
+
+
+def write_csv(path, time, acceleration, angular_rate, attitude) -> Path:
+    """Write a telemetry CSV with the ax..az columns (the format :func:`read_csv` reads)."""
+    path = Path(path)
+    with open(path, "w", newline="") as handle:
+        w = csv.writer(handle)
+        w.writerow(["time", "ax", "ay", "az", "wx", "wy", "wz", "roll", "pitch", "yaw"])
+        for row in zip(time, acceleration, angular_rate, attitude):
+            w.writerow([f"{row[0]:.6f}", *(f"{v:.6g}" for v in (*row[1], *row[2], *row[3]))])
+    return path
+
+
+# ---- sensor_msgs/Imu from a bag -------------------------------------------------------------------
+def quaternion_to_euler(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (ZYX) of a unit quaternion."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def read_imu_bag(path, topic: str | None = None) -> list:
+    """Samples from the sensor_msgs/Imu messages of a rosbag2 MCAP bag (rps3.bag.read_messages:
+    rosbags, no rclpy), in log order: time = header stamp, specific force = linear_acceleration,
+    rate = angular_velocity, attitude from orientation (zeros when orientation_covariance[0] = -1,
+    the message's "no orientation"). ``topic`` None: every topic whose type is sensor_msgs/Imu."""
+    from .bag import BagError, read_metadata, read_messages
+    try:
+        info = read_metadata(Path(path))
+    except BagError as exc:
+        raise TelemetryError(str(exc)) from None
+    topics = [t["topic_metadata"]["name"] for t in info.get("topics_with_message_count", [])
+              if t["topic_metadata"]["type"] == "sensor_msgs/msg/Imu"]
+    if topic is not None:
+        if topic not in topics:
+            raise TelemetryError(f"bag {path}: no sensor_msgs/msg/Imu topic {topic!r} (Imu topics: "
+                                 f"{', '.join(topics) or 'none'})")
+        topics = [topic]
+    if not topics:
+        raise TelemetryError(f"bag {path}: no sensor_msgs/msg/Imu topic")
+    samples = []
+    for _, _, msg in read_messages(Path(path), topics):
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        q = msg.orientation
+        att = ((0.0, 0.0, 0.0) if msg.orientation_covariance[0] == -1.0
+               else quaternion_to_euler(q.x, q.y, q.z, q.w))
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        samples.append(VehicleSample(stamp, (a.x, a.y, a.z), (w.x, w.y, w.z), att,
+                                     sequence=len(samples)))
+    return samples
+
+
+# ---- UDP --------------------------------------------------------------------------------------------
+PACKET = struct.Struct("<4sHHId3d3d3d")
+PACKET_SIZE = PACKET.size + 4
+MAGIC, VERSION = b"RPS3", 1
+ATTITUDE_VALID = 1
+
+
+class PacketError(ValueError):
+    """A datagram that is not a valid packet; ``reason`` is the counter it goes to."""
+
+    def __init__(self, reason: str, text: str):
+        super().__init__(text)
+        self.reason = reason
+
+
+def encode_packet(sequence: int, time: float, specific_force, angular_rate, attitude=None) -> bytes:
+    """One packet of the documented format (module doc)."""
+    flags = 0 if attitude is None else ATTITUDE_VALID
+    body = PACKET.pack(MAGIC, VERSION, flags, sequence & 0xFFFFFFFF, time, *specific_force,
+                       *angular_rate, *(attitude if attitude is not None else (0.0, 0.0, 0.0)))
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def decode_packet(data: bytes) -> VehicleSample:
+    """A packet -> a sample; :class:`PacketError` (reason ``size``, ``magic``, ``version``,
+    ``checksum``) otherwise. Values are not judged here (the guard does)."""
+    if len(data) != PACKET_SIZE:
+        raise PacketError("size", f"packet of {len(data)} bytes: expected {PACKET_SIZE}")
+    body = data[:-4]
+    if struct.unpack("<I", data[-4:])[0] != zlib.crc32(body):
+        raise PacketError("checksum", "packet CRC-32 does not match")
+    magic, version, flags, seq, t, *values = PACKET.unpack(body)
+    if magic != MAGIC:
+        raise PacketError("magic", f"packet magic {magic!r}: expected {MAGIC!r}")
+    if version != VERSION:
+        raise PacketError("version", f"packet version {version}: expected {VERSION}")
+    att = tuple(values[6:9]) if flags & ATTITUDE_VALID else (0.0, 0.0, 0.0)
+    return VehicleSample(t, tuple(values[0:3]), tuple(values[3:6]), att, sequence=seq)
+
+
+class UdpReceiver:
+    """Non-blocking UDP socket; :meth:`poll` returns the packets waiting, decoded, with their arrival
+    time (time.monotonic()); malformed datagrams are counted in ``counts`` by reason."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1"):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.bind((host, port))
+        self.port = self.sock.getsockname()[1]
+        self.counts: Counter = Counter({"received": 0, "size": 0, "checksum": 0, "magic": 0, "version": 0})
+
+    def poll(self, limit: int = 1000) -> list:
+        out = []
+        for _ in range(limit):
+            try:
+                data = self.sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            arrival = _time.monotonic()
+            self.counts["received"] += 1
+            try:
+                out.append((decode_packet(data), arrival))
+            except PacketError as exc:
+                self.counts[exc.reason] += 1
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def diagnostics(self) -> dict:
+        return {f"udp.{k}": v for k, v in sorted(self.counts.items())}
