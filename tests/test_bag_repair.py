@@ -135,7 +135,8 @@ def test_truncated_bag_is_repaired_to_its_last_complete_chunk(tmp_path, where):
     report = repair_bag(bag)
     assert report.messages == {topic: len(times) for topic, times in expected.items()}
     assert report.last_timestamp_ns == max(expected["/joint_states"] + expected["/note"])
-    assert report.damaged_file is not None and report.damaged_file.exists()
+    assert report.original_file == file.with_name(file.name + ".orig") and report.original_file.exists()
+    assert report.original_file.stat().st_size == cut                # the original, as it was
     # what is lost is the cut chunk's bytes (every record before it, message indexes included, is whole)
     assert report.bytes_lost == (0 if where == "before_footer" else cut - third[0])
 
@@ -177,20 +178,32 @@ def test_tolerant_reader_yields_what_survives_a_corrupt_range_then_names_file_an
     assert "corrupt Chunk" in error.reason
 
 
-def test_a_corrupt_length_field_stops_reading_there_with_everything_before_it(tmp_path):
+def test_a_corrupt_length_field_skips_to_the_next_chunk_the_summary_lists(tmp_path):
+    """A chunk whose length field claims a terabyte: the file is whole (its summary checks out), so
+    reading resumes at the next chunk its index lists; that chunk's messages, and only those, are
+    lost and named from its message index."""
     bag = tmp_path / "run"
     file = write_bag(bag)
     chunks = chunks_of(file)
     start = chunks[8][0]
-    expected = messages_in_chunks(file, lambda s, e: e <= start)
+    expected = messages_in_chunks(file, lambda s, e: s != start)
+    in_chunk = messages_in_chunks(file, lambda s, e: s == start)
+    before = messages_in_chunks(file, lambda s, e: e <= start)
     data = bytearray(file.read_bytes())
     data[start + 1:start + 9] = (1 << 40).to_bytes(8, "little")  # the chunk claims a terabyte
     file.write_bytes(bytes(data))
     scan = scan_mcap(file)
-    assert scan.damage[0].offset == start and scan.damage[0].fatal
+    assert scan.damage[0].offset == start and not scan.damage[0].fatal
     assert "declares 1099511627776 bytes" in scan.damage[0].reason
+    assert scan.damage[0].length == chunks[9][0] - start
+    assert scan.damage[0].lost == {t: len(v) for t, v in in_chunk.items() if v}
     assert sorted(m.log_time for m in scan.messages if scan.channels[m.channel_id].topic == "/joint_states") \
         == expected["/joint_states"]
+    truncated = tmp_path / "cut_0.mcap"                        # no summary: nothing after it can be read
+    truncated.write_bytes(bytes(data[:chunks[12][0]]))
+    scan = scan_mcap(truncated)
+    assert scan.damage[0].offset == start and scan.damage[0].fatal
+    assert scan.counts == {t: len(v) for t, v in before.items()}
 
 
 def test_an_intact_bag_reads_without_error_and_a_non_mcap_file_is_refused(tmp_path):

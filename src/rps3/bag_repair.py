@@ -1,24 +1,36 @@
-"""Recording that survives (issue 5): read what a dead writer left, repair the bag, check the disk.
+"""Recording that survives (issue 5) and bags that are checked (issue 13): verify, read what a
+damaged or unfinished bag still holds, repair it, check the disk.
 
 A recorder killed with SIGKILL leaves ``<bag>/<bag>_0.mcap`` without its summary section and
-footer (and often no ``metadata.yaml``): the last chunk may be cut anywhere. Every complete
-top-level MCAP record before that point is still good, and :mod:`mcap`'s records are framed
-(opcode, length), so the readable part is exactly the records whose framing and content check
-out:
+footer (and often no ``metadata.yaml``): the last chunk may be cut anywhere. A disk or a copy can
+also flip bits anywhere in a finished file. MCAP's records are framed (opcode, length), chunks
+carry a CRC of their content, the data section and the summary a CRC each, and the writer follows
+every chunk with a message index (log time and offset of each of its messages, per channel), so:
 
 * :func:`scan_mcap` walks the top-level records of the raw bytes, parses each with mcap's
-  :class:`~mcap.stream_reader.StreamReader` (CRCs checked), opens chunks, and stops cleanly at the
-  first record that is cut short; a chunk whose content is corrupt (CRC or decompression) is
-  skipped - its framing still says where the next record starts - and reported with its offset.
+  :class:`~mcap.stream_reader.StreamReader` (CRCs checked) and opens chunks. A chunk whose
+  content is corrupt (CRC or decompression) is skipped - its framing still says where the next
+  record starts - and recorded as :class:`Damage` with its offset and, from its message index,
+  the messages it held per topic and their log-time range. When a length field itself is corrupt,
+  reading resumes at the next chunk the summary's chunk index lists (or, without a summary, at the
+  first place a whole chunk checks out). A file cut short ends the scan there (fatal damage). It
+  also checks the data section's and the summary's CRCs and the summary's statistics.
+* :func:`check_bag` does that for a bag directory and compares metadata.yaml with the files:
+  ``rps3 bag info`` prints it.
 * :func:`read_tolerant` yields every readable message and then raises :class:`BagDamaged`
-  naming the file, the byte offset and what was wrong there.
-* :func:`repair_bag` writes a complete MCAP (chunked, indexed, with summary and footer) from what
-  survives, keeps the damaged file beside it, and rebuilds ``metadata.yaml`` (rosbag2 version 9)
-  with :class:`rps3.bag.BagWriter`'s own metadata layout, the QoS profiles and type hashes taken
-  from each channel's metadata so the two copies agree (rosbags matches them).
+  naming the file, the byte offset and what was wrong there; :func:`read_recording_checked`
+  yields the readable messages of every segment and hands back each segment's check
+  (``rps3 analyze`` names what it could not read).
+* :func:`repair_bag` writes a complete MCAP (chunked, indexed, with summary and footer) from every
+  readable message when the file is damaged, keeping the original beside it as
+  ``<name>.mcap.orig``, and rebuilds ``metadata.yaml`` (rosbag2 version 9) when it is missing or
+  wrong, keeping an old one as ``metadata.yaml.orig``, with :class:`rps3.bag.BagWriter`'s own
+  metadata layout, the QoS profiles and type hashes taken from each channel's metadata so the two
+  copies agree (rosbags matches them). An intact file is never rewritten, and nothing is ever
+  overwritten: a repair that would is refused.
 * :func:`repair_recording` does that for every segment of a recording (rps3.bag: a restarted
-  recorder continues in ``<bag>.1``, ``<bag>.2``...) whose writer did not finish, and leaves the
-  finished ones alone.
+  recorder continues in ``<bag>.1``, ``<bag>.2``...) that :func:`check_bag` finds damaged, and
+  leaves the intact ones alone.
 * :func:`check_writable` refuses, at the start, a bag directory that cannot be written or a disk
   with less free space than asked for.
 """
@@ -31,6 +43,7 @@ import shutil
 import struct
 import tempfile
 import types
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +53,11 @@ from .bag import BagError, BagWriter, _Topic
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = 9            # opcode (1) + length (8)
+# opcodes (mcap.opcode.Opcode): records 0x01 (Header) to 0x0F (DataEnd) exist
+_FIRST_OPCODE, _LAST_OPCODE = 0x01, 0x0F
+_FOOTER, _SCHEMA, _CHANNEL, _CHUNK, _MESSAGE_INDEX, _CHUNK_INDEX, _STATISTICS = 0x02, 0x03, 0x04, 0x06, 0x07, 0x08, 0x0B
+_FOOTER_LENGTH = _RECORD_HEADER + 8 + 8 + 4          # summary start, summary offset start, summary CRC
+_DATA_END_LENGTH = _RECORD_HEADER + 4                # data section CRC
 
 
 class BagDamaged(BagError):
@@ -56,57 +74,93 @@ class BagDamaged(BagError):
 
 @dataclass
 class Damage:
+    """One damaged place of an MCAP file.
+
+    ``offset`` is where it starts (bytes), ``length`` how many bytes were skipped there (a corrupt
+    chunk's whole record, or the stretch up to where reading could resume); ``fatal``: nothing
+    after ``offset`` could be read. ``lost`` counts, per topic, the messages that the file's own
+    index says were in the damaged bytes (the message index records written after each chunk, or
+    the summary's chunk index), ``first_ns``/``last_ns`` their log-time range; both stay empty when
+    no index of those bytes survived (a truncated file has none for what is missing).
+    """
     offset: int
     reason: str
-    fatal: bool          # True: nothing after this offset could be read
+    fatal: bool
+    length: int = 0
+    lost: dict = field(default_factory=dict)
+    first_ns: int | None = None
+    last_ns: int | None = None
+    indexed: dict = field(default_factory=dict, repr=False)   # channel id -> [count, first, last]
+
+    def describe(self, origin_ns: int | None = None) -> str:
+        """One line: where, what, and which messages it cost (log times from ``origin_ns`` if given)."""
+        text = f"byte {self.offset}: {self.reason}"
+        if self.lost:
+            text += "; lost " + ", ".join(f"{n} on {topic}" for topic, n in sorted(self.lost.items()))
+        if self.first_ns is not None:
+            if origin_ns is None:
+                text += f" (log time {self.first_ns} to {self.last_ns} ns)"
+            else:
+                text += (f" (log time {(self.first_ns - origin_ns) / 1e9:.3f} s to "
+                         f"{(self.last_ns - origin_ns) / 1e9:.3f} s into the bag)")
+        return text
+
+
+@dataclass
+class ChunkInfo:
+    """One Chunk record of the data section: where it is and whether its content was read."""
+    offset: int
+    length: int
+    readable: bool
 
 
 @dataclass
 class ScanResult:
-    """What survives in one MCAP file."""
+    """What survives in one MCAP file, and where it is damaged."""
     path: Path
     size: int
     schemas: dict = field(default_factory=dict)      # id -> mcap Schema
     channels: dict = field(default_factory=dict)     # id -> mcap Channel
-    messages: list = field(default_factory=list)     # mcap Message, in file order
+    messages: list = field(default_factory=list)     # mcap Message, in file order (scan_mcap keeps them)
     metadata: list = field(default_factory=list)     # mcap Metadata records
     readable_until: int = 0                          # end of the last good record (bytes)
     complete: bool = False                           # a footer was reached
     damage: list = field(default_factory=list)       # Damage, in file order
+    chunks: list = field(default_factory=list)       # ChunkInfo, in file order
+    channel_counts: dict = field(default_factory=dict)   # channel id -> messages read
+    channel_times: dict = field(default_factory=dict)    # channel id -> [first, last] log time read
+    statistics: object = None                        # the summary's Statistics (None: no sound summary)
 
     @property
     def bytes_lost(self) -> int:
-        """Bytes after the last readable record plus the skipped corrupt chunks."""
-        return self.size - self.readable_until + sum(getattr(d, "length", 0) for d in self.damage)
-
-
-@dataclass
-class _SkippedChunk(Damage):
-    length: int = 0
-
-
-@dataclass
-class RepairReport:
-    path: Path
-    repaired_file: Path
-    damaged_file: Path | None
-    messages: dict                 # topic -> messages recovered
-    last_timestamp_ns: int | None
-    bytes_lost: int
-    damage: list
+        """Bytes after the last readable record plus the skipped corrupt stretches."""
+        return self.size - self.readable_until + sum(d.length for d in self.damage if not d.fatal)
 
     @property
-    def total_messages(self) -> int:
-        return sum(self.messages.values())
+    def counts(self) -> dict[str, int]:
+        """Messages read per topic (channels whose Channel record survived)."""
+        out: dict[str, int] = {}
+        for channel_id, n in self.channel_counts.items():
+            if channel_id in self.channels:
+                topic = self.channels[channel_id].topic
+                out[topic] = out.get(topic, 0) + n
+        return out
 
-    def summary(self) -> str:
-        lines = [f"repaired {self.path}: {self.total_messages} messages on {len(self.messages)} topics, "
-                 f"{self.bytes_lost} bytes lost"]
-        lines += [f"  {topic}: {count}" for topic, count in self.messages.items()]
-        if self.last_timestamp_ns is not None:
-            lines.append(f"  last message at {self.last_timestamp_ns} ns")
-        lines += [f"  at byte {d.offset}: {d.reason}" for d in self.damage]
-        return "\n".join(lines)
+    @property
+    def lost(self) -> dict[str, int]:
+        """Messages per topic that the file's index says were in damaged bytes."""
+        out: dict[str, int] = {}
+        for damage in self.damage:
+            for topic, n in damage.lost.items():
+                out[topic] = out.get(topic, 0) + n
+        return out
+
+    @property
+    def time_range(self) -> tuple[int, int] | None:
+        """(first, last) log time of the messages read."""
+        if not self.channel_times:
+            return None
+        return (min(t[0] for t in self.channel_times.values()), max(t[1] for t in self.channel_times.values()))
 
 
 def _opcode_name(opcode: int) -> str:
@@ -117,83 +171,350 @@ def _opcode_name(opcode: int) -> str:
         return f"unknown opcode 0x{opcode:02x}"
 
 
-def _parse_record(data: bytes):
-    """One framed top-level record through mcap's StreamReader (CRCs validated)."""
+def _parse_record(data) -> object:
+    """One framed top-level record through mcap's StreamReader (CRCs validated); raises on a
+    record it cannot parse (an unknown opcode included)."""
     from mcap.stream_reader import StreamReader
     reader = StreamReader(io.BytesIO(data), skip_magic=True, emit_chunks=True, validate_crcs=True)
-    return next(iter(reader.records), None)
+    record = next(iter(reader.records), None)
+    if record is None:
+        raise ValueError("no record parsed")
+    return record
 
 
-def scan_mcap(path: str | Path) -> ScanResult:
-    """Every record of ``path`` that survives (see the module docstring)."""
-    from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+def _plausible_record(data: bytes, pos: int, limit: int) -> bool:
+    """A record could start at ``pos``: ``pos`` is ``limit``, or a known opcode whose declared
+    length fits before ``limit`` (how a skip checks that the framing after it still holds)."""
+    if pos == limit:
+        return True
+    if pos + _RECORD_HEADER > limit:
+        return False
+    opcode, length = struct.unpack_from("<BQ", data, pos)
+    return _FIRST_OPCODE <= opcode <= _LAST_OPCODE and pos + _RECORD_HEADER + length <= limit
+
+
+def _chunk_checks_out(data: bytes, pos: int, limit: int) -> bool:
+    """A whole Chunk record starts at ``pos`` and its content passes its CRC."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import breakup_chunk
+    if data[pos] != _CHUNK or not _plausible_record(data, pos, limit):
+        return False
+    end = pos + _RECORD_HEADER + struct.unpack_from("<Q", data, pos + 1)[0]
+    if not _plausible_record(data, end, limit):
+        return False
+    try:
+        record = _parse_record(data[pos:end])
+        return isinstance(record, Chunk) and breakup_chunk(record, validate_crc=True) is not None
+    except Exception:
+        return False
+
+
+def _message_index_at(data: bytes, offset: int):
+    """The MessageIndex record at ``offset``, or None if none parses there."""
+    from mcap.records import MessageIndex
+    if offset <= 0 or not _plausible_record(data, offset, len(data)) or data[offset] != _MESSAGE_INDEX:
+        return None
+    end = offset + _RECORD_HEADER + struct.unpack_from("<Q", data, offset + 1)[0]
+    try:
+        record = _parse_record(data[offset:end])
+    except Exception:
+        return None
+    return record if isinstance(record, MessageIndex) else None
+
+
+@dataclass
+class _Summary:
+    start: int                  # where the summary section starts: the data section ends here
+    chunk_indexes: list
+    statistics: object
+    schemas: dict
+    channels: dict
+
+
+def _read_summary(data: bytes, result: ScanResult) -> _Summary | None:
+    """The summary section and footer at the end of ``data`` if they are there and check out (the
+    summary CRC); a corrupt one is recorded as damage (the data section does not depend on it)."""
+    from mcap.records import Channel, ChunkIndex, Schema, Statistics
+    footer_at = len(data) - len(MAGIC) - _FOOTER_LENGTH
+    if (footer_at < len(MAGIC) or data[-len(MAGIC):] != MAGIC or data[footer_at] != _FOOTER
+            or struct.unpack_from("<Q", data, footer_at + 1)[0] != _FOOTER_LENGTH - _RECORD_HEADER):
+        return None
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", data, footer_at + _RECORD_HEADER)
+    start = summary_start or footer_at
+    if not len(MAGIC) <= start <= footer_at:
+        result.damage.append(Damage(footer_at, f"corrupt Footer (summary start {summary_start} lies "
+                                               f"outside the file); its summary is not used", False))
+        return None
+    if summary_crc and zlib.crc32(memoryview(data)[start:footer_at + _RECORD_HEADER + 16]) != summary_crc:
+        result.damage.append(Damage(start, f"summary section CRC mismatch (bytes {start}-{footer_at}: "
+                                           f"chunk index, statistics or footer corrupt); its index is not used",
+                                    False))
+        return None
+    summary = _Summary(start, [], None, {}, {})
+    pos = start
+    while pos < footer_at:
+        if not _plausible_record(data, pos, footer_at):
+            result.damage.append(Damage(pos, "summary section: unreadable record framing", False))
+            return None
+        end = pos + _RECORD_HEADER + struct.unpack_from("<Q", data, pos + 1)[0]
+        try:
+            record = _parse_record(data[pos:end])
+        except Exception as exc:
+            record = None
+            if data[pos] in (_CHUNK_INDEX, _STATISTICS, _SCHEMA, _CHANNEL):
+                result.damage.append(Damage(pos, f"summary section: corrupt {_opcode_name(data[pos])} "
+                                                 f"record ({exc})", False))
+                return None
+        if isinstance(record, ChunkIndex):
+            summary.chunk_indexes.append(record)
+        elif isinstance(record, Statistics):
+            summary.statistics = record
+        elif isinstance(record, Schema):
+            summary.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            summary.channels[record.id] = record
+        pos = end
+    return summary
+
+
+def _index_into(damage: Damage, index) -> None:
+    """Add a MessageIndex record's entries (log time, offset) to what ``damage`` lost."""
+    if not index.records:
+        return
+    times = [t for t, _ in index.records]
+    entry = damage.indexed.setdefault(index.channel_id, [0, min(times), max(times)])
+    entry[0] += len(times)
+    entry[1], entry[2] = min(entry[1], min(times)), max(entry[2], max(times))
+
+
+def _walk(data: bytes, result: ScanResult):
+    """Yield every readable Message of the MCAP bytes ``data`` in file order, filling ``result``
+    with the schemas, channels, metadata, chunks, counts and damage (see :func:`scan_mcap`)."""
+    from mcap.records import Channel, Chunk, DataEnd, Footer, Message, MessageIndex, Metadata, Schema
     from mcap.stream_reader import breakup_chunk
 
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise BagError(f"{path}: cannot be read ({exc.strerror})") from None
-    result = ScanResult(path, len(data))
     if data[:len(MAGIC)] != MAGIC:
         result.damage.append(Damage(0, "not an MCAP file (no magic bytes)", True))
-        return result
+        return
+    summary = _read_summary(data, result)
+    if summary is not None:
+        result.schemas.update(summary.schemas)
+        result.channels.update(summary.channels)
+        result.statistics = summary.statistics
+    chunk_starts = sorted(ci.chunk_start_offset for ci in summary.chunk_indexes) if summary else []
+    limit = summary.start if summary else len(data)
     pos = result.readable_until = len(MAGIC)
+    in_summary = False            # past DataEnd: the summary section and footer follow
+    open_damage = None            # the corrupt chunk the MessageIndex records that follow belong to
 
-    def take(record):
-        if isinstance(record, Schema):
-            result.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            result.channels[record.id] = record
-        elif isinstance(record, Message):
-            result.messages.append(record)
+    def resume_after(at: int, reason: str) -> int | None:
+        """The framing at ``at`` is lost: where reading resumes (the next chunk the summary's index
+        lists, else the first place a whole chunk checks out), recording the stretch skipped."""
+        later = [s for s in chunk_starts if s > at]
+        if later:
+            resume = later[0]
+        elif summary is not None:
+            resume = summary.start - _DATA_END_LENGTH
+        else:
+            resume = next((p for p in _positions_of(data, _CHUNK, at + 1, limit)
+                           if _chunk_checks_out(data, p, limit)), None)
+        if resume is None or resume <= at:
+            result.damage.append(Damage(at, reason + "; nothing after it could be read", True))
+            return None
+        result.damage.append(Damage(at, f"{reason}; reading resumed at byte {resume}", False, resume - at))
+        return resume
 
-    while pos < len(data):
-        if pos + _RECORD_HEADER > len(data):
+    def read(message):
+        result.channel_counts[message.channel_id] = result.channel_counts.get(message.channel_id, 0) + 1
+        times = result.channel_times.setdefault(message.channel_id, [message.log_time, message.log_time])
+        times[0], times[1] = min(times[0], message.log_time), max(times[1], message.log_time)
+
+    while pos < limit:
+        if pos + _RECORD_HEADER > limit:
             result.damage.append(Damage(pos, f"file ends inside a record header "
-                                             f"({len(data) - pos} of {_RECORD_HEADER} bytes)", True))
+                                             f"({limit - pos} of {_RECORD_HEADER} bytes)", True))
             break
         opcode, length = struct.unpack_from("<BQ", data, pos)
         end = pos + _RECORD_HEADER + length
-        if end > len(data):
-            result.damage.append(Damage(
-                pos, f"{_opcode_name(opcode)} record cut short: declares {length} bytes, "
-                     f"{len(data) - pos - _RECORD_HEADER} present (truncated file or corrupt length)",
-                True))
-            break
+        name = _opcode_name(opcode)
+        if end > limit:
+            reason = (f"{name} record cut short: declares {length} bytes, "
+                      f"{limit - pos - _RECORD_HEADER} present (truncated file or corrupt length)")
+            if summary is None:
+                result.damage.append(Damage(pos, reason, True))
+                break
+            pos = resume_after(pos, reason)        # the file is whole: the length field is corrupt
+            if pos is None:
+                break
+            open_damage = None
+            continue
         try:
             record = _parse_record(data[pos:end])
         except Exception as exc:    # mcap raises struct.error, ValueError, its own errors...
             record = exc
         if isinstance(record, Exception):
-            if opcode == 0x06:      # a chunk: its framing is sound, skip to the next record
-                result.damage.append(_SkippedChunk(pos, f"corrupt Chunk ({record})", False,
-                                                   end - pos))
+            reason = f"corrupt {name} record ({record})"
+            if in_summary:
+                result.damage.append(Damage(pos, "summary section: " + reason, False))
+                break
+            if opcode == _CHUNK or _plausible_record(data, end, limit):   # its framing holds: skip it
+                damage = Damage(pos, reason, False, end - pos)
+                result.damage.append(damage)
+                if opcode == _CHUNK:
+                    result.chunks.append(ChunkInfo(pos, end - pos, False))
+                    open_damage = damage
                 pos = result.readable_until = end
                 continue
-            result.damage.append(Damage(pos, f"corrupt {_opcode_name(opcode)} record ({record})", True))
-            break
+            pos = resume_after(pos, reason)
+            if pos is None:
+                break
+            open_damage = None
+            continue
         if isinstance(record, Chunk):
             try:
                 inner = breakup_chunk(record, validate_crc=True)
             except Exception as exc:
-                result.damage.append(_SkippedChunk(pos, f"corrupt Chunk content ({exc})", False, end - pos))
+                open_damage = Damage(pos, f"corrupt Chunk content ({exc})", False, end - pos)
+                result.damage.append(open_damage)
+                result.chunks.append(ChunkInfo(pos, end - pos, False))
                 pos = result.readable_until = end
                 continue
+            open_damage = None
+            result.chunks.append(ChunkInfo(pos, end - pos, True))
+            times = []
             for item in inner:
-                take(item)
+                if isinstance(item, Schema):
+                    result.schemas[item.id] = item
+                elif isinstance(item, Channel):
+                    result.channels[item.id] = item
+                elif isinstance(item, Message):
+                    read(item)
+                    times.append(item.log_time)
+                    yield item
+            if times and (record.message_start_time, record.message_end_time) != (min(times), max(times)):
+                result.damage.append(Damage(
+                    pos, f"Chunk header's message time range {record.message_start_time}-"
+                         f"{record.message_end_time} ns disagrees with its messages' {min(times)}-{max(times)} "
+                         f"ns (content intact, messages kept)", False))
+        elif isinstance(record, MessageIndex):
+            if open_damage is not None:
+                _index_into(open_damage, record)
         elif isinstance(record, Metadata):
             result.metadata.append(record)
+        elif isinstance(record, DataEnd):
+            in_summary = True
+            expected = record.data_section_crc
+            if expected and zlib.crc32(memoryview(data)[:pos]) != expected and not result.damage:
+                result.damage.append(Damage(
+                    len(MAGIC), "data section CRC mismatch though every chunk checks out: a record "
+                                "outside the chunks (header, metadata, message index) is corrupt", False))
         elif isinstance(record, Footer):
             result.complete = True
             result.readable_until = end
             break
-        elif isinstance(record, (Attachment, DataEnd)):
-            pass
-        else:
-            take(record)
+        elif isinstance(record, Schema):
+            result.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            result.channels[record.id] = record
+        elif isinstance(record, Message):
+            read(record)
+            yield record
+        open_damage = None if not isinstance(record, MessageIndex) else open_damage
         pos = result.readable_until = end
+
+    if summary is not None:
+        result.complete = True
+        if not any(d.fatal for d in result.damage):
+            result.readable_until = len(data)
+    if not result.complete and not any(d.fatal for d in result.damage):
+        result.damage.append(Damage(result.readable_until, "file ends without its summary and footer "
+                                                           "(the writer did not finish, or it was truncated)",
+                                    True))
+    _account_losses(data, result, summary)
+
+
+def _positions_of(data: bytes, byte: int, start: int, stop: int):
+    """Every offset in [start, stop) holding ``byte``, in order."""
+    needle = bytes([byte])
+    pos = data.find(needle, start, stop)
+    while pos >= 0:
+        yield pos
+        pos = data.find(needle, pos + 1, stop)
+
+
+def _account_losses(data: bytes, result: ScanResult, summary: _Summary | None) -> None:
+    """Name, per damage, the messages the file's index says were there (topic counts, times);
+    and flag what the summary's statistics count but neither the chunks nor the damage explain."""
+    for damage in result.damage:
+        if not damage.indexed and summary is not None and (damage.length or damage.fatal):
+            stop = len(data) if damage.fatal else damage.offset + damage.length
+            for ci in summary.chunk_indexes:
+                if not damage.offset <= ci.chunk_start_offset < stop:
+                    continue
+                for offset in ci.message_index_offsets.values():
+                    index = _message_index_at(data, offset)
+                    if index is not None:
+                        _index_into(damage, index)
+                if not ci.message_index_offsets or damage.first_ns is None:
+                    damage.first_ns = ci.message_start_time if damage.first_ns is None else min(
+                        damage.first_ns, ci.message_start_time)
+                    damage.last_ns = max(damage.last_ns or 0, ci.message_end_time)
+        for channel_id, (count, first, last) in damage.indexed.items():
+            channel = result.channels.get(channel_id)
+            topic = channel.topic if channel is not None else f"channel {channel_id} (Channel record lost)"
+            damage.lost[topic] = damage.lost.get(topic, 0) + count
+            damage.first_ns = first if damage.first_ns is None else min(damage.first_ns, first)
+            damage.last_ns = last if damage.last_ns is None else max(damage.last_ns, last)
+    orphans = {cid: n for cid, n in result.channel_counts.items() if cid not in result.channels}
+    for channel_id, n in sorted(orphans.items()):
+        result.damage.append(Damage(result.readable_until, f"{n} messages on channel {channel_id}, whose "
+                                                           f"Channel record is lost, cannot be decoded", False))
+    if result.statistics is not None:
+        lost_by_channel: dict[int, int] = {}
+        for damage in result.damage:
+            for channel_id, (count, _, _) in damage.indexed.items():
+                lost_by_channel[channel_id] = lost_by_channel.get(channel_id, 0) + count
+        for channel_id, stated in sorted(result.statistics.channel_message_counts.items()):
+            found = result.channel_counts.get(channel_id, 0) + lost_by_channel.get(channel_id, 0)
+            if found != stated:
+                channel = result.channels.get(channel_id)
+                topic = channel.topic if channel is not None else f"channel {channel_id}"
+                result.damage.append(Damage(summary.start, f"the summary's statistics count {stated} messages "
+                                                           f"on {topic}, the file holds {found}", False))
+
+
+def _read_file(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise BagError(f"{path}: cannot be read ({exc.strerror})") from None
+
+
+def scan_mcap(path: str | Path, keep_messages: bool = True) -> ScanResult:
+    """Every record of ``path`` that survives, and where it is damaged (see the module docstring);
+    ``keep_messages=False`` only counts the messages (what a check needs)."""
+    path = Path(path)
+    data = _read_file(path)
+    result = ScanResult(path, len(data))
+    for message in _walk(data, result):
+        if keep_messages:
+            result.messages.append(message)
     return result
+
+
+def iter_mcap(path: str | Path, result: ScanResult | None = None):
+    """Yield ``(message, channel, schema)`` for every readable message of one .mcap file in file
+    order, without holding them; ``result``, if given, is filled as :func:`scan_mcap` fills it
+    (complete once the iteration ends)."""
+    path = Path(path)
+    data = _read_file(path)
+    if result is None:
+        result = ScanResult(path, len(data))
+    result.path, result.size = path, len(data)
+    for message in _walk(data, result):
+        channel = result.channels.get(message.channel_id)
+        if channel is not None:
+            yield message, channel, result.schemas.get(channel.schema_id)
 
 
 def _bag_files(path: Path) -> list[Path]:
@@ -223,17 +544,10 @@ def read_tolerant(path: str | Path):
     first_damage = None
     count = 0
     for file in _bag_files(Path(path)):
-        scan = scan_mcap(file)
-        for message in scan.messages:
-            channel = scan.channels.get(message.channel_id)
-            if channel is None:
-                continue
+        scan = ScanResult(file, 0)
+        for message, channel, schema in iter_mcap(file, scan):
             count += 1
-            yield (channel.topic, message.log_time, message.data, channel,
-                   scan.schemas.get(channel.schema_id))
-        if not scan.complete and not scan.damage:
-            scan.damage.append(Damage(scan.readable_until, "file ends without its summary and footer "
-                                                           "(the writer did not finish)", True))
+            yield channel.topic, message.log_time, message.data, channel, schema
         if scan.damage and first_damage is None:
             first_damage = (file, scan.damage[0])
     if first_damage is not None:
@@ -241,7 +555,213 @@ def read_tolerant(path: str | Path):
         raise BagDamaged(file, damage.offset, damage.reason, count)
 
 
+# ---- checking a bag -------------------------------------------------------------------------------
+
+@dataclass
+class BagCheck:
+    """What :func:`check_bag` found: each .mcap file's scan, and what is wrong with the bag as a
+    rosbag2 directory (``problems``: metadata.yaml missing, unreadable, or disagreeing with the
+    files). ``metadata`` is metadata.yaml's content (None when it is missing or unreadable)."""
+    path: Path
+    scans: list
+    problems: list
+    metadata: dict | None
+
+    @property
+    def files_damaged(self) -> bool:
+        """An .mcap file needs rewriting: damage found, or it lacks its summary and footer."""
+        return any(scan.damage or not scan.complete for scan in self.scans)
+
+    @property
+    def damaged(self) -> bool:
+        return self.files_damaged or bool(self.problems)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages per topic read from the files themselves."""
+        out: dict[str, int] = {}
+        for scan in self.scans:
+            for topic, n in scan.counts.items():
+                out[topic] = out.get(topic, 0) + n
+        return out
+
+    @property
+    def types(self) -> dict[str, str]:
+        """Message type per topic, from the files' channels and schemas."""
+        out = {}
+        for scan in self.scans:
+            for channel in scan.channels.values():
+                schema = scan.schemas.get(channel.schema_id)
+                out.setdefault(channel.topic, schema.name if schema is not None else "?")
+        return out
+
+    @property
+    def time_range(self) -> tuple[int, int] | None:
+        ranges = [scan.time_range for scan in self.scans if scan.time_range is not None]
+        return (min(r[0] for r in ranges), max(r[1] for r in ranges)) if ranges else None
+
+    @property
+    def custom_data(self) -> dict:
+        """The run configuration: the files' last ``rps3`` metadata record (decoded), over
+        metadata.yaml's custom_data where both hold a key."""
+        out = {}
+        raw = (self.metadata or {}).get("custom_data") or {}
+        if isinstance(raw, dict):
+            for key, value in raw.items():
+                try:
+                    out[key] = json.loads(value)
+                except (TypeError, json.JSONDecodeError):
+                    continue
+        for scan in self.scans:
+            out.update(_custom_data(scan.metadata))
+        return out
+
+    def lines(self) -> list[str]:
+        """One line per thing wrong, naming the file, the byte offset and what it cost."""
+        origin = self.time_range[0] if self.time_range else None
+        out = []
+        for scan in self.scans:
+            for damage in scan.damage:
+                out.append(f"{scan.path.name}: {damage.describe(origin)}")
+        out += self.problems
+        return out
+
+
+def _read_metadata_file(path: Path) -> tuple[dict | None, str | None]:
+    """(metadata.yaml's rosbag2_bagfile_information, None) or (None, what is wrong with it)."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return None, "metadata.yaml missing (the writer did not close the bag, or it was deleted)"
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        if not isinstance(info, dict):
+            raise TypeError("not a mapping")
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
+        return None, f"metadata.yaml unreadable as rosbag2 metadata ({type(exc).__name__}: {exc})"
+    return info, None
+
+
+def _metadata_disagreements(info: dict, check: BagCheck, directory: Path) -> list[str]:
+    """How metadata.yaml differs from what the files hold (each line names topic and counts)."""
+    out = []
+    try:
+        listed = [Path(p).name for p in info.get("relative_file_paths") or []]
+        stated = {entry["topic_metadata"]["name"]: int(entry["message_count"])
+                  for entry in info.get("topics_with_message_count") or []}
+        total = int(info.get("message_count", sum(stated.values())))
+    except (KeyError, TypeError, ValueError) as exc:
+        return [f"metadata.yaml: malformed topic list ({type(exc).__name__}: {exc})"]
+    for name in listed:
+        if not (directory / name).is_file():
+            out.append(f"metadata.yaml lists {name}, which is not in {directory}")
+    for scan in check.scans:
+        if listed and scan.path.name not in listed:
+            out.append(f"metadata.yaml does not list {scan.path.name}")
+    counts, lost = check.counts, {}
+    for scan in check.scans:
+        for topic, n in scan.lost.items():
+            lost[topic] = lost.get(topic, 0) + n
+    complete = not check.files_damaged
+    for topic in sorted(set(stated) | set(counts)):
+        said, held = stated.get(topic), counts.get(topic, 0)
+        if said is None:
+            out.append(f"metadata.yaml lacks {topic}, which the files hold {held} messages of")
+        elif said != held:
+            if complete or held > said:
+                out.append(f"metadata.yaml says {said} messages on {topic}, the files hold {held}")
+            else:
+                known = lost.get(topic, 0)
+                out.append(f"{topic}: {said - held} of {said} messages (metadata.yaml) unreadable"
+                           + (f" ({known} of them in the damaged chunks listed above)" if known else ""))
+    if complete and total != sum(counts.values()):
+        out.append(f"metadata.yaml says {total} messages in all, the files hold {sum(counts.values())}")
+    return out
+
+
+def check_bag(path: str | Path, keep_messages: bool = False) -> BagCheck:
+    """Verify a bag directory (or a lone .mcap file) from its bytes, not from metadata.yaml: every
+    record's framing, every chunk's CRC, the data section's and the summary's CRCs, the messages
+    per topic counted from the file, and metadata.yaml against all that. Raises
+    :class:`rps3.bag.BagError` only when there is no .mcap file to check."""
+    path = Path(path)
+    files = _bag_files(path)
+    scans = [scan_mcap(file, keep_messages=keep_messages) for file in files]
+    check = BagCheck(path, scans, [], None)
+    if path.is_dir():
+        info, problem = _read_metadata_file(path)
+        check.metadata = info
+        if problem is not None:
+            check.problems.append(problem)
+        else:
+            check.problems += _metadata_disagreements(info, check, path)
+    return check
+
+
+def read_recording_checked(path: str | Path, topics=None, checks: list | None = None):
+    """Yield ``(topic, log_time_ns, data, type_name)`` for every readable message of every segment
+    of the recording started at ``path`` (rps3.bag.recording_segments), in order, skipping what is
+    damaged; each segment's :class:`BagCheck` (its damage, its run configuration) is appended to
+    ``checks`` once that segment has been read."""
+    from .bag import recording_segments
+    segments = recording_segments(Path(path))
+    if not segments:
+        raise BagError(f"bag {path}: no such directory")
+    for segment in segments:
+        scans = []
+        for file in _bag_files(segment):
+            scan = ScanResult(file, 0)
+            for message, channel, schema in iter_mcap(file, scan):
+                if topics is None or channel.topic in topics:
+                    yield channel.topic, message.log_time, message.data, schema.name if schema else ""
+            scans.append(scan)
+        check = BagCheck(segment, scans, [], None)
+        info, problem = _read_metadata_file(segment)
+        check.metadata = info
+        if problem is not None:
+            check.problems.append(problem)
+        if checks is not None:
+            checks.append(check)
+
+
 # ---- repair ---------------------------------------------------------------------------------------
+
+ORIGINAL_SUFFIX = ".orig"      # what a repair keeps the original .mcap and metadata.yaml as, beside the new
+
+
+@dataclass
+class RepairReport:
+    """What :func:`repair_bag` found in one bag and did about it."""
+    path: Path                          # the bag directory
+    repaired_file: Path                 # the .mcap in place now (rewritten, or left as it was)
+    original_file: Path | None          # the original .mcap, kept beside it (None: not rewritten)
+    original_metadata: Path | None      # the metadata.yaml replaced, kept beside it (None: none replaced)
+    messages: dict                      # topic -> messages in the repaired bag
+    lost: dict                          # topic -> messages the file's index places in damaged bytes
+    last_timestamp_ns: int | None
+    bytes_lost: int
+    damage: list                        # Damage of the file, in file order
+    problems: list = field(default_factory=list)   # what was wrong with the bag beyond its file
+    actions: list = field(default_factory=list)    # what was written, one line each
+
+    @property
+    def total_messages(self) -> int:
+        return sum(self.messages.values())
+
+    def summary(self) -> str:
+        if not self.actions:
+            return f"{self.path}: intact, nothing to repair"
+        lines = [f"repaired {self.path}: {self.total_messages} messages on {len(self.messages)} topics, "
+                 f"{self.bytes_lost} bytes lost"]
+        lines += [f"  {action}" for action in self.actions]
+        lines += [f"  {topic}: {count}" + (f" ({self.lost[topic]} lost in damaged chunks)"
+                                           if self.lost.get(topic) else "")
+                  for topic, count in self.messages.items()]
+        if self.last_timestamp_ns is not None:
+            lines.append(f"  last message at {self.last_timestamp_ns} ns")
+        lines += [f"  at {d.describe()}" for d in self.damage]
+        lines += [f"  {problem}" for problem in self.problems]
+        return "\n".join(lines)
+
 
 def _qos_of(channel) -> list:
     text = channel.metadata.get("offered_qos_profiles", "")
@@ -267,30 +787,25 @@ def _custom_data(metadata_records) -> dict:
     return out
 
 
-def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
-    """Rebuild a bag whose writer died: a complete .mcap from what survives, and metadata.yaml.
+def _keep(original: Path, kept: Path) -> None:
+    """Keep ``original`` under the name ``kept`` (a hard link where the file system has them, else
+    a rename), never replacing a file already there."""
+    try:
+        os.link(original, kept)
+        return
+    except FileExistsError:
+        raise BagError(f"{kept} exists: refusing to overwrite it") from None
+    except OSError:
+        pass                     # no hard links here (or across devices): rename instead
+    if kept.exists() or kept.is_symlink():
+        raise BagError(f"{kept} exists: refusing to overwrite it")
+    os.rename(original, kept)
 
-    ``path`` is the bag directory (or a lone .mcap, which then gets a directory's metadata.yaml
-    beside it). The damaged file is kept as ``<name>.damaged``; the repaired one takes its name.
-    Messages whose channel record was lost are dropped (they cannot be decoded).
-    """
+
+def _write_mcap(target: Path, scan: ScanResult, chunk_size: int) -> None:
+    """A complete MCAP (chunked, indexed, summary and footer) of every readable message of ``scan``."""
     from mcap.writer import CompressionType, Writer
-
-    path = Path(path)
-    files = _bag_files(path)
-    if len(files) != 1:
-        raise BagError(f"bag {path}: {len(files)} .mcap files; repair handles one-file bags")
-    source = files[0]
-    directory = source.parent
-    scan = scan_mcap(source)
-    if scan.damage and scan.damage[0].offset == 0:
-        raise BagDamaged(source, 0, scan.damage[0].reason, 0)
-
-    tmp = source.with_name(source.name + ".repairing")
-    counts: dict[str, int] = {channel.topic: 0 for channel in scan.channels.values()}
-    first = last = None
-    topics: dict[str, _Topic] = {}
-    with open(tmp, "wb") as stream:
+    with open(target, "wb") as stream:
         writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="rps3 bag_repair")
         schema_ids, channel_ids = {}, {}
@@ -300,39 +815,105 @@ def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
             channel_ids[channel.id] = writer.register_channel(
                 channel.topic, channel.message_encoding, schema_id=schema_ids.get(channel.schema_id, 0),
                 metadata=dict(channel.metadata))
-            schema = scan.schemas.get(channel.schema_id)
-            if channel.topic not in topics:
-                topics[channel.topic] = _Topic(
-                    channel.topic, schema.name if schema is not None else "", _qos_of(channel),
-                    channel.metadata.get("topic_type_hash", ""), channel_ids[channel.id])
         for message in scan.messages:
-            channel = scan.channels.get(message.channel_id)
-            if channel is None:
-                continue
-            writer.add_message(channel_ids[channel.id], log_time=message.log_time, data=message.data,
-                               publish_time=message.publish_time, sequence=message.sequence)
-            topics[channel.topic].count += 1
-            counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            first = message.log_time if first is None else min(first, message.log_time)
-            last = message.log_time if last is None else max(last, message.log_time)
+            if message.channel_id in channel_ids:
+                writer.add_message(channel_ids[message.channel_id], log_time=message.log_time,
+                                   data=message.data, publish_time=message.publish_time,
+                                   sequence=message.sequence)
         for record in scan.metadata:
             writer.add_metadata(record.name, dict(record.metadata))
         writer.finish()
 
-    damaged = None
-    if not scan.complete or scan.damage:
-        damaged = source.with_name(source.name + ".damaged")
-        os.replace(source, damaged)
-    os.replace(tmp, source)
+
+def _rebuilt_metadata(scan: ScanResult, file_name: str, custom: dict) -> dict:
+    """metadata.yaml (rosbag2 version 9, :class:`rps3.bag.BagWriter`'s own layout) for what
+    ``scan`` holds, the QoS profiles and type hashes taken from each channel's metadata so the
+    two copies agree (rosbags matches them)."""
+    topics: dict[str, _Topic] = {}
+    for channel in scan.channels.values():
+        if channel.topic not in topics:
+            schema = scan.schemas.get(channel.schema_id)
+            topics[channel.topic] = _Topic(channel.topic, schema.name if schema is not None else "",
+                                           _qos_of(channel), channel.metadata.get("topic_type_hash", ""),
+                                           channel.id)
+    for topic, count in scan.counts.items():
+        topics[topic].count = count
+    first, last = scan.time_range or (None, None)
+    # BagWriter.metadata reads only these fields
+    carrier = types.SimpleNamespace(_first=first, _last=last, _topics=topics, file_name=file_name,
+                                    custom_data=custom)
+    return BagWriter.metadata(carrier)
+
+
+def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
+    """Make a bag whole again from what :func:`check_bag` finds, never overwriting an original.
+
+    * An .mcap file that is damaged or unfinished is rewritten as a complete MCAP from every
+      readable message: every intact chunk, before and after a corrupt one. The original is kept
+      beside it as ``<name>.mcap.orig`` and the repaired file takes the original's name (so
+      metadata.yaml and every reader find it).
+    * metadata.yaml is rebuilt when it is missing, unreadable or disagrees with the file, or the
+      file was rewritten; one already there is kept as ``metadata.yaml.orig``.
+    * An intact .mcap file is left as it is (a missing metadata.yaml is only written beside it).
+
+    Before writing anything it refuses (:class:`rps3.bag.BagError`) a repair whose kept copy would
+    overwrite a file already there, such as the original kept by an earlier repair. ``path`` is
+    the bag directory, or a lone .mcap (which then gets a metadata.yaml beside it). Messages whose
+    Channel record was lost are dropped: they cannot be decoded.
+    """
+    path = Path(path)
+    files = _bag_files(path)
+    if len(files) != 1:
+        raise BagError(f"bag {path}: {len(files)} .mcap files; repair handles one-file bags")
+    source = files[0]
+    directory = source.parent
+    check = check_bag(path, keep_messages=True)
+    scan = check.scans[0]
+    if scan.damage and scan.damage[0].offset == 0 and scan.damage[0].fatal:
+        raise BagDamaged(source, 0, scan.damage[0].reason, 0)
     metadata_file = directory / "metadata.yaml"
-    if metadata_file.exists():
-        os.replace(metadata_file, directory / "metadata.yaml.orig")
-    # BagWriter.metadata is the recorder's own metadata.yaml layout; it reads only these fields.
-    carrier = types.SimpleNamespace(_first=first, _last=last, _topics=topics, file_name=source.name,
-                                    custom_data=_custom_data(scan.metadata))
-    metadata = BagWriter.metadata(carrier)
-    metadata_file.write_text(yaml.safe_dump(metadata, sort_keys=False))
-    return RepairReport(directory, source, damaged, counts, last, scan.bytes_lost, scan.damage)
+    rewrite = check.files_damaged
+    rebuild_metadata = rewrite or bool(check.problems) or not metadata_file.exists()
+    report = RepairReport(directory, source, None, None, scan.counts, scan.lost,
+                          scan.time_range[1] if scan.time_range else None, scan.bytes_lost,
+                          list(scan.damage), list(check.problems))
+    if not rebuild_metadata:
+        return report
+    kept_file = source.with_name(source.name + ORIGINAL_SUFFIX) if rewrite else None
+    kept_metadata = (metadata_file.with_name(metadata_file.name + ORIGINAL_SUFFIX)
+                     if metadata_file.exists() else None)
+    for kept in (kept_file, kept_metadata):
+        if kept is not None and (kept.exists() or kept.is_symlink()):
+            raise BagError(f"bag {path}: repair refused: keeping the original would overwrite {kept} "
+                           f"(an earlier repair's?); move it away first")
+
+    if rewrite:
+        handle, name = tempfile.mkstemp(dir=directory, prefix=f".{source.name}.", suffix=".repairing")
+        os.close(handle)
+        try:
+            _write_mcap(Path(name), scan, chunk_size)
+            shutil.copymode(source, name)
+            _keep(source, kept_file)
+        except BaseException:
+            os.unlink(name)
+            raise
+        os.replace(name, source)
+        report.original_file = kept_file
+        report.actions.append(f"rewrote {source.name} from every readable message; the original is "
+                              f"kept as {kept_file.name}")
+    metadata = _rebuilt_metadata(scan, source.name, check.custom_data)
+    handle, name = tempfile.mkstemp(dir=directory, prefix=".metadata.yaml.", suffix=".repairing")
+    with os.fdopen(handle, "w") as stream:
+        stream.write(yaml.safe_dump(metadata, sort_keys=False))
+    shutil.copymode(source, name)
+    if kept_metadata is not None:
+        _keep(metadata_file, kept_metadata)
+        report.original_metadata = kept_metadata
+        report.actions.append(f"rebuilt metadata.yaml; the one there is kept as {kept_metadata.name}")
+    else:
+        report.actions.append("wrote metadata.yaml (there was none)")
+    os.replace(name, metadata_file)
+    return report
 
 
 def writer_finished(path: str | Path) -> bool:
@@ -357,13 +938,14 @@ def writer_finished(path: str | Path) -> bool:
 
 
 def repair_recording(path: str | Path, chunk_size: int = 1 << 20) -> list[RepairReport]:
-    """:func:`repair_bag` on every segment of the recording started at ``path`` whose writer died
-    (:func:`writer_finished` is False); returns their reports, in segment order."""
+    """:func:`repair_bag` on every segment of the recording started at ``path`` that
+    :func:`check_bag` finds damaged (a writer that died, a corrupt chunk, a missing or wrong
+    metadata.yaml); returns their reports, in segment order. Intact segments are left alone."""
     from .bag import recording_segments
     segments = recording_segments(Path(path))
     if not segments:
         raise BagError(f"bag {path}: no such file or directory")
-    return [repair_bag(segment, chunk_size) for segment in segments if not writer_finished(segment)]
+    return [repair_bag(segment, chunk_size) for segment in segments if check_bag(segment).damaged]
 
 
 # ---- disk checks -----------------------------------------------------------------------------------
