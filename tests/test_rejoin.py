@@ -19,6 +19,7 @@ from rps3.control.nominal import (OnlineReferenceDynamics, ReferenceDynamics, Ri
                                   joint_space_dynamics)
 from rps3.experiment import Settings, geometry_of, run_identification, trajectory_for
 from rps3.kinematics import inverse_kinematics, twist_jacobian, velocity_jacobian
+from rps3.loop import ControllerStep, EstimatorStep, Identified
 from rps3.plant import Plant
 from rps3.supervisor import RejoinReference
 
@@ -154,9 +155,7 @@ def arcpi(settings):
     scenario = scenario.with_options(identification=replace(scenario.identification, duration=12.0,
                                                             settle_time=3.0))
     ident = run_identification(settings, scenario)
-    identified = {"mass": ident.body.mass, "first_moment": ident.body.first_moment.tolist(),
-                  "inertia": ident.body.inertia.tolist(), "theta0": ident.theta0.ravel().tolist()}
-    return scenario, identified
+    return scenario, Identified(ident.body, ident.theta0)
 
 
 def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, duration: float = 6.5,
@@ -167,20 +166,19 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     controller restarted while simulated time stood still); ``rods_velocity``: the observer and the
     blend start at the rods' velocity (rps3.velocity.RodHistory, as the controller node), not at rest."""
     c = pytest.importorskip("rps3_msgs_py.contract")
-    episode_mod = pytest.importorskip("rps3_controller.episode")
     safety = load_safety_config()
     platform = settings.platform
     dt = platform.simulation.control_period
     traj = trajectory_for(settings, scenario.trajectory, duration)
     n = len(traj)
     episode = c.Episode(0, "tracking", controller, scenario.load, scenario.seed, n, 0)
-    core = episode_mod.ControllerCore(episode, settings, traj, identified)
-    estimator = episode_mod.EstimatorCore(episode, settings, traj, identified)
+    core = ControllerStep(controller, settings, traj, identified)
+    estimator = EstimatorStep(controller, settings, traj, identified)
     plant = Plant(platform, scenario.load, seed=scenario.seed)
     measurement = plant.reset(traj.posture[0])
     rejoin = RejoinReference(safety.resume.rejoin_time)
     null = np.full(3, platform.valve.null_voltage)
-    theta, theta_b = estimator.initial()
+    estimate = estimator.estimate
     u_previous = None
     k0, k1 = (int(round(t / dt)) for t in HOLD)
     if not hold:
@@ -201,10 +199,10 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
                 rejoin.start(k * dt, traj.reference(k), measurement.rod_position, velocity, acceleration)
             if rejoin.active:
                 reference = rejoin.apply(traj.reference(k), k * dt)
-            u = core.step(k, measurement, theta, theta_b, first=(k == k1), reference=reference,
-                          velocity=velocity)
+            u = core.update(k, measurement, estimate, first=(k == k1), reference=reference,
+                            velocity=velocity)
         followed[k] = traj.position[k] if reference is None else reference.position
-        theta, theta_b = estimator.step(k, measurement, u_previous)
+        estimate = estimator.update(k, measurement, u_previous)
         voltage[k], rods[k] = u, measurement.rod_position
         u_previous = u
         if k < n - 1:
@@ -271,24 +269,21 @@ def test_pid_re_initialised_after_a_hold_starts_as_a_fresh_pid(settings):
     """PID holds an integral (the valve offsets it learnt while tracking); re-initialised after a
     hold it must not carry it into the first command (a jump off null): its first command equals
     that of a PID that never ran, for the same measurement and rejoin reference."""
-    c = pytest.importorskip("rps3_msgs_py.contract")
-    episode_mod = pytest.importorskip("rps3_controller.episode")
     scenario = load_scenario("compound")
     traj = trajectory_for(settings, scenario.trajectory, 2.0)
-    episode = c.Episode(0, "tracking", "PID", scenario.load, scenario.seed, len(traj), 0)
-    ran, fresh = (episode_mod.ControllerCore(episode, settings, traj, None) for _ in range(2))
+    ran, fresh = (ControllerStep("PID", settings, traj) for _ in range(2))
     plant = Plant(settings.platform, scenario.load, seed=scenario.seed)
     measurement = plant.reset(traj.posture[0])
     k1 = 1000
     for k in range(k1):
-        measurement = plant.step(ran.step(k, measurement, None, None))
+        measurement = plant.step(ran.update(k, measurement))
     assert np.abs(ran.pid.integral).max() > 0.01, "the premise: tracking left an integral"
     now = k1 * settings.platform.simulation.control_period
     rejoin = RejoinReference(load_safety_config().resume.rejoin_time)
     rejoin.start(now, traj.reference(k1), measurement.rod_position)
     reference = rejoin.apply(traj.reference(k1), now)
-    first = ran.step(k1, measurement, None, None, first=True, reference=reference)
-    assert np.array_equal(first, fresh.step(k1, measurement, None, None, first=True, reference=reference))
+    first = ran.update(k1, measurement, first=True, reference=reference)
+    assert np.array_equal(first, fresh.update(k1, measurement, first=True, reference=reference))
 
 
 # ---- a rejoin while the rods move (lockstep: a controller restarted while time stood still) ----

@@ -61,7 +61,7 @@ from trajectory_msgs.msg import JointTrajectory
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 
-from .episode import ControllerCore
+from rps3.loop import ControllerStep, Estimate, Identified
 from .nodes_common import EpisodeNode
 
 
@@ -70,7 +70,7 @@ class ControllerNode(EpisodeNode):
         super().__init__(c.CONTROLLER_NODE.node_name)
         self.desired: dict[int, dict] = {}
         self.estimates: dict[int, tuple] = {}
-        self.core: ControllerCore | None = None
+        self.core: ControllerStep | None = None
         self.k = 0
         self.first = True
         self.last_estimate = None
@@ -111,7 +111,8 @@ class ControllerNode(EpisodeNode):
                                                 clock=ros.steady_clock())
 
     def configure(self, episode: c.Episode) -> None:
-        self.core = ControllerCore(episode, self.settings, self.trajectory, self.identified)
+        self.core = ControllerStep(episode.controller, self.settings, self.trajectory,
+                                   Identified.from_parameters(self.identified))
         self.start_over()
         self.newest_desired = None
         self.k = 0
@@ -259,7 +260,8 @@ class ControllerNode(EpisodeNode):
                 self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
                 reference = self.rejoin.apply(plan, now)
             first = self.first or decision.reinitialise
-            u = core.step(self.k, measurement, theta, theta_b, first=first, reference=reference,
+            u = core.update(self.k, measurement, None if theta is None else Estimate(theta, theta_b),
+                            first=first, reference=reference,
                           velocity=velocity)
             self.first = False
         self.next_epoch = decision.epoch + 1

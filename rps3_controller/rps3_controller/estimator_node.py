@@ -39,7 +39,7 @@ from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3.experiment import ADAPTIVE
 
-from .episode import EstimatorCore
+from rps3.loop import EstimatorStep, Identified
 from .nodes_common import EpisodeNode, command_reader
 
 
@@ -100,7 +100,7 @@ class EstimatorNode(EpisodeNode):
     def __init__(self):
         super().__init__(c.ESTIMATOR_NODE.node_name)
         self.commands: dict[int, np.ndarray] = {}
-        self.core: EstimatorCore | None = None
+        self.core: EstimatorStep | None = None
         self.k = 0
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
@@ -142,9 +142,11 @@ class EstimatorNode(EpisodeNode):
         if episode.controller not in ADAPTIVE:
             self.core = None
             return
-        self.core = EstimatorCore(episode, self.settings, self.trajectory, self.identified)
-        theta, theta_b = self.core.initial()
-        self.pub.publish(ros.encode_estimates(self.encoder, episode.stamp_ns(-1), theta, theta_b))
+        self.core = EstimatorStep(episode.controller, self.settings, self.trajectory,
+                                  Identified.from_parameters(self.identified))
+        initial = self.core.estimate
+        self.pub.publish(ros.encode_estimates(self.encoder, episode.stamp_ns(-1), initial.theta,
+                                              initial.theta_b))
 
     def resume(self, episode: c.Episode) -> None:
         """Start from the checkpoint of this episode, if a predecessor left one."""
@@ -234,7 +236,8 @@ class EstimatorNode(EpisodeNode):
                 return
             if self.first and self.k > 0:
                 self.resume(episode)          # joining an episode under way: a restart
-            theta, theta_b = core.step(self.k, measurement, u_previous, first=self.first)
+            estimate = core.update(self.k, measurement, u_previous, first=self.first)
+            theta, theta_b = estimate.theta, estimate.theta_b
             self.first = False
             self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
             if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:

@@ -18,6 +18,7 @@ import numpy as np
 from std_msgs.msg import String
 from sensor_msgs.msg import JointState
 
+from rps3.loop import measurement_at
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
@@ -265,7 +266,7 @@ class EpisodeNode(ros.GraphNode):
 
     def warm_up(self) -> None:
         """Real time: the episode's core (``self.core``, when it has ``warm_up``) loads its numba
-        kernels before the first sample, not in the first control period (ControllerCore.warm_up)."""
+        kernels before the first sample, not in the first control period (rps3.loop.ControllerStep.warm_up)."""
         warm = getattr(getattr(self, "core", None), "warm_up", None)
         if warm is not None:
             warm()
@@ -331,10 +332,9 @@ class EpisodeNode(ros.GraphNode):
         """measurement(k) once both halves arrived (None before), consumed from the buffers."""
         if stamp not in self.rods or stamp not in self.pressures:
             return None
-        from .episode import measurement_of
         rods = self.rods.pop(stamp)
         p_a, p_b, p_s = self.pressures.pop(stamp)
-        return measurement_of(k, self.dt, rods, p_a, p_b, p_s)
+        return measurement_at(k, self.dt, rods, p_a, p_b, p_s)
 
     def reject(self, exc: Exception) -> None:
         self.rejected += 1

@@ -36,21 +36,14 @@ from .config.control import ControlConfig, load_control_config
 from .config.estimation import EstimationConfig, load_estimation_config
 from .config.pid import JointPIDConfig, load_pid_config
 from .config.platform import PlatformConfig, load_platform_config
-from .config.scenario import AXES, Scenario, TrajectoryConfig, split_controller
-from .control.arc import ArcController
-from .control.nominal import H_P, RigidBodyModel
-from .control.pid import JointPID
-from .control.smc import SmcController
-from .control.valve_model import estimator_inputs
-from .estimation import OnlineEstimator
+from .config.scenario import Scenario, TrajectoryConfig, split_controller
+from .control.nominal import RigidBodyModel
 from .kinematics import PlatformGeometry
+from .loop import (ADAPTIVE, MODEL_BASED, ControllerStep, EstimatorStep, Identified, Loop,
+                   SimulatedDriver, build_controller, nominal_body, residual_theta0)
 from .metrics import pressure_ripple, rail_share, tracking_errors
 from .plant import Plant
 from .trajectory import JointTrajectory, build_joint_trajectory
-from .velocity import RodVelocityObserver
-
-MODEL_BASED = ("SMC", "SMC-integral", "ARC", "ARCPI")
-ADAPTIVE = ("ARC", "ARCPI")
 
 
 @dataclass(frozen=True)
@@ -158,85 +151,36 @@ def trajectory_for(settings: Settings, spec: TrajectoryConfig, duration: float) 
     return hit[0]
 
 
-def nominal_body(settings: Settings) -> RigidBodyModel:
-    """What ARC and SMC know: the board of Table 2 (plus control.yaml's nominal_load, if any)."""
-    name = settings.control.nominal_load
-    load = None if name == "none" else settings.platform.load(name)
-    return RigidBodyModel.from_config(settings.platform.board, load)
-
-
-def build_controller(name: str, settings: Settings, body: RigidBodyModel):
-    geom = geometry_of(settings.platform)
-    if name in ("SMC", "SMC-integral"):
-        ctl = SmcController(settings.control, settings.platform, geom, body, settings.rigid_body,
-                            integral=(name == "SMC-integral"))
-        ctl.name = name
-        return ctl
-    if name in ADAPTIVE:
-        ctl = ArcController(settings.control, settings.platform, geom, body, settings.rigid_body)
-        ctl.name = name
-        return ctl
-    raise ValueError(f"controller {name!r}: unknown (known: PID, SMC, SMC-integral, ARC, ARCPI)")
-
-
-def residual_theta0(theta0, dynamics) -> np.ndarray:
-    """theta_0 of Eq. (51) expressed for a controller whose model already carries F_static.
-
-    theta_3 = -F_L + f_n is the whole static load at home; with the rigid-body model the estimator
-    sees p_L - F_static / A_a_bar, so its theta_3 starts at theta_3 + F_static(home).
-    """
-    theta = np.array(theta0, float, copy=True)
-    theta[:, 2] += dynamics.static_force[0]
-    return theta
-
-
 def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, load: str, seed: int,
                  body: RigidBodyModel | None = None, theta0=None, record_theta: bool = True,
                  progress=None, plant: Plant | None = None) -> TrackingRecord:
-    """Closed loop of one controller on the plant carrying ``load`` along ``trajectory``."""
+    """Closed loop of one controller on the plant carrying ``load`` along ``trajectory``: the
+    :class:`rps3.loop.Loop` over the simulated plant, recorded. ``body`` and ``theta0``: what the
+    identification gave ARCPI (Eq. 51)."""
     platform = settings.platform
-    dt = platform.simulation.control_period
     n = len(trajectory)
     plant = plant if plant is not None else Plant(platform, load, seed=seed)
-    measurement = plant.reset(trajectory.posture[0])
-    body = body if body is not None else nominal_body(settings)
+    driver = SimulatedDriver(plant, trajectory.posture[0])
+    identified = None
+    if name == "ARCPI":
+        if body is None or theta0 is None:
+            raise ValueError("ARCPI needs the identified body and theta0")
+        identified = Identified(body, np.asarray(theta0, float))
+    elif body is not None or theta0 is not None:
+        raise ValueError(f"{name}: body and theta0 are what ARCPI is told; {name} knows its own model")
+    controller = ControllerStep(name, settings, trajectory, identified)
+    estimator = EstimatorStep(name, settings, trajectory, identified) if name in ADAPTIVE else None
+    loop = Loop(driver, controller, estimator)
     home = plant.model.geometry.home_height
     k_area = platform.cylinder.annulus_area / platform.cylinder.bore_area
     state = plant.state
-
-    rec_posture = np.empty((n, 3))
-    rec_rod = np.empty((n, 3))
-    rec_u = np.empty((n, 3))
-    rec_pl = np.empty((n, 3))
-    rec_pa = np.empty((n, 3))
-    rec_pb = np.empty((n, 3))
-    rec_theta = np.empty((n, 3, 3)) if (record_theta and name in ADAPTIVE) else None
-    rec_theta_b = np.empty((n, 3)) if (record_theta and name in ADAPTIVE) else None
-
-    pid = controller = estimator = dynamics = None
-    if name == "PID":
-        pid = JointPID(settings.pid, platform.valve.null_voltage, platform.valve.voltage_min,
-                       platform.valve.voltage_max).reset()
-    else:
-        controller = build_controller(name, settings, body)
-        dynamics = controller.reference_model.prepare(trajectory)
-        observer = RodVelocityObserver(platform, settings.control.velocity, dynamics.home_mass)
-        observer.reset(measurement)
-        controller.reset(measurement)
-    if name in ADAPTIVE:
-        if theta0 is None:
-            theta0 = controller.initial_theta
-        elif settings.rigid_body:
-            theta0 = residual_theta0(theta0, dynamics)
-        estimator = OnlineEstimator(settings.estimation, dynamics.equivalent_mass,
-                                    H_P * platform.cylinder.bore_area, theta0, np.zeros(3), dt=dt)
-        est_pl, est_ql, est_fp = np.zeros(3), np.zeros(3), np.zeros(3)
-        u_applied = np.full(3, platform.valve.null_voltage)
-        model = controller.model
-        static = dynamics.static_force if settings.rigid_body else np.zeros((n, 3))
+    rec_posture, rec_rod, rec_u, rec_pl, rec_pa, rec_pb = (np.empty((n, 3)) for _ in range(6))
+    keep_theta = record_theta and estimator is not None
+    rec_theta = np.empty((n, 3, 3)) if keep_theta else None
+    rec_theta_b = np.empty((n, 3)) if keep_theta else None
     report_every = max(1, n // 20)
-    t_start = _time.perf_counter()
-    for k in range(n):
+
+    def observe(k, measurement):
         rec_posture[k, 0] = state.angles[0]
         rec_posture[k, 1] = state.angles[1]
         rec_posture[k, 2] = state.position[2] - home
@@ -244,29 +188,17 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
         rec_rod[k] = measurement.rod_position
         rec_pa[k] = measurement.pressure_a
         rec_pb[k] = measurement.pressure_b
-        if pid is not None:
-            u = pid.step(measurement.rod_position, trajectory.position[k], trajectory.velocity[k], dt,
-                         (measurement.pressure_a - k_area * measurement.pressure_b) / H_P)
-        else:
-            velocity = observer.update(measurement)
-            if estimator is None:
-                u = controller.step_at(measurement, velocity, trajectory, k, None, None, dt)
-            else:
-                u = controller.step_at(measurement, velocity, trajectory, k, estimator.theta,
-                                       estimator.theta_b, dt)
-                estimator_inputs(model, u_applied, measurement.rod_position, velocity,
-                                 measurement.pressure_a, measurement.pressure_b, static[k],
-                                 est_pl, est_ql, est_fp)
-                estimator.update(measurement.rod_position, velocity, est_pl, est_ql, est_fp, dt)
-                u_applied[:] = u
-                if rec_theta is not None:
-                    rec_theta[k] = estimator.theta
-                    rec_theta_b[k] = estimator.theta_b_state[:, 0]
+
+    def after(k, u, estimate):
         rec_u[k] = u
-        if k < n - 1:
-            measurement = plant.step(u)
+        if keep_theta:
+            rec_theta[k] = estimate.theta
+            rec_theta_b[k] = estimate.theta_b
         if progress is not None and k % report_every == 0:
             progress(k / n)
+
+    t_start = _time.perf_counter()
+    loop.run(n, observe, after)
     wall = _time.perf_counter() - t_start
     return TrackingRecord(name, trajectory.time.copy(), trajectory.posture, rec_posture,
                           trajectory.position, rec_rod, rec_u, rec_pl, rec_pa, rec_pb, rec_theta,

@@ -1,0 +1,343 @@
+"""The closed loop, written once (no ROS): read, update, write.
+
+Per sample k (1 kHz), in this order, wherever the loop runs:
+
+1. ``driver.read()`` gives measurement(k) (the simulated :class:`~rps3.plant.Plant`, or a hardware
+   driver);
+2. :class:`ControllerStep` computes u(k) from measurement(k), desired(k) and the newest estimate
+   it holds (the estimate after sample k-1 when nothing is lost);
+3. ``driver.write(u)`` applies u(k) until the next sample;
+4. :class:`EstimatorStep` folds in sample k with the voltage applied over the last period, u(k-1):
+   the estimator never sees u(k) before it acts.
+
+:class:`Loop` is this order over a :class:`Driver`. The in-process runner
+(:func:`rps3.experiment.run_tracking`) is a Loop over the simulated plant; the controller and
+estimator nodes hold the same step objects and call them as their samples arrive, so the graph in
+lockstep computes what the runner computes because it runs the same objects in the same order.
+In real time the driver owns the period: the controller answers each measurement with the newest
+estimate it holds, and the estimator lags by as much as it must (the estimate moves slowly).
+
+Which model each controller knows (docs/equations.md, "What each controller knows"): ARCPI the
+identified rigid body and theta_0 (Eq. 51); ARC and SMC the empty board of Table 2; PID no model.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, replace
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .control.nominal import H_P, RigidBodyModel
+from .control.pid import JointPID
+from .control.valve_model import estimator_inputs
+from .estimation import OnlineEstimator
+from .plant import Measurement, Plant
+from .velocity import RodVelocityObserver
+
+CONTROLLERS = ("PID", "SMC", "SMC-integral", "ARC", "ARCPI")
+MODEL_BASED = ("SMC", "SMC-integral", "ARC", "ARCPI")
+ADAPTIVE = ("ARC", "ARCPI")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The online estimate in force: theta (3, 3), rows per axis [b N s/m, A_f N, theta_3 N]
+    (Eq. 11), and theta_b (3,) bar/s (Eq. 12)."""
+    theta: np.ndarray
+    theta_b: np.ndarray
+
+
+@dataclass(frozen=True)
+class Identified:
+    """What the one-shot identification hands to ARCPI (Eqs. 50-51): the rigid-body model of board
+    and load, and theta_0 (3, 3) about home, rows [b, A_f, theta_3]."""
+    body: RigidBodyModel
+    theta0: np.ndarray
+
+    @classmethod
+    def from_parameters(cls, parameters: dict | None) -> "Identified | None":
+        """From the dict of rps3_msgs_py.convert.initial_parameters (None stays None)."""
+        if parameters is None:
+            return None
+        body = RigidBodyModel(parameters["mass"], np.array(parameters["first_moment"], float),
+                              np.array(parameters["inertia"], float))
+        return cls(body, np.asarray(parameters["theta0"], float).reshape(3, 3))
+
+
+def measurement_at(k: int, dt: float, rods, p_a, p_b, p_s) -> Measurement:
+    """measurement(k) from its parts (rods m, chamber pressures Pa, supply Pa), at time k dt."""
+    return Measurement(k * dt, np.asarray(rods, float), np.asarray(p_a, float),
+                       np.asarray(p_b, float), float(p_s))
+
+
+def nominal_body(settings) -> RigidBodyModel:
+    """What ARC and SMC know: the board of Table 2 (plus control.yaml's nominal_load, if any)."""
+    name = settings.control.nominal_load
+    load = None if name == "none" else settings.platform.load(name)
+    return RigidBodyModel.from_config(settings.platform.board, load)
+
+
+def build_controller(name: str, settings, body: RigidBodyModel):
+    """The model-based controller ``name`` (SMC, SMC-integral, ARC, ARCPI) knowing ``body``."""
+    from .control.arc import ArcController
+    from .control.smc import SmcController
+    from .kinematics import PlatformGeometry
+
+    platform = settings.platform
+    geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
+    if name in ("SMC", "SMC-integral"):
+        ctl = SmcController(settings.control, platform, geom, body, settings.rigid_body,
+                            integral=(name == "SMC-integral"))
+    elif name in ADAPTIVE:
+        ctl = ArcController(settings.control, platform, geom, body, settings.rigid_body)
+    else:
+        raise ValueError(f"controller {name!r}: unknown (known: {', '.join(CONTROLLERS)})")
+    ctl.name = name
+    return ctl
+
+
+def residual_theta0(theta0, dynamics) -> np.ndarray:
+    """theta_0 of Eq. (51) for a controller whose model already carries F_static.
+
+    theta_3 = -F_L + f_n is the whole static load at home; with the rigid-body model the estimator
+    sees p_L - F_static / A_a_bar, so its theta_3 starts at theta_3 + F_static(home).
+    """
+    theta = np.array(theta0, float, copy=True)
+    theta[:, 2] += dynamics.static_force[0]
+    return theta
+
+
+def _known_body(name: str, settings, identified: Identified | None) -> RigidBodyModel:
+    if name == "ARCPI":
+        if identified is None:
+            raise ValueError("ARCPI needs the identification's result (Identified)")
+        return identified.body
+    return nominal_body(settings)
+
+
+class ControllerStep:
+    """The controller's side of the loop: u(k) from measurement(k), desired(k) and an estimate.
+
+    Holds the controller (PID, SMC, SMC-integral, ARC or ARCPI), its velocity observer and the
+    plan's precomputed reference model (rps3.control.nominal.ReferenceDynamics).
+    """
+
+    def __init__(self, name: str, settings, trajectory, identified: Identified | None = None):
+        platform = settings.platform
+        self.name, self.settings, self.trajectory = name, settings, trajectory
+        self.dt = platform.simulation.control_period
+        self.k_area = platform.cylinder.annulus_area / platform.cylinder.bore_area
+        self.adaptive = name in ADAPTIVE
+        self.pid = self.controller = self.observer = self.dynamics = None
+        if name == "PID":
+            self.pid = JointPID(settings.pid, platform.valve.null_voltage, platform.valve.voltage_min,
+                                platform.valve.voltage_max).reset()
+        else:
+            self.controller = build_controller(name, settings, _known_body(name, settings, identified))
+            self.dynamics = self.controller.reference_model.prepare(trajectory)
+            self.observer = RodVelocityObserver(platform, settings.control.velocity,
+                                                self.dynamics.home_mass)
+        self.last_k: int | None = None
+
+    def update(self, k: int, measurement: Measurement, estimate: Estimate | None = None,
+               first: bool = False, reference=None, velocity=None) -> np.ndarray:
+        """u(k) (3,) V, a copy.
+
+        Parameters
+        ----------
+        k : int
+            Sample index in the episode.
+        measurement : Measurement
+            measurement(k).
+        estimate : Estimate or None
+            The estimate in force (ARC, ARCPI); ignored by the other controllers.
+        first : bool
+            The first sample this controller acts on (k = 0, or after a hold or a restart): the
+            observer starts there, at rest or at ``velocity`` (3,) m/s, and the controller state
+            re-initialises (bumpless after k = 0).
+        reference : rps3.trajectory.JointReference or None
+            None follows the plan's desired(k); otherwise the reference to follow instead (the
+            rejoin blend of rps3.supervisor.RejoinReference).
+        velocity : array_like or None
+            (3,) m/s, the rods' known motion at a ``first`` sample.
+        """
+        restart = k == 0 or first
+        if restart and self.observer is not None:
+            self.observer.reset(measurement, velocity)
+            self.controller.reset(measurement, bumpless=k > 0)
+        if restart and self.pid is not None:
+            self.pid.reset()       # an integral from before a hold would jump the valves off null
+        # samples skipped (real time): integrate over the time that really passed
+        missed = 0 if restart or self.last_k is None else max(k - self.last_k - 1, 0)
+        self.last_k = k
+        dt = self.dt * (missed + 1)
+        traj = self.trajectory
+        if self.pid is not None:
+            x_d, v_d = ((traj.position[k], traj.velocity[k]) if reference is None
+                        else (reference.position, reference.velocity))
+            u = self.pid.step(measurement.rod_position, x_d, v_d, dt,
+                              (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
+        else:
+            xdot_hat = self.observer.update(measurement, missed)
+            theta, theta_b = ((estimate.theta, estimate.theta_b)
+                              if self.adaptive and estimate is not None else (None, None))
+            if reference is None:
+                u = self.controller.step_at(measurement, xdot_hat, traj, k, theta, theta_b, dt)
+            else:
+                u = self.controller.step(measurement, xdot_hat, reference, theta, theta_b, dt)
+        return np.array(u, dtype=float, copy=True)
+
+    def warm_up(self) -> None:
+        """Two steps of a throwaway copy, so that numba loads (or compiles) the controller's kernels
+        now and not in the first control period that acts (0.3 s from the cache on this 2-core
+        machine, tens of seconds to compile); this step's own state is untouched."""
+        if self.controller is None:
+            return
+        m = _any_valid_measurement(self.settings, self.trajectory.position[0])
+        estimate = (Estimate(self.controller.initial_theta, np.zeros(3)) if self.adaptive else None)
+        warm = copy.deepcopy(self)
+        warm.update(0, m, estimate, first=True)
+        plan = self.trajectory.reference(0)          # and a reference off the plan (a rejoin)
+        warm.update(1, m, estimate, reference=replace(plan, position=plan.position + 1e-4))
+
+
+class EstimatorStep:
+    """The online estimator's side of the loop (ARC, ARCPI): folds in sample k with u(k-1)
+    (Eqs. 13-21), with a velocity observer of its own (the same one the controller holds)."""
+
+    def __init__(self, name: str, settings, trajectory, identified: Identified | None = None):
+        if name not in ADAPTIVE:
+            raise ValueError(f"controller {name!r}: only {' and '.join(ADAPTIVE)} estimate online")
+        platform = settings.platform
+        self.settings = settings
+        self.dt = platform.simulation.control_period
+        controller = build_controller(name, settings, _known_body(name, settings, identified))
+        dynamics = controller.reference_model.prepare(trajectory)
+        self.observer = RodVelocityObserver(platform, settings.control.velocity, dynamics.home_mass)
+        if name == "ARCPI":
+            theta0 = identified.theta0
+            if settings.rigid_body:
+                theta0 = residual_theta0(theta0, dynamics)
+        else:
+            theta0 = controller.initial_theta
+        self.estimator = OnlineEstimator(settings.estimation, dynamics.equivalent_mass,
+                                         H_P * platform.cylinder.bore_area, theta0, np.zeros(3),
+                                         dt=self.dt)
+        self.model = controller.model
+        self.static = (dynamics.static_force if settings.rigid_body
+                       else np.zeros((len(trajectory), 3)))
+        self.u_applied = np.full(3, platform.valve.null_voltage)
+        self.p_l, self.q_l, self.f_p = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.last_k: int | None = None
+
+    @property
+    def estimate(self) -> Estimate:
+        """The estimate in force (copies)."""
+        return Estimate(self.estimator.theta.copy(), self.estimator.theta_b.copy())
+
+    def update(self, k: int, measurement: Measurement, u_previous=None,
+               first: bool = False) -> Estimate:
+        """Fold in sample k.
+
+        Parameters
+        ----------
+        k : int
+            Sample index in the episode.
+        measurement : Measurement
+            measurement(k), already validated (rps3.supervisor.MeasurementMonitor or a simulated
+            plant): the estimator's own per-argument checks would only repeat that.
+        u_previous : array_like or None
+            (3,) V applied over the last period, u(k-1); None: the last one known is still
+            applied, as a real-time driver holds it.
+        first : bool
+            The first sample (k = 0, or after a restart): the observer starts there at rest.
+        """
+        restart = k == 0 or first
+        if restart:
+            self.observer.reset(measurement)
+        elif u_previous is not None:
+            self.u_applied[:] = u_previous
+        missed = 0 if restart or self.last_k is None else max(k - self.last_k - 1, 0)
+        self.last_k = k
+        velocity = self.observer.update(measurement, missed)
+        estimator_inputs(self.model, self.u_applied, measurement.rod_position, velocity,
+                         measurement.pressure_a, measurement.pressure_b, self.static[k],
+                         self.p_l, self.q_l, self.f_p)
+        # G_f is discretised for one period: a skipped sample costs the regressor one period of
+        # filtering, not a wrong velocity
+        self.estimator.update_validated(measurement.rod_position, velocity, self.p_l, self.q_l,
+                                        self.f_p, self.dt)
+        return self.estimate
+
+    def warm_up(self) -> None:
+        """Two updates of a throwaway copy (ControllerStep.warm_up says why)."""
+        m = _any_valid_measurement(self.settings, np.zeros(3))
+        warm = copy.deepcopy(self)
+        warm.update(0, m, first=True)
+        warm.update(1, m)
+
+
+def _any_valid_measurement(settings, rods) -> Measurement:
+    air = settings.platform.air
+    p_mid = 0.5 * (air.supply_pressure + air.atmospheric_pressure)
+    return measurement_at(0, settings.platform.simulation.control_period, rods,
+                          np.full(3, p_mid), np.full(3, p_mid), air.supply_pressure)
+
+
+class Driver(Protocol):
+    """The platform's side of the loop: the simulated plant, or a hardware driver."""
+
+    def read(self) -> Measurement:
+        """measurement(k), the sensors at the current sample."""
+
+    def write(self, u: np.ndarray) -> None:
+        """Apply u(k) (3,) V until the next sample."""
+
+
+class SimulatedDriver:
+    """The simulated :class:`~rps3.plant.Plant` as a :class:`Driver`: ``write`` advances it one
+    control period under u(k)."""
+
+    def __init__(self, plant: Plant, initial_posture=None):
+        self.plant = plant
+        self.measurement = plant.reset(initial_posture)
+
+    def read(self) -> Measurement:
+        return self.measurement
+
+    def write(self, u) -> None:
+        self.measurement = self.plant.step(u)
+
+
+class Loop:
+    """read -> ControllerStep -> write -> EstimatorStep, once per sample (module docstring)."""
+
+    def __init__(self, driver: Driver, controller: ControllerStep,
+                 estimator: EstimatorStep | None = None):
+        self.driver, self.controller, self.estimator = driver, controller, estimator
+        self.estimate = estimator.estimate if estimator is not None else None
+        self.u_previous: np.ndarray | None = None
+
+    def step(self, k: int, last: bool = False) -> np.ndarray:
+        """Sample k: u(k) computed and applied (``last``: the episode's final sample, whose
+        command is computed and recorded but nothing follows it, so the driver is not written)."""
+        measurement = self.driver.read()
+        u = self.controller.update(k, measurement, self.estimate)
+        if not last:
+            self.driver.write(u)
+        if self.estimator is not None:
+            self.estimate = self.estimator.update(k, measurement, self.u_previous)
+        self.u_previous = u
+        return u
+
+    def run(self, samples: int, observe: Callable[[int, Measurement], None] | None = None,
+            after: Callable[[int, np.ndarray, Estimate | None], None] | None = None) -> None:
+        """Samples 0..samples-1; ``observe(k, measurement)`` before each step, ``after(k, u,
+        estimate)`` after it."""
+        for k in range(samples):
+            if observe is not None:
+                observe(k, self.driver.read())
+            u = self.step(k, last=k == samples - 1)
+            if after is not None:
+                after(k, u, self.estimate)
