@@ -41,6 +41,7 @@ from scipy.linalg import expm
 from .config.cueing import INTEGRATIONS, CueingConfig, HighPassConfig
 
 TWO_PI = 2.0 * math.pi
+BOUND_SHARE = 0.999       # SoftRateLimiter runs at this share of the configured bounds
 
 
 # ---- 1. washout filters ---------------------------------------------------------------------------
@@ -181,7 +182,7 @@ class SoftRateLimiter:
 
     with k1 = w/2, k2 = 2w (linear range: p'' + 2w p' + w^2 p = w^2 u, critically damped, no
     overshoot). Semi-implicit Euler at dt with k2 dt < 1: v moves toward v_cmd without passing it,
-    so |p'| <= V and |p''| < A at every sample."""
+    so |p'| <= V and |p''| <= A at every sample (V, A at BOUND_SHARE of the configured bounds)."""
 
     def __init__(self, bandwidth_hz: float, velocity, acceleration, dt: float):
         w = TWO_PI * bandwidth_hz
@@ -189,8 +190,11 @@ class SoftRateLimiter:
         if self.k2 * dt >= 1.0:
             raise ValueError(f"smoothing.limiter_bandwidth = {bandwidth_hz:g} Hz: 2 w dt = "
                              f"{self.k2 * dt:g} must be < 1 at dt = {dt:g} s")
-        self.v_max = np.asarray(velocity, float)
-        self.a_max = np.asarray(acceleration, float)
+        # at BOUND_SHARE of the bounds: the smoother after it sees a sampled (held) input, and the
+        # Riemann sum of its unit-area impulse response exceeds 1 by ~1e-7: the output then stays
+        # strictly within the configured bounds, not within them plus round-off
+        self.v_max = BOUND_SHARE * np.asarray(velocity, float)
+        self.a_max = BOUND_SHARE * np.asarray(acceleration, float)
         self.dt = dt
         self.p = np.zeros(3)
         self.v = np.zeros(3)
