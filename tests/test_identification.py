@@ -393,3 +393,54 @@ def test_identification_on_the_plant_under_pid(load):
     true_share = static_load_share(GEOM, np.zeros(3), truth["mass"], truth["first_moment"], PLATFORM)
     np.testing.assert_allclose(result.theta0[:, 2], true_share, atol=5.0)
     assert result.condition_number <= EST.identification.max_condition_number
+
+
+# ---- samples lost on the way (real time: best-effort streams) -----------------------------------
+
+def _with_losses(samples, lost):
+    received = np.ones(samples.time.shape[0], bool)
+    received[lost] = False
+    garbage = lambda a: np.where(received[:, None], a, np.nan)    # a lost sample has no values
+    return IdentificationSamples(samples.time, garbage(samples.rod_position),
+                                 garbage(samples.pressure_a), garbage(samples.pressure_b), received)
+
+
+def test_lost_samples_are_bridged_or_left_out_and_the_body_still_comes_out(synthetic_result):
+    """A third of the samples lost one by one and in short runs (bridged), plus two gaps of
+    0.2 s (rows near them left out): the identified body and friction stay those of the truth,
+    as close as with every sample."""
+    samples = synthetic_samples()
+    n = samples.time.shape[0]
+    rng = np.random.default_rng(3)
+    lost = rng.random(n) < 0.3
+    lost[n // 3:n // 3 + 200] = True
+    lost[2 * n // 3:2 * n // 3 + 200] = True
+    damaged = _with_losses(samples, lost)
+    assert damaged.gaps()[2] >= 200
+    result = identify(damaged, GEOM, PLATFORM, EST)
+    mass, first_moment, _, _ = _truth("50kg")
+    assert result.mass == pytest.approx(mass, rel=0.05)
+    np.testing.assert_allclose(result.first_moment, first_moment, rtol=0.05)
+    np.testing.assert_allclose(result.viscous, VISCOUS, rtol=0.05)
+    np.testing.assert_allclose(result.coulomb, COULOMB, rtol=0.05)
+    assert result.n_rows < synthetic_result.n_rows           # the rows near the long gaps are out
+
+
+def test_bridging_is_a_straight_line_and_long_gaps_are_marked():
+    t = np.arange(40) * 1e-3
+    rods = np.column_stack([t, 2 * t, -t])
+    samples = _with_losses(IdentificationSamples(t, rods, rods, rods), [5, 6, 20, 21, 22, 23, 24, 25])
+    filled, unbridged = samples.bridged(max_gap=5)
+    np.testing.assert_allclose(filled.rod_position, rods, atol=1e-15)    # linear data: exact
+    assert np.flatnonzero(unbridged).tolist() == list(range(20, 26))      # the 6-sample gap only
+
+
+def test_too_few_samples_received_is_refused_in_one_line():
+    samples = synthetic_samples()
+    n = samples.time.shape[0]
+    lost = np.ones(n, bool)
+    lost[::40] = False                                       # one sample in 40 came: all gaps long
+    with pytest.raises(IdentificationError) as refused:
+        identify(_with_losses(samples, lost), GEOM, PLATFORM, EST)
+    text = str(refused.value)
+    assert "max_bridged_gap" in text and "\n" not in text and len(text) < 300

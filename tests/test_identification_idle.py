@@ -134,8 +134,10 @@ def test_stream_readers_exist_only_while_the_node_may_need_them(graph):
     assert response.result().success, response.result().message
     wait_until(lambda: fake.reports, 60.0, "the identification report (a refusal, not a wait)")
     error = fake.reports[-1]["error"]
-    assert f"joint_states lacks {len(MISSING_RODS)} of {identification.samples} samples (k = 10-12)" in error
-    assert "pressures" not in error
-    assert "will not come" in error
+    # the fake's samples stand still: refused for the data, with what came, in one line
+    n = identification.samples
+    assert (f"received {n - len(MISSING_RODS)} joint_states and {n} pressures of {n} samples, "
+            f"{len(MISSING_RODS)} lost in 1 gaps, the longest {len(MISSING_RODS)} ms") in error
+    assert error.startswith("identification refused: ") and "\n" not in error and len(error) < 400
     wait_until(lambda: fake.last_diagnostics(state="failed") is not None, 30.0, "state failed on /diagnostics")
     assert proc.poll() is None, log.read_text()

@@ -3,8 +3,9 @@
 During an identification episode it collects every measurement(k) (rod positions and chamber
 pressures, matched by stamp). The ``identify`` service (std_srvs/Trigger) answers at once ("solving")
 and hands the least-squares solve to a worker thread, so the node keeps collecting and answering
-while it runs; the worker waits until the episode's collection is over, checks that every sample
-k = 0..N-1 of both streams is in (a missing one fails the solve, naming the samples), solves, and
+while it runs; the worker waits until the episode's collection is over, solves on the samples that came (short runs
+of lost samples bridged, rows near longer gaps left out: rps3.identification.IdentificationSamples;
+too little or too poorly exciting data fails in one line with the counts and the longest gap), and
 publishes ``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets
 it) and ``identification_report`` (JSON). A second request while a solve runs is refused.
 
@@ -22,8 +23,8 @@ each costs this process and every publisher a reception per sample (issue 4):
 In lockstep the streams are reliable, transient local with a deep history, so a reader created at
 the announcement still receives the episode from k = 0, and a reliable reader delivers in order:
 once a stream's last sample is in, an earlier one still missing (matched too late, or lagged beyond
-the writer's history) will never come, and the solve says so at once instead of waiting for it.
-Real time: best effort, as before; a dropped sample fails the solve the same way.
+the writer's history) will never come, and the solve goes on without it instead of waiting.
+Real time: best effort; lost samples are normal, and the solve uses what it received.
 ``keep_listening`` keeps the readers for the whole run.
 
 /diagnostics (beside the base report): ``state`` idle | collecting | solving | done | failed,
@@ -173,15 +174,6 @@ class IdentificationNode(ros.GraphNode):
         if over:
             self.stop_listening()
 
-    def missing(self, episode: c.Episode) -> dict[str, list[int]]:
-        """Samples k absent per stream (the caller holds the lock)."""
-        out = {}
-        for stream, buffer in zip(STREAMS, (self.rods, self.pressures)):
-            ks = [k for k in range(episode.samples) if episode.stamp_ns(k) not in buffer]
-            if ks:
-                out[stream] = ks
-        return out
-
     # ---- the service -------------------------------------------------------------------------
     def on_identify(self, request, response):
         if self.episode is None:
@@ -215,24 +207,31 @@ class IdentificationNode(ros.GraphNode):
         started = monotonic()
         with self.lock:
             over = self.complete.wait_for(lambda: self.collection_over, timeout=self.solve_timeout)
-            missing = self.missing(episode)
-            if missing:
-                self.report({"episode": episode.index, "error": _missing_text(
-                    missing, episode.samples, over, self.solve_timeout)})
-                return
-            stamps = [episode.stamp_ns(k) for k in range(episode.samples)]
-            rods = np.array([self.rods[s] for s in stamps])
-            p_a = np.array([self.pressures[s][0] for s in stamps])
-            p_b = np.array([self.pressures[s][1] for s in stamps])
+            n = episode.samples
+            rods, p_a, p_b = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+            received = np.zeros(n, bool)
+            counts = (len(self.rods), len(self.pressures))
+            for k in range(n):
+                stamp = episode.stamp_ns(k)
+                if stamp in self.rods and stamp in self.pressures:
+                    rods[k], (p_a[k], p_b[k], _) = self.rods[stamp], self.pressures[stamp]
+                    received[k] = True
         time = self.trajectory.time
         keep = time >= self.scenario.identification.settle_time
-        samples = IdentificationSamples(time=time[keep], rod_position=rods[keep],
-                                        pressure_a=p_a[keep], pressure_b=p_b[keep])
         try:
+            samples = IdentificationSamples(time=time[keep], rod_position=rods[keep],
+                                            pressure_a=p_a[keep], pressure_b=p_b[keep],
+                                            received=received[keep])
             result = identify(samples, geometry_of(self.settings.platform), self.settings.platform,
                               self.settings.estimation)
         except ValueError as exc:
-            self.report({"episode": episode.index, "error": str(exc)})
+            lost, gaps, longest = IdentificationSamples(time, np.zeros((n, 3)), np.zeros((n, 3)),
+                                                        np.zeros((n, 3)), received).gaps()
+            ending = "" if over else f" (no end of the collection within solve_timeout = {self.solve_timeout:g} s)"
+            self.report({"episode": episode.index, "error": (
+                f"identification refused: {exc}; received {counts[0]} joint_states and "
+                f"{counts[1]} pressures of {n} samples, {lost} lost in {gaps} gaps, the longest "
+                f"{longest} ms{ending}")})
             return
         with self.lock:
             self.state = DONE
@@ -289,25 +288,6 @@ class IdentificationNode(ros.GraphNode):
     def close(self) -> None:
         if self.worker is not None:
             self.worker.join(timeout=1.0)
-
-
-def _ranges(ks: list[int]) -> str:
-    """[0, 1, 2, 7] -> '0-2, 7'."""
-    parts, start = [], ks[0]
-    for prev, k in zip(ks, ks[1:] + [None]):
-        if k != prev + 1:
-            parts.append(f"{start}" if start == prev else f"{start}-{prev}")
-            start = k
-    return ", ".join(parts)
-
-
-def _missing_text(missing: dict[str, list[int]], samples: int, over: bool, timeout: float) -> str:
-    gaps = "; ".join(f"{stream} lacks {len(ks)} of {samples} samples (k = {_ranges(ks)})"
-                     for stream, ks in missing.items())
-    why = ("the collection is over: they will not come (a reader that matched late or lagged "
-           "beyond the writer's history, or a dropped best-effort sample)" if over else
-           f"no end of the collection within solve_timeout = {timeout:g} s")
-    return f"incomplete identification episode: {gaps}; {why}"
 
 
 def main(args=None) -> int:

@@ -64,23 +64,61 @@ class IdentificationSamples:
     rod_position: np.ndarray
     pressure_a: np.ndarray
     pressure_b: np.ndarray
+    received: np.ndarray | None = None     # (N,) bool: False where the sample was lost (its
+    #                                        values are then ignored); None: all received
 
     def __post_init__(self):
         time = np.asarray(self.time, dtype=float)
         if time.ndim != 1:
             raise IdentificationError(f"time: expected shape (N,), got {time.shape}")
         object.__setattr__(self, "time", time)
+        received = (np.ones(time.shape[0], bool) if self.received is None
+                    else np.asarray(self.received, bool))
+        if received.shape != time.shape:
+            raise IdentificationError(f"received: expected shape {time.shape}, got {received.shape}")
+        object.__setattr__(self, "received", received)
         for name in ("rod_position", "pressure_a", "pressure_b"):
             array = np.asarray(getattr(self, name), dtype=float)
             if array.shape != (time.shape[0], 3):
                 raise IdentificationError(f"{name}: expected shape ({time.shape[0]}, 3), "
                                           f"got {array.shape}")
             object.__setattr__(self, name, array)
-        for name in ("time", "rod_position", "pressure_a", "pressure_b"):
-            array = getattr(self, name)
-            if not np.all(np.isfinite(array)):
-                row = int(np.argwhere(~np.isfinite(array))[0][0])
-                raise IdentificationError(f"{name}: sample {row} is not finite")
+        if not np.all(np.isfinite(time)):
+            raise IdentificationError(f"time: sample {int(np.argmax(~np.isfinite(time)))} is not finite")
+        for name in ("rod_position", "pressure_a", "pressure_b"):
+            bad = ~np.isfinite(getattr(self, name)).all(axis=1) & received
+            if bad.any():
+                raise IdentificationError(f"{name}: sample {int(np.argmax(bad))} is not finite")
+
+    def gaps(self) -> tuple[int, int, int]:
+        """(samples lost, number of gaps, longest gap in samples)."""
+        lost = ~self.received
+        runs = _run_lengths(lost)
+        return int(lost.sum()), int((runs > 0).sum()), int(runs.max(initial=0))
+
+    def bridged(self, max_gap: int) -> tuple["IdentificationSamples", np.ndarray]:
+        """The samples with every lost one filled by a straight line between its received
+        neighbours, and (N,) bool: the instants inside a gap longer than ``max_gap`` samples (or
+        before the first / after the last received one), which no row may reach."""
+        received = self.received
+        if received.all():
+            return self, np.zeros(received.shape, bool)
+        if not received.any():
+            raise IdentificationError(f"samples: none of {received.shape[0]} received")
+        index = np.arange(received.shape[0])
+        fill = lambda a: np.column_stack([np.interp(index, index[received], a[received, i])
+                                          for i in range(a.shape[1])])
+        runs = np.zeros(received.shape[0], int)
+        lengths = _run_lengths(~received)
+        ends = np.flatnonzero(lengths)
+        for end, length in zip(ends, lengths[ends]):
+            runs[end - length + 1:end + 1] = length
+        unbridged = runs > max_gap
+        unbridged[:np.argmax(received)] = True
+        unbridged[received.shape[0] - np.argmax(received[::-1]):] = True
+        filled = IdentificationSamples(self.time, fill(self.rod_position), fill(self.pressure_a),
+                                       fill(self.pressure_b))
+        return filled, unbridged
 
     @classmethod
     def from_measurements(cls, measurements) -> "IdentificationSamples":
@@ -89,6 +127,17 @@ class IdentificationSamples:
                    rod_position=np.array([m.rod_position for m in measurements]),
                    pressure_a=np.array([m.pressure_a for m in measurements]),
                    pressure_b=np.array([m.pressure_b for m in measurements]))
+
+
+def _run_lengths(mask: np.ndarray) -> np.ndarray:
+    """(N,) int: at the last index of each run of True in ``mask``, the run's length; 0 elsewhere."""
+    out = np.zeros(mask.shape[0], int)
+    run = 0
+    for i, flag in enumerate(mask):
+        run = run + 1 if flag else 0
+        if run and (i + 1 == mask.shape[0] or not mask[i + 1]):
+            out[i] = run
+    return out
 
 
 @dataclass(frozen=True)
@@ -325,6 +374,7 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
                                   f"need a uniform grid")
     kernels = smoothing_kernels(cfg.smoothing_sigma / dt)
     half = kernels[0].shape[0] // 2
+    samples, unbridged = samples.bridged(int(math.floor(cfg.max_bridged_gap / dt + 1e-9)))
     if time.shape[0] < 4 * half + 1:
         raise IdentificationError(f"samples: {time.shape[0]} instants is too short for the "
                                   f"smoothing kernel ({2 * half + 1} samples) and its edges")
@@ -343,6 +393,12 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
     slowest_down = maximum_filter1d(rod_velocity, reach, axis=0, mode="nearest")
     sliding = (slowest_up >= cfg.min_rod_speed) | (slowest_down <= -cfg.min_rod_speed)
     index = np.arange(half, time.shape[0] - half, cfg.sample_stride)
+    near_gap = maximum_filter1d(unbridged.astype(np.uint8), 2 * half + 1, mode="nearest")
+    index = index[near_gap[index] == 0]
+    if index.shape[0] == 0:
+        raise IdentificationError(f"samples: no instant whose smoothing kernel ({2 * half + 1} "
+                                  f"samples) stays clear of the gaps longer than max_bridged_gap "
+                                  f"= {cfg.max_bridged_gap * 1e3:g} ms")
     count = index.shape[0]
     posture = np.empty((count, 3))
     acceleration = np.empty((count, 3))

@@ -106,6 +106,8 @@ class IdentificationConfig:
     min_rod_speed: float = quantity(unit="m/s", lo=0.0, hi=1.0,
                                     doc="rows whose leg is slower over the kernel are left out")
     min_rows: int = quantity(unit="1", lo=16, doc="fewest equations accepted")
+    max_bridged_gap: float = quantity(unit="s", lo=0.0, hi=0.1,
+                                      doc="samples lost in a run at most this long are bridged linearly; rows whose kernel reaches a longer gap are left out")
     max_condition_number: float = quantity(unit="1", lo=1.0,
                                            doc="of the column-scaled regressor of the observable set")
     mass_scale: float = quantity(unit="kg", lo=0.0, lo_open=True, doc="typical m (column scaling)")

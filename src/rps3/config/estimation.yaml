@@ -63,6 +63,11 @@ identification:
   # the smoothed equation to stay linear. The plant's Stribeck excess exp(-(v/v_s)^2) with
   # v_s = 8 mm/s is 0.2 % of F_s - F_c at 20 mm/s.
   min_rod_speed: "20 mm/s"
+  # Real time loses best-effort samples. A run of lost samples up to 5 ms (half the smoothing
+  # sigma) is bridged by straight lines: the Gaussian kernel averages over +-30 ms, so the bridge
+  # moves a smoothed sample by a fraction of the 3 um / 3 mbar sensor noise. Rows whose kernel
+  # support reaches a longer gap are left out; min_rows then decides whether enough is left.
+  max_bridged_gap: "5 ms"
   min_rows: 600                # 16 unknowns: at least a few seconds of moving data
   # Column scaling by TYPICAL PARAMETER SIZES (not by the data's column norms, which would make a
   # column of pure sensor noise look well conditioned): a scaled column is the force (N) that a
