@@ -12,7 +12,8 @@ import importlib
 import sys
 
 # Order of appearance in `rps3 --help`.
-COMMAND_MODULES = ("simulate", "experiment", "demo", "launch", "analyze", "bag", "faults", "bench")
+COMMAND_MODULES = ("simulate", "experiment", "montecarlo", "demo", "launch", "analyze", "bag", "faults",
+                   "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:
