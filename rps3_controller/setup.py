@@ -14,7 +14,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
-        ("lib/" + package_name, ["bin/trajectory", "bin/estimator", "bin/controller", "bin/sequencer"]),
+        ("lib/" + package_name, ["bin/trajectory", "bin/estimator", "bin/controller", "bin/sequencer",
+                                  "bin/cueing"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -28,6 +29,7 @@ setup(
             "rps3-estimator = rps3_controller.estimator_node:main",
             "rps3-controller = rps3_controller.controller_node:main",
             "rps3-sequencer = rps3_controller.sequencer_node:main",
+            "rps3-cueing = rps3_controller.cueing_node:main",
         ],
     },
 )

@@ -558,3 +558,100 @@ def test_specific_force_of_a_level_vehicle_at_rest_is_plus_g():
     assert np.allclose(specific_force_of([0, 0, 0], (0, 0, 0), G), [0, 0, G])
     # pitched nose-up 0.1 rad on a slope, at rest: gravity has a backward component
     assert specific_force_of([0, 0, 0], (0, 0.1, 0), G)[0] == pytest.approx(-G * math.sin(0.1))
+
+
+# ---- the node, in process (no graph, nothing spun: callbacks fed as the executor would) ------------
+class _CueingNodeHarness:
+    def __init__(self, source, clock_mode="lockstep", seconds=2.0):
+        rclpy = pytest.importorskip("rclpy")
+        from rps3_msgs_py import cdr, contract as c
+        from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of
+        self.rclpy, self.cdr, self.c = rclpy, cdr, c
+        rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}", "-p", f"source:={source}",
+                         "-p", f"clock_mode:={clock_mode}", "-p", "lead:=100"])
+        from rps3_controller.cueing_node import CueingNode
+        self.node = CueingNode()
+        options = RunOptions(duration=seconds, clock_mode=clock_mode)
+        self.schedule = episodes(scenario_of(options), settings_of(options), ["ARC"])
+        self.sent = []
+        self.node.pub = type("Capture", (), {"publish": lambda _, raw: self.sent.append(
+            cdr.JointTrajectoryView(raw))})()
+
+    def deliver(self, topic, msg):
+        name = self.node.resolve_topic_name(topic.name)
+        next(s for s in self.node.subscriptions if s.topic_name == name).callback(msg)
+
+    def close(self):
+        self.node.close()
+        self.node.destroy_node()
+        self.rclpy.shutdown()
+
+
+def test_cueing_node_publishes_the_cued_reference_in_lockstep(tmp_path):
+    import json
+    from std_msgs.msg import String
+    n = 300
+    t = np.arange(n) * 0.01
+    acc = np.zeros((n, 3))
+    acc[50:, 0] = -6.0                                      # braking from 0.5 s
+    path = write_csv(tmp_path / "brake.csv", t, acc, np.zeros((n, 3)), np.zeros((n, 3)))
+    h = _CueingNodeHarness(str(path), seconds=3.0)
+    try:
+        episode = h.schedule[0]
+        assert episode.phase == "tracking"
+        h.deliver(h.c.EPISODE, String(data=episode.to_json()))
+        assert len(h.sent) == 101                           # the lead window: samples 0..100
+        for k in range(100, episode.samples, 100):
+            h.deliver(h.c.EPISODE_STATUS, String(data=json.dumps({"episode": episode.index, "k": k})))
+        assert len(h.sent) == episode.samples
+        stamps = [m.stamp for m in h.sent]
+        assert stamps == [episode.stamp_ns(k) for k in range(episode.samples)]
+        names = list(h.c.DESIRED_NAMES)
+        pitch = np.array([m.points[0].positions[names.index("pitch")] for m in h.sent])
+        rods = np.array([m.points[0].positions[:3] for m in h.sent])
+        assert pitch[0] == 0.0 and pitch[-1] > 0.01          # braking: the seat tilts nose-down
+        assert np.max(np.abs(np.diff(pitch))) < 0.35 * DT     # within the velocity bound
+        assert np.max(np.abs(rods)) < 0.09
+        values = h.node.diagnostic_values()
+        assert values["input.accepted"] == n and values["input.non_finite"] == 0
+        assert values["published_total"] == episode.samples
+    finally:
+        h.close()
+
+
+def test_cueing_node_refuses_udp_in_lockstep_and_a_missing_source(tmp_path):
+    pytest.importorskip("rclpy")
+    with pytest.raises(ValueError, match="live telemetry needs clock_mode real_time"):
+        _CueingNodeHarness("udp:0")
+    import rclpy
+    rclpy.shutdown()
+    with pytest.raises(TelemetryError, match="no such file"):
+        _CueingNodeHarness(str(tmp_path / "none.csv"))
+    rclpy.shutdown()
+
+
+def test_cueing_node_live_udp_steps_once_per_measurement():
+    from std_msgs.msg import String
+    from rps3_msgs_py import ros
+    h = _CueingNodeHarness("udp:0", clock_mode="real_time")
+    try:
+        port = h.node.live.receiver.port
+        episode = h.schedule[0]
+        h.deliver(h.c.EPISODE, String(data=episode.to_json()))
+        assert h.sent == []
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        encoder = ros.state_encoder(h.c.ROD_NAMES)
+        for k in range(400):
+            tx.sendto(encode_packet(k, 0.001 * k, (-6.0, 0.0, G), (0.0, 0.0, 0.0)), ("127.0.0.1", port))
+            if k == 200:
+                tx.sendto(b"junk", ("127.0.0.1", port))
+            time.sleep(0.0005)
+            h.deliver(h.c.JOINT_STATES, encoder.encode(episode.stamp_ns(k), position=np.zeros(3)))
+        tx.close()
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k + 1) for k in range(400)]
+        values = h.node.diagnostic_values()
+        assert values["udp.size"] == 1 and values["input.accepted"] >= 390
+        pitch = [m.points[0].positions[list(h.c.DESIRED_NAMES).index("pitch")] for m in h.sent]
+        assert pitch[-1] > 0.0
+    finally:
+        h.close()

@@ -431,3 +431,92 @@ class UdpReceiver:
 
     def diagnostics(self) -> dict:
         return {f"udp.{k}": v for k, v in sorted(self.counts.items())}
+
+
+# ---- what the cueing node runs (kept here: the node only moves messages) -------------------------
+def parse_source(source: str) -> tuple[str, object]:
+    """``udp:PORT`` (or ``udp:HOST:PORT``) -> ("udp", (host, port)); a ``.csv`` file -> ("csv", path);
+    a bag directory (metadata.yaml inside) -> ("bag", path). TelemetryError otherwise."""
+    if source.startswith("udp:"):
+        parts = source[4:].split(":")
+        host, port = ("127.0.0.1", parts[0]) if len(parts) == 1 else (parts[0], parts[1])
+        try:
+            number = int(port)
+        except ValueError:
+            number = -1
+        if not 0 <= number <= 65535:
+            raise TelemetryError(f"source {source!r}: udp:PORT expects a port 0..65535")
+        return "udp", (host, number)
+    path = Path(source)
+    if path.is_dir():
+        return "bag", path
+    if path.suffix.lower() == ".csv":
+        if not path.is_file():
+            raise TelemetryError(f"source {source!r}: no such file")
+        return "csv", path
+    raise TelemetryError(f"source {source!r}: expected a .csv file, a bag directory or udp:PORT")
+
+
+def load_telemetry(source: str, gravity: float) -> tuple[list, dict]:
+    """The samples of a file source and the reader's own counts (malformed rows)."""
+    kind, where = parse_source(source)
+    if kind == "csv":
+        data = read_csv(where, gravity)
+        return data.samples, {"malformed": data.malformed}
+    if kind == "bag":
+        return read_imu_bag(where), {"malformed": 0}
+    raise TelemetryError(f"source {source!r}: a live source has no file to load")
+
+
+class CueingPlan:
+    """A file's telemetry cued for an episode of ``samples`` at ``dt`` (computed once, causally,
+    as the live path would); :meth:`reference` gives sample k for the controllers."""
+
+    def __init__(self, samples: list, cfg: CueingConfig, geom, dt: float, n_samples: int,
+                 reader_counts: dict | None = None):
+        self.geom, self.dt = geom, dt
+        self.run = run_telemetry(samples, cfg, dt, duration=(n_samples - 1) * dt)
+        self.counts = {**self.run.counts, **(reader_counts or {})}
+
+    def __len__(self) -> int:
+        return self.run.series.time.size
+
+    def reference(self, k: int):
+        from .cueing import CueingSample, reference_of
+        s = self.run.series
+        k = min(max(k, 0), len(self) - 1)
+        sample = CueingSample(s.posture[k], s.posture_dot[k], s.posture_ddot[k], s.posture_dddot[k],
+                              s.demand[k], s.tilt[k], s.tilt_rate[k])
+        return reference_of(self.geom, float(s.time[k]), sample)
+
+    def health(self) -> dict:
+        from .trajectory import batch_rod_positions
+        s = self.run.series
+        rods = batch_rod_positions(self.geom, s.posture)
+        return {"max_rod_mm": f"{np.max(np.abs(rods)) * 1e3:.2f}",
+                "max_tilt_rate_deg_s": f"{np.degrees(np.max(np.abs(s.tilt_rate))):.2f}"}
+
+
+class LiveCueing:
+    """UDP packets -> guard -> cueing, one reference per :meth:`step` on the caller's 1 kHz clock
+    (time.monotonic(), the receiver's arrival clock)."""
+
+    def __init__(self, cfg: CueingConfig, geom, dt: float, host: str, port: int):
+        self.geom = geom
+        self.receiver = UdpReceiver(port, host)
+        self.runner = CueingRunner(cfg, dt)
+        self.samples = 0
+
+    def step(self, now: float | None = None):
+        from .cueing import reference_of
+        now = _time.monotonic() if now is None else now
+        for sample, arrival in self.receiver.poll():
+            self.runner.offer(sample, arrival)
+        self.samples += 1
+        return reference_of(self.geom, now, self.runner.tick(now))
+
+    def diagnostics(self) -> dict:
+        return {**self.runner.guard.diagnostics(), **self.receiver.diagnostics()}
+
+    def close(self) -> None:
+        self.receiver.close()

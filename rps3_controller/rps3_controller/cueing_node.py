@@ -1,0 +1,159 @@
+"""Cueing node (issue 16): the controllers' reference from a vehicle's motion, in the trajectory
+node's place (same node name, same ``desired`` stream, same pacing).
+
+Identification episodes get the scenario's excitation, as the trajectory node gives it; tracking
+episodes get the motion cueing of parameter ``source``:
+
+* a telemetry file (a ``.csv``, or a bag directory holding sensor_msgs/Imu), cued once per episode
+  (rps3.cueing_input.CueingPlan: the same causal chain the live path runs); lockstep or real time;
+* ``udp:PORT`` / ``udp:HOST:PORT``, real time only (rps3.cueing_input.LiveCueing): the packets
+  waiting are taken and the cueing steps once per measurement(k), which publishes desired(k+1).
+
+Lockstep publishes a window of ``lead`` samples ahead and tops it up on episode_status, as the
+trajectory node does. All the maths is in rps3.cueing / rps3.cueing_input; this node moves messages.
+
+/diagnostics: episode and samples published; the input guard's counters (``input.*``: accepted,
+refused by reason, lost, superseded, losses, restarts); the UDP receiver's (``udp.*``: received,
+and malformed by reason); the reader's malformed rows; the soft box's workspace check
+(``workspace.*``) and, for a file, the plan's largest rod excursion and tilt rate (``plan.*``).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from rps3_msgs_py import cdr, contract as c
+from rps3_msgs_py import ros
+from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+
+
+class CueingNode(ros.GraphNode):
+    def __init__(self):
+        super().__init__(c.TRAJECTORY_NODE.node_name)
+        from rps3.config.cueing import check_against_platform, load_cueing_config
+        from rps3.cueing_input import LiveCueing, load_telemetry, parse_source
+        from rps3.kinematics import PlatformGeometry
+        self.settings = settings_of(self.options)
+        self.scenario = scenario_of(self.options)
+        self.declare_parameter("source", "", ros.describe(
+            "telemetry: a .csv file, a bag directory with sensor_msgs/Imu, or udp:PORT (real time)"))
+        self.declare_parameter("cueing_config", "", ros.describe("cueing.yaml ('' = the packaged one)"))
+        self.declare_parameter("lead", 1000, ros.describe(
+            "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
+            c.LOCKSTEP.depth // 2, integer=True))
+        self.lead = self.get_parameter("lead").value
+        self.cfg = load_cueing_config(self.get_parameter("cueing_config").value or None)
+        platform = self.settings.platform
+        self.geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
+        self.workspace = check_against_platform(self.cfg, self.geom)
+        self.dt = platform.simulation.control_period
+        source = self.get_parameter("source").value
+        if not source:
+            raise ValueError("parameter source: required (a .csv file, a bag directory or udp:PORT)")
+        kind, where = parse_source(source)
+        if kind == "udp" and self.clock_mode == "lockstep":
+            raise ValueError(f"parameter source = {source!r}: live telemetry needs clock_mode real_time")
+        self.live = LiveCueing(self.cfg, self.geom, self.dt, *where) if kind == "udp" else None
+        self.telemetry = None if self.live else load_telemetry(source, self.cfg.gravity)
+        self.get_logger().info(f"cueing from {source}" + ("" if self.live else
+                                                          f": {len(self.telemetry[0])} samples"))
+        self.episode: c.Episode | None = None
+        self.plan = None                 # the episode's reference source (None: live)
+        self.next_k = 0
+        self.published = 0
+        self.last_status: dict | None = None
+        self.pub = self.publisher(c.DESIRED, JointTrajectory)
+        self.encoder = ros.desired_encoder()
+        self.subscription(c.EPISODE, String, self.on_episode)
+        if self.clock_mode == "lockstep":
+            self.subscription(c.EPISODE_STATUS, String, self.on_status)
+        else:
+            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
+
+    def on_episode(self, msg: String) -> None:
+        from rps3.cueing_input import CueingPlan
+        episode = c.Episode.from_json(msg.data)
+        if self.episode is not None and episode.index <= self.episode.index:
+            return
+        if episode.phase == "identification":
+            self.plan = trajectory_of(episode, self.scenario, self.settings)
+        elif self.live is None:
+            samples, counts = self.telemetry
+            self.plan = CueingPlan(samples, self.cfg, self.geom, self.dt, episode.samples, counts)
+        else:
+            self.plan = None
+        self.episode = episode
+        status = self.last_status
+        start = (status["k"] if self.clock_mode == "lockstep" and status is not None
+                 and status["episode"] == episode.index else 0)
+        self.next_k = start
+        self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples, "
+                               f"{'scenario excitation' if episode.phase == 'identification' else 'cueing'})")
+        self.took_episode(episode.index)
+        if self.plan is not None:
+            self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
+
+    def on_status(self, msg: String) -> None:
+        status = json.loads(msg.data)
+        self.last_status = status
+        if self.episode is not None and status["episode"] == self.episode.index:
+            self.publish_up_to(status["k"] + self.lead)
+
+    def on_rods(self, raw: bytes) -> None:
+        if self.episode is None:
+            return
+        try:
+            k = self.episode.index_of(cdr.stamp_ns(raw))
+        except (ValueError, cdr.CdrError):
+            self.rejected += 1
+            return
+        if k is None or k + 1 >= self.episode.samples:
+            return
+        if self.plan is not None:
+            self.publish_up_to(k + 1)
+        elif k + 1 >= self.next_k:             # live: one cueing step per new measurement
+            self.publish(k + 1, self.live.step())
+            self.next_k = k + 2
+
+    def publish_up_to(self, k: int) -> None:
+        k = min(k, self.episode.samples - 1)
+        if self.clock_mode != "lockstep":
+            self.next_k = max(self.next_k, k)      # real time: no backlog of stale samples
+        while self.next_k <= k:
+            self.publish(self.next_k, self.plan.reference(self.next_k))
+            self.next_k += 1
+
+    def publish(self, k: int, ref) -> None:
+        self.pub.publish(ros.encode_desired(self.encoder, self.episode.stamp_ns(k), k, ref))
+        self.published += 1
+
+    def diagnostic_values(self) -> dict:
+        episode = self.episode
+        out = {"episode": -1 if episode is None else episode.index,
+               "phase": "" if episode is None else episode.phase,
+               "samples_published": self.next_k, "published_total": self.published,
+               "source": self.get_parameter("source").value}
+        out.update({f"workspace.{k}": (f"{v:.4g}" if isinstance(v, float) else v)
+                    for k, v in self.workspace.items() if k != "region"})
+        if self.live is not None:
+            out.update(self.live.diagnostics())
+        elif hasattr(self.plan, "counts"):
+            out.update({f"input.{k}": v for k, v in sorted(self.plan.counts.items())})
+            out.update({f"plan.{k}": v for k, v in self.plan.health().items()})
+        return out
+
+    def close(self) -> None:
+        if self.live is not None:
+            self.live.close()
+
+
+def main(args=None) -> int:
+    return ros.run(CueingNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
