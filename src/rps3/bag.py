@@ -10,7 +10,8 @@ format version 9), so ``ros2 bag info``, rosbags and Foxglove open it:
 * each channel's metadata carries ``offered_qos_profiles`` (YAML) and ``topic_type_hash``
   (RIHS01, from the type's ``.json`` type description) exactly as metadata.yaml lists them
   (rosbags refuses a bag whose two copies differ);
-* chunks of about 1 MB, zstd-compressed: a writer that dies loses at most the open chunk;
+* chunks of about 1 MB, zstd-compressed: a writer that dies loses at most the open chunk; every
+  chunk carries its CRC and the data section one too (rps3.bag_repair.check_bag verifies both);
 * ``custom_data`` in metadata.yaml (and an MCAP metadata record ``rps3``) carries the run's
   configuration, so ``rps3 analyze`` needs nothing but the bag.
 
@@ -155,8 +156,9 @@ class BagWriter:
             self._stream = open(self.path / self.file_name, "wb")
         except OSError as exc:
             raise BagError(f"bag {self.path}: cannot be written ({exc.strerror})") from None
+        # data-section CRC on: a flipped bit outside the chunks (metadata, indexes) is found too
         self._writer = Writer(self._stream, chunk_size=self.chunk_size,
-                              compression=CompressionType.ZSTD)
+                              compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile="ros2", library="rps3")
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}

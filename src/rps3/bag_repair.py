@@ -56,6 +56,7 @@ _RECORD_HEADER = 9            # opcode (1) + length (8)
 # opcodes (mcap.opcode.Opcode): records 0x01 (Header) to 0x0F (DataEnd) exist
 _FIRST_OPCODE, _LAST_OPCODE = 0x01, 0x0F
 _FOOTER, _SCHEMA, _CHANNEL, _CHUNK, _MESSAGE_INDEX, _CHUNK_INDEX, _STATISTICS = 0x02, 0x03, 0x04, 0x06, 0x07, 0x08, 0x0B
+_METADATA, _DATA_END = 0x0C, 0x0F
 _FOOTER_LENGTH = _RECORD_HEADER + 8 + 8 + 4          # summary start, summary offset start, summary CRC
 _DATA_END_LENGTH = _RECORD_HEADER + 4                # data section CRC
 
@@ -180,6 +181,10 @@ def _parse_record(data) -> object:
     if record is None:
         raise ValueError("no record parsed")
     return record
+
+
+def _explain(exc: Exception) -> str:
+    return str(exc) or type(exc).__name__
 
 
 def _plausible_record(data: bytes, pos: int, limit: int) -> bool:
@@ -353,7 +358,7 @@ def _walk(data: bytes, result: ScanResult):
         except Exception as exc:    # mcap raises struct.error, ValueError, its own errors...
             record = exc
         if isinstance(record, Exception):
-            reason = f"corrupt {name} record ({record})"
+            reason = f"corrupt {name} record ({_explain(record)})"
             if in_summary:
                 result.damage.append(Damage(pos, "summary section: " + reason, False))
                 break
@@ -374,7 +379,7 @@ def _walk(data: bytes, result: ScanResult):
             try:
                 inner = breakup_chunk(record, validate_crc=True)
             except Exception as exc:
-                open_damage = Damage(pos, f"corrupt Chunk content ({exc})", False, end - pos)
+                open_damage = Damage(pos, f"corrupt Chunk content ({_explain(exc)})", False, end - pos)
                 result.damage.append(open_damage)
                 result.chunks.append(ChunkInfo(pos, end - pos, False))
                 pos = result.readable_until = end
@@ -602,19 +607,8 @@ class BagCheck:
 
     @property
     def custom_data(self) -> dict:
-        """The run configuration: the files' last ``rps3`` metadata record (decoded), over
-        metadata.yaml's custom_data where both hold a key."""
-        out = {}
-        raw = (self.metadata or {}).get("custom_data") or {}
-        if isinstance(raw, dict):
-            for key, value in raw.items():
-                try:
-                    out[key] = json.loads(value)
-                except (TypeError, json.JSONDecodeError):
-                    continue
-        for scan in self.scans:
-            out.update(_custom_data(scan.metadata))
-        return out
+        """The run configuration (see :func:`_merged_custom_data`)."""
+        return _merged_custom_data(self.metadata, [r for scan in self.scans for r in scan.metadata])
 
     def lines(self) -> list[str]:
         """One line per thing wrong, naming the file, the byte offset and what it cost."""
@@ -676,6 +670,55 @@ def _metadata_disagreements(info: dict, check: BagCheck, directory: Path) -> lis
     if complete and total != sum(counts.values()):
         out.append(f"metadata.yaml says {total} messages in all, the files hold {sum(counts.values())}")
     return out
+
+
+def _merged_custom_data(info: dict | None, metadata_records) -> dict:
+    """The run configuration: the files' last ``rps3`` metadata records (values decoded from JSON)
+    over metadata.yaml's custom_data (``info``) where both hold a key."""
+    out = {}
+    raw = (info or {}).get("custom_data") or {}
+    if isinstance(raw, dict):
+        for key, value in raw.items():
+            try:
+                out[key] = json.loads(value)
+            except (TypeError, json.JSONDecodeError):
+                continue
+    out.update(_custom_data(metadata_records))
+    return out
+
+
+def _metadata_records(data: bytes) -> list:
+    """The Metadata records of an MCAP file's data section, found by the framing alone (chunks
+    are not opened), up to the first record whose framing does not hold."""
+    from mcap.records import Metadata
+    out = []
+    if data[:len(MAGIC)] != MAGIC:
+        return out
+    pos = len(MAGIC)
+    while pos < len(data) and _plausible_record(data, pos, len(data)):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        end = pos + _RECORD_HEADER + length
+        if opcode == _METADATA:
+            try:
+                record = _parse_record(data[pos:end])
+            except Exception:
+                record = None
+            if isinstance(record, Metadata):
+                out.append(record)
+        elif opcode in (_DATA_END, _FOOTER):
+            break
+        pos = end
+    return out
+
+
+def bag_custom_data(path: str | Path) -> dict:
+    """The run configuration of a bag (directory or lone .mcap) without reading its messages: its
+    files' ``rps3`` metadata records over metadata.yaml's custom_data, so a bag whose
+    metadata.yaml is missing, or whose chunks are damaged, still has it."""
+    path = Path(path)
+    info = _read_metadata_file(path)[0] if path.is_dir() else None
+    records = [r for file in _bag_files(path) for r in _metadata_records(_read_file(file))]
+    return _merged_custom_data(info, records)
 
 
 def check_bag(path: str | Path, keep_messages: bool = False) -> BagCheck:
@@ -806,7 +849,8 @@ def _write_mcap(target: Path, scan: ScanResult, chunk_size: int) -> None:
     """A complete MCAP (chunked, indexed, summary and footer) of every readable message of ``scan``."""
     from mcap.writer import CompressionType, Writer
     with open(target, "wb") as stream:
-        writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                        enable_data_crcs=True)
         writer.start(profile="ros2", library="rps3 bag_repair")
         schema_ids, channel_ids = {}, {}
         for schema in scan.schemas.values():

@@ -10,13 +10,14 @@ whole, every segment in order.
 """
 from __future__ import annotations
 
+import bisect
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError, custom_data, read_recording
+from ..bag import BagError
 from ..metrics import WINDOW
 
 
@@ -33,10 +34,16 @@ def main(args) -> int:
     try:
         result, stats = analyze_bag(args.bag)
     except BagError as exc:
+        for line in getattr(exc, "left_out", []):
+            print(f"rps3 analyze: {line}", file=sys.stderr)
         print(f"rps3 analyze: {exc}", file=sys.stderr)
         return 2
     out = args.out or (args.bag / "analysis")
-    write_outputs(result, stats, out, figures=not args.no_figures)
+    try:
+        write_outputs(result, stats, out, figures=not args.no_figures)
+    except OSError as exc:
+        print(f"rps3 analyze: --out {out}: cannot write there ({exc.strerror or exc})", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -46,9 +53,13 @@ def write_outputs(result, stats: dict, out: Path, figures: bool = True) -> None:
     tables = tables_json([result])
     tables["bag"] = stats
     (out / "tables.json").write_text(json.dumps(tables, indent=1))
+    for line in stats.get("left_out", []):
+        print(f"rps3 analyze: {line}")
     print(format_tables(result))
     print(f"bag: {stats['messages']} messages; every 1 kHz stream complete: {stats['complete']}"
           + ("" if stats["complete"] else f" (missing: {stats['missing']})"))
+    if stats.get("left_out"):
+        print(f"tables computed from what is left: {len(stats['left_out'])} kinds of message left out (above)")
     if figures:
         from ..figures import write_figures
         for path in write_figures(result, out):
@@ -57,38 +68,185 @@ def write_outputs(result, stats: dict, out: Path, figures: bool = True) -> None:
 
 
 # ------------------------------------------------------------------------------------------------
+class LeftOut:
+    """Messages the analysis did not use, counted per (topic, reason), with the first example's
+    detail: each becomes one line of the output, so a bag that holds a foreign writer's messages,
+    malformed ones or damaged chunks is analysed from what is left and says what that was."""
+
+    def __init__(self):
+        self._entries: dict[tuple[str, str], list] = {}      # (topic, reason) -> [count, detail]
+
+    def add(self, topic: str, reason: str, detail: str = "", count: int | None = 1) -> None:
+        """``count`` None: an unknown number (what follows a file's end)."""
+        entry = self._entries.setdefault((topic, reason), [0, detail])
+        entry[0] = None if count is None or entry[0] is None else entry[0] + count
+
+    def __bool__(self) -> bool:
+        return bool(self._entries)
+
+    def lines(self) -> list[str]:
+        return [f"left out {topic}: "
+                + ("" if count is None else f"{count} message{'s' if count != 1 else ''}, ")
+                + reason + (f" ({detail})" if detail else "")
+                for (topic, reason), (count, detail) in self._entries.items()]
+
+
+def _damage_left_out(checks, left_out: LeftOut) -> None:
+    """One entry per topic and damaged place of every segment (what the file's index says was lost
+    there), and one per segment for what no index accounts for (a file cut short)."""
+    for check in checks:
+        origin = check.time_range[0] if check.time_range else None
+        for scan in check.scans:
+            for damage in scan.damage:
+                where = f"{scan.path.name} at byte {damage.offset}"
+                span = ""
+                if damage.first_ns is not None and origin is not None:
+                    span = (f"log time {(damage.first_ns - origin) / 1e9:.3f}-"
+                            f"{(damage.last_ns - origin) / 1e9:.3f} s into {check.path.name}")
+                for topic, n in sorted(damage.lost.items()):
+                    left_out.add(topic, f"unreadable: {damage.reason.split(' (')[0]} in {where}", span, n)
+                if damage.fatal:
+                    left_out.add(scan.path.name, f"every message from byte {damage.offset} on is unreadable: "
+                                                 f"{damage.reason}", "", None)
+
+
+def _decoded_config(path: Path) -> dict:
+    from ..bag_repair import bag_custom_data
+    config = bag_custom_data(path).get("rps3_run")
+    if not isinstance(config, dict):
+        raise BagError(f"bag {path}: no rps3_run in its run configuration (metadata.yaml custom_data or the "
+                       f"file's rps3 metadata record): not an rps3 run?")
+    return config
+
+
 def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
-    """{topic short name: {stamp_ns: decoded numpy values}} and the run configuration."""
+    """{topic short name: {stamp_ns: decoded numpy values}}, the documents, what was left out
+    (:class:`LeftOut`) and the run configuration.
+
+    Reads every segment tolerantly (rps3.bag_repair.read_recording_checked): a damaged chunk's
+    messages are named and the rest is read. A 1 kHz message is used only if it decodes, follows
+    the contract's layout (finite values: rps3_msgs_py.convert) and is stamped on the 1 ms grid of
+    one of the run's episodes (estimates: also the initial estimate at t_-1); a sample for which
+    differing messages arrived (a second writer) keeps the one from its stream's writer - the
+    frame_id (valve_voltages: the controller's epoch) of the stream's neighbouring undisputed
+    samples - and none when that does not single one out. The same message twice (a transient-local
+    replay both segments hold) counts once.
+    """
+    from rosbags.typesys import Stores, get_typestore
     from rps3_msgs_py import contract as c
     from rps3_msgs_py import convert
-    config = custom_data(path).get("rps3_run")
-    if config is None:
-        raise BagError(f"bag {path}: no rps3_run in metadata.yaml custom_data (not an rps3 run?)")
+    from ..bag_repair import read_recording_checked
+    config = _decoded_config(path)
     ns = config.get("namespace", "/") if namespace is None else namespace
+    episodes = _episodes(path, config)
     readers = {c.JOINT_STATES: convert.rod_positions, c.PRESSURES: convert.pressures,
                c.DESIRED: convert.desired, c.ESTIMATES: convert.estimates,
                c.VALVE_VOLTAGES: lambda m: convert.valve_voltages(m, -np.inf, np.inf),
                c.GROUND_TRUTH: convert.ground_truth}
     by_name = {c.full_name(t, ns): t for t in readers}
     latched = {c.full_name(t, ns): t for t in (c.IDENTIFICATION_REPORT, c.TRUE_PARAMETERS, c.INITIAL_PARAMETERS)}
-    streams = {t.name: {} for t in readers}
+    candidates = {t.name: {} for t in readers}      # stream -> stamp -> {raw bytes: (values, frame_id, log_time)}
     documents = {t.name: [] for t in latched.values()}
-    receive = {}
+    left_out = LeftOut()
+    store = get_typestore(Stores.ROS2_JAZZY)
+    checks = []
     count = 0
-    # every segment (a restarted recorder continues in <bag>.1, ...): samples are keyed by stamp,
-    # so one that two segments both hold (a transient-local replay) counts once
-    for topic, log_time, msg in read_recording(path, set(by_name) | set(latched)):
+    for topic, log_time, raw, type_name in read_recording_checked(path, set(by_name) | set(latched), checks):
         count += 1
-        if topic in by_name:
-            t = by_name[topic]
-            stamp = convert.stamp_ns(msg)
-            streams[t.name][stamp] = readers[t](msg)
-            if t is c.VALVE_VOLTAGES:
-                receive[stamp] = log_time
-        else:
+        try:
+            msg = store.deserialize_cdr(raw, type_name)
+        except Exception as exc:          # rosbags raises several kinds on a bad buffer
+            left_out.add(topic, f"undecodable as {type_name}", f"e.g. {type(exc).__name__}: {_one_line(exc)}")
+            continue
+        if topic in latched:
             t = latched[topic]
-            documents[t.name].append(msg if t is c.INITIAL_PARAMETERS else json.loads(msg.data))
-    return {"streams": streams, "documents": documents, "messages": count, "receive": receive}, config
+            if t is c.INITIAL_PARAMETERS:
+                documents[t.name].append(msg)
+                continue
+            try:
+                document = json.loads(msg.data)
+                if not isinstance(document, dict):
+                    raise ValueError(f"a JSON {type(document).__name__}, not an object")
+            except ValueError as exc:
+                left_out.add(topic, "not a JSON object", f"e.g. {_one_line(exc)[:80]}")
+                continue
+            documents[t.name].append(document)
+            continue
+        t = by_name[topic]
+        try:
+            values = readers[t](msg)
+        except convert.MessageLayoutError as exc:
+            left_out.add(topic, "malformed (contract layout or a value not finite)", f"e.g. {exc}")
+            continue
+        stamp = convert.stamp_ns(msg)
+        reason = _stamp_problem(stamp, episodes, t is c.ESTIMATES)
+        if reason:
+            left_out.add(topic, reason, f"e.g. stamp {stamp} ns")
+            continue
+        candidates[t.name].setdefault(stamp, {}).setdefault(bytes(raw), (values, msg.header.frame_id, log_time))
+    _damage_left_out(checks, left_out)
+    streams, receive = {}, {}
+    for t in readers:
+        kept = _single_writer(c.full_name(t, ns), candidates[t.name], left_out)
+        streams[t.name] = {stamp: values for stamp, (values, _, _) in kept.items()}
+        if t is c.VALVE_VOLTAGES:
+            receive = {stamp: log_time for stamp, (_, _, log_time) in kept.items()}
+    return {"streams": streams, "documents": documents, "messages": count, "receive": receive,
+            "left_out": left_out, "episodes": episodes}, config
+
+
+def _episodes(path: Path, config: dict) -> list:
+    from rps3_msgs_py import contract as c
+    try:
+        return [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BagError(f"bag {path}: run configuration rps3_run.episodes: {_one_line(exc)}") from None
+
+
+def _one_line(exc: Exception) -> str:
+    text = str(exc) if not isinstance(exc, KeyError) else f"missing key {exc}"
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
+    """Why a 1 kHz message's stamp is no sample of the run ("" when it is one)."""
+    from rps3_msgs_py import contract as c
+    for episode in episodes:
+        first = episode.start_ns - (c.CONTROL_PERIOD_NS if initial_allowed else 0)
+        if first <= stamp <= episode.end_ns:
+            if (stamp - episode.start_ns) % c.CONTROL_PERIOD_NS:
+                return f"stamp off the 1 ms grid of episode {episode.index}"
+            return ""
+    return "stamp outside every episode of the run"
+
+
+def _single_writer(topic: str, by_stamp: dict, left_out: LeftOut) -> dict:
+    """{stamp: (values, frame_id, log_time)} with one message per sample: where differing messages arrived for one sample,
+    the one whose frame_id is that of the nearest undisputed sample (the stream's own writer);
+    none when that does not single one out."""
+    stamps = sorted(by_stamp)
+    undisputed = [s for s in stamps if len(by_stamp[s]) == 1]
+    frame_of = {s: next(iter(by_stamp[s].values()))[1] for s in undisputed}
+    out = {s: next(iter(by_stamp[s].values())) for s in undisputed}
+    for stamp in stamps:
+        messages = by_stamp[stamp]
+        if len(messages) == 1:
+            continue
+        i = bisect.bisect_left(undisputed, stamp)
+        neighbours = [undisputed[j] for j in (i - 1, i) if 0 <= j < len(undisputed)]
+        frames = {frame_of[s] for s in neighbours}
+        own = [m for m in messages.values() if len(frames) == 1 and m[1] in frames]
+        if len(own) == 1:
+            out[stamp] = own[0]
+            foreign = next(m[1] for m in messages.values() if m is not own[0])
+            left_out.add(topic, "a second writer's: another message for a sample its writer sent, with "
+                                "another frame_id", f"e.g. stamp {stamp} ns, frame_id {foreign!r}",
+                         len(messages) - 1)
+        else:
+            left_out.add(topic, "differing messages for one sample (a second writer), none of them "
+                                "told apart as the genuine one: the sample is left out",
+                         f"e.g. stamp {stamp} ns", len(messages))
+    return out
 
 
 def analyze_bag(path: Path, namespace: str | None = None):
@@ -98,11 +256,19 @@ def analyze_bag(path: Path, namespace: str | None = None):
     from ..experiment import ExperimentResult, analyse
 
     data, config = load_streams(Path(path), namespace)
-    options = RunOptions.from_parameters(config["options"])
-    settings, scenario = settings_of(options), scenario_of(options)
+    try:
+        options = RunOptions.from_parameters(config["options"])
+        settings, scenario = settings_of(options), scenario_of(options)
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise BagError(f"bag {path}: run configuration rps3_run.options: {_one_line(exc)}") from None
     platform = settings.platform
-    episodes = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+    episodes = data["episodes"]
     streams = data["streams"]
+    left_out = data["left_out"]
+    # lockstep: every sample of an episode is in a whole bag, so a gap means the run was cut short;
+    # once the analysis has left messages out (damage, a second writer, malformed ones), the
+    # episode is analysed from the samples left, as in real time
+    every_sample = options.clock_mode == "lockstep" and not left_out
     missing = {}
     results, records, identification, ptp = {}, {}, None, None
     real_time_factor = {}
@@ -119,9 +285,13 @@ def analyze_bag(path: Path, namespace: str | None = None):
         if len(got) == 2 and got[1] > got[0]:
             real_time_factor[episode.index] = (stamps[-1] - stamps[0]) / (got[1] - got[0])
         if episode.phase == "identification":
-            identification = _identification(data["documents"], episode)
+            try:
+                identification = _identification(data["documents"], episode)
+            except (KeyError, TypeError, ValueError, IndexError, np.linalg.LinAlgError) as exc:
+                left_out.add(c.full_name(c.IDENTIFICATION_REPORT, config.get("namespace", "/")),
+                             f"identification of episode {episode.index} unusable", f"e.g. {_one_line(exc)}")
             continue
-        record = _record(episode, stamps, streams, platform, options.clock_mode == "lockstep")
+        record = _record(episode, stamps, streams, platform, every_sample)
         if record is None:
             continue
         ptp = record.posture_desired.max(axis=0) - record.posture_desired.min(axis=0)
@@ -129,14 +299,18 @@ def analyze_bag(path: Path, namespace: str | None = None):
         if record.time[-1] - record.time[0] >= WINDOW:
             results[episode.controller] = analyse(record, ptp, platform, keep_record=10)
     if not records:
-        raise BagError(f"bag {path}: no complete tracking episode")
+        error = BagError(f"bag {path}: no complete tracking episode"
+                         + (" in what is left" if left_out else ""))
+        error.left_out = left_out.lines()
+        raise error
     if not results:
         raise ShortRun(f"bag {path}: every tracking episode is shorter than Eq. (52)'s {WINDOW:g} s "
-                       f"window", records)
+                       f"window", records, left_out.lines())
     tracking = [e for e in episodes if e.phase == "tracking"][0]
     result = ExperimentResult(scenario, tracking.load, float(platform.load(tracking.load).mass),
                               tracking.seed, results, identification, ptp)
     stats = {"messages": data["messages"], "complete": not missing, "missing": missing,
+             "left_out": left_out.lines(),
              "episodes": [json.loads(e.to_json()) for e in episodes],
              "real_time_factor": real_time_factor}
     result.records = records
@@ -146,17 +320,20 @@ def analyze_bag(path: Path, namespace: str | None = None):
 class ShortRun(BagError):
     """The bag is fine but too short for the tables; ``records`` holds what it contains."""
 
-    def __init__(self, message: str, records: dict):
+    def __init__(self, message: str, records: dict, left_out: list | None = None):
         super().__init__(message)
         self.records = records
+        self.left_out = left_out or []
 
 
-def _record(episode, stamps, streams, platform, lockstep: bool = True):
+def _record(episode, stamps, streams, platform, every_sample: bool = True):
+    """The TrackingRecord of one episode; None when it is incomplete: ``every_sample`` (a whole
+    lockstep bag) any sample missing, else fewer than 10 % of them there."""
     from rps3_msgs_py import contract as c
     from ..experiment import TrackingRecord
     needed = [streams[t.name] for t in (c.DESIRED, c.GROUND_TRUTH, c.JOINT_STATES, c.PRESSURES, c.VALVE_VOLTAGES)]
     present = [s for s in stamps if all(s in stream for stream in needed)]
-    if len(present) < (len(stamps) if lockstep else 0.1 * len(stamps)):
+    if len(present) < (len(stamps) if every_sample else 0.1 * len(stamps)):
         return None       # lockstep: an incomplete episode (interrupted run); real time: mostly lost
     stamps = present      # real time: the samples that made it (a late sample is dropped, not waited for)
     desired = [streams[c.DESIRED.name][s] for s in stamps]
@@ -170,7 +347,7 @@ def _record(episode, stamps, streams, platform, lockstep: bool = True):
     theta = theta_b = None
     if episode.controller in ("ARC", "ARCPI"):
         est = [streams[c.ESTIMATES.name].get(s) for s in stamps]
-        if all(e is not None for e in est) or not lockstep:
+        if all(e is not None for e in est) or not every_sample:
             est = [e if e is not None else (np.full((3, 3), np.nan), np.full(3, np.nan)) for e in est]
             theta = np.array([e[0] for e in est])
             theta_b = np.array([e[1] for e in est])
