@@ -655,3 +655,39 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
         assert pitch[-1] > 0.0
     finally:
         h.close()
+
+
+# ---- closed loop: ARCPI on the simulated plant follows the cued reference -------------------------
+def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg):
+    """The identification of the compound scenario (PID, 30 s), then ARCPI carrying 50 kg along
+    the cueing of 25 s of the sample drive (braking, both corners, the bumps): the posture error
+    stays a small share of the cued motion (heave: a fraction of a millimetre), and no valve sits
+    on a rail."""
+    from rps3.config.scenario import load_scenario
+    from rps3.cueing import joint_trajectory_of
+    from rps3.cueing_quality import resample, sample_drive
+    from rps3.experiment import Settings, geometry_of, run_identification, run_tracking
+    from rps3.metrics import rail_share
+    settings = Settings.default()
+    geom = geometry_of(settings.platform)
+    drive = sample_drive()
+    keep = (drive.time >= 11.0) & (drive.time < 37.0)
+    t = drive.time[keep] - 11.0
+    f = resample(t, drive.specific_force[keep], DT, 25.0)
+    w = resample(t, drive.angular_rate[keep], DT, 25.0)
+    series = cue_series(cfg, f, w, DT)
+    trajectory = joint_trajectory_of(geom, series, DT, settings.control.trajectory.max_condition)
+    scenario = load_scenario("compound")
+    ident = run_identification(settings, scenario)
+    record = run_tracking("ARCPI", settings, trajectory, "50kg", scenario.seed, ident.body, ident.theta0)
+    error = record.error[2000:]                         # after the first 2 s
+    motion = series.posture[2000:]
+    rms_error = np.sqrt(np.mean(error ** 2, axis=0))
+    rms_motion = np.sqrt(np.mean((motion - motion.mean(axis=0)) ** 2, axis=0))
+    # measured: 0.21 / 0.22 mrad and 0.18 mm against 63 / 32 mrad and 1.7 mm of cued motion
+    assert np.all(rms_error[:2] < 0.05 * rms_motion[:2]), (rms_error, rms_motion)
+    assert rms_error[2] < 0.5e-3 and rms_motion[2] > 1e-3
+    assert np.max(np.abs(error[:, :2])) < 3e-3 and np.max(np.abs(error[:, 2])) < 2e-3
+    rails = rail_share(record.time, record.voltage, settings.platform.valve.voltage_min,
+                       settings.platform.valve.voltage_max)
+    assert np.max(rails) == 0.0

@@ -388,3 +388,31 @@ def reference_of(geom, time: float, sample: CueingSample) -> CueingReference:
                                sample.posture_dddot)
     return CueingReference(time, sample.posture, sample.posture_dot, sample.posture_ddot,
                            x, v, a, j, sample.posture_dddot)
+
+
+def joint_trajectory_of(geom, series: CueingSeries, dt: float, max_condition: float):
+    """A cueing series as a rps3.trajectory.JointTrajectory (rods x_d with three derivatives by
+    :func:`rod_reference`'s stencil, batched), so the in-process closed loop
+    (rps3.experiment.run_tracking) follows it as it follows a scenario's trajectory. Refuses
+    (rps3.trajectory.TrajectoryError) a series beyond the strokes or near a singular pose, which
+    the soft limits make impossible (tests/test_cueing.py)."""
+    from .trajectory import (JointTrajectory, TrajectoryError, _central_weights, batch_rod_positions,
+                             batch_velocity_jacobian)
+    h = _ROD_STEP * np.arange(-_HALF, _HALF + 1)[None, :, None]
+    q = (series.posture[:, None] + series.posture_dot[:, None] * h + series.posture_ddot[:, None] * h ** 2 / 2
+         + series.posture_dddot[:, None] * h ** 3 / 6)
+    n = series.posture.shape[0]
+    rods = batch_rod_positions(geom, q.reshape(-1, 3)).reshape(n, 2 * _HALF + 1, 3)
+    d = [np.einsum("j,njk->nk", _central_weights(o, _HALF), rods) / _ROD_STEP ** o for o in (1, 2, 3)]
+    x = rods[:, _HALF].copy()
+    clearance = float(geom.rod_limit - np.max(np.abs(x)))
+    if clearance < 0.0:
+        raise TrajectoryError(f"cueing series: a rod reaches {np.max(np.abs(x)) * 1e3:.2f} mm, beyond "
+                              f"+-{geom.rod_limit * 1e3:.1f} mm")
+    cond = float(np.max(np.linalg.cond(batch_velocity_jacobian(geom, series.posture[::10]))))
+    if cond > max_condition:
+        raise TrajectoryError(f"cueing series: cond(J) reaches {cond:.1f} > {max_condition:g}")
+    return JointTrajectory(time=series.time.copy(), posture=series.posture, posture_dot=series.posture_dot,
+                           posture_ddot=series.posture_ddot, posture_dddot=series.posture_dddot,
+                           position=x, velocity=d[0], acceleration=d[1], jerk=d[2], dt=dt, spec=None,
+                           min_stroke_clearance=clearance, max_condition=cond)
