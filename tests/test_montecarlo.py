@@ -181,3 +181,29 @@ def test_the_command_writes_json_and_figure(tmp_path, capsys):
     assert (tmp_path / "montecarlo.png").stat().st_size > 10_000
     assert "e / amplitude A_m" in capsys.readouterr().out
     assert main(["montecarlo", "--plants", "0", "--quiet", "--out", str(tmp_path)]) == 2
+
+
+def test_recovery_after_a_step_is_the_time_until_the_error_is_back_in_its_band():
+    from rps3.montecarlo import recovery_after_step
+    t = np.arange(0.0, 10.0, 1e-3)
+    e = np.zeros((t.size, 3))
+    e[:, :] = 1e-4 * np.sin(2 * np.pi * 2 * t)[:, None]                     # steady tracking
+    after = t >= 5.0
+    e[after, 0] += 5e-3 * np.exp(-(t[after] - 5.0) / 0.2)                  # decays by e^-5 in 1 s
+    e[after, 1] += np.where(t[after] < 8.0, 2e-3, 0.0)                     # out for 3 s
+    rec = recovery_after_step(t, e, 5.0)
+    bound = 1.5 * 1e-4
+    expected = 0.2 * math.log(5e-3 / (bound - 1e-4))                         # worst case of the sine
+    assert 0.2 * math.log(5e-3 / bound) - 0.01 <= rec[0] <= expected + 0.01
+    assert rec[1] == pytest.approx(3.0, abs=2e-3) and rec[2] == 0.0
+
+
+def test_a_campaign_with_a_load_step_reports_recovery():
+    campaign = run_campaign(CFG, plants=1, seed=2, jobs=1, duration=10.0, controllers=("PID",),
+                            progress=False, load_step_mass=50.0, load_step_time=6.0)
+    entry = campaign["plants"][0]["controllers"]["PID"]
+    assert len(entry["recovery_s"]) == 3 and all(0.0 <= r <= 4.0 for r in entry["recovery_s"])
+    assert any("load step recovered" in k for k in campaign["summary"]["targets"])
+    assert campaign["campaign"]["load_step"]["mass"] == 50.0
+    with pytest.raises(ValueError, match=r"load_step_time = 12 s: must be within \[2, 10\) s"):
+        build_jobs(CFG, plants=1, duration=10.0, load_step_mass=50.0, load_step_time=12.0)

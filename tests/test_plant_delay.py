@@ -131,3 +131,28 @@ def test_sensor_noise_scale_widens_the_readings_only():
         spread.append(np.std(np.diff(readings, axis=0)))
     assert spread[1] == pytest.approx(3 * spread[0], rel=0.15)
     np.testing.assert_array_equal(quiet.state.x, noisy.state.x)     # the physics is not touched
+
+
+def test_a_load_step_adds_its_weight_at_its_time_and_reset_takes_it_back():
+    """plant_truth.load_step_*: +50 kg on the carried load at 0.2 s. Before it the run is the
+    unstepped plant's exactly; after it the body is 50 kg heavier and, valves at null, sinks below
+    the unstepped board; reset restores the load before the step. Another named load is not stepped."""
+    step = {"plant_truth": {"load_step_time": "0.2 s", "load_step_mass": "50 kg", "load_step_load": "50kg"}}
+    stepped = Plant(load_platform_config(overrides=step), "50kg", seed=1)
+    plain = Plant(CFG, "50kg", seed=1)
+    for k in range(200):
+        stepped.step(NULL)
+        plain.step(NULL)
+    np.testing.assert_array_equal(stepped.state.x, plain.state.x)
+    assert stepped.true_parameters()["mass"] == plain.true_parameters()["mass"]
+    for k in range(300):
+        stepped.step(NULL)
+        plain.step(NULL)
+    assert stepped.true_parameters()["mass"] == pytest.approx(plain.true_parameters()["mass"] + 50.0)
+    assert stepped.ground_truth().posture[2] < plain.ground_truth().posture[2] - 1e-4     # sinks
+    stepped.reset()
+    assert stepped.true_parameters()["mass"] == plain.true_parameters()["mass"]
+    other = Plant(load_platform_config(overrides=step), "20kg", seed=1)
+    for k in range(300):
+        other.step(NULL)
+    assert other.true_parameters()["mass"] == pytest.approx(CFG.board.mass + 20.0)

@@ -93,8 +93,13 @@ def draw_plants(cfg: MonteCarloConfig, platform: PlatformConfig, plants: int | N
     return out
 
 
-def plant_platform(draw: PlantDraw, base: PlatformConfig, radius_of_gyration) -> PlatformConfig:
-    """``base`` with this plant's truth; every section a controller reads is ``base``'s own."""
+def plant_platform(draw: PlantDraw, base: PlatformConfig, radius_of_gyration,
+                   load_step_mass: float = 0.0, load_step_time: float = 0.0) -> PlatformConfig:
+    """``base`` with this plant's truth; every section a controller reads is ``base``'s own.
+
+    ``load_step_mass`` (kg, 0: none): at ``load_step_time`` the occupant's mass changes by it; for
+    a negative step the occupant starts that much heavier (someone stands up and leaves the drawn
+    occupant). Only the carried occupant steps, not the identification's told load."""
     vp, fp, sim = base.valve_plant, base.friction_plant, base.simulation
     scale = draw.friction_scale
     friction = replace(fp, coulomb=tuple(c * s for c, s in zip(fp.coulomb, scale)),
@@ -107,10 +112,12 @@ def plant_platform(draw: PlantDraw, base: PlatformConfig, radius_of_gyration) ->
     truth = replace(base.plant_truth, cylinder_area_scale=draw.cylinder_area_scale,
                     dead_volume_scale=draw.dead_volume_scale,
                     supply_pressure_scale=draw.supply_pressure / base.air.supply_pressure,
-                    sensor_noise_scale=draw.sensor_noise_scale)
+                    sensor_noise_scale=draw.sensor_noise_scale,
+                    load_step_time=load_step_time if load_step_mass else 0.0,
+                    load_step_mass=load_step_mass, load_step_load=OCCUPANT)
     for section, name in ((friction, "friction_plant"), (valves, "valve_plant"), (simulation, "simulation")):
         section.validate(f"plant {draw.index}: {name}")
-    occupant = LoadConfig(mass=draw.occupant_mass, com_offset=draw.occupant_com,
+    occupant = LoadConfig(mass=draw.occupant_mass + max(0.0, -load_step_mass), com_offset=draw.occupant_com,
                           radius_of_gyration=tuple(radius_of_gyration))
     return replace(base, valve_plant=valves, friction_plant=friction, simulation=simulation,
                    plant_truth=truth, loads={**base.loads, OCCUPANT: occupant})
@@ -126,6 +133,8 @@ class CampaignJob:
     radius_of_gyration: tuple
     rail_limit: float
     ripple_limit: float
+    load_step_mass: float = 0.0        # kg, 0: no load step
+    load_step_time: float = 0.0        # s from the start of tracking
 
 
 def run_plant(job: CampaignJob) -> tuple[dict, float]:
@@ -137,7 +146,8 @@ def run_plant(job: CampaignJob) -> tuple[dict, float]:
     from .experiment import Settings, run_controller, run_identification
     cpu = time.process_time()
     draw = job.draw
-    platform = plant_platform(draw, job.settings.platform, job.radius_of_gyration)
+    platform = plant_platform(draw, job.settings.platform, job.radius_of_gyration,
+                              job.load_step_mass, job.load_step_time)
     settings = Settings(platform, job.settings.control, job.settings.estimation, job.settings.pid,
                         job.settings.rigid_body)
     scenario = job.scenario.with_options(seed=draw.seed)
@@ -158,7 +168,8 @@ def run_plant(job: CampaignJob) -> tuple[dict, float]:
             record["controllers"][name] = {"error": ident_error}
             continue
         try:
-            result = run_controller(name, settings, scenario, None, identification, keep_record=False)
+            result = run_controller(name, settings, scenario, None, identification,
+                                    keep_record=bool(job.load_step_mass))
         except Exception as exc:          # noqa: BLE001
             record["controllers"][name] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
@@ -171,15 +182,39 @@ def run_plant(job: CampaignJob) -> tuple[dict, float]:
         entry["ripple_pa"] = [float(v) for v in result.ripple]
         entry["limit_cycle"] = bool(max(entry["rail_share"]) > job.rail_limit
                                     or max(entry["ripple_pa"]) > job.ripple_limit)
+        if job.load_step_mass:
+            entry["recovery_s"] = recovery_after_step(result.record.time, result.record.error,
+                                                      job.load_step_time)
         record["controllers"][name] = entry
     return record, time.process_time() - cpu
+
+
+def recovery_after_step(time, error, step_time: float, before: float = 2.0,
+                        margin: float = 1.5) -> list:
+    """Per axis, seconds from ``step_time`` until |e| stays within ``margin`` x its largest value
+    over the ``before`` seconds before the step (0: never left it; the run's remaining time when it
+    is still outside at the end)."""
+    time = np.asarray(time, float)
+    error = np.abs(np.asarray(error, float))
+    pre = (time >= step_time - before) & (time < step_time)
+    post = time >= step_time
+    if not pre.any() or not post.any():
+        raise ValueError(f"load step at {step_time:g} s: needs {before:g} s of tracking before it "
+                         f"and some after")
+    out = []
+    for i in range(error.shape[1]):
+        bound = margin * float(np.max(error[pre, i]))
+        outside = np.nonzero(post & (error[:, i] > bound))[0]
+        out.append(0.0 if outside.size == 0 else float(time[outside[-1]] - step_time))
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
 
 def build_jobs(cfg: MonteCarloConfig, settings=None, plants: int | None = None, seed: int | None = None,
                duration: float | None = None, identification_duration: float | None = None,
-               controllers=None) -> list[CampaignJob]:
+               controllers=None, load_step_mass: float | None = None,
+               load_step_time: float | None = None) -> list[CampaignJob]:
     """The campaign's tasks, one per plant (the nominal settings are read once, here)."""
     from .config.scenario import load_scenario
     from .experiment import Settings
@@ -195,12 +230,19 @@ def build_jobs(cfg: MonteCarloConfig, settings=None, plants: int | None = None, 
     duration = float(duration or cfg.duration)
     if not duration >= 10.0:
         raise ValueError(f"duration = {duration:g} s: must be >= 10 s (Eq. 52 uses the last 10 s)")
+    step_mass = float(cfg.load_step_mass if load_step_mass is None else load_step_mass)
+    step_time = float(cfg.load_step_time if load_step_time is None else load_step_time)
+    if step_mass and not 2.0 <= step_time < duration:
+        raise ValueError(f"load_step_time = {step_time:g} s: must be within [2, {duration:g}) s "
+                         f"(the tracking run)")
+    if not -300.0 <= step_mass <= 300.0:
+        raise ValueError(f"load_step_mass = {step_mass:g} kg: must be within [-300, 300] kg")
     scenario = base.with_options(load=OCCUPANT, identification_load=cfg.told_load,
                                  controllers=controllers, duration=duration, identification=ident)
     draws = draw_plants(cfg, platform, plants, seed)
     return [CampaignJob(d, settings, scenario, controllers,
                         tuple(cfg.envelope.occupant_radius_of_gyration), cfg.limit_cycle.rail_share,
-                        cfg.limit_cycle.ripple) for d in draws]
+                        cfg.limit_cycle.ripple, step_mass, step_time) for d in draws]
 
 
 class ProgressBar:
@@ -230,11 +272,13 @@ class ProgressBar:
 def run_campaign(cfg: MonteCarloConfig, settings=None, plants: int | None = None,
                  seed: int | None = None, jobs: int | None = None, scheduler: str | None = None,
                  duration: float | None = None, identification_duration: float | None = None,
-                 controllers=None, progress: bool = True) -> dict:
+                 controllers=None, progress: bool = True, load_step_mass: float | None = None,
+                 load_step_time: float | None = None) -> dict:
     """Draw, run and summarise a campaign; see the module docstring. ``jobs``: local processes
     (default: every CPU; 1 runs in this process); ``scheduler``: a Dask scheduler's address
     (``tcp://host:8786``), which runs the same tasks on its workers instead."""
-    tasks = build_jobs(cfg, settings, plants, seed, duration, identification_duration, controllers)
+    tasks = build_jobs(cfg, settings, plants, seed, duration, identification_duration, controllers,
+                       load_step_mass, load_step_time)
     jobs = (os.cpu_count() or 1) if jobs is None else max(1, int(jobs))
     bar = ProgressBar(len(tasks)) if progress else None
     records: dict = {}
@@ -271,6 +315,8 @@ def run_campaign(cfg: MonteCarloConfig, settings=None, plants: int | None = None
                      "identification_duration": first.scenario.identification.duration,
                      "envelope": asdict(cfg.envelope), "limit_cycle": asdict(cfg.limit_cycle),
                      "targets": asdict(cfg.targets),
+                     "load_step": {"mass": first.load_step_mass, "time": first.load_step_time,
+                                   "recovery_target": cfg.recovery_time},
                      "normalisation": "e_*_rel = e / A_m, A_m the amplitude (half the peak-to-peak "
                                       "range) of the desired posture per axis (the paper's); "
                                       "*_peak_to_peak = e / (2 A_m)"},
@@ -335,6 +381,8 @@ def summarise(records: list, cfg: MonteCarloConfig, controllers: list) -> dict:
         entry["rail_share"] = _stats(max(c["rail_share"]) for c in ok)
         entry["ripple_pa"] = _stats(max(c["ripple_pa"]) for c in ok)
         entry["limit_cycles"] = sum(c["limit_cycle"] for c in ok)
+        if any("recovery_s" in c for c in ok):
+            entry["recovery_s"] = _stats(max(c["recovery_s"]) for c in ok)
         entry["limit_cycle_plants"] = [r["index"] for r in records
                                        if r["controllers"].get(name, {}).get("limit_cycle")]
         out["controllers"][name] = entry
@@ -348,6 +396,12 @@ def summarise(records: list, cfg: MonteCarloConfig, controllers: list) -> dict:
                 out["targets"][f"{target} {axis} {key} {stat}"] = {
                     "value": value, "target": bound,
                     "met": value is not None and value <= bound and c["failed"] == 0}
+    if any("recovery_s" in e for e in out["controllers"].values()):
+        slow = {n: sum(max(r["controllers"][n]["recovery_s"]) > cfg.recovery_time for r in records
+                       if "recovery_s" in r["controllers"].get(n, {})) + e["failed"]
+                for n, e in out["controllers"].items()}
+        out["targets"][f"load step recovered within {cfg.recovery_time:g} s (plants that did not)"] = {
+            "value": slow, "target": 0, "met": all(v == 0 for v in slow.values())}
     cycling = {n: e["limit_cycles"] + e["failed"] for n, e in out["controllers"].items()}
     out["targets"]["no limit cycles (any controller, any plant)"] = {
         "value": cycling, "target": 0, "met": all(v == 0 for v in cycling.values())}
@@ -382,6 +436,15 @@ def format_summary(campaign: dict) -> str:
                        for k in ("median", "p95", "worst"))
         lines.append(f"{name:12s}rail {rail:>22s}   ripple {rip:>18s}   limit cycles "
                      f"{c['limit_cycles']}/{c['runs']}   failed {c['failed']}")
+    if any("recovery_s" in c for c in summary["controllers"].values()):
+        step = info["load_step"]
+        lines.append(f"load step {step['mass']:+g} kg at {step['time']:g} s: recovery (s, worst axis), "
+                     f"median / p95 / worst")
+        for name, c in summary["controllers"].items():
+            if "recovery_s" in c:
+                r = c["recovery_s"]
+                lines.append(f"{name:12s}" + "/".join("-" if r[k] is None else f"{r[k]:.2f}"
+                                                      for k in ("median", "p95", "worst")))
     lines.append("targets (issue 15):")
     for label, t in summary["targets"].items():
         value = t["value"]
@@ -447,7 +510,8 @@ def write_figure(campaign: dict, path) -> None:
             ax.scatter(*zip(*pts), marker=marker, s=14, label=axis)
     ax.set_xlabel("untold occupant (kg)")
     ax.set_title(f"{target} e_rms / amplitude (%)")
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     info = campaign["campaign"]
     fig.suptitle(f"rps3 montecarlo: {info['plants']} plants (seed {info['seed']}), "
                  f"{info['scenario']} {info['duration']:g} s, told {info['told_load']}")

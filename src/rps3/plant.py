@@ -25,7 +25,9 @@ previous command for d mod T, the new one for the rest (delays of whole periods 
 d = 0 is the undelayed plant, the same kernel call, bit for bit.
 
 ``plant_truth`` gives the plant its own cylinder areas, dead volume, supply pressure and sensor
-noise (factors on what the controller is told; all 1 by default).
+noise (factors on what the controller is told; all 1 by default), and optionally a load step: at
+``load_step_time`` the carried load's mass changes by ``load_step_mass`` (an occupant sits down or
+stands up; the state carries on, the model is rebuilt; ``reset`` restores the load before it).
 
 Why numba: a 1 ms step is 40 evaluations of a 33-state derivative with a 9x9 KKT solve; NumPy on
 such small arrays costs ~1.7 ms per step (notes), scalar Python ~100x the budget. The scalar kernel
@@ -242,9 +244,14 @@ class Plant:
     """
 
     def __init__(self, platform: PlatformConfig, load: LoadConfig | str, seed: int = 0):
+        self._load_name = load if isinstance(load, str) else ""
         if isinstance(load, str):
             load = platform.load(load)
         self.model = PlantModel(platform, load)
+        truth = platform.plant_truth
+        self._load_step = (truth.load_step_time > 0.0 and truth.load_step_mass != 0.0
+                           and truth.load_step_load in ("", self._load_name))
+        self._before_step: PlantModel | None = None      # the model before the load step, once taken
         self.state = PlantState()
         self._seed = seed
         self._work = _Workspace()
@@ -297,6 +304,8 @@ class Plant:
         st.spool_position[:] = null
         self._command[:] = null
         self._pending.clear()
+        if self._before_step is not None:
+            self.model, self._before_step = self._before_step, None
         self._evaluate()
         self._measurement = self._read()
         return self._measurement
@@ -317,6 +326,9 @@ class Plant:
             if not lo <= v <= hi:  # False for NaN too
                 raise ValveInputError(f"valve_voltage[{i}] = {v!r} V: must be a finite voltage in "
                                       f"{lo:g}-{hi:g} V")
+        if self._load_step and self._before_step is None and \
+                self.state.time >= self.model.platform.plant_truth.load_step_time - 1e-9:
+            self._step_load()
         w, st, model = self._work, self.state, self.model
         delay = model.delay_substeps
         if delay == 0:
@@ -381,6 +393,14 @@ class Plant:
         self.state.valve_stuck[valve] = 1.0 if stuck else 0.0
         if stuck:
             self.state.spool_rate[valve] = 0.0
+
+    def _step_load(self) -> None:
+        """plant_truth's load step: the carried load's mass changes (the state carries on)."""
+        model = self.model
+        mass = max(0.0, model.load.mass + model.platform.plant_truth.load_step_mass)
+        self._before_step = model
+        self.model = PlantModel(model.platform, replace(model.load, mass=mass), model.extra_loads)
+        self._evaluate()
 
     def add_load(self, load: LoadConfig) -> None:
         """Fix another load to the board from now on (the state carries on; the model is rebuilt)."""

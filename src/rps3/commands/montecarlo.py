@@ -39,6 +39,11 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None, help="tracking duration, s (>= 10)")
     p.add_argument("--identification-duration", type=float, default=None,
                    help="identification excitation, s")
+    p.add_argument("--load-step", type=float, default=None, metavar="KG",
+                   help="mid-run load change on every plant, kg (+50: an occupant sits down, -50: "
+                        "one stands up; default: the YAML's, 0 = none)")
+    p.add_argument("--load-step-time", type=float, default=None, metavar="S",
+                   help="when, s from the start of tracking (default: the YAML's)")
     p.add_argument("--jobs", type=int, default=None, help="local processes (default: every CPU)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on this Dask scheduler (tcp://host:8786) instead of local processes")
@@ -61,7 +66,8 @@ def main(args) -> int:
         campaign = run_campaign(cfg, plants=args.plants, seed=args.seed, jobs=args.jobs,
                                 scheduler=args.scheduler, duration=args.duration,
                                 identification_duration=args.identification_duration,
-                                controllers=args.controllers, progress=not args.quiet)
+                                controllers=args.controllers, progress=not args.quiet,
+                                load_step_mass=args.load_step, load_step_time=args.load_step_time)
     except (ConfigError, ValueError) as exc:
         print(f"rps3 montecarlo: {exc}", file=sys.stderr)
         return 2

@@ -101,6 +101,13 @@ class MonteCarloConfig:
     duration: float = quantity(40.0, unit="s", lo=10.0, hi=3600.0, doc="tracking (Eq. 52: last 10 s)")
     identification_duration: float = quantity(30.0, unit="s", lo=5.0, hi=600.0,
                                               doc="PID excitation before identify()")
+    load_step_mass: float = quantity(0.0, unit="kg", lo=-300.0, hi=300.0,
+                                     doc="mid-run load change on every plant (0: none); + an "
+                                         "occupant of this mass sits down, - one stands up")
+    load_step_time: float = quantity(25.0, unit="s", lo=0.0, hi=3600.0,
+                                     doc="when, from the start of tracking")
+    recovery_time: float = quantity(2.0, unit="s", lo=0.0, hi=60.0,
+                                    doc="target: back to the pre-step error within this")
     envelope: EnvelopeConfig = None
     limit_cycle: LimitCycleConfig = None
     targets: TargetsConfig = None
@@ -109,6 +116,9 @@ class MonteCarloConfig:
         from .scenario import ALL_CONTROLLERS
         if self.envelope is None:
             raise ConfigError(f"{where}.envelope: required section is missing")
+        if self.load_step_mass and self.load_step_time >= self.duration:
+            raise ConfigError(f"{where}.load_step_time = {self.load_step_time:g} s: must be < "
+                              f"duration = {self.duration:g} s")
         if not self.controllers:
             raise ConfigError(f"{where}.controllers: name at least one controller")
         for name in self.controllers:

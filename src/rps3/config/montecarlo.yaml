@@ -12,6 +12,14 @@ told_load: 50kg                # what identification and every controller's mode
 controllers: [PID, SMC, ARC, ARCPI]
 duration: "40 s"               # tracking, as the paper's protocol; Eq. (52) over the last 10 s
 identification_duration: "30 s"
+# A load change mid-run on every plant (0 kg: none): +50 kg, an occupant of 50 kg sits down beside
+# the drawn one (same centre of mass); -50 kg, one stands up (the plant starts with the drawn
+# occupant + 50 kg). Judged by the time until each axis's |e| is back within 1.5x its largest value
+# over the 2 s before the step (target recovery_time). At 25 s of 40 s, Eq. (52)'s window starts
+# 5 s after it.
+load_step_mass: "0 kg"
+load_step_time: "25 s"
+recovery_time: "2 s"
 
 envelope:
   valve_null_offset: ["-0.2 V", "0.2 V"]   # per valve, about the datasheet 5.02 V the controller is told

@@ -225,6 +225,13 @@ class PlantTruthConfig:
                                             doc="plant p_s = told air.supply_pressure x this")
     sensor_noise_scale: float = quantity(1.0, unit="1", lo=0.0, hi=20.0,
                                          doc="plant rod and pressure noise = sensors' x this")
+    load_step_time: float = quantity(0.0, unit="s", lo=0.0, hi=3600.0,
+                                     doc="an occupant sits down or stands up at this time of a run "
+                                         "(0: no step)")
+    load_step_mass: float = quantity(0.0, unit="kg", lo=-300.0, hi=300.0,
+                                     doc="the carried load's mass changes by this (same centre of "
+                                         "mass and radii; never below 0 kg)")
+    load_step_load: str = ""         # the step applies when the plant carries this named load ("" any)
 
 
 @dataclass(frozen=True)
