@@ -171,6 +171,11 @@ def rps3(*args):
     return done.returncode, done.stdout, done.stderr
 
 
+def said(err, command):
+    """The lines a command printed on stderr under its own name (not the launcher's start-up notes)."""
+    return [line for line in err.splitlines() if line.startswith(f"rps3 {command}")]
+
+
 # ---- bag info --------------------------------------------------------------------------------------
 
 def test_info_verifies_an_intact_bag_and_counts_from_the_file(clean_run):
@@ -287,7 +292,9 @@ def test_repair_salvages_every_chunk_around_a_corrupt_one_and_keeps_the_original
     flip_bit(file, chunk_contents(file)[0][0] + 300)
     before = original.read_bytes()
     code, _, err = rps3("bag", "repair", bag)
-    assert code == 1 and "refused" in err and "run_0.mcap.orig" in err and len(err.strip().splitlines()) == 1
+    assert code == 1 and "Traceback" not in err
+    (line,) = said(err, "bag repair")
+    assert "refused" in line and "run_0.mcap.orig" in line
     assert original.read_bytes() == before
 
 
@@ -396,7 +403,12 @@ def test_analyze_a_bag_with_a_corrupt_chunk_uses_every_other_chunk(clean_run, cl
 
 def test_analyze_refuses_bad_input_in_one_line(tmp_path, clean_run):
     code, _, err = rps3("analyze", tmp_path / "nothing")
-    assert code == 2 and err.strip().count("\n") == 0 and "no such" in err
+    assert code == 2 and "Traceback" not in err
+    assert said(err, "analyze") == [f"rps3 analyze: bag {tmp_path / 'nothing'}: no such file or directory"]
+    for verb in ("info", "repair"):
+        code, _, err = rps3("bag", verb, tmp_path / "nothing")
+        assert code in (1, 2) and "Traceback" not in err
+        assert len(said(err, "bag")) == 1 and "no such file or directory" in err
     bag = copy_bag(clean_run, tmp_path / "run")
     meta_file = bag / "metadata.yaml"
     meta = yaml.safe_load(meta_file.read_text())
@@ -404,14 +416,14 @@ def test_analyze_refuses_bad_input_in_one_line(tmp_path, clean_run):
     config["episodes"][0]["samples"] = 1
     meta["rosbag2_bagfile_information"]["custom_data"]["rps3_run"] = json.dumps(config)
     meta_file.write_text(yaml.safe_dump(meta, sort_keys=False))
-    # the file's own record wins over metadata.yaml: with both saying samples = 1 it is refused
+    # the file's own rps3 record wins over an edited metadata.yaml
     from rps3.bag_repair import bag_custom_data
     assert bag_custom_data(bag)["rps3_run"]["episodes"][0]["samples"] == SAMPLES
-    (bag / "run_0.mcap").unlink()
+    # a run configuration with an episode of 1 sample: refused naming the field and its limit
     write = BagWriter(tmp_path / "bad", chunk_size=4096)
     write.custom_data["rps3_run"] = config
     write.close()
     code, _, err = rps3("analyze", tmp_path / "bad")
     assert code == 2 and "Traceback" not in err
-    assert err.strip().splitlines() == [
+    assert said(err, "analyze") == [
         f"rps3 analyze: bag {tmp_path / 'bad'}: run configuration rps3_run.episodes: episode.samples = 1: must be >= 2"]

@@ -411,8 +411,9 @@ def _walk(data: bytes, result: ScanResult):
             expected = record.data_section_crc
             if expected and zlib.crc32(memoryview(data)[:pos]) != expected and not result.damage:
                 result.damage.append(Damage(
-                    len(MAGIC), "data section CRC mismatch though every chunk checks out: a record "
-                                "outside the chunks (header, metadata, message index) is corrupt", False))
+                    len(MAGIC), f"data section CRC mismatch (bytes {len(MAGIC)}-{pos}) though every chunk "
+                                f"checks out: a record outside the chunks (header, metadata, message "
+                                f"index) is corrupt", False))
         elif isinstance(record, Footer):
             result.complete = True
             result.readable_until = end

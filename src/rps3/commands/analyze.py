@@ -138,6 +138,8 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     from ..bag_repair import read_recording_checked
     config = _decoded_config(path)
     ns = config.get("namespace", "/") if namespace is None else namespace
+    if not isinstance(ns, str):
+        raise BagError(f"bag {path}: run configuration rps3_run.namespace = {ns!r}: must be a string")
     episodes = _episodes(path, config)
     readers = {c.JOINT_STATES: convert.rod_positions, c.PRESSURES: convert.pressures,
                c.DESIRED: convert.desired, c.ESTIMATES: convert.estimates,
@@ -243,8 +245,8 @@ def _single_writer(topic: str, by_stamp: dict, left_out: LeftOut) -> dict:
                                 "another frame_id", f"e.g. stamp {stamp} ns, frame_id {foreign!r}",
                          len(messages) - 1)
         else:
-            left_out.add(topic, "differing messages for one sample (a second writer), none of them "
-                                "told apart as the genuine one: the sample is left out",
+            left_out.add(topic, "differing messages for one sample, none of them told apart as its "
+                                "writer's (a second writer, or a restarted one): the sample is left out",
                          f"e.g. stamp {stamp} ns", len(messages))
     return out
 
@@ -259,7 +261,7 @@ def analyze_bag(path: Path, namespace: str | None = None):
     try:
         options = RunOptions.from_parameters(config["options"])
         settings, scenario = settings_of(options), scenario_of(options)
-    except (KeyError, TypeError, ValueError, OSError) as exc:
+    except (AttributeError, KeyError, TypeError, ValueError, OSError) as exc:
         raise BagError(f"bag {path}: run configuration rps3_run.options: {_one_line(exc)}") from None
     platform = settings.platform
     episodes = data["episodes"]

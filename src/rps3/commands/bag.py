@@ -22,10 +22,18 @@ from pathlib import Path
 def register(subparsers) -> None:
     p = subparsers.add_parser("bag", help="inspect recorded bags", description=__doc__)
     verbs = p.add_subparsers(dest="verb", metavar="VERB")
-    info = verbs.add_parser("info", help="topics, counts, duration and run configuration")
+    info = verbs.add_parser("info", help="topics, counts, duration, run configuration; verifies the file",
+                            description="Verify the bag from its bytes (framing, every chunk's CRC, data "
+                                        "section and summary CRCs, messages counted per topic) and say "
+                                        "what is damaged, one line each; exit code 1 when anything is.")
     info.add_argument("bag", type=Path)
     info.set_defaults(func=main_info)
-    repair = verbs.add_parser("repair", help="rewrite a damaged bag from what is readable, keeping the original")
+    repair = verbs.add_parser(
+        "repair", help="rewrite a damaged bag from what is readable, keeping the original",
+        description="Rewrite each damaged segment's .mcap from every readable message (every intact chunk) "
+                    "and rebuild metadata.yaml when it is missing or wrong. The original file is kept "
+                    "beside it as <name>.mcap.orig (and an old metadata.yaml as metadata.yaml.orig); an "
+                    "intact file is never rewritten; a repair that would overwrite a file is refused.")
     repair.add_argument("bag", type=Path, help="bag directory (its later segments too) or one .mcap file")
     repair.set_defaults(func=main_repair)
     p.set_defaults(func=lambda args: p.print_help() or 2)
@@ -76,8 +84,11 @@ def main_info(args) -> int:
         return 0
     for line in check.lines():
         print(f"DAMAGED:   {line}")
-    print(f"verified:  damaged; `rps3 bag repair {args.bag}` rewrites it from what is readable, "
-          f"keeping the original")
+    if any(d.offset == 0 and d.fatal for scan in check.scans for d in scan.damage):
+        print("verified:  not an MCAP bag (nothing to repair from)")
+    else:
+        print(f"verified:  damaged; `rps3 bag repair {args.bag}` rewrites it from what is readable, "
+              f"keeping the original")
     return 1
 
 
