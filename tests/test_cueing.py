@@ -651,6 +651,8 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
         assert [m.stamp for m in h.sent] == [episode.stamp_ns(k + 1) for k in range(400)]
         values = h.node.diagnostic_values()
         assert values["udp.size"] == 1 and values["input.accepted"] >= 390
+        # socket -> reference: the packets waited at most one measurement period (~0.5 ms here)
+        assert values["latency.samples"] >= 390 and float(values["latency.p99_ms"]) < 20.0
         pitch = [m.points[0].positions[list(h.c.DESIRED_NAMES).index("pitch")] for m in h.sent]
         assert pitch[-1] > 0.0
     finally:

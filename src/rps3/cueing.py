@@ -345,15 +345,24 @@ def rod_reference(geom, posture, posture_dot, posture_ddot, posture_dddot):
     its first three derivatives (chain rule), so the polynomial gives them exactly up to the
     stencil's truncation (the rod's 9th derivative h^8: below 1e-9 here) and round-off (~1e-8 m/s^3
     at h = 2 ms)."""
-    from .trajectory import _central_weights, batch_rod_positions
+    from .trajectory import batch_rod_positions
     h = _ROD_STEP * np.arange(-_HALF, _HALF + 1)[:, None]
     q = (np.asarray(posture) + np.asarray(posture_dot) * h + np.asarray(posture_ddot) * h ** 2 / 2.0
          + np.asarray(posture_dddot) * h ** 3 / 6.0)
     rods = batch_rod_positions(geom, q)
-    out = [rods[_HALF].copy()]
-    for order in (1, 2, 3):
-        out.append(_central_weights(order, _HALF) @ rods / _ROD_STEP ** order)
-    return tuple(out)
+    d = _stencil() @ rods
+    return rods[_HALF].copy(), d[0], d[1], d[2]
+
+
+_STENCIL: list = []
+
+
+def _stencil() -> np.ndarray:
+    """(3, 9): the central-difference weights of orders 1, 2, 3 over the rod stencil, / h^order."""
+    if not _STENCIL:
+        from .trajectory import _central_weights
+        _STENCIL.append(np.stack([_central_weights(o, _HALF) / _ROD_STEP ** o for o in (1, 2, 3)]))
+    return _STENCIL[0]
 
 
 @dataclass
@@ -396,14 +405,13 @@ def joint_trajectory_of(geom, series: CueingSeries, dt: float, max_condition: fl
     (rps3.experiment.run_tracking) follows it as it follows a scenario's trajectory. Refuses
     (rps3.trajectory.TrajectoryError) a series beyond the strokes or near a singular pose, which
     the soft limits make impossible (tests/test_cueing.py)."""
-    from .trajectory import (JointTrajectory, TrajectoryError, _central_weights, batch_rod_positions,
-                             batch_velocity_jacobian)
+    from .trajectory import JointTrajectory, TrajectoryError, batch_rod_positions, batch_velocity_jacobian
     h = _ROD_STEP * np.arange(-_HALF, _HALF + 1)[None, :, None]
     q = (series.posture[:, None] + series.posture_dot[:, None] * h + series.posture_ddot[:, None] * h ** 2 / 2
          + series.posture_dddot[:, None] * h ** 3 / 6)
     n = series.posture.shape[0]
     rods = batch_rod_positions(geom, q.reshape(-1, 3)).reshape(n, 2 * _HALF + 1, 3)
-    d = [np.einsum("j,njk->nk", _central_weights(o, _HALF), rods) / _ROD_STEP ** o for o in (1, 2, 3)]
+    d = np.einsum("oj,njk->onk", _stencil(), rods)
     x = rods[:, _HALF].copy()
     clearance = float(geom.rod_limit - np.max(np.abs(x)))
     if clearance < 0.0:

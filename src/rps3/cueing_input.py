@@ -474,49 +474,67 @@ class CueingPlan:
 
     def __init__(self, samples: list, cfg: CueingConfig, geom, dt: float, n_samples: int,
                  reader_counts: dict | None = None):
+        from .cueing import joint_trajectory_of
         self.geom, self.dt = geom, dt
         self.run = run_telemetry(samples, cfg, dt, duration=(n_samples - 1) * dt)
         self.counts = {**self.run.counts, **(reader_counts or {})}
+        self.trajectory = joint_trajectory_of(geom, self.run.series, dt, cfg.limits.max_condition)
 
     def __len__(self) -> int:
-        return self.run.series.time.size
+        return len(self.trajectory)
 
     def reference(self, k: int):
-        from .cueing import CueingSample, reference_of
-        s = self.run.series
-        k = min(max(k, 0), len(self) - 1)
-        sample = CueingSample(s.posture[k], s.posture_dot[k], s.posture_ddot[k], s.posture_dddot[k],
-                              s.demand[k], s.tilt[k], s.tilt_rate[k])
-        return reference_of(self.geom, float(s.time[k]), sample)
+        """Sample k as a rps3.trajectory.JointReference (rods and posture with three derivatives)."""
+        return self.trajectory.reference(k)
 
     def health(self) -> dict:
-        from .trajectory import batch_rod_positions
         s = self.run.series
-        rods = batch_rod_positions(self.geom, s.posture)
-        return {"max_rod_mm": f"{np.max(np.abs(rods)) * 1e3:.2f}",
+        return {"min_stroke_clearance_mm": f"{self.trajectory.min_stroke_clearance * 1e3:.2f}",
+                "max_condition": f"{self.trajectory.max_condition:.2f}",
                 "max_tilt_rate_deg_s": f"{np.degrees(np.max(np.abs(s.tilt_rate))):.2f}"}
 
 
 class LiveCueing:
     """UDP packets -> guard -> cueing, one reference per :meth:`step` on the caller's 1 kHz clock
-    (time.monotonic(), the receiver's arrival clock)."""
+    (time.monotonic(), the receiver's arrival clock).
+
+    Latency (``latency.*`` in :meth:`diagnostics`): for each step that took a new sample, the time
+    from that sample's arrival at the socket to the reference computed from it (the node publishes
+    it at once), over the last ``LATENCY_WINDOW`` such steps. The filters' own phase lag is not
+    latency and is not in it (rps3.cueing: about 80 ms at low frequency with the packaged config)."""
+
+    LATENCY_WINDOW = 10000
 
     def __init__(self, cfg: CueingConfig, geom, dt: float, host: str, port: int):
+        from collections import deque
         self.geom = geom
         self.receiver = UdpReceiver(port, host)
         self.runner = CueingRunner(cfg, dt)
         self.samples = 0
+        self.latency = deque(maxlen=self.LATENCY_WINDOW)
 
     def step(self, now: float | None = None):
         from .cueing import reference_of
         now = _time.monotonic() if now is None else now
+        newest = None
         for sample, arrival in self.receiver.poll():
-            self.runner.offer(sample, arrival)
+            if self.runner.offer(sample, arrival) is None:
+                newest = arrival
         self.samples += 1
-        return reference_of(self.geom, now, self.runner.tick(now))
+        ref = reference_of(self.geom, now, self.runner.tick(now))
+        if newest is not None:
+            self.latency.append(_time.monotonic() - newest)
+        return ref
+
+    def latency_figures(self) -> dict:
+        if not self.latency:
+            return {"latency.samples": 0}
+        ms = np.asarray(self.latency) * 1e3
+        return {"latency.samples": int(ms.size), "latency.p50_ms": f"{np.percentile(ms, 50):.3f}",
+                "latency.p99_ms": f"{np.percentile(ms, 99):.3f}", "latency.max_ms": f"{ms.max():.3f}"}
 
     def diagnostics(self) -> dict:
-        return {**self.runner.guard.diagnostics(), **self.receiver.diagnostics()}
+        return {**self.runner.guard.diagnostics(), **self.receiver.diagnostics(), **self.latency_figures()}
 
     def close(self) -> None:
         self.receiver.close()
