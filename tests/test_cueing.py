@@ -277,7 +277,10 @@ def test_guard_refuses_by_reason_and_holds():
     assert g.offer(sample(7, 0.07, fx=3.0), 0.07) is None               # 1..6 never arrived: lost
     assert g.offer(sample(5, 0.05), 0.075) == "out_of_order"
     assert g.offer(sample(8, 0.07), 0.08) == "time_not_increasing"
-    assert g.effective(0.08)[0][0] == 3.0                                # the last good one holds
+    assert g.offer(sample(9, 500.0), 0.085) == "time_jump"               # a stamp 500 s ahead
+    assert g.effective(0.085)[0][0] == 3.0                               # the last good one holds
+    assert g.counts["time_jump"] == 1
+    g.counts["time_jump"] = 0
     c = g.counts
     assert (c["non_finite"], c["out_of_range"], c["duplicate"], c["out_of_order"],
             c["time_not_increasing"], c["lost"], c["accepted"]) == (2, 1, 1, 1, 1, 6, 2)
@@ -310,6 +313,21 @@ def test_guard_holds_then_decays_smoothly_then_resumes_without_a_jump(cfg):
     fastest = 1.5 * 5.0 / min(ic.decay_time, ic.resume_time)            # smoothstep slope <= 1.5
     assert np.max(np.abs(np.diff(out))) <= fastest * DT * 1.01
     assert out[-1] == 5.0 and g.counts["losses"] == 1 and g.counts["accepted"] == 300
+
+
+def test_a_sender_restart_is_taken_after_a_loss_and_blended_in(cfg):
+    """The sender restarts its sequence and clock: refused (out of order) until the stream counts
+    as lost (hold + decay), then taken as a restart and blended in from the faded input."""
+    ic = cfg.input
+    g = guard(cfg)
+    for k in range(100):
+        g.offer(sample(1000 + k, 50.0 + 0.01 * k, fx=4.0), 0.01 * k)
+        g.effective(0.01 * k)
+    refused = [g.offer(sample(k, 0.01 * k, fx=-4.0), 1.0 + 0.01 * k) for k in range(300)]
+    outage = ic.hold_time + ic.decay_time
+    n_refused = sum(r is not None for r in refused)
+    assert abs(n_refused - round(outage / 0.01)) <= 2 and g.counts["restarts"] == 1
+    assert refused[-1] is None and g.counts["out_of_order"] == n_refused
 
 
 def test_a_nan_and_lost_packet_burst_makes_no_jump_in_the_platform(cfg, geom):
@@ -693,3 +711,20 @@ def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg):
     rails = rail_share(record.time, record.voltage, settings.platform.valve.voltage_min,
                        settings.platform.valve.voltage_max)
     assert np.max(rails) == 0.0
+
+
+def test_tilt_coordination_is_not_perceived_as_a_rotation(cfg, geom):
+    """Braking held for 20 s: the seat tilts nose-down, and the canals (Telban & Cardullo) perceive
+    that tilt's rate below the pitch threshold (3.6 deg/s, Reid & Nahon 1985) all the while; the
+    otoliths perceive the sustained force in the vehicle's direction."""
+    from rps3.cueing_quality import platform_motion
+    from rps3.vestibular import THRESHOLDS, perceive
+    n = 30000
+    f, w = at_rest(n)
+    f[1000:21000, 0] = -6.0
+    series = cue_series(cfg, f, w, DT)
+    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, DT, cfg.gravity)
+    perceived_f, perceived_w = perceive(f_p, w_p, DT)
+    assert np.max(np.abs(perceived_w[:, 1])) < THRESHOLDS[4]
+    assert np.max(np.abs(perceived_w[:, 0])) < THRESHOLDS[3]
+    assert perceived_f[20000, 0] < -0.17                 # felt: beyond the surge threshold, backwards

@@ -9,7 +9,9 @@ rest), angular rate w (rad/s) and attitude [roll, pitch, yaw] (rad, informative 
 period (:meth:`InputGuard.effective`):
 
 * refused, counted by reason (``non_finite``, ``out_of_range``, ``duplicate``, ``out_of_order``,
-  ``time_not_increasing``): the sample is dropped, the last good one stays in force;
+  ``time_not_increasing``, ``time_jump``: its time ran ahead of its arrival by more than
+  hold + decay): the sample is dropped, the last good one stays in force; a stream whose clock or
+  sequence really changed is taken again once it has been refused for hold + decay (a loss);
 * ``lost``: sequence numbers skipped; ``superseded``: accepted samples never used because a newer
   one came within the same period (a burst);
 * no accepted sample for ``input.hold_time``: the last one is held; then over ``input.decay_time``
@@ -100,7 +102,8 @@ def smoothstep(x: float) -> float:
 class InputGuard:
     """Bad telemetry -> hold, then smooth decay; counters of what was refused and why (module doc)."""
 
-    REASONS = ("non_finite", "out_of_range", "duplicate", "out_of_order", "time_not_increasing")
+    REASONS = ("non_finite", "out_of_range", "duplicate", "out_of_order", "time_not_increasing",
+               "time_jump")
 
     def __init__(self, cfg: InputConfig, gravity: float):
         self.cfg, self.gravity = cfg, gravity
@@ -162,6 +165,9 @@ class InputGuard:
                 return None
         if self.last_time is not None and s.time <= self.last_time and not lost:
             return "time_not_increasing" if s.sequence is not None else "out_of_order"
+        if (self.last_time is not None and not lost and s.time - self.last_time
+                > arrival - self.last_arrival + self.cfg.hold_time + self.cfg.decay_time):
+            return "time_jump"      # a lone stamp far ahead would lock out the good ones after it
         return None
 
     def effective(self, now: float) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,8 @@ occupant feels it, and the figures (issue 16, "Quality, measured").
   velocity from the twist Jacobian.
 * :func:`cueing_quality`: vehicle and platform through the same vestibular models
   (rps3.vestibular: Young & Meiry otolith, Fernandez & Goldberg / Telban & Cardullo canals), then
-  per channel the correlation and the RMS error of the perceived signals, and the workspace use
+  per channel the correlation and the RMS error of the perceived signals, the shares of false and
+  missed cues at the perception thresholds of Reid & Nahon 1985, and the workspace use
   (largest rod excursion against the rod limit, share of time beyond 80 % of it, largest posture
   velocity / acceleration against the limits).
 """
@@ -114,7 +115,7 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
     """The figures (module doc) for a cueing ``series`` (rps3.cueing.CueingSeries) driven by the
     vehicle's specific force and rate on the same grid (N, 3 each)."""
     from .trajectory import batch_rod_positions
-    from .vestibular import perceive
+    from .vestibular import THRESHOLDS, cue_errors, perceive
     f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, dt, cfg.gravity)
     pv_f, pv_w = perceive(vehicle_force, vehicle_rate, dt)
     pp_f, pp_w = perceive(f_p, w_p, dt)
@@ -130,6 +131,10 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
             "correlation": _correlation(raw_v[:, i], raw_p[:, i]),
             "rms_error": float(np.sqrt(np.mean((raw_v[:, i] - raw_p[:, i]) ** 2))),
         }
+        # the otolith's static gain scales the sustained force; judge its deviation from upright
+        # rest (0.4 g on z) against the threshold
+        rest = 0.4 * cfg.gravity if name == "f_z" else 0.0
+        channels[name].update(cue_errors(vehicle[:, i] - rest, platform[:, i] - rest, THRESHOLDS[i]))
     rods = batch_rod_positions(geom, series.posture)
     limit = geom.rod_limit
     lim = cfg.limits
@@ -150,10 +155,12 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
 
 def format_quality(report: dict) -> str:
     """The figures as a short table."""
-    lines = ["channel  perceived corr  perceived rms err (vehicle rms)  raw corr  raw rms err"]
+    lines = ["channel  perceived corr  perceived rms err (vehicle rms)  raw corr  raw rms err"
+             "  false cues  missed cues"]
     for name, c in report["channels"].items():
         lines.append(f"{name:7s}  {c['perceived_correlation']:14.3f}  {c['perceived_rms_error']:9.4f} "
-                     f"({c['perceived_rms_vehicle']:.4f}){'':12s}  {c['correlation']:8.3f}  {c['rms_error']:11.4f}")
+                     f"({c['perceived_rms_vehicle']:.4f}){'':12s}  {c['correlation']:8.3f}  {c['rms_error']:11.4f}"
+                     f"  {100 * c['false_cue_share']:9.1f}%  {100 * c['missed_cue_share']:10.1f}%")
     w = report["workspace"]
     lines.append(f"workspace: max rod {w['max_rod_mm']:.1f} mm of {w['rod_limit_mm']:.1f} mm "
                  f"({100 * w['rod_use']:.0f} %), beyond 80 %: {100 * w['time_beyond_80pct']:.1f} % of the time")

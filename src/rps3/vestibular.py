@@ -23,7 +23,9 @@ go through the same models, and the perceived signals are compared.
   themselves), and between 1/tau_L and 1/tau_S (0.03-30 Hz) the gain is about 1.
 
 Each model is an :class:`LtiModel` (continuous transfer function, exact ZOH discretisation);
-:func:`perceive` filters a whole series.
+:func:`perceive` filters a whole series. :data:`THRESHOLDS` are the perception thresholds of
+Reid & Nahon 1985 (0.17 / 0.17 / 0.28 m/s^2, 3.0 / 3.6 / 2.6 deg/s), with which
+:func:`cue_errors` counts false and missed cues.
 """
 from __future__ import annotations
 
@@ -32,6 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 
 OTOLITH_YOUNG_MEIRY = {"gain": 0.4, "tau_a": 13.2, "tau_l": 5.33, "tau_s": 0.66}
+#: perception thresholds of the perceived signals as Reid & Nahon 1985 tabulate them: specific
+#: force x, y, z (m/s^2) and angular rate roll, pitch, yaw (3.0, 3.6, 2.6 deg/s)
+THRESHOLDS = (0.17, 0.17, 0.28, np.radians(3.0), np.radians(3.6), np.radians(2.6))
 CANAL_TELBAN_CARDULLO = {"tau_l": 5.73, "tau_s": 0.005, "tau_a": 80.0}
 
 
@@ -94,3 +99,15 @@ def perceive(specific_force, angular_rate, dt: float) -> tuple[np.ndarray, np.nd
     perceived_f = oto.filter(f - f0, dt) + oto.static_gain * f0
     perceived_w = canal.filter(w - w[0], dt) + canal.static_gain * w[0]
     return perceived_f, perceived_w
+
+
+def cue_errors(vehicle, platform, threshold: float) -> dict:
+    """Perceived vehicle against perceived platform on one channel, judged at a perception
+    threshold: ``false_cue_share``, the share of the time the platform's motion is perceived
+    (|p| > threshold) while the vehicle's is not, or with the opposite sign; ``missed_cue_share``,
+    the share of the time the vehicle's is perceived and the platform's is not."""
+    v, p = np.asarray(vehicle, float), np.asarray(platform, float)
+    felt_v, felt_p = np.abs(v) > threshold, np.abs(p) > threshold
+    false = felt_p & (~felt_v | (np.sign(p) != np.sign(v)))
+    missed = felt_v & ~felt_p
+    return {"false_cue_share": float(np.mean(false)), "missed_cue_share": float(np.mean(missed))}
