@@ -15,8 +15,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("cueing", help="motion cueing of a telemetry file and its quality figures",
@@ -115,8 +113,7 @@ def plot(path: Path, geom, cfg, dt: float, run) -> Path:
     axes[0].legend(loc="upper right", ncol=4, fontsize=8)
     ax = axes[-1]
     box = cfg.limits.box()
-    for j, (name, scale, unit) in enumerate((("roll", 1.0, "rad"), ("pitch", 1.0, "rad"),
-                                             ("heave", 1.0, "m"))):
+    for j, name in enumerate(("roll", "pitch", "heave")):
         ax.plot(t, s.posture[:, j] / box[j], lw=1.0, label=f"{name} / box")
     ax.axhline(1.0, color="k", lw=0.6)
     ax.axhline(-1.0, color="k", lw=0.6)
