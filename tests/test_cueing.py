@@ -656,7 +656,7 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
         port = h.node.live.receiver.port
         episode = h.schedule[0]
         h.deliver(h.c.EPISODE, String(data=episode.to_json()))
-        assert h.sent == []
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(0)]         # desired(0) at once
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         encoder = ros.state_encoder(h.c.ROD_NAMES)
         for k in range(400):
@@ -666,7 +666,9 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
             time.sleep(0.0005)
             h.deliver(h.c.JOINT_STATES, encoder.encode(episode.stamp_ns(k), position=np.zeros(3)))
         tx.close()
-        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k + 1) for k in range(400)]
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k) for k in range(401)]
+        first = h.sent[0].points[0]
+        assert list(first.positions[3:]) == [0.0, 0.0, 0.0] and list(first.velocities[3:]) == [0.0] * 3
         values = h.node.diagnostic_values()
         assert values["udp.size"] == 1 and values["input.accepted"] >= 390
         # socket -> reference: the packets waited at most one measurement period (~0.5 ms here)

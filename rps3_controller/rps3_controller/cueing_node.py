@@ -96,6 +96,10 @@ class CueingNode(ros.GraphNode):
         self.took_episode(episode.index)
         if self.plan is not None:
             self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
+        else:                                   # live: from rest, desired(0) at once
+            self.live.reset()
+            self.publish(0, self.live.step())
+            self.next_k = 1
 
     def on_status(self, msg: String) -> None:
         status = json.loads(msg.data)

@@ -195,6 +195,12 @@ class InputGuard:
         self.output = value
         return value[:3], value[3:]
 
+    def restart(self, now: float) -> None:
+        """A new episode: the input blends in again from the neutral input (counters kept)."""
+        self.blend_from = self.neutral.copy()
+        self.blend_start = now
+        self.output = self.neutral.copy()
+
     @property
     def refused(self) -> int:
         return sum(self.counts[k] for k in self.REASONS)
@@ -531,6 +537,12 @@ class LiveCueing:
         if newest is not None:
             self.latency.append(_time.monotonic() - newest)
         return ref
+
+    def reset(self, now: float | None = None) -> None:
+        """A new episode starts from rest at the neutral posture (the plant's initial state): the
+        cueing's filters from rest, the input blended in again from neutral."""
+        self.runner.cueing.reset()
+        self.runner.guard.restart(_time.monotonic() if now is None else now)
 
     def latency_figures(self) -> dict:
         if not self.latency:
