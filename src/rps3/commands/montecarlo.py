@@ -14,7 +14,11 @@ the issue's targets, and writes
   "limit_cycle"}}}], "timing"}`` (SI, relative values as fractions);
 * ``<out>/montecarlo.png``: the distributions.
 
-Runs over local processes (``--jobs``, default every CPU), or on a Dask cluster with
+``--load-step 50`` (or -50) adds a mid-run load change on every plant (an occupant sits down or
+stands up at ``--load-step-time``), reported as each controller's recovery time.
+
+The computational delay is the plant's (``simulation.command_delay`` in platform.yaml, drawn on
+the 0.1 ms substep grid). Runs over local processes (``--jobs``, default every CPU), or on a Dask cluster with
 ``--scheduler tcp://HOST:8786`` (the same tasks and the same results; the workers need this
 package installed). A progress bar goes to stderr.
 """
