@@ -141,6 +141,7 @@ def local_campaign():
                         controllers=("PID", "ARCPI"), progress=False)
 
 
+@pytest.mark.slow
 def test_a_tiny_campaign_runs_each_plant_with_its_own_identification(local_campaign):
     plants = local_campaign["plants"]
     assert [p["index"] for p in plants] == [0, 1]
@@ -160,6 +161,7 @@ def test_a_tiny_campaign_runs_each_plant_with_its_own_identification(local_campa
     assert local_campaign["summary"]["controllers"]["ARCPI"]["roll"]["e_rms_rel"]["n"] == 2
 
 
+@pytest.mark.slow
 def test_the_same_campaign_on_a_local_dask_cluster_gives_the_same_result(local_campaign):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -171,6 +173,7 @@ def test_the_same_campaign_on_a_local_dask_cluster_gives_the_same_result(local_c
     assert _comparable(remote) == _comparable(local_campaign)
 
 
+@pytest.mark.slow
 def test_the_command_writes_json_and_figure(tmp_path, capsys):
     from rps3.cli import main
     code = main(["montecarlo", "--plants", "1", "--controllers", "PID", "--duration", "10",
@@ -198,6 +201,7 @@ def test_recovery_after_a_step_is_the_time_until_the_error_is_back_in_its_band()
     assert rec[1] == pytest.approx(3.0, abs=2e-3) and rec[2] == 0.0
 
 
+@pytest.mark.slow
 def test_a_campaign_with_a_load_step_reports_recovery():
     campaign = run_campaign(CFG, plants=1, seed=2, jobs=1, duration=10.0, controllers=("PID",),
                             progress=False, load_step_mass=50.0, load_step_time=6.0)
