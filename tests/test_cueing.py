@@ -419,6 +419,11 @@ def test_rod_reference_matches_the_kinematics(cfg, geom):
         for order, value in ((1, v), (2, a), (3, j)):
             numeric = (plus[order - 1] - minus[order - 1]) / (2 * d)
             assert np.allclose(value, numeric, rtol=1e-5, atol=1e-6 * max(1.0, np.max(np.abs(value))))
+    from rps3.cueing import _rod_positions
+    q = series.posture[::50]
+    compiled = _rod_positions(q, geom.platform_radius, geom.home_height, geom.mid_stroke_length,
+                              geom.platform_joints, geom.base_joints)
+    assert np.allclose(compiled, batch_rod_positions(geom, q), rtol=0, atol=1e-14)
     cue = MotionCueing(cfg, DT)
     ref = reference_of(geom, 0.0, cue.step(f[0], w[0]))
     assert ref.source.posture_dddot[ref.index].shape == (3,)

@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 from .config.cueing import INTEGRATIONS, CueingConfig, HighPassConfig
@@ -345,16 +346,42 @@ def rod_reference(geom, posture, posture_dot, posture_ddot, posture_dddot):
     its first three derivatives (chain rule), so the polynomial gives them exactly up to the
     stencil's truncation (the rod's 9th derivative h^8: below 1e-9 here) and round-off (~1e-8 m/s^3
     at h = 2 ms)."""
-    from .trajectory import batch_rod_positions
     h = _ROD_STEP * np.arange(-_HALF, _HALF + 1)[:, None]
     q = (np.asarray(posture) + np.asarray(posture_dot) * h + np.asarray(posture_ddot) * h ** 2 / 2.0
          + np.asarray(posture_dddot) * h ** 3 / 6.0)
-    rods = batch_rod_positions(geom, q)
+    rods = _rod_positions(q, geom.platform_radius, geom.home_height, geom.mid_stroke_length,
+                          geom.platform_joints, geom.base_joints)
     d = _stencil() @ rods
     return rods[_HALF].copy(), d[0], d[1], d[2]
 
 
 _STENCIL: list = []
+
+
+@njit(cache=True)
+def _rod_positions(q, r, home, length, platform_joints, base_joints):
+    """Eqs. (1)-(3) for (n, 3) postures, as rps3.trajectory.batch_rod_positions computes them (the
+    tests compare the two), in one compiled loop: the live path's 9-posture stencil costs a few
+    microseconds instead of a few hundred."""
+    n = q.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        sa, ca = math.sin(q[k, 0]), math.cos(q[k, 0])
+        sb, cb = math.sin(q[k, 1]), math.cos(q[k, 1])
+        gamma = -math.atan(sa * sb / (ca + cb))                      # Eq. (2)
+        sg, cg = math.sin(gamma), math.cos(gamma)
+        p = (0.5 * r * (cb * cg + sa * sb * sg - ca * cg), r * cb * sg, home + q[k, 2])
+        rot = ((cb * cg, -cb * sg, sb),                                # Eq. (1): Rx Ry Rz
+               (sa * sb * cg + ca * sg, ca * cg - sa * sb * sg, -sa * cb),
+               (sa * sg - ca * sb * cg, ca * sb * sg + sa * cg, ca * cb))
+        for i in range(3):
+            norm2 = 0.0
+            for row in range(3):
+                leg = (rot[row][0] * platform_joints[i, 0] + rot[row][1] * platform_joints[i, 1]
+                       + rot[row][2] * platform_joints[i, 2] + p[row] - base_joints[i, row])
+                norm2 += leg * leg
+            out[k, i] = math.sqrt(norm2) - length                      # Eq. (3)
+    return out
 
 
 def _stencil() -> np.ndarray:
