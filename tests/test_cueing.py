@@ -509,6 +509,32 @@ def test_udp_receiver_counts_what_it_cannot_decode():
         rx.close()
 
 
+def test_telemetry_sent_over_udp_is_cued_as_the_file_is(cfg, geom):
+    """The sample drive played as packets (10x real time) and received: the same samples, in order."""
+    from rps3.cueing_input import send_telemetry
+    from rps3.cueing_quality import sample_drive
+    drive = sample_drive(duration=3.0)
+    samples = [VehicleSample(float(t), tuple(f), tuple(w), tuple(a)) for t, f, w, a in
+               zip(drive.time, drive.specific_force, drive.angular_rate, drive.attitude)]
+    rx = UdpReceiver(0)
+    try:
+        import threading
+        sender = threading.Thread(target=send_telemetry, args=(samples, "127.0.0.1", rx.port, 10.0))
+        sender.start()
+        got = []
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and len(got) < len(samples):
+            got += rx.poll()
+            time.sleep(0.002)
+        sender.join()
+    finally:
+        rx.close()
+    assert [s.sequence for s, _ in got] == list(range(len(samples)))
+    assert np.allclose([s.specific_force for s, _ in got], drive.specific_force)
+    arrivals = np.array([a for _, a in got])
+    assert 0.2 < arrivals[-1] - arrivals[0] < 0.6          # 3 s of telemetry at 10x
+
+
 # ---- IMU bag --------------------------------------------------------------------------------------
 def _write_imu_bag(path, n=50, orientation=True):
     from rosbags.typesys import Stores, get_typestore

@@ -346,16 +346,36 @@ def rod_reference(geom, posture, posture_dot, posture_ddot, posture_dddot):
     its first three derivatives (chain rule), so the polynomial gives them exactly up to the
     stencil's truncation (the rod's 9th derivative h^8: below 1e-9 here) and round-off (~1e-8 m/s^3
     at h = 2 ms)."""
-    h = _ROD_STEP * np.arange(-_HALF, _HALF + 1)[:, None]
-    q = (np.asarray(posture) + np.asarray(posture_dot) * h + np.asarray(posture_ddot) * h ** 2 / 2.0
-         + np.asarray(posture_dddot) * h ** 3 / 6.0)
-    rods = _rod_positions(q, geom.platform_radius, geom.home_height, geom.mid_stroke_length,
-                          geom.platform_joints, geom.base_joints)
-    d = _stencil() @ rods
-    return rods[_HALF].copy(), d[0], d[1], d[2]
+    out = _rod_reference(np.asarray(posture, float), np.asarray(posture_dot, float),
+                         np.asarray(posture_ddot, float), np.asarray(posture_dddot, float), _ROD_STEP,
+                         _stencil(), geom.platform_radius, geom.home_height, geom.mid_stroke_length,
+                         geom.platform_joints, geom.base_joints)
+    return out[0], out[1], out[2], out[3]
 
 
 _STENCIL: list = []
+
+
+@njit(cache=True)
+def _rod_reference(q0, q1, q2, q3, step, weights, r, home, length, platform_joints, base_joints):
+    """rod_reference's stencil in one compiled call: rows rods and their three derivatives (4, 3)."""
+    m = weights.shape[1]
+    half = m // 2
+    q = np.empty((m, 3))
+    for j in range(m):
+        h = (j - half) * step
+        for a in range(3):
+            q[j, a] = q0[a] + h * (q1[a] + h * (q2[a] / 2.0 + h * q3[a] / 6.0))
+    rods = _rod_positions(q, r, home, length, platform_joints, base_joints)
+    out = np.zeros((4, 3))
+    for i in range(3):
+        out[0, i] = rods[half, i]
+        for o in range(3):
+            acc = 0.0
+            for j in range(m):
+                acc += weights[o, j] * rods[j, i]
+            out[o + 1, i] = acc
+    return out
 
 
 @njit(cache=True)

@@ -345,7 +345,9 @@ def read_imu_bag(path, topic: str | None = None) -> list:
     """Samples from the sensor_msgs/Imu messages of a rosbag2 MCAP bag (rps3.bag.read_messages:
     rosbags, no rclpy), in log order: time = header stamp, specific force = linear_acceleration,
     rate = angular_velocity, attitude from orientation (zeros when orientation_covariance[0] = -1,
-    the message's "no orientation"). ``topic`` None: every topic whose type is sensor_msgs/Imu."""
+    the message's "no orientation"). ``topic`` None: every topic whose type is sensor_msgs/Imu.
+    The IMU's frame is taken as the body frame of REP 103 (x forward, y left, z up), which is the
+    cueing's (ISO 8855)."""
     from .bag import BagError, read_metadata, read_messages
     try:
         info = read_metadata(Path(path))
@@ -410,6 +412,28 @@ def decode_packet(data: bytes) -> VehicleSample:
         raise PacketError("version", f"packet version {version}: expected {VERSION}")
     att = tuple(values[6:9]) if flags & ATTITUDE_VALID else (0.0, 0.0, 0.0)
     return VehicleSample(t, tuple(values[0:3]), tuple(values[3:6]), att, sequence=seq)
+
+
+def send_telemetry(samples, host: str, port: int, speed: float = 1.0, sleep=_time.sleep) -> int:
+    """Play samples as UDP packets at their own pace (``speed`` x real time), as a sim-rig tool
+    would send them; returns the packets sent. Sequence numbers count from 0."""
+    if not speed > 0.0:
+        raise ValueError(f"speed = {speed}: must be > 0")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    start, t0, sent = _time.monotonic(), None, 0
+    try:
+        for k, s in enumerate(samples):
+            if t0 is None and math.isfinite(s.time):
+                t0 = s.time
+            if t0 is not None and math.isfinite(s.time):
+                wait = start + (s.time - t0) / speed - _time.monotonic()
+                if wait > 0.0:
+                    sleep(wait)
+            sock.sendto(encode_packet(k, s.time, s.specific_force, s.angular_rate, s.attitude), (host, port))
+            sent += 1
+    finally:
+        sock.close()
+    return sent
 
 
 class UdpReceiver:

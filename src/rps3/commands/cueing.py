@@ -31,6 +31,9 @@ def _arguments(p) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figure")
     p.add_argument("--write-sample", type=Path, default=None,
                    help="write the sample drive as telemetry CSV to this path and stop")
+    p.add_argument("--send", default=None, metavar="udp:[HOST:]PORT",
+                   help="instead of cueing: play SOURCE (or the sample drive) as UDP packets, in real time")
+    p.add_argument("--speed", type=float, default=1.0, help="--send: playback speed (x real time)")
 
 
 def main(args) -> int:
@@ -69,6 +72,18 @@ def main(args) -> int:
     if not samples:
         print(f"rps3 cueing: {name}: no samples", file=sys.stderr)
         return 2
+    if args.send is not None:
+        from ..cueing_input import parse_source, send_telemetry
+        try:
+            kind, (host, port) = parse_source(args.send)
+        except (TelemetryError, TypeError, ValueError):
+            kind = None
+        if kind != "udp":
+            print(f"rps3 cueing: --send {args.send!r}: expected udp:[HOST:]PORT", file=sys.stderr)
+            return 2
+        sent = send_telemetry(samples, host, port, args.speed)
+        print(f"{name}: {sent} packets sent to {host}:{port}")
+        return 0
     run = run_telemetry(samples, cfg, dt)
     counts = {**run.counts, **reader_counts}
     report = cueing_quality(geom, cfg, dt, run.specific_force, run.angular_rate, run.series)
