@@ -756,8 +756,40 @@ def test_tilt_coordination_is_not_perceived_as_a_rotation(cfg, geom):
     f, w = at_rest(n)
     f[1000:21000, 0] = -6.0
     series = cue_series(cfg, f, w, DT)
-    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, DT, cfg.gravity)
+    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, DT, cfg.gravity,
+                               cfg.occupant.head_height)
     perceived_f, perceived_w = perceive(f_p, w_p, DT)
     assert np.max(np.abs(perceived_w[:, 1])) < THRESHOLDS[4]
     assert np.max(np.abs(perceived_w[:, 0])) < THRESHOLDS[3]
     assert perceived_f[20000, 0] < -0.17                 # felt: beyond the surge threshold, backwards
+
+
+def test_platform_motion_gives_gravity_through_the_tilt_and_the_heave_acceleration(geom):
+    """The occupant's specific force on the board: a held tilt gives f_x = -g sin(pitch),
+    f_y = g sin(roll) (the signs the tilt coordination relies on); a heave sine adds its
+    acceleration to f_z; the head above O_B feels a pitch acceleration as surge."""
+    from rps3.cueing_quality import platform_motion
+    n = 2000
+    q = np.zeros((n, 3))
+    q[:, 0], q[:, 1] = -0.05, 0.08
+    f, w = platform_motion(geom, q, np.zeros((n, 3)), DT, G)
+    assert np.allclose(f[5:-5, 0], -G * math.sin(0.08), atol=2e-3)
+    assert np.allclose(f[5:-5, 1], G * math.sin(-0.05) * math.cos(0.08), atol=2e-3)
+    assert np.allclose(w, 0.0)
+    t = np.arange(n) * DT
+    q = np.zeros((n, 3))
+    q[:, 2] = 0.02 * np.sin(2 * np.pi * 1.0 * t)
+    dq = np.zeros((n, 3))
+    dq[:, 2] = 0.02 * 2 * np.pi * np.cos(2 * np.pi * t)
+    f, w = platform_motion(geom, q, dq, DT, G)
+    expected = G - 0.02 * (2 * np.pi) ** 2 * np.sin(2 * np.pi * t)
+    assert np.allclose(f[5:-5, 2], expected[5:-5], atol=1e-3)
+    q = np.zeros((n, 3))
+    q[:, 1] = 0.5 * 2.0 * t ** 2                      # pitch accelerating at 2 rad/s^2 from rest
+    dq = np.zeros((n, 3))
+    dq[:, 1] = 2.0 * t
+    f, w = platform_motion(geom, q, dq, DT, G, head_height=0.8)
+    # early on (small angle) the head 0.8 m up is pushed forward at 0.8 x 2 m/s^2, gravity backward
+    k = 100
+    assert f[k, 0] == pytest.approx(0.8 * 2.0 - G * math.sin(q[k, 1]), abs=0.05)
+    assert w[k, 1] == pytest.approx(dq[k, 1], rel=1e-3)

@@ -7,9 +7,9 @@ occupant feels it, and the figures (issue 16, "Quality, measured").
   kinematic acceleration, body rate and attitude at 100 Hz (what a game's telemetry gives), and
   as the occupant's specific force (acceleration + gravity through the attitude).
 * :func:`platform_motion`: the occupant's specific force and angular rate on the platform, from
-  the posture series: O_B's position by Eqs. (1)-(3) (parasitic x, y and yaw included), its
-  acceleration by differences, rotated into the board frame, with gravity; the board's angular
-  velocity from the twist Jacobian.
+  the posture series: the head's position (``occupant.head_height`` above O_B, O_B by Eqs. (1)-(3)
+  with the parasitic x, y and yaw), its acceleration by differences, rotated into the board frame,
+  with gravity; the board's angular velocity from the twist Jacobian.
 * :func:`cueing_quality`: vehicle and platform through the same vestibular models
   (rps3.vestibular: Young & Meiry otolith, Fernandez & Goldberg / Telban & Cardullo canals), then
   per channel the correlation and the RMS error of the perceived signals, the shares of false and
@@ -93,11 +93,13 @@ def resample(time, values, dt: float, duration: float) -> np.ndarray:
     return np.asarray(values)[idx]
 
 
-def platform_motion(geom, posture, posture_dot, dt: float, gravity: float):
-    """The occupant's specific force (N,3) and angular rate (N,3) on the board, board frame."""
+def platform_motion(geom, posture, posture_dot, dt: float, gravity: float, head_height: float = 0.0):
+    """The occupant's specific force (N,3) and angular rate (N,3) on the board, board frame, at
+    the head ``head_height`` above O_B (the board's rotations accelerate it)."""
     from .trajectory import _batch_pose, batch_twist_jacobian
     position, rot, _, _ = _batch_pose(geom, posture, partials=False)
-    acc = np.gradient(np.gradient(position, dt, axis=0), dt, axis=0)
+    head = position + head_height * rot[:, :, 2]                       # O_B + R [0, 0, h]
+    acc = np.gradient(np.gradient(head, dt, axis=0), dt, axis=0)
     f_base = acc + np.array([0.0, 0.0, gravity])
     f_board = np.einsum("nji,nj->ni", rot, f_base)                  # R^T f
     twist = np.einsum("nij,nj->ni", batch_twist_jacobian(geom, posture), posture_dot)
@@ -116,7 +118,8 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
     vehicle's specific force and rate on the same grid (N, 3 each)."""
     from .trajectory import batch_rod_positions
     from .vestibular import THRESHOLDS, cue_errors, perceive
-    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, dt, cfg.gravity)
+    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, dt, cfg.gravity,
+                               cfg.occupant.head_height)
     pv_f, pv_w = perceive(vehicle_force, vehicle_rate, dt)
     pp_f, pp_w = perceive(f_p, w_p, dt)
     vehicle = np.hstack([pv_f, pv_w])

@@ -108,7 +108,7 @@ def plot(path: Path, geom, cfg, dt: float, run) -> Path:
     from ..cueing_quality import platform_motion
     from ..vestibular import perceive
     s = run.series
-    f_p, w_p = platform_motion(geom, s.posture, s.posture_dot, dt, cfg.gravity)
+    f_p, w_p = platform_motion(geom, s.posture, s.posture_dot, dt, cfg.gravity, cfg.occupant.head_height)
     pv_f, pv_w = perceive(run.specific_force, run.angular_rate, dt)
     pp_f, pp_w = perceive(f_p, w_p, dt)
     t = s.time

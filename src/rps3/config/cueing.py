@@ -124,6 +124,13 @@ class InputConfig:
 
 
 @dataclass(frozen=True)
+class OccupantConfig:
+    """Where the occupant's vestibular system sits, for the quality figures (rps3.cueing_quality)."""
+    head_height: float = quantity(unit="m", lo=0.0, hi=2.0,
+                                  doc="head above O_B (board frame z): rotations accelerate it")
+
+
+@dataclass(frozen=True)
 class CueingConfig:
     translational: TranslationalConfig
     rotational: RotationalConfig
@@ -131,6 +138,7 @@ class CueingConfig:
     limits: LimitsConfig
     smoothing: SmoothingConfig
     input: InputConfig
+    occupant: OccupantConfig
     gravity: float = quantity(9.80665, unit="m/s^2", lo=9.0, hi=10.5)
 
     def channels(self) -> dict[str, HighPassConfig]:

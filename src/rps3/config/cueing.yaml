@@ -82,3 +82,8 @@ input:
   resume_time: "0.5 s"         # after a loss, blend from the faded input onto live data
   max_specific_force: 1500.0   # ~150 g: a 50 g crash passes (and is soft-limited), garbage does not
   max_angular_rate: 100.0      # rad/s
+
+occupant:
+  # The telemetry is the motion at the occupant's head; the platform's is judged there too
+  # (rps3.cueing_quality): a seated adult's head about 0.8 m above the seat's reference point.
+  head_height: "0.8 m"
