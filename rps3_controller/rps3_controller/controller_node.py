@@ -90,8 +90,15 @@ class ControllerNode(EpisodeNode):
         self.newest_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
         self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
-        self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
-        self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
+        # Real time: only the measurement wakes the controller; desired (published ahead) and
+        # the estimates are taken when it acts, the newest of each held (one wake-up per sample)
+        self.polled = []
+        if self.clock_mode == "lockstep":
+            self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
+            self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
+        else:
+            self.polled = [(self.batch_subscription(c.DESIRED, JointTrajectory), self.on_desired),
+                           (self.batch_subscription(c.ESTIMATES, JointState), self.on_estimates)]
         self.plant_gate = None                    # the plant/driver's latest GateStatus
         self.subscription(c.VALVE_GATE, String, self.on_valve_gate)
         self.joined = False                       # lockstep: the plant took this episode's first answer
@@ -140,13 +147,13 @@ class ControllerNode(EpisodeNode):
         stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
         if stamp is not None:
             self.newest_desired = max(stamp, self.newest_desired or stamp)
-            self.advance()
+            self.changed()
 
     def on_estimates(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, convert.estimates, self.estimates)
         if stamp is not None:
             self.newest_estimate = max(stamp, self.newest_estimate or stamp)
-            self.advance()
+            self.changed()
 
     def on_valve_gate(self, msg: String) -> None:
         from rps3.safety import InputRejected
@@ -194,6 +201,14 @@ class ControllerNode(EpisodeNode):
         episode, core = self.episode, self.core
         if core is None:
             return
+        if self.polled and not self.deferring:
+            self.deferring = True
+            try:
+                for reader, handler in self.polled:
+                    for raw, _ in reader.take():
+                        handler(raw)
+            finally:
+                self.deferring = False
         lockstep = self.clock_mode == "lockstep"
         if lockstep and not self.joined and not self.join(episode):
             return

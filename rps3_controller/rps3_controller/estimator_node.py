@@ -98,7 +98,7 @@ def _finite_array(data: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
 
 class EstimatorNode(EpisodeNode):
     def __init__(self):
-        super().__init__(c.ESTIMATOR_NODE.node_name)
+        super().__init__(c.ESTIMATOR_NODE.node_name, batched=True)
         self.commands: dict[int, np.ndarray] = {}
         self.core: EstimatorStep | None = None
         self.k = 0
@@ -128,8 +128,12 @@ class EstimatorNode(EpisodeNode):
         from rps3.supervisor import LoopTiming
         self.loop_timing = LoopTiming(self.dt)
         self.pub = self.publisher(c.ESTIMATES, JointState)
+        self.unpublished = None          # real time: the newest estimate of a batch, sent once it is in
         self.encoder = ros.state_encoder(c.ESTIMATE_NAMES)     # published as CDR bytes (1 kHz)
-        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
+        if self.batches:
+            self.batched_input(c.VALVE_VOLTAGES, JointState, self.on_command)
+        else:
+            self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
 
     def configure(self, episode: c.Episode) -> None:
         self.prune(self.commands, episode.stamp_ns(0))
@@ -178,15 +182,20 @@ class EstimatorNode(EpisodeNode):
         if stamp is not None:
             if self.newest_command is None or stamp > self.newest_command[0]:
                 self.newest_command = (stamp, self.commands[stamp])
-            self.advance()
+            self.changed()
 
     def applied_command(self, stamp: int):
         """Real time, u(k-1) missing: what the valves got - the newest command, which the plant
         holds, until its watchdog (command_timeout) puts them at null. A dead controller's last
         command must not be folded in for as long as it stays dead."""
-        if self.newest_command is None:
+        older = [s for s in self.commands if s < stamp]
+        if older:
+            newest = max(older)
+            u = self.commands[newest]
+        elif self.newest_command is not None and self.newest_command[0] < stamp:
+            newest, u = self.newest_command       # (a batch may hold commands after this sample)
+        else:
             return None
-        newest, u = self.newest_command
         return u if stamp - newest <= self.command_timeout_ns else self.null_voltage
 
     def decode_command(self, msg) -> object:
@@ -210,7 +219,7 @@ class EstimatorNode(EpisodeNode):
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
             if not lockstep:
-                sample = self.newest_sample(episode)
+                sample = self.oldest_sample(episode, self.k)
                 if sample is None:
                     return
                 self.k, stamp = sample
@@ -239,7 +248,10 @@ class EstimatorNode(EpisodeNode):
             estimate = core.update(self.k, measurement, u_previous, first=self.first)
             theta, theta_b = estimate.theta, estimate.theta_b
             self.first = False
-            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            if lockstep or not self.deferring:
+                self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            else:
+                self.unpublished = (stamp, theta, theta_b)
             if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:
                 self.keep_checkpoint(episode, theta, theta_b)
             self.loop_timing.tick(time.monotonic())
@@ -249,6 +261,14 @@ class EstimatorNode(EpisodeNode):
                 for buffer in (self.rods, self.pressures, self.commands):
                     self.prune(buffer, stamp - c.CONTROL_PERIOD_NS)
 
+
+    def after_batch(self) -> None:
+        """Real time: one estimate per batch, the newest (the controller acts on the newest it
+        holds; the estimate moves slowly)."""
+        if self.unpublished is not None:
+            stamp, theta, theta_b = self.unpublished
+            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            self.unpublished = None
 
     def diagnostic_values(self) -> dict:
         from rps3.supervisor import estimator_health

@@ -213,7 +213,7 @@ class EpisodeNode(ros.GraphNode):
     joint_states(k) + pressures(k) by stamp. Subclasses implement :meth:`configure` and
     :meth:`advance` (called whenever new samples may complete a step)."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, batched: bool = False):
         super().__init__(name)
         self.settings = settings_of(self.options)
         self.scenario = scenario_of(self.options)
@@ -227,9 +227,46 @@ class EpisodeNode(ros.GraphNode):
         self.rejected = 0
         self.subscription(c.EPISODE, String, self.on_episode)
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
-        # 1 kHz streams arrive raw and are read straight from the CDR buffer (rps3_msgs_py.cdr)
-        self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
-        self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)
+        # 1 kHz streams arrive raw and are read straight from the CDR buffer (rps3_msgs_py.cdr).
+        # A node off the critical path (``batched``) takes them in real time in batches, every
+        # ``take_period``, and advances once per batch (ros.GraphNode.batch_subscription).
+        self.batches: list[tuple[object, object]] = []     # (BatchSubscription, handler)
+        self.deferring = False
+        if batched and self.clock_mode != "lockstep":
+            self.declare_parameter("take_period", 0.01, ros.describe(
+                "real time: seconds (steady clock) between two takes of the 1 kHz inputs", 0.001, 0.2))
+            self.batched_input(c.JOINT_STATES, JointState, self.on_rods)
+            self.batched_input(c.PRESSURES, JointState, self.on_pressures)
+            self.create_timer(self.get_parameter("take_period").value, self.take_batches,
+                              clock=ros.steady_clock())
+        else:
+            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
+            self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)
+
+    def batched_input(self, topic: c.Topic, msg_type, handler) -> None:
+        """Take ``topic`` in batches (:meth:`take_batches`), each message through ``handler``."""
+        self.batches.append((self.batch_subscription(topic, msg_type), handler))
+
+    def take_batches(self) -> None:
+        """Every batched input's queued messages through its handler, then one advance (with
+        ``deferring`` still set: a node may send one result per batch), then :meth:`after_batch`."""
+        self.deferring = True
+        try:
+            for reader, handler in self.batches:
+                for raw, _ in reader.take():
+                    handler(raw)
+            self.advance()
+        finally:
+            self.deferring = False
+        self.after_batch()
+
+    def after_batch(self) -> None:
+        """What a batched node sends once per batch (nothing by default)."""
+
+    def changed(self) -> None:
+        """A sample was stored: advance now, or once the batch is in."""
+        if not self.deferring:
+            self.advance()
 
     # ---- episodes ----------------------------------------------------------------------------
     def on_episode(self, msg: String) -> None:
@@ -302,11 +339,11 @@ class EpisodeNode(ros.GraphNode):
         if stamp is not None:
             if self.rod_history is not None:
                 self.rod_history.add(stamp, self.rods[stamp])
-            self.advance()
+            self.changed()
 
     def on_pressures(self, raw: bytes) -> None:
         if self.store(raw, cdr.JointStateView, convert.pressures, self.pressures) is not None:
-            self.advance()
+            self.changed()
 
     def lockstep_resume(self, episode: c.Episode) -> None:
         """Lockstep, (re)started mid-episode: the transient-local history holds only the writer's
@@ -327,6 +364,17 @@ class EpisodeNode(ros.GraphNode):
         if newest is None or episode.index_of(newest) is None:
             return None
         return episode.index_of(newest), newest
+
+    def oldest_sample(self, episode: c.Episode, k: int):
+        """Real time, batched: (k', stamp) of the oldest complete measurement from sample ``k`` on,
+        or None; the incomplete ones before it (a half lost on the way) are dropped."""
+        first = episode.stamp_ns(k)
+        oldest = min((s for s in self.rods if s >= first and s in self.pressures), default=None)
+        if oldest is None or episode.index_of(oldest) is None:
+            return None
+        for buffer in (self.rods, self.pressures):
+            self.prune(buffer, oldest)
+        return episode.index_of(oldest), oldest
 
     def measurement(self, stamp: int, k: int):
         """measurement(k) once both halves arrived (None before), consumed from the buffers."""

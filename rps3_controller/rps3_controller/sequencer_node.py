@@ -38,6 +38,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import replace
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -46,6 +47,10 @@ from std_srvs.srv import Trigger
 from rps3_msgs_py import contract as c
 from rps3_msgs_py import ros
 from rps3_msgs_py.run import episodes, scenario_of, settings_of
+
+# Real time: an episode starts this long after its announcement (system clock), time for every
+# node to configure itself from it (the controller's reference model, warm kernels: ~0.5 s here).
+REAL_TIME_LEAD_NS = 1_500_000_000
 
 CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
 # s between the first and the last of the reports that show a reader's gap unchanged before it is
@@ -251,10 +256,22 @@ class SequencerNode(ros.GraphNode):
         self.behind_since = dict.fromkeys(self.followers, time.monotonic())
         self.moved_at = time.monotonic()
         self.last_progress = -1
+        if self.clock_mode != "lockstep":
+            self.schedule_on_the_wall_clock(index)
         episode = self.schedule[index]
         self.progress = (0, episode.samples)
         self.pub_episode.publish(String(data=episode.to_json()))
         print(f"{c.Status.EPISODE} {episode.index} {episode.phase} {episode.controller} {episode.samples}", flush=True)
+
+    def schedule_on_the_wall_clock(self, index: int) -> None:
+        """Real time: the episode starts REAL_TIME_LEAD_NS from now on the system clock (on the
+        1 ms grid), so that every sample's header.stamp is its ROS time, as a hardware driver
+        stamps it; the run configuration (latched) is sent again with the start."""
+        planned = self.schedule[index]
+        start = -(-(time.time_ns() + REAL_TIME_LEAD_NS) // c.CONTROL_PERIOD_NS) * c.CONTROL_PERIOD_NS
+        self.schedule[index] = replace(planned, start_ns=max(start, planned.start_ns))
+        self.config["episodes"][index] = json.loads(self.schedule[index].to_json())
+        self.pub_config.publish(String(data=json.dumps(self.config, sort_keys=True)))
 
     def on_status(self, msg: String) -> None:
         if self.current < 0 or self.waiting_identification:

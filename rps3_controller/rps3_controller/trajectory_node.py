@@ -4,7 +4,8 @@ Lockstep: publishes a window of ``lead`` samples ahead of the loop when an episo
 tops it up whenever the plant's episode_status reports progress (every 100 samples), so desired(k)
 is always there before measurement(k) and the node costs no 1 kHz subscription; ``lead`` stays
 well below the stream's QoS depth, so no unread sample is ever overwritten. Real time: publishes
-desired(k+1) as soon as it sees measurement(k) (a sample computed far ahead would be stale).
+desired up to ``real_time_lead`` samples ahead of the plant's newest sample, in one burst every
+``take_period`` (it takes joint_states in batches: no wake-up per sample).
 
 /diagnostics (beside the base report): the episode, samples published, the plan's workspace check
 (``plan.*``: stroke clearance and Jacobian condition of the checked trajectory, ERROR with the
@@ -54,7 +55,17 @@ class TrajectoryNode(ros.GraphNode):
         if self.clock_mode == "lockstep":
             self.subscription(c.EPISODE_STATUS, String, self.on_status)
         else:
-            self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
+            self.declare_parameter("real_time_lead", 20, ros.describe(
+                "real time: samples published ahead of the plant's newest one", 1, 1000, integer=True))
+            self.declare_parameter("take_period", 0.01, ros.describe(
+                "real time: seconds (steady clock) between two looks at the plant's progress "
+                "(joint_states taken in batches) and top-ups", 0.001, 0.1))
+            self.real_time_lead = self.get_parameter("real_time_lead").value
+            take = self.get_parameter("take_period").value
+            self.loop_timing = LoopTiming(take, budget=self.real_time_lead * dt)   # lead spent: late
+            self.rods = self.batch_subscription(c.JOINT_STATES, JointState)
+            self.create_timer(self.get_parameter("take_period").value, self.on_take,
+                              clock=ros.steady_clock())
 
     def on_episode(self, msg: String) -> None:
         episode = c.Episode.from_json(msg.data)
@@ -92,22 +103,28 @@ class TrajectoryNode(ros.GraphNode):
             self.loop_timing.tick(status["k"] * self.dt)
             self.publish_up_to(status["k"] + self.lead)
 
-    def on_rods(self, raw: bytes) -> None:
+    def on_take(self) -> None:
+        """Real time: desired up to real_time_lead samples ahead of the plant's newest sample
+        (before the first one, the episode's start), in one burst per take: the controller takes
+        them when it acts, so they cost it no wake-up of their own."""
+        batch = self.rods.take()
         if self.episode is None:
             return
-        try:
-            k = self.episode.index_of(cdr.stamp_ns(raw))
-        except (ValueError, cdr.CdrError):
-            return
-        if k is not None:
-            self.publish_up_to(k + 1)
+        newest = -1
+        for raw, _ in batch:
+            try:
+                k = self.episode.index_of(cdr.stamp_ns(raw))
+            except (ValueError, cdr.CdrError):
+                continue
+            if k is not None:
+                newest = max(newest, k)
+        self.publish_up_to(max(newest, 0) + self.real_time_lead)
+        if newest >= 0:
             self.loop_timing.tick(time.monotonic())
 
     def publish_up_to(self, k: int) -> None:
         episode = self.episode
         k = min(k, episode.samples - 1)
-        if self.clock_mode != "lockstep":
-            self.next_k = max(self.next_k, k)      # real time: no backlog of stale samples
         while self.next_k <= k:
             j = self.next_k
             self.pub.publish(ros.encode_desired(self.encoder, episode.stamp_ns(j), j,

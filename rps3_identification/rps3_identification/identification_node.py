@@ -9,8 +9,9 @@ too little or too poorly exciting data fails in one line with the counts and the
 publishes ``initial_parameters`` (theta_0 and the rigid-body model; latched, so a late joiner gets
 it) and ``identification_report`` (JSON). A second request while a solve runs is refused.
 
-The 1 kHz readers (``joint_states``, ``pressures``) exist only while the node may need them, since
-each costs this process and every publisher a reception per sample (issue 4):
+The 1 kHz readers (``joint_states``, ``pressures``) are taken in batches every ``take_period``
+(rps3_msgs_py.ros.GraphNode.batch_subscription) and exist only while the node may need them, since
+each costs this process and every publisher a reception per sample:
 
 * from start-up until the first sample arrives while the latest announced episode is not an
   identification one: the plant starts the run's first episode only when its expected joint_states
@@ -89,22 +90,33 @@ class IdentificationNode(ros.GraphNode):
         self.pub_report = self.publisher(c.IDENTIFICATION_REPORT, String)
         self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.sample_subscriptions: list = []
+        self.sample_subscriptions: list = []      # (BatchSubscription, collect)
         self.listen()                 # the plant's first episode waits for this joint_states reader
+        self.declare_parameter("take_period", 0.01, ros.describe(
+            "seconds (steady clock) between two takes of the queued samples", 0.001, 0.2))
+        self.create_timer(self.get_parameter("take_period").value, self.take, clock=ros.steady_clock())
         self.create_service(Trigger, c.IDENTIFY_SERVICE, self.on_identify)
 
     # ---- the stream readers (created and destroyed from executor callbacks only) -------------
     def listen(self) -> None:
         if not self.sample_subscriptions:
             self.sample_subscriptions = [
-                self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True),
-                self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)]
+                (self.batch_subscription(c.JOINT_STATES, JointState), self.on_rods),
+                (self.batch_subscription(c.PRESSURES, JointState), self.on_pressures)]
+
+    def take(self) -> None:
+        """The samples queued since the last take (batched readers: no wake-up per sample)."""
+        for reader, collect in list(self.sample_subscriptions):
+            for raw, _ in reader.take():
+                collect(raw)
+                if not self.sample_subscriptions:
+                    return                # stopped listening on this sample
 
     def stop_listening(self) -> None:
         if self.keep_listening or not self.sample_subscriptions:
             return
-        for sub in self.sample_subscriptions:
-            self.destroy_subscription(sub)
+        for reader, _ in self.sample_subscriptions:
+            self.destroy_batch_subscription(reader)
         self.sample_subscriptions = []
         with self.lock:
             self.close_collection()

@@ -7,9 +7,10 @@ Names are relative so that a whole platform runs under a namespace (``/p1/joint_
 ``/clock`` and ``/diagnostics`` are absolute by ROS convention (a namespaced platform in lockstep
 remaps its ``/clock`` into its namespace, see :func:`clock_remap`).
 
-Every 1 kHz stream carries the sample time t_k in ``header.stamp`` (sim time under lockstep):
-t_k = episode start + k * control period, and consumers match messages by this stamp, never by
-arrival order.
+Every 1 kHz stream carries the sample time t_k in ``header.stamp``, the sample's ROS time: sim
+time (/clock) under lockstep, system time in real time (the sequencer starts a real-time episode
+on the system clock, :class:`Episode`). t_k = episode start + k * control period, and consumers
+match messages by this stamp, never by arrival order.
 
 Layouts (all standard common_interfaces types, so every ROS tool reads the streams):
 
@@ -309,7 +310,8 @@ class Episode:
     ``index`` counts episodes from 0; ``phase`` picks the trajectory (the scenario's identification
     excitation or its tracking trajectory); ``controller`` PID | SMC | ARC | ARCPI; ``load`` the
     plant's load name; ``seed`` the plant's sensor-noise seed; ``samples`` N (the episode has
-    samples k = 0..N-1, the plant steps N-1 times); ``start_ns`` t_0 of the episode (sim time).
+    samples k = 0..N-1, the plant steps N-1 times); ``start_ns`` t_0 of the episode (sim time in
+    lockstep; in real time the system time it was announced for, a moment after the announcement).
     ``identification`` is the index of the identification episode whose result ARCPI uses (-1: none).
     """
     index: int

@@ -1,7 +1,8 @@
 """Recorder node: every topic of the contract into a rosbag2 MCAP bag directory (rps3.bag).
 
-Subscribes raw (CDR bytes, no deserialisation on the 1 kHz path) with a deeper reader queue
-than the graph's own subscriptions, writes each message with its receive time, embeds the run's
+Reads raw (CDR bytes, no deserialisation on the 1 kHz path), in batches every ``take_period``
+(rps3_msgs_py.ros.GraphNode.batch_subscription: one wake-up per batch, not per message) from
+reader histories deeper than the graph's own, writes each message with its receive time, embeds the run's
 configuration (the latched ``run_config``) in metadata.yaml's custom_data, and closes the bag
 (index, summary, metadata.yaml) when the node stops (SIGINT/SIGTERM or the end of the run). Asked
 to stop, it first drains what is still queued for it (:meth:`RecorderNode.ready_to_stop`).
@@ -81,39 +82,46 @@ class RecorderNode(ros.GraphNode):
         self.last_write = time.monotonic()
         self.stop_seen = None           # when a stop was first asked (rps3_msgs_py.ros.StopRequest)
         self.rods_topic = self.resolve_topic_name(c.JOINT_STATES.name)
+        self.declare_parameter("take_period", 0.01, ros.describe(
+            "seconds (steady clock) between two takes of what every reader holds: one wake-up per "
+            "take instead of one per message; its reader histories hold 2 s (real time) or 10 s "
+            "(lockstep) of each stream", 0.001, 0.5))
+        self.readers = []
         for topic in c.TOPICS:
             spec = c.qos_for(topic, self.clock_mode, recorder=False)
-            wanted = ros.topic_qos(topic, self.clock_mode, recorder=True)
-            sub = self.create_subscription(message_class(topic.type), topic.name,
-                                           self._callback(topic), wanted, raw=True)
-            if c.published_in_graph(topic, self.clock_mode):
-                self.expect_publishers(sub.topic_name, reader=sub)
-            self.writer.add_topic(self.resolve_topic_name(topic.name), topic.type,
+            reader = self.batch_subscription(topic, message_class(topic.type),
+                                             ros.topic_qos(topic, self.clock_mode, recorder=True))
+            self.writer.add_topic(reader.topic_name, topic.type,
                                   [qos_profile_dict(spec.reliability, spec.durability, spec.depth)])
-            if topic is c.RUN_CONFIG:
-                self.run_config_topic = sub.topic_name
+            self.readers.append((topic, reader))
+        self.take_timer = self.create_timer(self.get_parameter("take_period").value, self.take,
+                                            clock=ros.steady_clock())
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {target}")
 
-    def _callback(self, topic: c.Topic):
-        name = self.resolve_topic_name(topic.name)
+    def take(self) -> None:
+        """Write what every reader holds, each message with the middleware's receive time."""
         writer = self.writer
-
-        stream = topic.kind == "stream"
-
-        def record(raw: bytes) -> None:
-            writer.write(name, time.time_ns(), raw)
-            if stream:
+        for topic, reader in self.readers:
+            batch = reader.take()
+            if not batch:
+                continue
+            for raw, received_ns in batch:
+                writer.write(reader.topic_name, received_ns, raw)
+            if topic.kind == "stream":
                 self.last_write = time.monotonic()
             if topic is c.RUN_CONFIG:
-                config = json.loads(deserialize_message(raw, String).data)
-                writer.custom_data["rps3_run"] = config
-                writer.record_custom_data()            # in the file now: a SIGKILL must not lose it
-                self.get_logger().info("run configuration received (in the bag's custom_data)")
-                self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
+                self.run_configuration(batch[-1][0])
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
-                if cdr.stamp_ns(raw) == self.final_stamp:
+                if any(cdr.stamp_ns(raw) == self.final_stamp for raw, _ in batch):
                     print(c.Status.RECORDED, flush=True)      # the launcher waits for this line
-        return record
+
+    def run_configuration(self, raw: bytes) -> None:
+        """The latched run_config: into the bag's custom_data now (a SIGKILL must not lose it)."""
+        config = json.loads(deserialize_message(raw, String).data)
+        self.writer.custom_data["rps3_run"] = config
+        self.writer.record_custom_data()
+        self.get_logger().info("run configuration received (in the bag's custom_data)")
+        self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
 
     def ready_to_stop(self) -> bool:
         """Asked to stop, the recorder first writes what is still queued for it: it stops once the

@@ -425,6 +425,36 @@ class _StampedPublisher:
         return getattr(self.publisher, name)
 
 
+BATCH_DEPTH = 500       # samples a batch reader's history holds: 0.5 s at 1 kHz, beyond this
+#                         machine's stalls of tens of ms between two takes
+
+
+class BatchSubscription:
+    """A raw subscription taken in batches (GraphNode.batch_subscription)."""
+    __slots__ = ("sub", "node", "stream", "topic_name")
+
+    def __init__(self, sub, node: "GraphNode", stream: str | None):
+        self.sub, self.node, self.stream = sub, node, stream
+        self.topic_name = sub.topic_name
+
+    def take(self) -> list[tuple[bytes, int]]:
+        """Every message queued since the last take, oldest first, as (CDR bytes, the middleware's
+        receive time in ns, system clock)."""
+        sub, out = self.sub, []
+        received = self.node._received
+        with sub.handle:
+            take = sub.handle.take_message
+            while True:
+                got = take(sub.msg_type, True)
+                if got is None:
+                    return out
+                if self.stream is None or received(self.stream, got[0]):
+                    out.append((got[0], got[1]["received_timestamp"]))
+
+    def get_publisher_count(self) -> int:
+        return self.sub.get_publisher_count()
+
+
 class GraphNode(rclpy.node.Node):
     """Base of the rps3 nodes: the run's common parameters, contract-typed pub/sub, a done future.
 
@@ -468,6 +498,8 @@ class GraphNode(rclpy.node.Node):
         self._input_readers: dict[str, object] = {}     # topic -> this node's subscription on it
         self._newest_in: dict[str, int] = {}             # 1 kHz streams: the newest stamp received
         self._stream_publishers: list[_StampedPublisher] = []
+        self._batch_node = None                          # the companion node of batch_subscription
+        self._batch_subscriptions: list[BatchSubscription] = []
         self.declare_parameter("fault_lost_input", "", describe(
             "fault injection: '<stream>@<s>' drops every message of that 1 kHz input from the node's "
             "time s on, as a data path lost mid-run would; once per run (a restarted node finds the "
@@ -608,21 +640,64 @@ class GraphNode(rclpy.node.Node):
         return True
 
     def _stamp_keeping(self, topic_name: str, callback):
-        newest = self._newest_in
-
         def keep_stamp(raw: bytes) -> None:
-            if self._lost_input is not None and self._input_lost(topic_name):
-                return
-            if len(raw) >= 12:              # a shorter one is the callback's to refuse
-                stamp = cdr.stamp_ns(raw)
-                if stamp > newest.get(topic_name, -1):
-                    newest[topic_name] = stamp
-            callback(raw)
+            if self._received(topic_name, raw):
+                callback(raw)
         return keep_stamp
+
+    def _received(self, topic_name: str, raw: bytes) -> bool:
+        """A 1 kHz stream message arrived: keep its stamp (contract.NEWEST_IN); False when the
+        fault_lost_input drops it."""
+        if self._lost_input is not None and self._input_lost(topic_name):
+            return False
+        if len(raw) >= 12:              # a shorter one is the reader's to refuse
+            stamp = cdr.stamp_ns(raw)
+            if stamp > self._newest_in.get(topic_name, -1):
+                self._newest_in[topic_name] = stamp
+        return True
+
+    def batch_subscription(self, topic: c.Topic, msg_type, qos=None) -> "BatchSubscription":
+        """A contract subscription whose messages this node takes when it chooses
+        (:meth:`BatchSubscription.take`), raw, instead of one executor callback per message.
+
+        For a reader off the 1 kHz critical path (the recorder, the estimator in real time, the
+        identification's collection): one callback per message wakes the process's Python thread
+        once per message (about 55 us of CPU each on this machine), a batch taken every 10 ms
+        costs about 27 us per message and one wake-up per batch (measured: 3 streams at 1 kHz, one
+        reader process). The subscription lives on a companion node (``<name>_batch``, same
+        context and namespace) that no executor serves; its reader history (``qos``, default the
+        stream's contract QoS with a depth of BATCH_DEPTH) must hold what arrives between takes.
+        """
+        if self._batch_node is None:
+            self._batch_node = rclpy.create_node(
+                f"{self.get_name()}_batch", namespace=self.get_namespace(), context=self.context,
+                start_parameter_services=False, enable_rosout=False)
+        name = self.resolve_topic_name(topic.name)
+        if qos is None:
+            spec = c.qos_for(topic, self.clock_mode)
+            qos = qos_profile(c.QosSpec(spec.reliability, spec.durability, max(spec.depth, BATCH_DEPTH)))
+        sub = self._batch_node.create_subscription(msg_type, name, lambda _raw: None, qos, raw=True)
+        if c.published_in_graph(topic, self.clock_mode):
+            self.expect_publishers(sub.topic_name, reader=sub)
+        batch = BatchSubscription(sub, self, name if topic.kind == "stream" else None)
+        self._batch_subscriptions.append(batch)
+        return batch
+
+    def destroy_batch_subscription(self, batch: "BatchSubscription") -> None:
+        self._batch_subscriptions.remove(batch)
+        self._input_readers.pop(batch.topic_name, None)
+        self.input_publishers.pop(batch.topic_name, None)
+        self._batch_node.destroy_subscription(batch.sub)
+
+    def destroy_node(self):
+        if self._batch_node is not None:
+            self._batch_node.destroy_node()
+            self._batch_node = None
+        return super().destroy_node()
 
     def stream_stamps(self) -> dict:
         """/diagnostics: the newest stamps received on the live 1 kHz subscriptions and sent."""
-        live = {sub.topic_name for sub in self.subscriptions}
+        live = {sub.topic_name for sub in self.subscriptions} | {b.topic_name for b in self._batch_subscriptions}
         out = {f"{c.NEWEST_IN}{name}": stamp for name, stamp in self._newest_in.items() if name in live}
         out.update({f"{c.NEWEST_OUT}{p.topic_name}": p.newest for p in self._stream_publishers if p.newest >= 0})
         return out

@@ -44,6 +44,7 @@ import json
 import sys
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 from rosgraph_msgs.msg import Clock
@@ -54,6 +55,9 @@ from std_srvs.srv import SetBool
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import settings_of
+
+
+REAL_TIME_SUMMARY = "plant: real time:"      # the launcher repeats this line of the log
 
 
 class PlantNode(ros.GraphNode):
@@ -93,6 +97,10 @@ class PlantNode(ros.GraphNode):
         self.injector = None
         self.fault_events = 0
         self.loop_timing = LoopTiming(self.settings.platform.simulation.control_period)
+        from rps3.supervisor import HostStalls
+        self.host_stalls = HostStalls(self.settings.platform.simulation.control_period)
+        self.watchdog_trips = 0
+        self.trips_after_stall = 0
         self.estops = 0
 
         self.pub_clock = self.publisher(c.CLOCK, Clock)
@@ -294,10 +302,17 @@ class PlantNode(ros.GraphNode):
 
     def report_gate(self, now: float, stamp_ns: int) -> None:
         """valve_gate on every change of the gate's state (rps3.supervisor.GateStatus)."""
-        from rps3.supervisor import GateStatus
+        from rps3.supervisor import GATE_WATCHDOG, GateStatus
         status = GateStatus.of(self.gate.guard, now, stamp_ns)
         if status.change_key != self.gate_key:
             self.gate_key = status.change_key
+            if status.holding and status.reason == GATE_WATCHDOG and stamp_ns:
+                self.watchdog_trips += 1
+                stall = self.host_stalls.explaining(time.monotonic(), self.gate.guard.watchdog.timeout)
+                if stall is not None:
+                    self.trips_after_stall += 1
+                    status = replace(status, message=f"{status.message}, after a host stall of "
+                                                     f"{stall * 1e3:.0f} ms (this plant's own loop)")
             self.pub_gate.publish(String(data=status.to_json()))
             if status.holding and stamp_ns:
                 self.get_logger().warning(f"valves held at null ({status.reason}): {status.message}",
@@ -324,7 +339,11 @@ class PlantNode(ros.GraphNode):
             gate = self.gate.health(now)
             m = getattr(self, "measurement", None)
         out = {"episode": -1 if e is None else e.index, "sample": self.k,
-               "missed_deadlines": self.timing["missed"], "estops": self.estops}
+               "missed_deadlines": self.timing["missed"], "estops": self.estops,
+               "watchdog_trips": self.watchdog_trips,
+               "watchdog_trips_after_a_host_stall": self.trips_after_stall}
+        if self.clock_mode != "lockstep":
+            out.update({f"loop.{k}": v for k, v in self.host_stalls.health().items()})
         if self.injector is not None:
             out["faults"] = "; ".join(f"{what} at {when:.3f} s" for when, what in self.injector.log) or "none yet"
         out.update({f"valves.{k}": v for k, v in gate.items()})
@@ -346,6 +365,13 @@ class PlantNode(ros.GraphNode):
         under the held command without publishing the sample (a late sample is worthless)."""
         period = c.CONTROL_PERIOD_NS
         episode = self.episode
+        # sample k is stamped start + k ms on the system clock: its ROS time (contract)
+        early = (episode.start_ns - time.time_ns()) * 1e-9
+        if early > 0:
+            self.stop_event.wait(early)
+        elif early < -1e-3:
+            self.get_logger().warning(f"episode {episode.index} started {-early * 1e3:.0f} ms after its "
+                                      f"announced start: its stamps run that much behind the clock")
         with self.lock:
             self.publish_sample()
         deadline = time.monotonic_ns() + period
@@ -353,6 +379,8 @@ class PlantNode(ros.GraphNode):
             now = time.monotonic_ns()
             if now < deadline:
                 time.sleep((deadline - now) * 1e-9)
+            woke = time.monotonic_ns()
+            self.host_stalls.note((woke - deadline) * 1e-9, woke * 1e-9)
             with self.lock:
                 while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
                     self.step_plant()
@@ -373,6 +401,11 @@ class PlantNode(ros.GraphNode):
             self.realtime_thread.join(timeout=2.0)
         # what a bag of the run should hold up to (the interruption test reads this line)
         print(f"plant: last joint_states sample published: {self.last_published}", file=sys.stderr, flush=True)
+        if self.clock_mode != "lockstep":
+            stalls = self.host_stalls
+            print(f"{REAL_TIME_SUMMARY} {stalls.count} host stalls over one period (longest "
+                  f"{stalls.longest * 1e3:.1f} ms); {self.watchdog_trips} watchdog trips, "
+                  f"{self.trips_after_stall} of them right after a host stall", file=sys.stderr, flush=True)
         if self.timing_log:
             ks = np.array(self.timing["k"], dtype=np.int64)
             cmd = self.timing["command_ns"]

@@ -667,6 +667,38 @@ def estimator_health(health: dict) -> dict:
     return out
 
 
+class HostStalls:
+    """A real-time loop's own lateness: every wake-up later than ``threshold`` after its deadline
+    is a host stall (the process did not get the CPU: on this VM, tens of ms several times a
+    minute). Counted, the longest kept, and the latest remembered so that a watchdog trip that
+    follows it is attributed to it rather than to the controller."""
+
+    def __init__(self, threshold: float):
+        if not threshold > 0:
+            raise ValueError(f"threshold = {threshold}: must be > 0 s")
+        self.threshold = float(threshold)
+        self.count = 0
+        self.longest = 0.0
+        self.last_end: float | None = None     # the loop's time (s) when the latest stall ended
+        self.last_length = 0.0
+
+    def note(self, lateness: float, now: float) -> None:
+        """One wake-up ``lateness`` s after its deadline, at loop time ``now`` s."""
+        if lateness > self.threshold:
+            self.count += 1
+            self.longest = max(self.longest, lateness)
+            self.last_end, self.last_length = now, lateness
+
+    def explaining(self, now: float, window: float) -> float | None:
+        """The length (s) of a stall that ended within ``window`` s before ``now``, else None."""
+        if self.last_end is not None and 0.0 <= now - self.last_end <= window:
+            return self.last_length
+        return None
+
+    def health(self) -> dict:
+        return {"host_stalls": self.count, "longest_host_stall": f"{self.longest * 1e3:.1f} ms"}
+
+
 class LoopTiming:
     """Period statistics of a node's loop for /diagnostics: mean, worst, overruns of the budget.
 

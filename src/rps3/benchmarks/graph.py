@@ -50,6 +50,8 @@ def register(subparsers) -> None:
     p.add_argument("--controller", default="ARC", choices=("PID", "SMC", "ARC"),
                    help="tracking controller of both runs (ARCPI would add a 30 s identification)")
     p.add_argument("--skip", choices=("real_time", "lockstep"), default=None)
+    p.add_argument("--repeats", type=int, default=3,
+                   help="real-time runs per layout (median and spread; single runs vary widely here)")
     p.add_argument("--keep", type=Path, default=None, help="keep the runs' bags and logs here")
     p.add_argument("--layouts", nargs="+", choices=tuple(LAYOUTS), default=list(LAYOUTS),
                    help="process layouts to measure (rps3/config/graph.py LAYOUTS; default all)")
@@ -74,27 +76,64 @@ def cpu_per_sample(marks, episode: int = 0) -> tuple[dict[str, tuple[float, floa
     return per, samples
 
 
-def print_cpu_per_sample(marks, real_time: bool, episode: int = 0) -> None:
+def print_cpu_per_sample(marks, real_time: bool, episode: int = 0, core: dict | None = None) -> float | None:
     """The CPU budget: what every node costs per sample and what the machine's cores allow at that
     cost whatever the scheduling: lockstep, a real-time factor of at most cores x 1 ms / total CPU
-    per sample; real time (one sample per wall ms), the share of the cores the graph needs."""
+    per sample; real time (one sample per wall ms), the share of the cores the graph needs (returned).
+    ``core``: {node: us} of each node's core computation in process (:func:`core_costs`), printed
+    beside."""
     per, samples = cpu_per_sample(marks, episode)
     if not per:
         print("  CPU per sample: no steady window (too few progress lines)")
-        return
+        return None
     total = sum(a + b for a, b in per.values())
     cores = os.cpu_count() or 1
     print(f"  CPU per simulated sample over {samples} steady samples, us (main thread + the "
           f"process's other threads: the middleware's, and the real-time plant's loop):")
     print("    " + ", ".join(f"{label} {a:.0f}+{b:.0f}" for label, (a, b) in per.items()))
+    if core:
+        print("    their core computation in process (rps3.loop steps): "
+              + ", ".join(f"{label} {us:.0f}" for label, us in core.items()))
     if real_time:
         print(f"    all nodes {total:.0f} us per sample: {100 * total / (cores * 1000.0):.0f} % of "
               f"{cores} cores at 1 kHz")
+        return total / (cores * 1000.0)
     else:
         busiest = max(per, key=lambda label: per[label][0])
         print(f"    all nodes {total:.0f} us per sample: {cores} cores allow at most "
               f"{cores * 1000.0 / total:.2f} x real time, and one process's main thread (one core; "
               f"{busiest} {per[busiest][0]:.0f} us) at most {1000.0 / per[busiest][0]:.2f} x")
+
+
+def core_costs(repeats: int = 2000) -> dict:
+    """{node: us per sample} of each node's core computation, in this process: the controller's
+    and the estimator's step of the one loop (ARC) and the plant's step (one 1 ms period)."""
+    import timeit
+    from ..config.scenario import load_scenario
+    from ..experiment import Settings, trajectory_for
+    from ..loop import ControllerStep, EstimatorStep, Estimate
+    from ..plant import Plant
+    settings = Settings.default()
+    trajectory = trajectory_for(settings, load_scenario("compound").trajectory, 3.0)
+    controller = ControllerStep("ARC", settings, trajectory)
+    estimator = EstimatorStep("ARC", settings, trajectory)
+    plant = Plant(settings.platform, "50kg")
+    m = plant.reset(trajectory.posture[0])
+    u = controller.update(0, m, estimator.estimate)
+    estimate = estimator.update(0, m)
+    k = iter(range(1, 10 ** 9))
+    steps = {"controller": lambda: controller.update(1000, m, estimate),
+             "estimator": lambda: estimator.update(next(k) % 2000 + 1, m, u),
+             "plant": lambda: plant.step(u)}
+    return {name: 1e6 * min(timeit.repeat(fn, number=repeats, repeat=3)) / repeats
+            for name, fn in steps.items()}
+
+
+def _spread(values, scale: float = 1.0, unit: str = "") -> str:
+    if not values:
+        return "-"
+    v = np.asarray(values, float) * scale
+    return f"{np.median(v):.2f}{unit} [{v.min():.2f} - {v.max():.2f}]"
 
 
 def _pct(values, q) -> float:
@@ -116,8 +155,24 @@ def main(args) -> int:
     root.mkdir(parents=True, exist_ok=True)
     log = lambda text: print(f"rps3 bench graph: {text}", file=sys.stderr, flush=True)
     if args.skip != "real_time":
-        for layout in args.layouts:
-            real_time(args, layout, root / layout, log, reference=layout == args.layouts[0])
+        args.core = core_costs()
+        figures = {layout: [] for layout in args.layouts}
+        for repeat in range(max(1, args.repeats)):
+            for layout in args.layouts:
+                figures[layout].append(real_time(args, layout, root / f"{layout}-{repeat}", log,
+                                                 reference=layout == args.layouts[0]))
+        floors = [f["floor"] for f in figures[args.layouts[0]] if f.get("floor") is not None]
+        print(f"\n== real time over {max(1, args.repeats)} runs per layout: commands back within 1 ms, "
+              f"median [min - max] ==")
+        for layout, runs in figures.items():
+            share = [f["share"] for f in runs]
+            to_bare = [f["share"] / f["bare"] for f in runs if f.get("bare")]
+            line = (f"  {LAYOUT_TITLES[layout]:38s} {_spread(share, 100, '%')}; / bare loop of the "
+                    f"same run {_spread(to_bare)}")
+            if floors:
+                line += f"; / messaging floor {_spread([s / fl for s, fl in zip(share, floors)])}"
+            line += f"; CPU {_spread([f['cpu_share'] for f in runs], 100, '% of 2 cores')}"
+            print(line)
     if args.skip != "lockstep":
         for layout in args.layouts:
             lockstep(args, layout, root / layout, log, reference=layout == args.layouts[0])
@@ -180,9 +235,11 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
           f"({have.sum()} commands for {len(k)} samples)")
     graph_share = on_time / expected
     print(f"  cycles with the command within 1 ms: {100 * graph_share:6.2f} % of {expected}")
+    figures = {"share": graph_share, "bare": None, "floor": None}
     if floor_out.exists():
         wake = np.load(floor_out) * 1e-6
         floor_share = float(np.mean(wake <= 1.0))
+        figures["bare"] = floor_share
         print(f"  bare 1 kHz Python loop (floor): {100 * floor_share:6.2f} % of {wake.size} cycles woke within 1 ms "
               f"(lateness p50 {_pct(wake, 50) * 1e3:.1f} us, p99 {_pct(wake, 99) * 1e3:.1f} us, max {wake.max():.1f} ms)")
         print(f"  graph misses beyond the floor: {100 * (floor_share - graph_share):6.2f} % of cycles (target <= 1 %)")
@@ -190,6 +247,7 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
         log("real time: the messaging floor (plant loop and an answering controller, no computation)")
         from .messaging_floor import real_time_floor
         floor = real_time_floor(seconds=seconds)
+        figures["floor"] = floor["round_trip_share"]
         print(f"  messaging floor: {100 * floor['round_trip_share']:6.2f} % of {floor['cycles']} cycles answered within "
               f"1 ms by a controller process that computes nothing ({floor['passive_readers']} passive reader "
               f"processes; round trip p50 {floor['round_trip_p50_us']:.0f} us, p99 {floor['round_trip_p99_us']:.0f} us), "
@@ -198,9 +256,11 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
     wall = outcome["wall_seconds"]
     print("  CPU per node (s of CPU per s of run, startup included): "
           + ", ".join(f"{n} {v / wall:.2f}" for n, v in outcome["cpu_seconds"].items()))
-    print_cpu_per_sample(outcome["cpu_marks"], real_time=True)
+    figures["cpu_share"] = print_cpu_per_sample(outcome["cpu_marks"], real_time=True,
+                                                core=getattr(args, "core", None))
     print(f"  recorder lost: {lost_states} joint_states samples the plant published, "
           f"{lost_commands} commands the plant received (target 0)")
+    return figures
 
 
 LAYOUT_TITLES = {"separate": "a process per node", "composed": "one container process",

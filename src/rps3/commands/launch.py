@@ -136,6 +136,10 @@ def main(args) -> int:
          + ", ".join(f"{k} {v:.1f}" for k, v in outcome["cpu_seconds"].items()))
     if outcome["failed"]:
         _log(f"nodes that did not stop cleanly: {outcome['failed']}")
+    if options.clock_mode == "real_time":
+        for platform in platforms:
+            for line in _real_time_summary(run_dir / "logs" / (platform.namespace or "root")):
+                _log(line.replace("plant:", f"/{platform.namespace}" if platform.namespace else "", 1).strip())
     if args.no_analysis:
         return 0 if not outcome["failed"] else 1
     from .analyze import ShortRun, analyze_bag, write_outputs
@@ -155,3 +159,17 @@ def main(args) -> int:
         if rtf:
             _log("real-time factor per episode: " + ", ".join(f"{k}: {v:.2f}" for k, v in rtf.items()))
     return 0 if not outcome["failed"] else 1
+
+
+def _real_time_summary(log_dir: Path) -> list[str]:
+    """The plant's (or driver's) closing account of its real-time loop: host stalls and the
+    watchdog trips they explain (rps3_plant.plant_node.REAL_TIME_SUMMARY), from every log of it
+    (a container's log holds it too)."""
+    lines = []
+    for log in sorted(log_dir.glob("*.log")):
+        try:
+            text = log.read_text(errors="replace")
+        except OSError:
+            continue
+        lines += [line for line in text.splitlines() if line.startswith("plant: real time:")]
+    return lines
