@@ -1,6 +1,6 @@
 """Online parameter estimation of Sec. 3.1 (Tao et al. 2017, Eqs. 13-21).
 
-Model per axis i (Eq. 6 with the regressor of Eq. 9 as corrected in the notes, "Estimation"):
+Model per axis i (Eq. 6 with the regressor of Eq. 9 as docs/equations.md, Eqs. 8-12 corrects it):
 
     M_e,i x_ddot_i = Abar_a p_L,i + phi_i^T theta_i,   phi_i = [-x_dot_i, -S_f(x_dot_i), 1],
     theta_i = [b_i, A_f,i, theta_i3],                   theta_i3 = -F_L,i + f_n,i,
@@ -8,7 +8,8 @@ Model per axis i (Eq. 6 with the regressor of Eq. 9 as corrected in the notes, "
 
 p_L = (p_a - k_area p_b) / H_p is in bar (H_p = 1e5), Abar_a = H_p A_a in N/bar, so Abar_a p_L =
 A_a p_a - A_b p_b in N with absolute pressures; theta_i3 then also carries the rod side's
-atmospheric force -(A_a - A_b) p_atm (notes, Eqs. 6-7). q_L, F_p and theta_b are in bar/s.
+atmospheric force -(A_a - A_b) p_atm (docs/equations.md, Eqs. 6-7). q_L, F_p and theta_b are in
+bar/s.
 
 Both sides are filtered by G_f (Eq. 14, :class:`FilterGf`): the estimator is given the rod position
 x and never differentiates a measurement; M_e x_ddot is M_e s^2 G_f x, the viscous regressor is
@@ -17,14 +18,14 @@ Coulomb regressor uses the caller's velocity estimate, through S_f(x_dot_hat).
 
 Adaptation (Eqs. 16-21), per axis, Euler-integrated over one control period dt (1 ms):
 
-* eps = phi_f^T theta_hat - y_f (Eq. 15); tau = -phi_f eps / (1 + nu phi_f^T Psi phi_f): the notes'
-  sign correction of Eq. 21 (the printed +phi eps diverges; ``adaptation_sign: printed`` keeps it
-  only to demonstrate that);
+* eps = phi_f^T theta_hat - y_f (Eq. 15); tau = -phi_f eps / (1 + nu phi_f^T Psi phi_f): the
+  sign correction of Eq. 21 (docs/equations.md, Eq. 21; the printed +phi eps diverges;
+  ``adaptation_sign: printed`` keeps it only to demonstrate that);
 * theta_hat_dot = sat(Pr(Psi tau)) (Eq. 16): Pr is the discontinuous projection of Eq. 17 onto the
-  faces of the box B_theta that are active (the estimate on a bound and the rate pointing out; the
-  notes' reading "interior ... and ..."), sat the rate saturation of Eq. 18;
-* Psi_dot of Eq. 20, with Psi frozen while the rate bound is active (notes, single-cylinder
-  prototype) and bounded by diag(rho_M).
+  faces of the box B_theta that are active (the estimate on a bound and the rate pointing out;
+  "interior ... and ...", docs/equations.md, Eqs. 16-19), sat the rate saturation of Eq. 18;
+* Psi_dot of Eq. 20, with Psi frozen while the rate bound is active (docs/equations.md,
+  Eq. 20) and bounded by diag(rho_M).
 """
 from __future__ import annotations
 
@@ -51,7 +52,7 @@ class EstimatorInputError(ValueError):
 # --------------------------------------------------------------------------------------------
 
 def coulomb_shape(velocity, coulomb_velocity: float):
-    """S_f(v) = tanh(v / v_eps): the smooth sign of the Coulomb term (notes, Eq. 9).
+    """S_f(v) = tanh(v / v_eps): the smooth sign of the Coulomb term (docs/equations.md, Eqs. 8-12).
 
     The paper does not define S_f; a smooth sign keeps dp_Ld/dt defined for the backstepping.
     """
@@ -59,7 +60,7 @@ def coulomb_shape(velocity, coulomb_velocity: float):
 
 
 def regressor(velocity, coulomb_velocity: float) -> np.ndarray:
-    """phi_a of Eq. (9), as the notes correct it: row i is [-x_dot_i, -S_f(x_dot_i), 1].
+    """phi_a of Eq. (9), corrected: row i is [-x_dot_i, -S_f(x_dot_i), 1] (docs/equations.md, Eqs. 8-12).
 
     Eq. (9) prints 8 rows (axis 2 lacks its S_f row) and positive signs; with positive b_i and A_f,i
     (Table 2, Eq. 6) the block must be [-x_dot, -S_f, 1]. phi_a^T theta_a of Eq. (11) is then
@@ -74,7 +75,10 @@ def regressor(velocity, coulomb_velocity: float) -> np.ndarray:
 
 
 def load_pressure(pressure_a, pressure_b, area_ratio: float) -> np.ndarray:
-    """p_L = (p_a - k_area p_b) / H_p in bar from absolute chamber pressures in Pa (Eq. 6, notes)."""
+    """p_L = (p_a - k_area p_b) / H_p in bar from absolute chamber pressures in Pa (Eq. 6).
+
+    See docs/equations.md, Eqs. 6-7.
+    """
     return (np.asarray(pressure_a, dtype=float) - area_ratio * np.asarray(pressure_b, dtype=float)) \
         / PASCAL_PER_BAR
 
@@ -164,7 +168,9 @@ def _filter_step(state, a_d, b_d, u):
 
 @njit(cache=True)
 def adaptation_function(phi, eps, psi_phi, normalisation, sign):
-    """Eq. (21) with the notes' sign: tau = -phi eps / (1 + nu phi^T Psi phi).
+    """Eq. (21) with the corrected sign: tau = -phi eps / (1 + nu phi^T Psi phi).
+
+    See docs/equations.md, Eq. 21.
 
     Returns (tau, the normaliser 1 + nu phi^T Psi phi). ``sign`` = +1 is the correction, -1 the print.
     """
@@ -179,11 +185,12 @@ def adaptation_function(phi, eps, psi_phi, normalisation, sign):
 def projected_rate(raw, theta, psi, theta_min, theta_max):
     """Pr of Eq. (17) for the box B_theta, applied to the update rate Psi tau.
 
-    A face is active when the estimate sits on its bound and the rate points outward (notes: "in
-    B_theta" is the interior and the "or" is an "and"). For one active face n this is Eq. (17),
-    (I - Psi n n^T / (n^T Psi n)) Psi tau; for several (an edge or corner of the box) the rate is
-    projected, in the Psi metric, onto the subspace where every active component is zero. A face
-    that the projection turns outward joins the active set. Returns (rate, any face active).
+    A face is active when the estimate sits on its bound and the rate points outward
+    (docs/equations.md, Eqs. 16-19: "in B_theta" is the interior and the "or" is an "and"). For one
+    active face n this is Eq. (17), (I - Psi n n^T / (n^T Psi n)) Psi tau; for several (an edge or
+    corner of the box) the rate is projected, in the Psi metric, onto the subspace where every
+    active component is zero. A face that the projection turns outward joins the active set. Returns
+    (rate, any face active).
     """
     n = raw.shape[0]
     active = np.zeros(n, dtype=np.bool_)
@@ -313,7 +320,7 @@ def rls_step(theta, psi, phi, y, dt, fading, normalisation, sign, inv_sqrt_bound
         value = theta[j] + dt * rate[j]
         theta[j] = min(max(value, theta_min[j]), theta_max[j])
     bounded = False
-    if not saturating:                                    # Eq. (20), notes: frozen while saturated
+    if not saturating:                    # Eq. (20): frozen while saturated (docs/equations.md)
         bounded = covariance_step(psi, phi, psi_phi, norm, fading, dt, inv_sqrt_bound)
     return eps, saturating, projecting, bounded
 
@@ -414,10 +421,10 @@ _CHANNEL_FLOW = slice(9, 12)
 class OnlineEstimator:
     """Per-axis RLS estimator of theta_a (Eqs. 13, 15-21) and theta_b (Eqs. 10, 13), three axes.
 
-    Built from :class:`EstimationConfig`, the equivalent masses M_e (kg, taken as known: notes,
-    "Controller"), Abar_a = H_p A_a (N/bar) and initial estimates (theta0 rows [b, A_f, theta3];
-    theta_b0 in bar/s), which must lie inside B_theta (Eq. 16: theta_hat(0) in B_theta).
-    Call :meth:`update` once per control period.
+    Built from :class:`EstimationConfig`, the equivalent masses M_e (kg, taken as known:
+    docs/equations.md, Eqs. 6-7), Abar_a = H_p A_a (N/bar) and initial estimates (theta0 rows [b,
+    A_f, theta3]; theta_b0 in bar/s), which must lie inside B_theta (Eq. 16: theta_hat(0) in
+    B_theta). Call :meth:`update` once per control period.
     """
 
     def __init__(self, cfg: EstimationConfig, equivalent_mass, bore_area_bar: float, theta0,

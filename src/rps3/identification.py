@@ -17,9 +17,11 @@ gave (:class:`IdentificationSamples`: time, rod positions, chamber pressures). :
    q_dot = J^-1 l_dot and q_ddot = J^-1 (l_ddot - J_dot q_dot), and the twist and its derivative
    by [v; omega] = T q_dot, [a; omega_dot] = T q_ddot + T_dot q_dot (J_dot, T_dot by central
    differences of the analytic Jacobians along q_dot);
-3. builds the observation matrix of Eq. (29) with the notes' corrections, and PROJECTS the
+3. builds the observation matrix of Eq. (29) with the corrections of docs/equations.md,
+   Eqs. 22-33, and PROJECTS the
    Newton-Euler equations onto the three actuated directions (see :func:`actuated_projection`);
-4. solves the least-squares problem (Eq. 50 read as least squares, notes) with column scaling,
+4. solves the least-squares problem (Eq. 50 read as least squares: docs/equations.md, Eq. 50)
+   with column scaling,
    refusing poorly exciting data with :class:`IdentificationError`;
 5. turns Phi_c into theta_0 of Eq. (8) (Eq. 51 for theta_i3) and the equivalent masses M_e.
 
@@ -190,7 +192,8 @@ def body_regressor(acceleration, omega, omega_dot, rotation, gravity) -> np.ndar
 
     Force rows:  m (a - g) + (C(omega_dot) + C(omega)^2) R m c_b                 (P_W, C_W1)
     Torque rows: -C(a - g) R m c_b + (R D(R^T omega_dot) + C(omega) R D(R^T omega)) I_b
-    The torque row's C_W2 = -C(P_ddot - g) follows from m c x a = -C(a) m c (notes, Eq. 26); at
+    The torque row's C_W2 = -C(P_ddot - g) follows from m c x a = -C(a) m c (docs/equations.md,
+    Eqs. 22-33); at
     R = I the blocks are Eq. (29)'s C_W2 and C_WP. ``gravity`` is the vector g (0, 0, -9.81).
     """
     specific = np.asarray(acceleration, dtype=float) - gravity
@@ -223,13 +226,14 @@ def actuated_projection(geom: PlatformGeometry, posture) -> np.ndarray:
 
     Why the projection rather than carrying the constraint forces as unknowns: each leg also
     transmits a force along its revolute axis u_i (the pressure-derived U_c does not contain it;
-    notes, Eq. 26). B_i never moves along u_i, so that force does no work on any motion of the
+    docs/equations.md, Eqs. 22-33). B_i never moves along u_i, so that force does no work on any
+    motion of the
     mechanism and T^T [u_i; r_i x u_i] = 0: projecting with T removes all three constraint forces
     exactly, without three extra unknowns per sample (which would grow with N). By virtual work
     T^T G = J^T, so T^T W = J^T F; multiplying by J^-T gives equations in leg forces (N), one per
     leg, all in the same unit, and the friction columns become diag(l_dot), diag(S_f(l_dot)).
     The same P with W = -[m g; m c x g] is Eq. (51)'s "actuation rows of the inverse full
-    Jacobian" (notes).
+    Jacobian" (docs/equations.md, Eq. 51).
     """
     jac = velocity_jacobian(geom, posture)
     return np.linalg.solve(jac.T, twist_jacobian(geom, posture).T)
@@ -251,7 +255,8 @@ def observation_rows(geom: PlatformGeometry, posture, acceleration, omega, omega
 
     Row i is leg i's equation  (P Y Phi_inertial)_i + b_i l_dot_i + A_f,i S_f(l_dot_i)
     = F_i - m_rod l_ddot_i + (P W_rods)_i. The friction enters along n_i (Eq. 27); in the full
-    wrench its torque r_i x f_si belongs in the torque rows too (notes), which P accounts for.
+    wrench its torque r_i x f_si belongs in the torque rows too (docs/equations.md, Eqs. 22-33),
+    which P accounts for.
     """
     _, rotation = platform_pose(geom, posture)
     return _observation_rows(actuated_projection(geom, posture), rotation, acceleration, omega,
@@ -268,7 +273,10 @@ def _observation_rows(proj, rotation, acceleration, omega, omega_dot, rod_veloci
 
 
 def pressure_leg_force(pressure_a, pressure_b, platform_cfg: PlatformConfig) -> np.ndarray:
-    """F = p_a A_a - p_b A_b - p_atm (A_a - A_b) (N) from absolute pressures (notes, Eqs. 6-7)."""
+    """F = p_a A_a - p_b A_b - p_atm (A_a - A_b) (N) from absolute pressures.
+
+    See docs/equations.md, Eqs. 6-7.
+    """
     cyl, p_atm = platform_cfg.cylinder, platform_cfg.air.atmospheric_pressure
     return (np.asarray(pressure_a) * cyl.bore_area - np.asarray(pressure_b) * cyl.annulus_area
             - p_atm * (cyl.bore_area - cyl.annulus_area))
@@ -284,8 +292,9 @@ def static_load_share(geom: PlatformGeometry, posture, mass: float, first_moment
 
     For Eq. (6) to hold at rest, 0 = Abar_a p_L + theta_3 with Abar_a p_L = A_a p_a - A_b p_b, so
     theta_3 = -(A_a p_a - A_b p_b) at static equilibrium: the actuation share of the gravity wrench
-    [m g; m c x g] (P of :func:`actuated_projection`, the notes' reading of J_f^-1), plus that of the
-    rods' weight, minus the rod side's atmospheric force (A_a - A_b) p_atm (notes, Eqs. 6-7).
+    [m g; m c x g] (P of :func:`actuated_projection`, the reading of J_f^-1 in docs/equations.md,
+    Eq. 51), plus that of the rods' weight, minus the rod side's atmospheric force
+    (A_a - A_b) p_atm (docs/equations.md, Eqs. 6-7).
     Negative for a board that rests on its legs (Table 2: -112, -63, -59 N).
     """
     gravity = np.array([0.0, 0.0, -platform_cfg.simulation.gravity])
@@ -455,7 +464,9 @@ def parameter_scale(cfg: IdentificationConfig) -> np.ndarray:
 
 
 def least_squares(matrix: np.ndarray, rhs: np.ndarray, cfg: IdentificationConfig):
-    """Eq. (50) as least squares (notes): column-scaled lstsq; refuses an ill-conditioned problem.
+    """Eq. (50) as least squares: column-scaled lstsq; refuses an ill-conditioned problem.
+
+    See docs/equations.md, Eq. 50.
 
     Columns are scaled by typical parameter sizes (:func:`parameter_scale`): scaling by the data's
     own column norms would make a column of sensor noise (the inertia columns of a pure heave)

@@ -1,6 +1,6 @@
 """Kinematics of the 3-RPS platform (Tao et al. 2017, Sec. 2.1, Eqs. 1-3), with parasitic motion.
 
-Conventions (paper-notes, "Conventions that make the printed kinematics consistent"):
+Conventions (docs/equations.md, Eq. 2: the ones under which the printed kinematics hold):
 
 * base frame A: origin O_A at the centroid of A_1 A_2 A_3, z up; A_1 and B_1 on the x axis, legs at
   ``leg_angles`` (0, 120, 240 deg) about z;
@@ -113,8 +113,9 @@ def rotation_matrix(alpha: float, beta: float, gamma: float) -> np.ndarray:
 def parasitic_motion(alpha: float, beta: float, platform_radius: float) -> tuple[float, float, float]:
     """Eq. (2): the parasitic x, y and yaw that the leg-plane constraints impose for roll and pitch.
 
-    Exact under the notes' conventions (A_1, B_1 on the x axis, legs at 0/120/240 deg, tangential
-    revolute axes); ``tests/test_kinematics.py`` checks the plane condition directly.
+    Exact under the conventions of docs/equations.md, Eq. 2 (A_1, B_1 on the x axis, legs at
+    0/120/240 deg, tangential revolute axes); ``tests/test_kinematics.py`` checks the plane
+    condition directly.
     """
     sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
     gamma = -np.arctan(sa * sb / (ca + cb))

@@ -1,10 +1,11 @@
 """Pneumatics of the simulated plant: valve mass flow (Eq. 5), chamber thermodynamics (Eq. 4), spool.
 
 Every function here is a scalar ``numba.njit`` kernel: the plant's RK4 loop calls them ~10^5 times a
-second, and plain NumPy on scalars is two orders of magnitude too slow (notes, "Cost of one 1 ms plant
-step"). They are ordinary callables from Python too, which is how the tests exercise them.
+second, and plain NumPy on scalars is two orders of magnitude too slow (docs/equations.md,
+"Simulation cost"). They are ordinary callables from Python too, which is how the tests exercise
+them.
 
-Departures from the print (paper-notes, "Pneumatics"):
+Departures from the print (docs/equations.md, Eqs. 4 and 5):
 
 * Eq. (5)'s laminar factor C_c is replaced by the ISO 6358 / Simscape form
   ``C_c = (1 - r)/(1 - lambda) * sqrt(1 - ((lambda - p_r)/(1 - p_r))^2)``, so that the flow is
@@ -15,7 +16,8 @@ Departures from the print (paper-notes, "Pneumatics"):
   (pressure and mass), not the polytropic shortcut ``T_s (p / p_bal)^((gamma-1)/gamma)``: the
   energy balance with heat exchange ``Q = h S (T_s - T)`` is the physics that shortcut stands for;
   chamber b uses ``V_b = V_0 + A_b (L/2 - x)`` and ``S_hb = 2 A_b + pi D (L/2 - x)``;
-* the valve's spool is a second-order system (the paper neglects it; notes: it matters).
+* the valve's spool is a second-order system (the paper neglects it; it matters:
+  docs/equations.md, Eq. 5).
 """
 from __future__ import annotations
 
@@ -40,7 +42,8 @@ def discharge_coefficient(ratio: float, offset: float, slope: float) -> float:
 def flow_factor(ratio: float, critical_ratio: float, laminar_ratio: float) -> float:
     """The regime factor of Eq. (5): 1 (choked), C_b (subsonic) or the corrected C_c (laminar).
 
-    ``ratio`` = P_d/P_u in [0, 1]. Continuous at p_r and at lambda, zero at 1 (notes, Eq. 5).
+    ``ratio`` = P_d/P_u in [0, 1]. Continuous at p_r and at lambda, zero at 1
+    (docs/equations.md, Eq. 5).
     """
     if ratio <= critical_ratio:
         return 1.0
@@ -90,7 +93,10 @@ def chamber_pressure_rate(pressure: float, volume: float, volume_rate: float,
 @njit(cache=True, error_model="numpy")
 def chamber_volumes(x: float, bore_area: float, annulus_area: float, half_stroke: float,
                     dead_volume: float) -> tuple:
-    """Eq. (4): V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (notes: chamber b's sign)."""
+    """Eq. (4): V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x).
+
+    Chamber b's sign is corrected: docs/equations.md, Eq. 4.
+    """
     return (dead_volume + bore_area * (half_stroke + x),
             dead_volume + annulus_area * (half_stroke - x))
 

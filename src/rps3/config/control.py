@@ -1,7 +1,7 @@
 """Configuration of the control side: trajectory checks, velocity observer, valve map, ARC, SMC.
 
 Every gain of the controllers lives in ``control.yaml`` (which says where each number comes from:
-Table 1 of Tao et al. 2017, the paper-notes, or our own tuning). SI units except where the paper's
+Table 1 of Tao et al. 2017, docs/equations.md, or our own tuning). SI units except where the paper's
 own scaling is kept on purpose: pressures inside the controllers are in bar (H_p = 1e5, Eq. 6),
 so the gains of the pressure loop are per bar, as in Table 1.
 """
@@ -48,7 +48,8 @@ class ValveMapConfig:
                                 doc="share of the opening's area span carried by the quadratic term")
     band_area: float = quantity(unit="m^2", lo=0.0, lo_open=True,
                                 doc="area at the dead-zone edge: the linear band inside the dead zone "
-                                    "ends here, so the inverse has no jump (notes, Eq. 48)")
+                                    "ends here, so the inverse has no jump "
+                                    "(docs/equations.md, Eqs. 48-49)")
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,8 @@ class ArcConfig:
     dc1_max: float = quantity(unit="N", lo=0.0, doc="d_c1M, bound of the force-level compensator")
     dc2_max: float = quantity(unit="1", lo=0.0, doc="d_c2M, bound of the flow-level compensator (bar/s)")
     friction_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True,
-                                        doc="S_f(v) = tanh(v / friction_velocity) (notes, Eq. 9)")
+                                        doc="S_f(v) = tanh(v / friction_velocity) "
+                                            "(docs/equations.md, Eqs. 8-12)")
     initial_theta: tuple[float, ...] = quantity(unit="1", lo=-1e4, hi=1e4,
                                                 doc="theta_hat_i(0) without initialisation (Sec. 3.4)")
     jerk_feedforward: bool = True

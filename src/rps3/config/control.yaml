@@ -1,7 +1,7 @@
 # rps3 control configuration: every gain of the trajectory check, velocity observer, nominal
-# valve map, ARC/ARCPI and SMC. "Table N"/"Eq. N" = Tao et al. 2017; "notes" =
-# shared/reference/paper-notes.md. Pressures inside the controllers are in bar (H_p = 1e5, Eq. 6),
-# so pressure-loop gains are per bar and flows are in bar/s, as in Table 1.
+# valve map, ARC/ARCPI and SMC. "Table N"/"Eq. N" = Tao et al. 2017; the sections of
+# docs/equations.md say how the code reads each equation. Pressures inside the controllers are in
+# bar (H_p = 1e5, Eq. 6), so pressure-loop gains are per bar and flows are in bar/s, as in Table 1.
 
 # The load the controllers are told about without identification: only the empty board of
 # Table 2 is known to the designer (ARC, SMC). ARCPI replaces it by the identified mass properties.
@@ -38,15 +38,16 @@ valve_map:
   band_area: "0.4 mm^2"     # about 2 % of the full opening
 
 arc:
-  # Table 1 where it gives a value; notes "Found on a single-cylinder prototype" for H_2.
+  # Table 1 where it gives a value; H_2: docs/equations.md, "Table 1: gains, and why H_2 = 80".
   position_gain: [45.0, 45.0, 45.0]    # K_x (Table 1)
   force_gain: [20.0, 20.0, 20.0]       # K_p (Table 1); with H_1^2/(4 eta_1) = 400 the first step
-                                       # acts as 420 N s/m (notes)
+                                       # acts as 420 N s/m (docs/equations.md, Eqs. 34-39)
   robust_h1: 80.0                      # H_1 (Table 1)
   robust_eta1: 4.0                     # eta_1 (Table 1)
   pressure_gain: [60.0, 60.0, 60.0]    # K_q (Table 1)
   robust_h2: 80.0                      # H_2: Table 1's 200 limit-cycles against a 100 Hz valve
-                                       # (notes). K_q + H_2^2/(4 eta_2) = 220 1/s. Measured on the
+                                       # (docs/equations.md, Table 1).
+                                       # K_q + H_2^2/(4 eta_2) = 220 1/s. Measured on the
                                        # 3-RPS plant (compound, 16-40 s): with 100 (310 1/s) the
                                        # poorest model, ARC with the paper's diagonal board M_e at
                                        # 50-75 kg, bursts at high rod speed (0.75-1.5 % rails, up to
@@ -54,7 +55,8 @@ arc:
                                        # 80 clean (11 mbar). ARCPI with its identified model holds
                                        # up to 150 (ripple 19 mbar), so 80 leaves it a margin > 2.5.
   robust_eta2: 10.0                    # eta_2 (Table 1)
-  es_weight: 1.0                       # Eq. (42)'s -A_a_bar e_s kept as printed (notes)
+  es_weight: 1.0                       # Eq. (42)'s -A_a_bar e_s kept as printed
+                                       # (docs/equations.md, Eqs. 40-46)
   gamma1: [3000.0, 3000.0, 3000.0]     # d_c1 rate, N per (m/s) per s; not in the paper
   gamma2: [50.0, 50.0, 50.0]           # d_c2 rate, (bar/s) per bar per s; not in the paper
   dc1_max: "150 N"                     # d_c1M, not in the paper
@@ -77,7 +79,8 @@ smc:
   pressure_switching_gain: 300.0       # K_2 in bar/s
   pressure_boundary_layer: 1.0         # phi_2 in bar: K_2/phi_2 = 300 1/s, close to ARC's 310
   nominal_theta: [360.0, 20.0, -32.0]  # catalogue viscous and Coulomb friction; rod-side
-                                       # atmospheric force -(A_a - A_b) p_atm (notes)
+                                       # atmospheric force -(A_a - A_b) p_atm
+                                       # (docs/equations.md, Eqs. 6-7)
   surface_integral: 250.0              # lambda_I (1/s^2) of "SMC-integral" only; "SMC" is the
                                        # classical boundary-layer SMC (lambda_I = 0). The integral
                                        # takes the unmodelled load's offset out of the layer (12 s

@@ -51,7 +51,8 @@ class RlsConfig:
     health_time_constant: float = quantity(unit="s", lo=1e-3, hi=1000.0,
                                            doc="window of the health() running averages")
     adaptation_sign: str = choice("corrected", ("corrected", "printed"),
-                                  doc="corrected: tau = -phi eps/(...) (notes Eq. 21); printed: "
+                                  doc="corrected: tau = -phi eps/(...) (docs/equations.md, "
+                                      "Eq. 21); printed: "
                                       "the paper's sign, kept only to demonstrate that it diverges")
 
     def validate(self, where: str) -> None:

@@ -1,11 +1,12 @@
 # rps3 estimation configuration: online estimator (Sec. 3.1) and parameter identification (Sec. 3.2).
-# "Table N" / "Eq. N" / "Sec. N" refer to Tao et al. 2017; "notes" to shared/reference/paper-notes.md.
+# "Table N" / "Eq. N" / "Sec. N" refer to Tao et al. 2017; docs/equations.md says how the code
+# reads them.
 # theta_a = [b (N s/m), A_f (N), theta_3 = -F_L + f_n (N)] per axis; theta_b in bar/s (Eq. 6 uses
 # p_L in bar, H_p = 1e5).
 
 filter:
   # G_f of Eq. (14), Table 1 "tau_f, omega_f, xi_f = 1, 50, 0.1". With xi = 0.1 it peaks (Q ~ 5) near
-  # 8 Hz (notes); kept as printed.
+  # 8 Hz (docs/equations.md, Eqs. 13-15); kept as printed.
   time_constant: 1.0
   natural_frequency: 50.0
   damping_ratio: 0.1
@@ -14,10 +15,12 @@ rls:
   fading_factor: 0.1           # alpha_i (Table 1)
   normalisation: 0.1           # nu_i (Table 1)
   initial_covariance: [100.0, 100.0, 100.0]   # Psi_i(0)_jj = 100 (Table 1)
-  covariance_bound: [1000.0, 100.0, 100.0]    # rho_Mi (Sec. 3.4, notes: per axis [1000, 100, 100])
-  rate_bound: [10.0, 10.0, 10.0]              # theta_hat_M = 10 per s (Sec. 3.4, notes Eqs. 16-18)
-  # S_f(v) = tanh(v / v_eps) (notes Eq. 9: S_f is not specified). 5 mm/s: below the plant's Stribeck
-  # velocity (8 mm/s) and above the velocity estimator's noise at 10 um / 1 ms resolution.
+  covariance_bound: [1000.0, 100.0, 100.0]    # rho_Mi per axis (Sec. 3.4, docs/equations.md)
+  rate_bound: [10.0, 10.0, 10.0]              # theta_hat_M = 10 per s (Sec. 3.4;
+                                              # docs/equations.md, Eqs. 16-19)
+  # S_f(v) = tanh(v / v_eps) (S_f is not specified: docs/equations.md, Eqs. 8-12). 5 mm/s: below the
+  # plant's Stribeck velocity (8 mm/s) and above the velocity estimator's noise at 10 um / 1 ms
+  # resolution.
   coulomb_velocity: "5 mm/s"
   # theta_b (Eq. 10): the paper gives only theta_Mb = 10 (Sec. 3.4). Same Psi(0) as theta_a (Table 1's
   # value for every diagonal entry) and rho_M equal to it (choice).
@@ -25,17 +28,18 @@ rls:
   pressure_covariance_bound: 100.0
   pressure_rate_bound: 10.0    # theta_hat_Mb = 10 bar/s per s (Sec. 3.4)
   health_time_constant: "1 s"  # running averages in health() (choice)
-  adaptation_sign: corrected   # notes Eq. 21; "printed" only demonstrates the divergence
+  adaptation_sign: corrected   # docs/equations.md, Eq. 21; "printed" only shows the divergence
 
 bounds:
-  # B_theta is not given in the paper (notes: "parameter bounds"). It must contain Sec. 3.4's
+  # B_theta is not given in the paper (docs/equations.md, Eqs. 8-12). It must contain Sec. 3.4's
   # initial estimate [100, 20, 10] and every load of the brief, and it is what the ARC robust term
   # (Eq. 39, theta_M = theta_max - theta_min) has to cover, so it is not made wider than needed.
   viscous_min: 20.0            # N s/m; Table 2: 327-412; a lubricated 63 mm seal is never below ~50
   viscous_max: 2000.0          # N s/m; ~5x Table 2 (cold seals)
   coulomb_min: 0.0             # N; A_f >= 0 keeps S_f a dissipative term (Eq. 6)
   coulomb_max: 150.0           # N; ~7x Table 2's 20 N (dry seals after a long stop)
-  # theta_3: static share of board + load weight, rod weight and -(A_a - A_b) p_atm ~ -32 N (notes).
+  # theta_3: static share of board + load weight, rod weight and -(A_a - A_b) p_atm ~ -32 N
+  # (docs/equations.md, Eqs. 6-7).
   # 24.5 kg board + 300 kg load is about -1100 N per leg; the pneumatic force at 6 bar gauge is
   # A_a (p_s - p_atm) ~ 1870 N, so a static share beyond -1500 N leaves no room to accelerate.
   load_min: -1500.0            # N
@@ -59,9 +63,9 @@ identification:
                                # independent anyway, and the solve stays ~2 s per 25 s of data
   # A row (one leg, one instant) is used only if that leg slid one way at >= 20 mm/s throughout
   # +-3 sigma of the kernel: pre-sliding and Stribeck friction are not in the regressor of Eq. (27)
-  # (notes; paper Sec. 4 "smoothing moving status"), and S_f must be saturated over the kernel for
-  # the smoothed equation to stay linear. The plant's Stribeck excess exp(-(v/v_s)^2) with
-  # v_s = 8 mm/s is 0.2 % of F_s - F_c at 20 mm/s.
+  # (docs/equations.md, Eqs. 22-33; paper Sec. 4 "smoothing moving status"), and S_f must be
+  # saturated over the kernel for the smoothed equation to stay linear. The plant's Stribeck excess
+  # exp(-(v/v_s)^2) with v_s = 8 mm/s is 0.2 % of F_s - F_c at 20 mm/s.
   min_rod_speed: "20 mm/s"
   # Real time loses best-effort samples. A run of lost samples up to 5 ms (half the smoothing
   # sigma) is bridged by straight lines: the Gaussian kernel averages over +-30 ms, so the bridge

@@ -70,7 +70,10 @@ class AirConfig:
 
 @dataclass(frozen=True)
 class OrificeConfig:
-    """Eq. (5) flow law, ISO 6358 form with the corrected laminar branch (notes, Eq. 5)."""
+    """Eq. (5) flow law, ISO 6358 form with the corrected laminar branch.
+
+    See docs/equations.md, Eq. 5.
+    """
     critical_ratio: float = quantity(unit="1", lo=0.05, hi=0.95, doc="p_r")
     laminar_ratio: float = quantity(unit="1", lo=0.9, hi=0.99999, doc="lambda")
     discharge_offset: float = quantity(unit="1", lo=0.0, hi=2.0, doc="C_d = offset - slope * P_d/P_u")

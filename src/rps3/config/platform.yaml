@@ -1,16 +1,16 @@
 # rps3 platform configuration: one 3-RPS pneumatic motion seat.
 # SI units throughout (Pa, m, kg, s, V, K). A value may be written with a unit ("7 bar"), which
 # is converted to SI on load; a unit of the wrong dimension is refused.
-# "Table N" / "Eq. N" refer to Tao et al. 2017; "notes" to shared/reference/paper-notes.md.
+# "Table N" / "Eq. N" refer to Tao et al. 2017; docs/equations.md says how the code reads them.
 
 geometry:
   # Not in the paper. Chosen so that the paper's benchmark trajectories (roll 0.28 rad, pitch
-  # 0.32 rad, heave 90 mm peak-to-peak, notes "Results tables") fit inside +-100 mm strokes even
+  # 0.32 rad, heave 90 mm peak-to-peak, docs/equations.md, Eq. 52) fit inside +-100 mm strokes even
   # when all three axes peak together (compound sine): worst leg below 90 mm.
   base_radius: 0.27            # r_A
-  platform_radius: 0.22        # r_B (notes quote parasitic motion for 0.3 m; ours is smaller)
+  platform_radius: 0.22        # r_B (docs/equations.md, Eq. 2 quotes parasitic motion for 0.3 m)
   mid_stroke_length: 0.50      # L_0: pin-to-pin length of a 63x200 cylinder at half stroke
-  leg_angles: ["0 deg", "120 deg", "240 deg"]   # notes: A1, B1 on the x axis
+  leg_angles: ["0 deg", "120 deg", "240 deg"]   # A1, B1 on the x axis (docs/equations.md, Eq. 2)
   stroke_margin: 0.004         # IK refuses poses closer than 4 mm to an end stop
   max_tilt: "25 deg"           # far from the 3-RPS singularities of this geometry
 
@@ -27,24 +27,24 @@ air:
   gas_constant: 287.0          # R (Table 1)
   heat_capacity_ratio: 1.4     # gamma_a (Table 1)
   supply_temperature: 295.0    # T_s (Table 1)
-  supply_pressure: "7 bar"     # p_s absolute; 6 bar gauge is the usual shop supply (notes)
+  supply_pressure: "7 bar"     # p_s absolute; 6 bar gauge is the usual shop supply
   atmospheric_pressure: "1.013 bar"
   heat_transfer_coefficient: 50.0   # h (Table 1, W/(m^2 K))
 
 orifice:
-  # Eq. (5) with the ISO 6358 laminar branch (notes). p_r = 0.528 (critical ratio of air) makes a
-  # chamber between two equal orifices settle at 0.806 p_s with a constant C_d (0.786 p_s with
-  # Eq. 5's ratio-dependent C_d), close to the paper's p_bal = 0.8077 p_s.
+  # Eq. (5) with the ISO 6358 laminar branch (docs/equations.md, Eq. 5). p_r = 0.528 (critical ratio
+  # of air) makes a chamber between two equal orifices settle at 0.806 p_s with a constant C_d
+  # (0.786 p_s with Eq. 5's ratio-dependent C_d), close to the paper's p_bal = 0.8077 p_s.
   critical_ratio: 0.528        # p_r
-  laminar_ratio: 0.999         # lambda (notes: 0.995-0.999)
+  laminar_ratio: 0.999         # lambda (typically 0.995-0.999; docs/equations.md, Eq. 5)
   discharge_offset: 1.099      # C_d = 1.099 - 0.1075 P_d/P_u (Eq. 5)
   discharge_slope: 0.1075
 
 valve:
   # What the controller is told: FESTO MPYE-5-1/4 datasheet and Table 1.
-  null_voltage: 5.02           # u_m (Table 1 prints it as u_c; notes Eq. 48)
-  dead_zone: 0.64              # u_dz in volts, compared with |u - u_m| (notes Eq. 48)
-  max_area: "22 mm^2"          # effective area at full opening (notes: 21-27 mm^2)
+  null_voltage: 5.02           # u_m (Table 1 prints it as u_c; docs/equations.md, Eqs. 48-49)
+  dead_zone: 0.64              # u_dz in volts, compared with |u - u_m| (docs/equations.md)
+  max_area: "22 mm^2"          # effective area at full opening (MPYE-5-1/4: about 21-27 mm^2)
   voltage_min: 0.0
   voltage_max: 10.0
   bandwidth: 100.0             # datasheet: about 100 Hz
@@ -58,11 +58,11 @@ valve_plant:
   area_exponent: 1.15          # measured MPYE curves are slightly convex (Fig. 4)
   leakage_area: "0.08 mm^2"    # null leakage about 7 l/min (ANR) per path at 7 bar
   natural_frequency: 100.0     # spool, second order
-  damping_ratio: 0.7           # notes: continuous limit 2 zeta omega_v = 880 1/s
+  damping_ratio: 0.7           # continuous limit 2 zeta omega_v = 880 1/s (docs/equations.md)
 
 friction_plant:
   # LuGre; steady state F = (F_c + (F_s - F_c) exp(-(v/v_s)^2)) sign(v) + sigma_2 v.
-  # Coulomb about 20 N and viscous 327-412 N s/m from Table 2 / notes.
+  # Coulomb about 20 N and viscous 327-412 N s/m from Table 2.
   model: lugre
   coulomb: [20.8, 19.5, 22.3]
   static: [27.0, 25.0, 29.0]
@@ -111,7 +111,7 @@ sensors:
 
 simulation:
   control_period: "1 ms"
-  substeps: 10                   # RK4 at 0.1 ms (notes: the prototype's integrator)
+  substeps: 10                   # RK4 at 0.1 ms (docs/equations.md, "Simulation cost")
   gravity: 9.81
   constraint_stabilisation: 200.0   # Baumgarte rate; drift is far below the sensor resolution
   # Plant truth: each valve command acts this long after the measurement it answers (issue 15).

@@ -3,7 +3,7 @@
 A scenario is a typed, frozen dataclass read from YAML (``scenarios/<name>.yaml`` next to this
 file); an experiment is a pure function of it (experiment.py). Amplitudes are half the
 peak-to-peak range of each axis: the paper's A_m (about 0.28 rad roll, 0.32 rad pitch, 90 mm heave)
-fits our 200 mm strokes as a peak-to-peak range (notes, "Results tables").
+fits our 200 mm strokes as a peak-to-peak range (docs/equations.md, Eq. 52).
 """
 from __future__ import annotations
 

@@ -4,16 +4,16 @@ Step 1, force level (Eqs. 34-39), per axis with e = x - x_d, e_s = e_dot + K_x e
 
     A_a_bar p_Ld = -phi^T theta_hat + F_ff - M_e K_x e_dot - (K_p + H_1^2/(4 eta_1)) e_s - d_c1_hat
 
-* -phi^T theta_hat + F_ff - M_e K_x e_dot is p_Lda1 (Eq. 36) with the notes' correction: the model
-  compensation cancels M_e K_x e_dot, not M_e K_x e. F_ff is the model's force for the desired
-  motion: M_e x_d'' in the paper; with ``rigid_body`` the board's joint-space inverse dynamics
-  (posture-dependent M_e, gravity moments of an off-centre load, velocity products), see
-  nominal.ReferenceDynamics. M_e is the full 3x3 joint-space mass matrix (the paper's diagonal is
-  its special case; with a seated load the off-diagonal terms are a third of the diagonal).
-  Along the plan F_ff, F_ff' and M_e are precomputed; for a reference off the plan (the rejoin
-  blend after a hold, supervisor.RejoinReference) the same model is evaluated for that reference
-  at each step (nominal.OnlineReferenceDynamics), so no term of Eqs. (36)-(42) refers to a
-  motion other than the one followed.
+* -phi^T theta_hat + F_ff - M_e K_x e_dot is p_Lda1 (Eq. 36) with a correction (docs/equations.md,
+  Eqs. 34-39): the model compensation cancels M_e K_x e_dot, not M_e K_x e. F_ff is the model's
+  force for the desired motion: M_e x_d'' in the paper; with ``rigid_body`` the board's joint-space
+  inverse dynamics (posture-dependent M_e, gravity moments of an off-centre load, velocity
+  products), see nominal.ReferenceDynamics. M_e is the full 3x3 joint-space mass matrix (the paper's
+  diagonal is its special case; with a seated load the off-diagonal terms are a third of the
+  diagonal). Along the plan F_ff, F_ff' and M_e are precomputed; for a reference off the plan (the
+  rejoin blend after a hold, supervisor.RejoinReference) the same model is evaluated for that
+  reference at each step (nominal.OnlineReferenceDynamics), so no term of Eqs. (36)-(42) refers to
+  a motion other than the one followed.
 * -d_c1_hat is the fast dynamic compensator p_Lda2 (Eqs. 37-38): d_c1_hat_dot = gamma_1 e_s, held
   when |d_c1_hat| = d_c1M and the rate points outward (the printed "or" read as "and").
 * -H_1^2/(4 eta_1) e_s is the robust feedback p_Lds2 (Eq. 39).
@@ -23,13 +23,13 @@ Step 2, flow level (Eqs. 40-46), e_p = p_L - p_Ld (bar):
     q_Ld = -w A_a_bar e_s - F_p - theta_b_hat + dp_Ld/dt|_c - (K_q + H_2^2/(4 eta_2)) e_p - d_c2_hat
 
 * the -A_a_bar e_s term of Eq. (42) mixes units (N/bar times m/s, an implicit weight); it is
-  kept as printed (w = ``es_weight`` = 1), as the notes ask.
-* dp_Ld/dt is split (notes, as in Yao's designs): the computable part differentiates p_Ld along
-  the model, with x_ddot replaced by the model's acceleration x_ddot_c = x_d'' + M_e^-1 (A_a_bar
-  p_L - F_model), and F_ff' (containing M_e x_d''') from the reference; the rest (x_ddot -
-  x_ddot_c times the step-1 gains, the theta_hat rates, the Coulomb term's derivative, whose
-  smooth sign has a slope of A_f / v_eps at rest and would turn velocity noise into flow spikes)
-  is what the robust term q_Lds2 covers.
+  kept as printed (w = ``es_weight`` = 1), docs/equations.md, Eqs. 40-46.
+* dp_Ld/dt is split (docs/equations.md, Eqs. 40-46, as in Yao's designs): the computable part
+  differentiates p_Ld along the model, with x_ddot replaced by the model's acceleration x_ddot_c =
+  x_d'' + M_e^-1 (A_a_bar p_L - F_model), and F_ff' (containing M_e x_d''') from the reference; the
+  rest (x_ddot - x_ddot_c times the step-1 gains, the theta_hat rates, the Coulomb term's
+  derivative, whose smooth sign has a slope of A_f / v_eps at rest and would turn velocity noise
+  into flow spikes) is what the robust term q_Lds2 covers.
 * d_c2_hat_dot = gamma_2 e_p with the same projection (Eqs. 43-44).
 
 Feedback mass (our departure, measured): in M_e K_x e_dot, M_e is a velocity-feedback gain, not
@@ -42,13 +42,14 @@ adds mass): the loop gain is then at most its value on the empty board for every
 feed-forward F_ff, the model acceleration (M_e^-1) and the estimator keep the best model.
 control.yaml ``feedback_mass: model`` restores the exact cancellation of Eq. 36.
 
-Valve: q_Ld -> signed area (Eq. 47, notes' temperatures and signed area) -> voltage (Eqs. 48-49,
-nominal map with its linear band), clipped to the 0-10 V rails.
+Valve: q_Ld -> signed area (Eq. 47 with the temperatures and signed area of docs/equations.md,
+Eq. 47) -> voltage (Eqs. 48-49, nominal map with its linear band), clipped to the 0-10 V rails.
 
-Tuning (control.yaml): Table 1 except H_2 = 80 (notes: H_2 = 200 limit-cycles against a 100 Hz
-valve; on the 3-RPS plant 100 still burst with the poorest model, control.yaml). ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the
-rigid-body model (M_e, gravity) come from identification; ARC starts from theta_hat(0) =
-[100, 20, 10] (Sec. 3.4) and knows only the empty board.
+Tuning (control.yaml): Table 1 except H_2 = 80 (docs/equations.md, Table 1: H_2 = 200 limit-cycles
+against a 100 Hz valve; on the 3-RPS plant 100 still burst with the poorest model, control.yaml).
+ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the rigid-body model
+(M_e, gravity) come from identification; ARC starts from theta_hat(0) = [100, 20, 10] (Sec. 3.4) and
+knows only the empty board.
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ board whose mass properties are either the empty board of Table 2 or the identif
 The pneumatic constants are packed into one float64 vector (indices ``P_*`` below, the valve map
 appends ``V_*`` in valve_model.py) so that the 1 kHz kernels are plain numba functions of arrays.
 Pressures in these kernels are Pa (absolute), flows and pressure rates come out in bar/s: the
-paper's p_L is in bar (H_p = 1e5, notes on Eqs. 6-7).
+paper's p_L is in bar (H_p = 1e5, docs/equations.md, Eqs. 6-7).
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from ..config.platform import PlatformConfig, RigidBodyConfig, LoadConfig
 from ..kinematics import (PlatformGeometry, platform_pose, twist_jacobian, velocity_jacobian)
 
 H_P = 1.0e5          # Pa per bar (Eq. 6: "H_p is constant at 10^5")
-P_BAL_RATIO = 0.8077  # p_bal = 0.8077 p_s (Eq. 4, notes)
+P_BAL_RATIO = 0.8077  # p_bal = 0.8077 p_s (Eq. 4; docs/equations.md, Eq. 4)
 
 # Indices into the packed pneumatic model.
 P_AA, P_AB, P_K, P_V0, P_HALF_L, P_D, P_GAMMA, P_R, P_TS, P_PS, P_P0, P_PBAL, P_H, P_HP, \
@@ -58,7 +58,8 @@ def chamber_temperature(m, p):
 
 @numba.njit(cache=True)
 def mass_flow_per_area(m, p_up, p_down, t_up):
-    """Eq. (5) per unit area (K_q of Eq. 47), kg/(s m^2), with the ISO 6358 laminar branch (notes).
+    """Eq. (5) per unit area (K_q of Eq. 47), kg/(s m^2), with the ISO 6358 laminar branch
+    (docs/equations.md, Eq. 5).
 
     Zero when the pressure ratio is at or above 1 (no flow against the drop in this direction).
     """
@@ -81,7 +82,10 @@ def mass_flow_per_area(m, p_up, p_down, t_up):
 
 @numba.njit(cache=True)
 def chamber_volumes(m, x):
-    """V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (Eq. 4 with the notes' chamber b)."""
+    """V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (Eq. 4 with chamber b corrected).
+
+    See docs/equations.md, Eq. 4.
+    """
     half = m[P_HALF_L]
     xc = min(max(x, -half), half)
     return m[P_V0] + m[P_AA] * (half + xc), m[P_V0] + m[P_AB] * (half - xc)
@@ -92,8 +96,9 @@ def flow_coefficients(m, x, pa, pb):
     """Eq. (7) q_L per unit of signed valve area, for each direction (bar/s per m^2).
 
     Positive area (u > u_m): supply -> a and b -> exhaust; negative: a -> exhaust, supply -> b,
-    upstream temperatures T_a and T_s (the notes' correction of Eq. 47). Both returned >= 0, so
-    q_L = A c_pos for A > 0 and q_L = A c_neg for A < 0. Chamber b carries k_area (notes).
+    upstream temperatures T_a and T_s (the correction of Eq. 47 in docs/equations.md). Both
+    returned >= 0, so q_L = A c_pos for A > 0 and q_L = A c_neg for A < 0. Chamber b carries
+    k_area (docs/equations.md, Eqs. 6-7).
     """
     va, vb = chamber_volumes(m, x)
     ta, tb, ts = chamber_temperature(m, pa), chamber_temperature(m, pb), m[P_TS]

@@ -1,15 +1,15 @@
 """The controller's valve: the nominal area map of Eq. (48), its inverse (Eq. 49) and the flow
 inversion of Eq. (47), fitted to platform.yaml ``valve`` (the datasheet), never ``valve_plant``.
 
-Eq. (48) as used here (notes): u_cd = (u - u_m)/10 is normalised, the dead zone u_dz = 0.64 V is
-compared with |u - u_m|, and the map is sign-symmetric about the null u_m:
+Eq. (48) as used here (docs/equations.md, Eqs. 48-49): u_cd = (u - u_m)/10 is normalised, the
+dead zone u_dz = 0.64 V is compared with |u - u_m|, and the map is sign-symmetric about the null u_m:
 
 * |u - u_m| >= u_dz:  |A| = K_A d^2 + K_B d + K_C, d = |u_cd|, from ``band_area`` at the dead-zone
   edge to ``max_area`` at the nearer rail (a mildly convex curve, ``curvature``);
 * |u - u_m| <  u_dz:  |A| = (K_D d + K_E) / (K_F d + K_G) with K_E = K_F = 0, K_G = 1: a narrow
   linear band from 0 to ``band_area``. The exact dead-zone inverse jumps by 2 x 0.64 V when the
   demanded area changes sign; through the band the voltage crosses the dead zone continuously
-  while the area changes by only +-band_area (notes, "Found on a single-cylinder prototype").
+  while the area changes by only +-band_area (docs/equations.md, Eqs. 48-49).
 
 Both branches have explicit inverses. The area is signed: A > 0 opens supply -> chamber a.
 """
@@ -109,7 +109,9 @@ def voltage_of_area(m, area):
 
 @numba.njit(cache=True)
 def area_for_flow(m, q_l, x, pa, pb):
-    """Eq. (47) with the notes' corrections: the signed area that gives the demanded q_L (bar/s).
+    """Eq. (47), corrected: the signed area that gives the demanded q_L (bar/s).
+
+    See docs/equations.md, Eq. 47.
 
     The coefficient is the magnitude of the active direction's flow coefficient; the sign comes
     from q_L. A direction that cannot flow (coefficient ~ 0) asks for the full opening.
