@@ -611,17 +611,19 @@ def test_specific_force_of_a_level_vehicle_at_rest_is_plus_g():
 
 # ---- the node, in process (no graph, nothing spun: callbacks fed as the executor would) ------------
 class _CueingNodeHarness:
-    def __init__(self, source, clock_mode="lockstep", seconds=2.0):
+    def __init__(self, source, clock_mode="lockstep", seconds=2.0, controllers=("ARC",)):
         rclpy = pytest.importorskip("rclpy")
         from rps3_msgs_py import cdr, contract as c
         from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of
         self.rclpy, self.cdr, self.c = rclpy, cdr, c
         rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}", "-p", f"source:={source}",
-                         "-p", f"clock_mode:={clock_mode}", "-p", "lead:=100"])
+                         "-p", f"clock_mode:={clock_mode}", "-p", "lead:=100",
+                         "-p", f"identification_duration:={seconds}"])
         from rps3_controller.cueing_node import CueingNode
         self.node = CueingNode()
-        options = RunOptions(duration=seconds, clock_mode=clock_mode)
-        self.schedule = episodes(scenario_of(options), settings_of(options), ["ARC"])
+        options = RunOptions(duration=seconds, clock_mode=clock_mode, identification_duration=seconds)
+        self.scenario, self.settings = scenario_of(options), settings_of(options)
+        self.schedule = episodes(self.scenario, self.settings, list(controllers))
         self.sent = []
         self.node.pub = type("Capture", (), {"publish": lambda _, raw: self.sent.append(
             cdr.JointTrajectoryView(raw))})()
@@ -664,6 +666,28 @@ def test_cueing_node_publishes_the_cued_reference_in_lockstep(tmp_path):
         values = h.node.diagnostic_values()
         assert values["input.accepted"] == n and values["input.non_finite"] == 0
         assert values["published_total"] == episode.samples
+    finally:
+        h.close()
+
+
+def test_cueing_node_gives_identification_the_scenario_excitation(tmp_path):
+    from std_msgs.msg import String
+    from rps3_msgs_py.run import trajectory_of
+    n = 100
+    path = write_csv(tmp_path / "still.csv", np.arange(n) * 0.01, np.zeros((n, 3)), np.zeros((n, 3)),
+                     np.zeros((n, 3)))
+    h = _CueingNodeHarness(str(path), controllers=("ARCPI",))
+    try:
+        ident, tracking = h.schedule
+        assert ident.phase == "identification" and tracking.phase == "tracking"
+        h.deliver(h.c.EPISODE, String(data=ident.to_json()))
+        excitation = trajectory_of(ident, h.scenario, h.settings)
+        got = np.array([m.points[0].positions[:3] for m in h.sent])
+        assert np.allclose(got, excitation.position[:len(got)], atol=1e-12)
+        h.sent.clear()
+        h.deliver(h.c.EPISODE, String(data=tracking.to_json()))
+        still = np.array([m.points[0].positions[3:] for m in h.sent])
+        assert np.all(still == 0.0)                       # a vehicle at rest: the seat at neutral
     finally:
         h.close()
 
