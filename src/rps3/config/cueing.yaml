@@ -57,7 +57,9 @@ limits:
   knee: 0.6
   # Velocity and acceleration bounds of the posture (the rate limiter before the final filter
   # keeps them strictly; the final filter's impulse response is positive, so it keeps them too).
-  # The paper's compound sine reaches ~0.45 rad/s and 0.28 m/s: the platform does this much.
+  # The identification excitation (scenarios/compound.yaml) reaches ~0.46 rad/s, 2.1 rad/s^2 in
+  # pitch and 0.14 m/s, 0.74 m/s^2 in heave; ARCPI follows the cued sample drive, which uses these
+  # bounds up to 98 % (heave acceleration), within 0.25 mrad / 0.2 mm rms (tests/test_cueing.py).
   roll_velocity: 0.35
   pitch_velocity: 0.35
   heave_velocity: 0.15
