@@ -735,28 +735,40 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
 
 
 # ---- closed loop: ARCPI on the simulated plant follows the cued reference -------------------------
-def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg):
-    """The identification of the compound scenario (PID, 30 s), then ARCPI carrying 50 kg along
-    the cueing of 25 s of the sample drive (braking, both corners, the bumps): the posture error
-    stays a small share of the cued motion (heave: a fraction of a millimetre), and no valve sits
-    on a rail."""
+@pytest.fixture(scope="module")
+def arcpi():
+    """The compound scenario's identification (PID, 30 s): what ARCPI is told."""
     from rps3.config.scenario import load_scenario
-    from rps3.cueing import joint_trajectory_of
-    from rps3.cueing_quality import resample, sample_drive
-    from rps3.experiment import Settings, geometry_of, run_identification, run_tracking
-    from rps3.metrics import rail_share
+    from rps3.experiment import Settings, geometry_of, run_identification
     settings = Settings.default()
-    geom = geometry_of(settings.platform)
+    scenario = load_scenario("compound")
+    return settings, geometry_of(settings.platform), scenario, run_identification(settings, scenario)
+
+
+def _track(arcpi, series):
+    from rps3.cueing import joint_trajectory_of
+    from rps3.experiment import run_tracking
+    from rps3.metrics import rail_share
+    settings, geom, scenario, ident = arcpi
+    trajectory = joint_trajectory_of(geom, series, DT, settings.control.trajectory.max_condition)
+    record = run_tracking("ARCPI", settings, trajectory, "50kg", scenario.seed, ident.body, ident.theta0)
+    rails = rail_share(record.time, record.voltage, settings.platform.valve.voltage_min,
+                       settings.platform.valve.voltage_max)
+    return record, rails
+
+
+def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg, arcpi):
+    """ARCPI carrying 50 kg along the cueing of 25 s of the sample drive (braking, both corners,
+    the bumps): the posture error stays a small share of the cued motion (heave: a fraction of a
+    millimetre), and no valve sits on a rail."""
+    from rps3.cueing_quality import resample, sample_drive
     drive = sample_drive()
     keep = (drive.time >= 11.0) & (drive.time < 37.0)
     t = drive.time[keep] - 11.0
     f = resample(t, drive.specific_force[keep], DT, 25.0)
     w = resample(t, drive.angular_rate[keep], DT, 25.0)
     series = cue_series(cfg, f, w, DT)
-    trajectory = joint_trajectory_of(geom, series, DT, settings.control.trajectory.max_condition)
-    scenario = load_scenario("compound")
-    ident = run_identification(settings, scenario)
-    record = run_tracking("ARCPI", settings, trajectory, "50kg", scenario.seed, ident.body, ident.theta0)
+    record, rails = _track(arcpi, series)
     error = record.error[2000:]                         # after the first 2 s
     motion = series.posture[2000:]
     rms_error = np.sqrt(np.mean(error ** 2, axis=0))
@@ -765,8 +777,31 @@ def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg):
     assert np.all(rms_error[:2] < 0.05 * rms_motion[:2]), (rms_error, rms_motion)
     assert rms_error[2] < 0.5e-3 and rms_motion[2] > 1e-3
     assert np.max(np.abs(error[:, :2])) < 3e-3 and np.max(np.abs(error[:, 2])) < 2e-3
-    rails = rail_share(record.time, record.voltage, settings.platform.valve.voltage_min,
-                       settings.platform.valve.voltage_max)
+    assert np.max(rails) == 0.0
+
+
+@pytest.mark.parametrize("case", ["crash", "white_noise"])
+def test_arcpi_follows_adversarial_cues_on_the_simulated_plant(cfg, geom, arcpi, case):
+    """The cueing of a 50 g crash with a roll-over, and of white noise (both use ~100 % of the
+    velocity and acceleration bounds): ARCPI follows within a few mrad / a fraction of a mm, the
+    measured rods stay inside the strokes with the margin, no valve on a rail (measured: rms
+    0.34-0.41 mrad, max 2.4 mrad, 0.36 mm; rods <= 69 mm)."""
+    n = 15000
+    f, w = at_rest(n)
+    if case == "crash":
+        f[2000:2080, 0] = -50 * G
+        f[2000:2080, 2] += 20 * G
+        w[2080:3500, 0], w[2080:3500, 2] = 8.0, -5.0
+    else:
+        rng = np.random.default_rng(0)
+        f += rng.normal(0.0, 30.0, (n, 3))
+        w += rng.normal(0.0, 3.0, (n, 3))
+    series = cue_series(cfg, f, w, DT)
+    record, rails = _track(arcpi, series)
+    error = record.error[1000:]
+    assert np.all(np.sqrt(np.mean(error ** 2, axis=0)) < [1e-3, 1e-3, 0.5e-3])
+    assert np.all(np.max(np.abs(error), axis=0) < [5e-3, 5e-3, 1e-3])
+    assert np.max(np.abs(record.rod_measured)) < geom.rod_limit - cfg.limits.stroke_margin
     assert np.max(rails) == 0.0
 
 
