@@ -664,7 +664,7 @@ def test_cueing_node_publishes_the_cued_reference_in_lockstep(tmp_path):
         assert np.max(np.abs(np.diff(pitch))) < 0.35 * DT     # within the velocity bound
         assert np.max(np.abs(rods)) < 0.09
         values = h.node.diagnostic_values()
-        assert values["input.accepted"] == n and values["input.non_finite"] == 0
+        assert values["input.accepted"] == n and values["input.non_finite"] == 0 and h.node.rejected == 0
         assert values["published_total"] == episode.samples
     finally:
         h.close()
@@ -726,6 +726,7 @@ def test_cueing_node_live_udp_steps_once_per_measurement():
         assert list(first.positions[3:]) == [0.0, 0.0, 0.0] and list(first.velocities[3:]) == [0.0] * 3
         values = h.node.diagnostic_values()
         assert values["udp.size"] == 1 and values["input.accepted"] >= 390
+        assert h.node.rejected == 1                      # the junk datagram
         # socket -> reference: the packets waited at most one measurement period (~0.5 ms here)
         assert values["latency.samples"] >= 390 and float(values["latency.p99_ms"]) < 20.0
         pitch = [m.points[0].positions[list(h.c.DESIRED_NAMES).index("pitch")] for m in h.sent]

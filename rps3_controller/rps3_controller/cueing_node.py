@@ -12,10 +12,12 @@ episodes get the motion cueing of parameter ``source``:
 Lockstep publishes a window of ``lead`` samples ahead and tops it up on episode_status, as the
 trajectory node does. All the maths is in rps3.cueing / rps3.cueing_input; this node moves messages.
 
-/diagnostics: episode and samples published; the input guard's counters (``input.*``: accepted,
+/diagnostics (WARN with "N messages refused" once telemetry was refused): episode and samples
+published; the input guard's counters (``input.*``: accepted,
 refused by reason, lost, superseded, losses, restarts); the UDP receiver's (``udp.*``: received,
 and malformed by reason); the reader's malformed rows; the soft box's workspace check
-(``workspace.*``) and, for a file, the plan's largest rod excursion and tilt rate (``plan.*``).
+(``workspace.*``) and, for a file, the plan's stroke clearance, Jacobian condition and largest
+tilt rate (``plan.*``).
 """
 from __future__ import annotations
 
@@ -84,6 +86,7 @@ class CueingNode(ros.GraphNode):
         elif self.live is None:
             samples, counts = self.telemetry
             self.plan = CueingPlan(samples, self.cfg, self.geom, self.dt, episode.samples, counts)
+            self.rejected = self.plan.refused        # /diagnostics: WARN, "N messages refused"
         else:
             self.plan = None
         self.episode = episode
@@ -113,7 +116,6 @@ class CueingNode(ros.GraphNode):
         try:
             k = self.episode.index_of(cdr.stamp_ns(raw))
         except (ValueError, cdr.CdrError):
-            self.rejected += 1
             return
         if k is None or k + 1 >= self.episode.samples:
             return
@@ -122,6 +124,7 @@ class CueingNode(ros.GraphNode):
         elif k + 1 >= self.next_k:             # live: one cueing step per new measurement
             self.publish(k + 1, self.live.step())
             self.next_k = k + 2
+            self.rejected = self.live.refused
 
     def publish_up_to(self, k: int) -> None:
         k = min(k, self.episode.samples - 1)

@@ -515,6 +515,7 @@ class CueingPlan:
         self.run = run_telemetry(samples, cfg, dt, duration=(n_samples - 1) * dt)
         self.counts = {**self.run.counts, **(reader_counts or {})}
         self.trajectory = joint_trajectory_of(geom, self.run.series, dt, cfg.limits.max_condition)
+        self.refused = sum(self.counts.get(k, 0) for k in InputGuard.REASONS + ("malformed",))
 
     def __len__(self) -> int:
         return len(self.trajectory)
@@ -574,6 +575,12 @@ class LiveCueing:
         ms = np.asarray(self.latency) * 1e3
         return {"latency.samples": int(ms.size), "latency.p50_ms": f"{np.percentile(ms, 50):.3f}",
                 "latency.p99_ms": f"{np.percentile(ms, 99):.3f}", "latency.max_ms": f"{ms.max():.3f}"}
+
+    @property
+    def refused(self) -> int:
+        """Packets refused: malformed datagrams and samples the guard refused."""
+        c = self.receiver.counts
+        return self.runner.guard.refused + sum(c[k] for k in ("size", "checksum", "magic", "version"))
 
     def diagnostics(self) -> dict:
         return {**self.runner.guard.diagnostics(), **self.receiver.diagnostics(), **self.latency_figures()}
