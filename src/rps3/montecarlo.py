@@ -143,13 +143,12 @@ def run_plant(job: CampaignJob) -> tuple[dict, float]:
     A stage that fails (identification refused, plant diverged, ...) is recorded with its error;
     the controllers that needed it are marked failed, the others still run.
     """
-    from .experiment import Settings, run_controller, run_identification
+    from .experiment import run_controller, run_identification
     cpu = time.process_time()
     draw = job.draw
     platform = plant_platform(draw, job.settings.platform, job.radius_of_gyration,
                               job.load_step_mass, job.load_step_time)
-    settings = Settings(platform, job.settings.control, job.settings.estimation, job.settings.pid,
-                        job.settings.rigid_body)
+    settings = replace(job.settings, platform=platform)     # control, estimation, pid: as told
     scenario = job.scenario.with_options(seed=draw.seed)
     record = {"index": draw.index, "draw": asdict(draw), "identification": None, "controllers": {}}
     identification, ident_error = None, None
