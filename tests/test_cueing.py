@@ -504,6 +504,12 @@ def test_udp_receiver_counts_what_it_cannot_decode():
             time.sleep(0.01)
         assert [s.sequence for s, _ in got] == [0, 1, 2, 3, 4]
         assert rx.counts["size"] == 1 and rx.diagnostics()["udp.received"] == 6
+        for k in range(100):                                  # a backlog: only the newest decoded
+            tx.sendto(encode_packet(10 + k, 1.0 + 0.01 * k, (0, 0, G), (0, 0, 0)), ("127.0.0.1", rx.port))
+        time.sleep(0.2)
+        newest = rx.poll(keep=20)
+        assert [s.sequence for s, _ in newest] == list(range(90, 110))
+        assert rx.counts["backlog_skipped"] == 80
     finally:
         tx.close()
         rx.close()

@@ -438,24 +438,35 @@ def send_telemetry(samples, host: str, port: int, speed: float = 1.0, sleep=_tim
 
 class UdpReceiver:
     """Non-blocking UDP socket; :meth:`poll` returns the packets waiting, decoded, with their arrival
-    time (time.monotonic()); malformed datagrams are counted in ``counts`` by reason."""
+    time (time.monotonic()); malformed datagrams are counted in ``counts`` by reason.
+
+    A backlog (a burst, or a sender faster than the loop) is drained at once and only its newest
+    ``keep`` datagrams are decoded: the older ones would only be superseded, and decoding them all
+    would make the loop late (``backlog_skipped`` counts them; the guard then sees their sequence
+    numbers as lost)."""
 
     def __init__(self, port: int, host: str = "127.0.0.1"):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.bind((host, port))
         self.port = self.sock.getsockname()[1]
-        self.counts: Counter = Counter({"received": 0, "size": 0, "checksum": 0, "magic": 0, "version": 0})
+        self.counts: Counter = Counter({"received": 0, "size": 0, "checksum": 0, "magic": 0, "version": 0,
+                                        "backlog_skipped": 0})
 
-    def poll(self, limit: int = 1000) -> list:
-        out = []
+    def poll(self, limit: int = 1000, keep: int = 20) -> list:
+        raw = []
         for _ in range(limit):
             try:
                 data = self.sock.recv(2048)
             except (BlockingIOError, InterruptedError):
                 break
-            arrival = _time.monotonic()
-            self.counts["received"] += 1
+            raw.append((data, _time.monotonic()))
+        self.counts["received"] += len(raw)
+        if len(raw) > keep:
+            self.counts["backlog_skipped"] += len(raw) - keep
+            raw = raw[-keep:]
+        out = []
+        for data, arrival in raw:
             try:
                 out.append((decode_packet(data), arrival))
             except PacketError as exc:
