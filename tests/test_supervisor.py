@@ -290,3 +290,15 @@ def test_estimator_and_loop_health_for_diagnostics():
     health = timing.health()
     assert health["overruns"] == "1" and health["worst_period"] == "2.500 ms" and health["level"] == "WARN"
     assert all(isinstance(v, str) for v in health.values())
+
+
+def test_host_stalls_explain_a_watchdog_trip_only_when_long_and_recent():
+    from rps3.supervisor import HostStalls
+    stalls = HostStalls(threshold=1e-3)
+    stalls.note(0.5e-3, 1.000)            # on time: not a stall
+    stalls.note(4e-3, 1.010)              # a short stall: takes a fifth of a 20 ms watchdog
+    assert stalls.count == 1 and stalls.explaining(1.012, 0.020) is None
+    stalls.note(15e-3, 1.100)             # most of the watchdog's window
+    assert stalls.explaining(1.110, 0.020) == pytest.approx(15e-3)
+    assert stalls.explaining(1.200, 0.020) is None          # long over before this trip
+    assert stalls.count == 2 and stalls.longest == pytest.approx(15e-3)

@@ -74,10 +74,7 @@ class ControllerNode(EpisodeNode):
         self.k = 0
         self.first = True
         self.last_estimate = None
-        self.declare_parameter("safety_config", "", ros.describe(
-            "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
-        from rps3.config.safety import load_safety_config
-        self.safety = load_safety_config(self.get_parameter("safety_config").value or None)
+
         from rps3.velocity import RodHistory
         # from the first sample on: a restart's replay can come before its episode is configured
         self.rod_history = RodHistory(max(round(self.safety.resume.motion_window / self.dt), 3),
@@ -129,6 +126,10 @@ class ControllerNode(EpisodeNode):
             self.prune(buffer, episode.stamp_ns(-1))
         self.get_logger().info(f"episode {episode.index}: {episode.controller} on "
                                f"{episode.phase} ({episode.samples} samples)")
+
+    @property
+    def safety(self):
+        return self.configuration["safety"]
 
     def start_over(self) -> None:
         """Guard, monitor and rejoin as at an episode's start: the next step re-initialises the

@@ -106,10 +106,7 @@ class EstimatorNode(EpisodeNode):
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
         self.command_reader = command_reader(*self.voltage_range)
         self.null_voltage = np.full(3, valve.null_voltage)
-        self.declare_parameter("safety_config", "", ros.describe(
-            "safety YAML path ('' = the packaged safety.yaml): the plant's command_timeout"))
-        from rps3.config.safety import load_safety_config
-        safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        safety = self.configuration["safety"]
         self.command_timeout_ns = int(round(safety.watchdog.command_timeout * 1e9))
         self.declare_parameter("checkpoint_file", "", ros.describe(
             "file the estimate in force is kept in, and a restart resumes from ('' = none)"))

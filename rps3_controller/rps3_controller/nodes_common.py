@@ -215,7 +215,7 @@ class EpisodeNode(ros.GraphNode):
 
     def __init__(self, name: str, batched: bool = False):
         super().__init__(name)
-        self.settings = settings_of(self.options)
+        self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.dt = self.settings.platform.simulation.control_period
         self.episode: c.Episode | None = None
@@ -294,6 +294,7 @@ class EpisodeNode(ros.GraphNode):
         self.episode = episode
         self.rods = {k: v for k, v in self.rods.items() if episode.index_of(k) is not None}
         self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
+        self.settings = settings_of(self.options, self.configuration)   # parameters set since
         self.trajectory = trajectory_of(episode, self.scenario, self.settings)
         self.configure(episode)
         if self.clock_mode != "lockstep":

@@ -32,7 +32,7 @@ from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 class TrajectoryNode(ros.GraphNode):
     def __init__(self):
         super().__init__(c.TRAJECTORY_NODE.node_name)
-        self.settings = settings_of(self.options)
+        self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.episode: c.Episode | None = None
         self.next_k = 0

@@ -68,7 +68,7 @@ class IdentificationNode(ros.GraphNode):
             "first episode has started and during an identification episode: each costs a "
             "reception per sample here and in the publisher)"))
         self.keep_listening = self.get_parameter("keep_listening").value
-        self.settings = settings_of(self.options)
+        self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.announced: c.Episode | None = None     # the latest episode of any phase
         self.episode: c.Episode | None = None       # the latest identification episode

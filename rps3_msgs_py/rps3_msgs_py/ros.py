@@ -178,6 +178,90 @@ def describe(text: str, lo: float | None = None, hi: float | None = None, intege
     return d
 
 
+def _config_loaders() -> dict:
+    from rps3.config.control import load_control_config
+    from rps3.config.estimation import load_estimation_config
+    from rps3.config.pid import load_pid_config
+    from rps3.config.safety import load_safety_config
+    return {"control": load_control_config, "estimation": load_estimation_config,
+            "pid": load_pid_config, "safety": load_safety_config}
+
+
+CONFIG_FILES = ("control", "estimation", "pid", "safety")   # src/rps3/config/<name>.yaml
+
+
+def _parameter_type(value):
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    return value
+
+
+def config_descriptor(unit_and_range: dict, path: str) -> ParameterDescriptor:
+    """A configuration field's descriptor: its doc, SI unit and range (the schema checks every set
+    of it in full, rps3.config.schema; the range here is what `ros2 param describe` shows)."""
+    doc = unit_and_range.get("doc") or path
+    unit = unit_and_range.get("unit")
+    text = f"{doc} [{unit}]" if unit and unit != "1" else doc
+    choices = unit_and_range.get("choices")
+    if choices:
+        text += f" (one of: {', '.join(choices)})"
+    d = ParameterDescriptor(description=text, read_only=False)
+    lo, hi = unit_and_range.get("lo"), unit_and_range.get("hi")
+    if lo is not None or hi is not None:
+        d.additional_constraints = (f">= {lo}" if lo is not None else "") + \
+            (", " if lo is not None and hi is not None else "") + (f"<= {hi}" if hi is not None else "")
+    return d
+
+
+def declare_configuration(node) -> dict:
+    """Every gain and limit of control.yaml, estimation.yaml, pid.yaml and safety.yaml as a
+    declared parameter ``<file>.<section>.<field>`` (``control.arc.robust_h2``, SI units), with
+    its default from the YAML file (``<file>_config``: another file in the same format; '' = the
+    packaged one), so that ``ros2 param describe`` shows it and a ``--params-file`` sets it.
+    Returns {file: validated configuration}. A set at run time is validated by the schema as a
+    whole section (refused with the field and the limit named) and takes effect at the next
+    episode; a value refused at start-up stops the node with that message."""
+    from rps3.config.schema import ConfigError, nested, parameters_of
+    loaders = _config_loaders()
+    out, names = {}, {}
+    for file in CONFIG_FILES:
+        node.declare_parameter(f"{file}_config", "", describe(
+            f"{file} YAML path ('' = the packaged {file}.yaml): the defaults of the {file}.* parameters"))
+        path = node.get_parameter(f"{file}_config").value or None
+        base = loaders[file](path)
+        declared = []
+        for name, value, meta in parameters_of(base):
+            full = f"{file}.{name}"
+            node.declare_parameter(full, _parameter_type(value), config_descriptor(meta, full))
+            declared.append(name)
+        names[file] = declared
+        values = {name: node.get_parameter(f"{file}.{name}").value for name in declared}
+        try:
+            out[file] = loaders[file](path, nested(values))
+        except ConfigError as exc:
+            raise ValueError(f"parameter {file}.{exc}") from None
+
+    def check(parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        changed = {}
+        for p in parameters:
+            file, _, name = p.name.partition(".")
+            if file in names and name in names[file]:
+                changed.setdefault(file, {})[name] = p.value
+        for file, values in changed.items():
+            current = {name: node.get_parameter(f"{file}.{name}").value for name in names[file]}
+            current.update(values)
+            path = node.get_parameter(f"{file}_config").value or None
+            try:
+                node.configuration[file] = loaders[file](path, nested(current))
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=f"{file}.{exc}")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(check)
+    return out
+
+
 def declare_common(node) -> dict:
     """Parameters every rps3 node takes (the run's configuration). Returns their values."""
     node.declare_parameter("scenario", "compound", describe(
@@ -469,6 +553,7 @@ class GraphNode(rclpy.node.Node):
         self.done = rclpy.task.Future()
         from .run import RunOptions
         self.common = declare_common(self)
+        self.configuration = declare_configuration(self)
         self.options = RunOptions.from_parameters(self.common)
         self.clock_mode = self.options.clock_mode
         self.rejected = 0

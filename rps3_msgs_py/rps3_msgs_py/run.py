@@ -55,7 +55,10 @@ def scenario_of(options: RunOptions):
     return scenario.with_options(**changes) if changes else scenario
 
 
-def settings_of(options: RunOptions):
+def settings_of(options: RunOptions, configuration: dict | None = None):
+    """The run's Settings: the platform from ``options``; control, estimation and pid from
+    ``configuration`` (a node's declared parameters, rps3_msgs_py.ros.declare_configuration) or
+    the packaged YAML files."""
     from rps3.config.control import load_control_config
     from rps3.config.estimation import load_estimation_config
     from rps3.config.pid import load_pid_config
@@ -66,8 +69,11 @@ def settings_of(options: RunOptions):
     if period_ns != c.CONTROL_PERIOD_NS:
         raise ValueError(f"simulation.control_period = {platform.simulation.control_period:g} s: the "
                          f"graph's contract runs at {c.CONTROL_PERIOD_NS / 1e6:g} ms")
-    return Settings(platform, load_control_config(), load_estimation_config(), load_pid_config(),
-                    bool(options.rigid_body))
+    if configuration is None:
+        configuration = {"control": load_control_config(), "estimation": load_estimation_config(),
+                         "pid": load_pid_config()}
+    return Settings(platform, configuration["control"], configuration["estimation"],
+                    configuration["pid"], bool(options.rigid_body))
 
 
 def samples_of(duration: float, dt: float) -> int:

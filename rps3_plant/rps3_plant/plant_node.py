@@ -73,8 +73,6 @@ class PlantNode(ros.GraphNode):
             "outside the range)", 1, 100000, integer=True, read_only=False))
         self.declare_parameter("timing_log", "", ros.describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
-        self.declare_parameter("safety_config", "", ros.describe(
-            "safety YAML path ('' = the packaged safety.yaml): watchdog timeouts"))
         self.declare_parameter("fault_scenario", "", ros.describe(
             "fault scenario applied in each tracking episode: a packaged name (rps3 faults, "
             "src/rps3/config/faults/) or a YAML path in that format; '' = none"))
@@ -83,13 +81,12 @@ class PlantNode(ros.GraphNode):
         self.clock_every = self.get_parameter("clock_every").value
         self.status_every = self.get_parameter("status_every").value
         self.add_post_set_parameters_callback(self.on_parameters_set)
-        self.settings = settings_of(self.options)
+        self.settings = settings_of(self.options, self.configuration)
         valve = self.settings.platform.valve
         self.voltage_range = (valve.voltage_min, valve.voltage_max)
         self.null_voltage = valve.null_voltage
-        from rps3.config.safety import load_safety_config
         from rps3.supervisor import LoopTiming, ValveCommandGate
-        safety = load_safety_config(self.get_parameter("safety_config").value or None)
+        safety = self.configuration["safety"]         # the watchdog: read at start-up
         self.gate = ValveCommandGate(self.settings.platform, safety.watchdog.command_timeout, c.VALVE_NAMES)
         from rps3.supervisor import load_plant_faults
         fault_scenario = self.get_parameter("fault_scenario").value
@@ -116,7 +113,13 @@ class PlantNode(ros.GraphNode):
         self.truth_encoder = ros.state_encoder(c.GROUND_TRUTH_NAMES)
         self.msg_clock = Clock()
         self.subscription(c.EPISODE, String, self.on_episode)
-        self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
+        # Real time: the loop takes the commands that came at each deadline, the read-update-write
+        # of a driver, instead of an executor callback per command (a wake-up and the loop's lock)
+        self.commands = None
+        if self.clock_mode == "lockstep":
+            self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
+        else:
+            self.commands = self.batch_subscription(c.VALVE_VOLTAGES, JointState)
         self.subscription(c.ESTOP, Bool, self.on_estop_topic)
         self.create_service(SetBool, c.ESTOP_SERVICE, self.on_estop_service)
         self.gate_timer = self.create_timer(0.01, self.on_gate)
@@ -199,7 +202,7 @@ class PlantNode(ros.GraphNode):
                                                  convert.ground_truth_vector(self.plant.ground_truth())))
         if self.timing_log:
             self.timing["k"].append(self.k)
-            self.timing["publish_ns"].append(time.monotonic_ns())
+            self.timing["publish_ns"].append(time.time_ns())
 
     def on_parameters_set(self, parameters) -> None:
         for parameter in parameters:          # only in-range values get here (descriptor ranges)
@@ -236,9 +239,11 @@ class PlantNode(ros.GraphNode):
         """The plant's clock for the watchdog: t_k of the current sample (sim time), in s."""
         return self.episode.stamp_ns(max(self.k, 0)) * 1e-9
 
-    def on_command(self, raw: bytes) -> None:
+    def on_command(self, raw: bytes, arrival: int | None = None) -> None:
+        """One valve command; ``arrival``: when the middleware received it (system clock ns),
+        default now."""
         from rps3.safety import InputRejected
-        arrival = time.monotonic_ns()
+        arrival = time.time_ns() if arrival is None else arrival
         episode = self.episode
         if episode is None:
             return
@@ -381,6 +386,8 @@ class PlantNode(ros.GraphNode):
                 time.sleep((deadline - now) * 1e-9)
             woke = time.monotonic_ns()
             self.host_stalls.note((woke - deadline) * 1e-9, woke * 1e-9)
+            for raw, received in self.commands.take():
+                self.on_command(raw, received)
             with self.lock:
                 while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
                     self.step_plant()

@@ -670,8 +670,8 @@ def estimator_health(health: dict) -> dict:
 class HostStalls:
     """A real-time loop's own lateness: every wake-up later than ``threshold`` after its deadline
     is a host stall (the process did not get the CPU: on this VM, tens of ms several times a
-    minute). Counted, the longest kept, and the latest remembered so that a watchdog trip that
-    follows it is attributed to it rather than to the controller."""
+    minute). Counted, the longest kept, and the latest long one remembered so that a watchdog trip
+    that follows it is attributed to it rather than to the controller."""
 
     def __init__(self, threshold: float):
         if not threshold > 0:
@@ -679,21 +679,22 @@ class HostStalls:
         self.threshold = float(threshold)
         self.count = 0
         self.longest = 0.0
-        self.last_end: float | None = None     # the loop's time (s) when the latest stall ended
-        self.last_length = 0.0
+        self.recent: list[tuple[float, float]] = []   # (loop time s it ended, length s), newest last
 
     def note(self, lateness: float, now: float) -> None:
         """One wake-up ``lateness`` s after its deadline, at loop time ``now`` s."""
         if lateness > self.threshold:
             self.count += 1
             self.longest = max(self.longest, lateness)
-            self.last_end, self.last_length = now, lateness
+            self.recent.append((now, lateness))
+            del self.recent[:-64]
 
     def explaining(self, now: float, window: float) -> float | None:
-        """The length (s) of a stall that ended within ``window`` s before ``now``, else None."""
-        if self.last_end is not None and 0.0 <= now - self.last_end <= window:
-            return self.last_length
-        return None
+        """The longest stall (s) that ended within ``window`` s before ``now`` if it lasted half
+        the window or more (it took most of a watchdog's ``window`` from the loop), else None."""
+        longest = max((length for end, length in self.recent if 0.0 <= now - end <= window),
+                      default=0.0)
+        return longest if longest >= 0.5 * window else None
 
     def health(self) -> dict:
         return {"host_stalls": self.count, "longest_host_stall": f"{self.longest * 1e3:.1f} ms"}

@@ -240,3 +240,30 @@ def to_dict(instance: Any) -> dict[str, Any]:
             return {k: plain(v) for k, v in value.items()}
         return value
     return plain(dataclasses.asdict(instance))
+
+
+def parameters_of(instance: Any, prefix: str = "") -> list[tuple[str, Any, Mapping[str, Any]]]:
+    """Every leaf field of a section as (dotted name, SI value, its metadata: unit, range, doc,
+    choices), in declaration order: what a ROS node declares as parameters
+    (``arc.robust_h2``). Lists become tuples of numbers."""
+    out = []
+    for f in dataclasses.fields(instance):
+        value = getattr(instance, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out += parameters_of(value, f"{name}.")
+        elif isinstance(value, (str, bool, int, float, tuple)):
+            out.append((name, value, f.metadata))
+    return out
+
+
+def nested(dotted: Mapping[str, Any]) -> dict[str, Any]:
+    """{"arc.robust_h2": 80.0} -> {"arc": {"robust_h2": 80.0}} (overrides for :func:`load_config`)."""
+    out: dict[str, Any] = {}
+    for name, value in dotted.items():
+        *parents, leaf = name.split(".")
+        level = out
+        for part in parents:
+            level = level.setdefault(part, {})
+        level[leaf] = list(value) if isinstance(value, tuple) else value
+    return out
