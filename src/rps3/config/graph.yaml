@@ -31,8 +31,8 @@ recorder_middleware_niceness: -10
 # list of node names per container, per platform. Every node not listed runs in a process of its
 # own (the default: none shared). Shared, a message between two nodes stays inside the process
 # (no shared-memory transport, no wake-up of another process): in lockstep the whole graph in one
-# container runs about 3x faster on this VM (README, "Graph timing"). A crash or kill then takes
-# the whole container; the container's nice value is its most urgent node's.
+# container runs about 3x faster on this VM (docs/benchmarks.md, "Graph timing"). A crash or kill
+# then takes the whole container; the container's nice value is its most urgent node's.
 # `rps3 launch --layout composed|plant-apart|separate` overrides this with a named layout
 # (rps3/config/graph.py LAYOUTS).
 containers: []
