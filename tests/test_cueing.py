@@ -764,6 +764,7 @@ def _track(arcpi, series):
     return record, rails
 
 
+@pytest.mark.slow
 def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg, arcpi):
     """ARCPI carrying 50 kg along the cueing of 25 s of the sample drive (braking, both corners,
     the bumps): the posture error stays a small share of the cued motion (heave: a fraction of a
@@ -787,6 +788,7 @@ def test_arcpi_tracks_the_cued_sample_drive_on_the_simulated_plant(cfg, arcpi):
     assert np.max(rails) == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["crash", "white_noise"])
 def test_arcpi_follows_adversarial_cues_on_the_simulated_plant(cfg, geom, arcpi, case):
     """The cueing of a 50 g crash with a roll-over, and of white noise (both use ~100 % of the
