@@ -28,7 +28,14 @@ roll-pitch-heave platform, followed by soft limits and a C3 smoothing stage:
 
 :class:`MotionCueing` chains them; :func:`cue_series` runs a whole series; :func:`rod_reference`
 maps a posture with three derivatives to the rods (Eq. 3 with parasitic motion) with theirs, as
-the controllers' reference needs. No ROS import.
+the controllers' reference needs (one compiled call, ~5 us: the live path runs it per sample);
+:func:`joint_trajectory_of` turns a whole series into a rps3.trajectory.JointTrajectory for the
+in-process closed loop and the node's file plans. No ROS import.
+
+Measured (tests/test_cueing.py; the adversarial cases at ~100 % of the velocity and acceleration
+bounds): the posture stays within 1.001 x the soft box (the braking allowance is never used up),
+rods at most 70 mm of the 90 mm the box is checked for; ARCPI on the simulated plant follows the
+cued sample drive within 0.21 / 0.22 mrad and 0.18 mm rms.
 """
 from __future__ import annotations
 
