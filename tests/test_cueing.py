@@ -861,3 +861,38 @@ def test_platform_motion_gives_gravity_through_the_tilt_and_the_heave_accelerati
     k = 100
     assert f[k, 0] == pytest.approx(0.8 * 2.0 - G * math.sin(q[k, 1]), abs=0.05)
     assert w[k, 1] == pytest.approx(dq[k, 1], rel=1e-3)
+
+
+def test_sources_are_parsed_and_bad_ones_named(tmp_path):
+    from rps3.cueing_input import parse_source
+    assert parse_source("udp:5005") == ("udp", ("127.0.0.1", 5005))
+    assert parse_source("udp:0.0.0.0:5005") == ("udp", ("0.0.0.0", 5005))
+    csv_path = tmp_path / "a.csv"
+    csv_path.write_text("time,ax,ay,az,wx,wy,wz\n")
+    assert parse_source(str(csv_path)) == ("csv", csv_path)
+    assert parse_source(str(tmp_path)) == ("bag", tmp_path)
+    for bad, text in (("udp:70000", "expects a port 0..65535"), ("udp:x", "expects a port"),
+                      (str(tmp_path / "a.txt"), "expected a .csv file, a bag directory or udp:PORT"),
+                      (str(tmp_path / "b.csv"), "no such file")):
+        with pytest.raises(TelemetryError, match=text):
+            parse_source(bad)
+
+
+def test_cueing_command_reports_and_plots(tmp_path, capsys):
+    import argparse
+    import json
+    from rps3.commands import cueing as command
+    from rps3.cueing_quality import sample_drive
+    drive = sample_drive(duration=16.0)
+    path = write_csv(tmp_path / "d.csv", drive.time, drive.acceleration, drive.angular_rate, drive.attitude)
+    with open(path, "a") as handle:
+        handle.write("16.01,bad,row\n")
+    parser = argparse.ArgumentParser()
+    command._arguments(parser)
+    assert command.main(parser.parse_args([str(path), "--out", str(tmp_path / "out")])) == 0
+    out = capsys.readouterr().out
+    assert "malformed 1" in out and "f_x" in out and "workspace: max rod" in out
+    report = json.loads((tmp_path / "out" / "cueing.json").read_text())
+    assert report["input"]["accepted"] == drive.time.size and report["workspace"]["rod_use"] < 1.0
+    assert (tmp_path / "out" / "cueing.png").stat().st_size > 10000
+    assert command.main(parser.parse_args([str(tmp_path / "none.csv")])) == 2
