@@ -90,9 +90,10 @@ EPISODE = c.Episode(index=0, phase="tracking", controller="PID", load="none", se
                     start_ns=START, final=True)
 
 
-def write_run(path, inject=None, chunk_size=64 * 1024):
+def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES):
     """An rps3 run's bag as the recorder writes it (one PID tracking episode, lockstep); ``inject``
-    (k, write) may add messages after sample k's, ``write(topic, raw)``."""
+    (k, write) may add messages after sample k's, ``write(topic, raw)``; ``samples`` fewer than
+    the episode's cut it short (what a small bag for many checks needs)."""
     writer = BagWriter(path, chunk_size=chunk_size)
     qos = [qos_profile_dict("reliable", "transient_local", 5000)]
     for name in STREAMS:
@@ -104,7 +105,7 @@ def write_run(path, inject=None, chunk_size=64 * 1024):
                     "identification_duration": 0.0},
         "controllers": ["PID"], "episodes": [json.loads(EPISODE.to_json())], "namespace": "/"}
     writer.record_custom_data()
-    for k in range(SAMPLES):
+    for k in range(samples):
         log_time = T0 + k * 1_000_000
         for name, raw in _sample(k).items():
             writer.write(f"/{name}", log_time, raw)
@@ -263,6 +264,59 @@ def test_a_flipped_bit_outside_the_chunks_fails_the_data_section_or_summary_crc(
     scan = check_bag(bag2).scans[0]
     assert any("summary section CRC mismatch" in d.reason for d in scan.damage)
     assert scan.counts == {f"/{n}": SAMPLES for n in STREAMS}
+
+
+def test_any_one_flipped_bit_is_found_and_costs_at_most_one_chunk(tmp_path):
+    """Bits flipped one at a time across a whole small bag (header, chunks, message indexes,
+    metadata, summary, footer, magic): every flip is reported, what is unreadable is what the
+    damage lines name (counted from the file's index), never more than one chunk's messages, and
+    the repair keeps the original and holds exactly what the check counted (mcap's reader)."""
+    import random
+    clean = write_run(tmp_path / "clean" / "run", chunk_size=4096, samples=300)
+    file = mcap_file(clean)
+    data = file.read_bytes()
+    total = mcap_counts(file)
+    biggest_chunk = max(sum(len(t) for t in held.values()) for _, _, held in chunk_contents(file))
+    rng = random.Random(13)
+    positions = sorted(set(rng.sample(range(len(data)), 60)) | {0, 9, len(data) - 1, len(data) - 30,
+                                                                   len(data) - 200})
+    for i, position in enumerate(positions):
+        bag = copy_bag(clean, tmp_path / f"flip{i}" / "run")
+        flip_bit(mcap_file(bag), position, bit=i % 8)
+        check = check_bag(bag)
+        where = f"bit {i % 8} of byte {position} of {len(data)}"
+        assert check.files_damaged, where
+        scan = check.scans[0]
+        if position < 8:
+            assert scan.damage[0].reason.startswith("not an MCAP file"), where
+            continue
+        missing = {t: n - scan.counts.get(t, 0) for t, n in total.items() if n != scan.counts.get(t, 0)}
+        assert sum(missing.values()) <= biggest_chunk, (where, missing)
+        assert scan.lost == missing, (where, [d.describe() for d in scan.damage])
+        damaged = mcap_file(bag).read_bytes()
+        report = repair_bag(bag)
+        assert report.original_file.read_bytes() == damaged, where
+        assert mcap_counts(mcap_file(bag)) == {t: n for t, n in scan.counts.items() if n}, where
+        assert not check_bag(bag).damaged, where
+
+
+def test_a_dead_writers_bag_decodes_every_channel_when_its_first_chunk_is_corrupt(tmp_path):
+    """No summary (the writer died) and the chunk holding every Schema and Channel record is
+    corrupt: the writer's top-level copy of each definition (rps3.bag.CHANNEL_METADATA) still
+    decodes every other chunk."""
+    bag = write_run(tmp_path / "run", chunk_size=4096, samples=300)
+    file = mcap_file(bag)
+    chunks = chunk_contents(file)
+    file.write_bytes(file.read_bytes()[:chunks[-1][1]])          # cut after the last chunk
+    (bag / "metadata.yaml").unlink()
+    first_start, first_end, first_held = chunks[0]
+    flip_bit(file, (first_start + first_end) // 2)
+    check = check_bag(bag)
+    expected = {f"/{n}": 300 - len(first_held.get(f"/{n}", [])) for n in STREAMS}
+    assert check.counts == expected
+    assert check.scans[0].damage[0].offset == first_start
+    report = repair_bag(bag)
+    assert mcap_counts(mcap_file(bag)) == expected == report.messages
 
 
 # ---- repair -----------------------------------------------------------------------------------------

@@ -181,14 +181,14 @@ def test_tolerant_reader_yields_what_survives_a_corrupt_range_then_names_file_an
 def test_a_corrupt_length_field_skips_to_the_next_chunk_the_summary_lists(tmp_path):
     """A chunk whose length field claims a terabyte: the file is whole (its summary checks out), so
     reading resumes at the next chunk its index lists; that chunk's messages, and only those, are
-    lost and named from its message index."""
+    lost and named from its message index. Without the summary, at the next chunk found whole."""
     bag = tmp_path / "run"
     file = write_bag(bag)
     chunks = chunks_of(file)
     start = chunks[8][0]
     expected = messages_in_chunks(file, lambda s, e: s != start)
     in_chunk = messages_in_chunks(file, lambda s, e: s == start)
-    before = messages_in_chunks(file, lambda s, e: e <= start)
+    kept_without_summary = messages_in_chunks(file, lambda s, e: e <= chunks[12][0] and s != start)
     data = bytearray(file.read_bytes())
     data[start + 1:start + 9] = (1 << 40).to_bytes(8, "little")  # the chunk claims a terabyte
     file.write_bytes(bytes(data))
@@ -199,11 +199,14 @@ def test_a_corrupt_length_field_skips_to_the_next_chunk_the_summary_lists(tmp_pa
     assert scan.damage[0].lost == {t: len(v) for t, v in in_chunk.items() if v}
     assert sorted(m.log_time for m in scan.messages if scan.channels[m.channel_id].topic == "/joint_states") \
         == expected["/joint_states"]
-    truncated = tmp_path / "cut_0.mcap"                        # no summary: nothing after it can be read
+    # without a summary (a writer that died) reading resumes at the first whole chunk that checks out
+    truncated = tmp_path / "cut_0.mcap"
     truncated.write_bytes(bytes(data[:chunks[12][0]]))
     scan = scan_mcap(truncated)
-    assert scan.damage[0].offset == start and scan.damage[0].fatal
-    assert scan.counts == {t: len(v) for t, v in before.items()}
+    assert scan.damage[0].offset == start and not scan.damage[0].fatal
+    assert scan.damage[0].length == chunks[9][0] - start
+    assert scan.counts == {t: len(v) for t, v in kept_without_summary.items()}
+    assert scan.damage[-1].fatal and "without its summary" in scan.damage[-1].reason
 
 
 def test_an_intact_bag_reads_without_error_and_a_non_mcap_file_is_refused(tmp_path):

@@ -37,6 +37,7 @@ import yaml
 
 SEPARATOR = "=" * 80
 INFINITE = {"sec": 9223372036, "nsec": 854775807}      # RMW_DURATION_INFINITE as rosbag2 writes it
+CHANNEL_METADATA = "rps3_channel"     # MCAP metadata record repeating one channel's definition
 ROS_DISTRO = "jazzy"
 BUILTIN_TYPES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
                  "int32", "uint32", "int64", "uint64", "string", "wstring"}
@@ -169,15 +170,22 @@ class BagWriter:
     def add_topic(self, name: str, type_name: str, qos: list[dict]) -> None:
         if name in self._topics:
             return
+        definition = message_definition(type_name)
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
-                name=type_name,
-                encoding="ros2msg", data=message_definition(type_name).encode())
+                name=type_name, encoding="ros2msg", data=definition.encode())
         digest = type_hash(type_name)
         qos_text = yaml.safe_dump(qos, default_flow_style=False, sort_keys=False).strip()
+        channel_metadata = {"offered_qos_profiles": qos_text, "topic_type_hash": digest}
         channel = self._writer.register_channel(
-            topic=name, message_encoding="cdr", schema_id=self._schemas[type_name],
-            metadata={"offered_qos_profiles": qos_text, "topic_type_hash": digest})
+            topic=name, message_encoding="cdr", schema_id=self._schemas[type_name], metadata=channel_metadata)
+        # the Schema and Channel records go into the open chunk; this copy, a top-level record written
+        # now, lets a bag without its summary (a writer that died) decode a channel whose first chunk
+        # is corrupt (rps3.bag_repair)
+        self._writer.add_metadata(CHANNEL_METADATA, {
+            "id": str(channel), "topic": name, "message_encoding": "cdr",
+            "metadata": json.dumps(channel_metadata), "schema_id": str(self._schemas[type_name]),
+            "schema_name": type_name, "schema_encoding": "ros2msg", "schema_data": definition})
         self._topics[name] = _Topic(name, type_name, qos, digest, channel)
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:

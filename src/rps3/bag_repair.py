@@ -49,7 +49,7 @@ from pathlib import Path
 
 import yaml
 
-from .bag import BagError, BagWriter, _Topic
+from .bag import CHANNEL_METADATA, BagError, BagWriter, _Topic
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = 9            # opcode (1) + length (8)
@@ -187,6 +187,15 @@ def _explain(exc: Exception) -> str:
     return str(exc) or type(exc).__name__
 
 
+def _record_length(record) -> int:
+    """Bytes the parsed ``record`` takes when written again (header included): what its length
+    field must say."""
+    from mcap.data_stream import RecordBuilder
+    builder = RecordBuilder()
+    record.write(builder)
+    return len(builder.end())
+
+
 def _plausible_record(data: bytes, pos: int, limit: int) -> bool:
     """A record could start at ``pos``: ``pos`` is ``limit``, or a known opcode whose declared
     length fits before ``limit`` (how a skip checks that the framing after it still holds)."""
@@ -310,6 +319,7 @@ def _walk(data: bytes, result: ScanResult):
     limit = summary.start if summary else len(data)
     pos = result.readable_until = len(MAGIC)
     in_summary = False            # past DataEnd: the summary section and footer follow
+    summary_damaged = False       # ... and they are damaged (the data section is not)
     open_damage = None            # the corrupt chunk the MessageIndex records that follow belong to
 
     def resume_after(at: int, reason: str) -> int | None:
@@ -329,6 +339,15 @@ def _walk(data: bytes, result: ScanResult):
         result.damage.append(Damage(at, f"{reason}; reading resumed at byte {resume}", False, resume - at))
         return resume
 
+    def skip(at: int, end: int, reason: str) -> int | None:
+        """The record at ``at`` is unusable: go on at ``end`` if a record can start there (and no
+        chunk the summary lists is jumped over), else wherever reading can resume."""
+        later = [s for s in chunk_starts if s > at]
+        if _plausible_record(data, end, limit) and (not later or end <= later[0]):
+            result.damage.append(Damage(at, reason, False, end - at))
+            return end
+        return resume_after(at, reason)
+
     def read(message):
         result.channel_counts[message.channel_id] = result.channel_counts.get(message.channel_id, 0) + 1
         times = result.channel_times.setdefault(message.channel_id, [message.log_time, message.log_time])
@@ -336,8 +355,10 @@ def _walk(data: bytes, result: ScanResult):
 
     while pos < limit:
         if pos + _RECORD_HEADER > limit:
-            result.damage.append(Damage(pos, f"file ends inside a record header "
-                                             f"({limit - pos} of {_RECORD_HEADER} bytes)", True))
+            reason = f"file ends inside a record header ({limit - pos} of {_RECORD_HEADER} bytes)"
+            summary_damaged = in_summary
+            result.damage.append(Damage(pos, "summary section: " + reason, False) if in_summary
+                                 else Damage(pos, reason, True))
             break
         opcode, length = struct.unpack_from("<BQ", data, pos)
         end = pos + _RECORD_HEADER + length
@@ -345,10 +366,11 @@ def _walk(data: bytes, result: ScanResult):
         if end > limit:
             reason = (f"{name} record cut short: declares {length} bytes, "
                       f"{limit - pos - _RECORD_HEADER} present (truncated file or corrupt length)")
-            if summary is None:
-                result.damage.append(Damage(pos, reason, True))
+            if in_summary:
+                summary_damaged = True
+                result.damage.append(Damage(pos, "summary section: " + reason, False))
                 break
-            pos = resume_after(pos, reason)        # the file is whole: the length field is corrupt
+            pos = resume_after(pos, reason)        # a whole chunk further on: the length field is corrupt
             if pos is None:
                 break
             open_damage = None
@@ -357,23 +379,32 @@ def _walk(data: bytes, result: ScanResult):
             record = _parse_record(data[pos:end])
         except Exception as exc:    # mcap raises struct.error, ValueError, its own errors...
             record = exc
+        reason = None
+        if not isinstance(record, Exception):
+            stated, actual = end - pos, _record_length(record)
+            if stated != actual:      # a length field hit: the record parsed, padded or cut
+                reason = (f"{name} record's length field says {length} bytes, its content "
+                          f"{actual - _RECORD_HEADER}")
+                if isinstance(record, Chunk) and actual < stated and _plausible_record(data, pos + actual, limit):
+                    # a chunk's content delimits itself (and its CRC checks it): go on after it
+                    result.damage.append(Damage(pos, reason + " (corrupt length field; the content is "
+                                                              "read)", False))
+                    end = pos + actual
+                else:
+                    record = ValueError(reason)
         if isinstance(record, Exception):
-            reason = f"corrupt {name} record ({_explain(record)})"
+            reason = reason or f"corrupt {name} record ({_explain(record)})"
             if in_summary:
+                summary_damaged = True
                 result.damage.append(Damage(pos, "summary section: " + reason, False))
                 break
-            if opcode == _CHUNK or _plausible_record(data, end, limit):   # its framing holds: skip it
-                damage = Damage(pos, reason, False, end - pos)
-                result.damage.append(damage)
-                if opcode == _CHUNK:
-                    result.chunks.append(ChunkInfo(pos, end - pos, False))
-                    open_damage = damage
-                pos = result.readable_until = end
-                continue
-            pos = resume_after(pos, reason)
+            at, pos = pos, skip(pos, end, reason)
+            if opcode == _CHUNK:
+                result.chunks.append(ChunkInfo(at, end - at, False))
+            open_damage = result.damage[-1] if opcode == _CHUNK else None
             if pos is None:
                 break
-            open_damage = None
+            result.readable_until = pos
             continue
         if isinstance(record, Chunk):
             try:
@@ -406,6 +437,7 @@ def _walk(data: bytes, result: ScanResult):
                 _index_into(open_damage, record)
         elif isinstance(record, Metadata):
             result.metadata.append(record)
+            _define_channel(result, record)
         elif isinstance(record, DataEnd):
             in_summary = True
             expected = record.data_section_crc
@@ -417,11 +449,13 @@ def _walk(data: bytes, result: ScanResult):
         elif isinstance(record, Footer):
             result.complete = True
             result.readable_until = end
+            if data[end:end + len(MAGIC)] != MAGIC:
+                result.damage.append(Damage(end, "the magic bytes after the Footer are corrupt", False))
             break
-        elif isinstance(record, Schema):
-            result.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            result.channels[record.id] = record
+        elif isinstance(record, (Schema, Channel)):
+            known = result.schemas if isinstance(record, Schema) else result.channels
+            if not in_summary or record.id not in known:   # the summary's copy never replaces the data's
+                known[record.id] = record
         elif isinstance(record, Message):
             read(record)
             yield record
@@ -432,11 +466,49 @@ def _walk(data: bytes, result: ScanResult):
         result.complete = True
         if not any(d.fatal for d in result.damage):
             result.readable_until = len(data)
-    if not result.complete and not any(d.fatal for d in result.damage):
+    if not result.complete and not summary_damaged and not any(d.fatal for d in result.damage):
         result.damage.append(Damage(result.readable_until, "file ends without its summary and footer "
                                                            "(the writer did not finish, or it was truncated)",
                                     True))
+    if summary is not None:
+        _unread_indexed_chunks(result, summary)
     _account_losses(data, result, summary)
+
+
+def _unread_indexed_chunks(result: ScanResult, summary: _Summary) -> None:
+    """A chunk the summary's index lists where no Chunk record was read, nor damage recorded (its
+    opcode hit: the record parsed as something else), is damage too."""
+    seen = {chunk.offset for chunk in result.chunks}
+    covered = [(d.offset, d.offset + d.length) for d in result.damage if d.length]
+    for ci in summary.chunk_indexes:
+        start = ci.chunk_start_offset
+        if start in seen or any(lo <= start < hi for lo, hi in covered) or any(
+                d.fatal and d.offset <= start for d in result.damage):
+            continue
+        result.chunks.append(ChunkInfo(start, ci.chunk_length, False))
+        result.damage.append(Damage(start, "no readable Chunk record where the summary's index lists one "
+                                           "(its opcode is corrupt?)", False, ci.chunk_length))
+    result.chunks.sort(key=lambda chunk: chunk.offset)
+    result.damage.sort(key=lambda damage: damage.offset)
+
+
+def _define_channel(result: ScanResult, record) -> None:
+    """A channel (and its schema) from an rps3.bag.CHANNEL_METADATA record, where no Channel record
+    defined it: a bag without summary whose chunk holding the definitions is corrupt."""
+    from mcap.records import Channel, Schema
+    if record.name != CHANNEL_METADATA:
+        return
+    fields = record.metadata
+    try:
+        channel_id, schema_id = int(fields["id"]), int(fields["schema_id"])
+        channel = Channel(id=channel_id, topic=fields["topic"], message_encoding=fields["message_encoding"],
+                          schema_id=schema_id, metadata=dict(json.loads(fields["metadata"])))
+        schema = Schema(id=schema_id, name=fields["schema_name"], encoding=fields["schema_encoding"],
+                        data=fields["schema_data"].encode())
+    except (KeyError, TypeError, ValueError):
+        return                   # a damaged copy: the Channel record (if it survives) decides
+    result.channels.setdefault(channel_id, channel)
+    result.schemas.setdefault(schema_id, schema)
 
 
 def _positions_of(data: bytes, byte: int, start: int, stop: int):
@@ -452,7 +524,8 @@ def _account_losses(data: bytes, result: ScanResult, summary: _Summary | None) -
     """Name, per damage, the messages the file's index says were there (topic counts, times);
     and flag what the summary's statistics count but neither the chunks nor the damage explain."""
     for damage in result.damage:
-        if not damage.indexed and summary is not None and (damage.length or damage.fatal):
+        if summary is not None and (damage.length or damage.fatal):
+            damage.indexed = {}       # the summary's index says which chunks were there, not the walk
             stop = len(data) if damage.fatal else damage.offset + damage.length
             for ci in summary.chunk_indexes:
                 if not damage.offset <= ci.chunk_start_offset < stop:
@@ -860,13 +933,21 @@ def _write_mcap(target: Path, scan: ScanResult, chunk_size: int) -> None:
             channel_ids[channel.id] = writer.register_channel(
                 channel.topic, channel.message_encoding, schema_id=schema_ids.get(channel.schema_id, 0),
                 metadata=dict(channel.metadata))
+            schema = scan.schemas.get(channel.schema_id)
+            if schema is not None:          # the definitions' copy, with the new file's ids
+                writer.add_metadata(CHANNEL_METADATA, {
+                    "id": str(channel_ids[channel.id]), "topic": channel.topic,
+                    "message_encoding": channel.message_encoding, "metadata": json.dumps(dict(channel.metadata)),
+                    "schema_id": str(schema_ids[schema.id]), "schema_name": schema.name,
+                    "schema_encoding": schema.encoding, "schema_data": schema.data.decode(errors="replace")})
         for message in scan.messages:
             if message.channel_id in channel_ids:
                 writer.add_message(channel_ids[message.channel_id], log_time=message.log_time,
                                    data=message.data, publish_time=message.publish_time,
                                    sequence=message.sequence)
         for record in scan.metadata:
-            writer.add_metadata(record.name, dict(record.metadata))
+            if record.name != CHANNEL_METADATA:
+                writer.add_metadata(record.name, dict(record.metadata))
         writer.finish()
 
 
