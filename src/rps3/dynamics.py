@@ -33,11 +33,32 @@ from .config.platform import LoadConfig, RigidBodyConfig
 
 
 def combined_mass_properties(board: RigidBodyConfig, *loads: LoadConfig):
-    """Mass, first moment (3,) and inertia (3, 3) about O_B (board frame) of the board + seat loads.
+    """Mass, first moment and inertia about O_B (board frame) of the board + seat loads.
 
     The board is Table 2's (first moment and inertia about O_B); each load is a body of mass m_L at
     ``com_offset`` with radii of gyration k about its own centre (inertia diag(m_L k^2)), moved to
     O_B with the parallel-axis theorem m_L (|c|^2 I - c c^T).
+
+    Parameters
+    ----------
+    board : RigidBodyConfig
+        The empty board (platform.yaml ``board``).
+    *loads : LoadConfig
+        Seat loads on the board (platform.yaml ``loads``).
+
+    Returns
+    -------
+    mass : float
+        Total mass (kg).
+    first_moment : ndarray, shape (3,)
+        m c_b about O_B, board frame (kg m).
+    inertia : ndarray, shape (3, 3)
+        Inertia tensor about O_B, board frame (kg m^2).
+
+    Raises
+    ------
+    ValueError
+        If the combined inertia is not positive definite.
     """
     i11, i12, i13, i22, i23, i33 = board.inertia
     inertia = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]], dtype=float)
@@ -57,7 +78,15 @@ def combined_mass_properties(board: RigidBodyConfig, *loads: LoadConfig):
 
 @njit(cache=True, error_model="numpy")
 def rotation_into(alpha: float, beta: float, gamma: float, out) -> None:
-    """Eq. (1) R = Rx(alpha) Ry(beta) Rz(gamma), written into ``out`` (3, 3)."""
+    """Eq. (1) R = Rx(alpha) Ry(beta) Rz(gamma), written into ``out``.
+
+    Parameters
+    ----------
+    alpha, beta, gamma : float
+        Roll, pitch and yaw (rad).
+    out : ndarray, shape (3, 3)
+        Receives R.
+    """
     ca, sa = math.cos(alpha), math.sin(alpha)
     cb, sb = math.cos(beta), math.sin(beta)
     cg, sg = math.cos(gamma), math.sin(gamma)
@@ -78,6 +107,18 @@ def angle_rates(alpha: float, beta: float, wx: float, wy: float, wz: float) -> t
 
     omega = alpha_dot e_x + beta_dot Rx e_y + gamma_dot Rx Ry e_z, inverted (singular at
     |beta| = 90 deg, far outside the workspace).
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Roll and pitch (rad).
+    wx, wy, wz : float
+        Angular velocity in the base frame (rad/s).
+
+    Returns
+    -------
+    tuple of float
+        (alpha_dot, beta_dot, gamma_dot) in rad/s.
     """
     ca, sa = math.cos(alpha), math.sin(alpha)
     gamma_rate = (-sa * wy + ca * wz) / math.cos(beta)
@@ -95,6 +136,13 @@ def solve_kkt(kkt) -> None:
     while the legs' planes are independent (everywhere in the workspace). Twice as fast as pivoted
     Gaussian elimination of the whole system, which matters at 40 solves per 1 ms step.
     Only the lower triangle of M is read; rows 6-8 give C and gamma.
+
+    Parameters
+    ----------
+    kkt : ndarray, shape (9, 10)
+        The KKT system [[M, C^T], [C, 0]] | [r; gamma], modified in place (SI: kg, kg m, kg m^2;
+        right-hand side in N and N m).
+        On return kkt[0:6, 9] holds [a; omega_dot] (m/s^2, rad/s^2) and kkt[6:9, 9] the multipliers.
     """
     # Cholesky M = L L^T, L in the lower triangle
     for j in range(6):
@@ -160,6 +208,24 @@ def rigid_body_block(kkt, rot, mass: float, first_moment_b, inertia_b, omega, gr
     Columns 0-5 get M6 = [[m I, -[s]x], [[s]x, I_P]] (s = R m c_b, I_P = R I_b R^T); the last
     column gets [m g; s x g] - [omega x (omega x s); omega x (I_P omega)], g = (0, 0, -gravity).
     Rows 6.. are left untouched; columns 6-8 of rows 0-5 are zeroed for the constraints.
+
+    Parameters
+    ----------
+    kkt : ndarray, shape (9, 10)
+        The KKT system [[M, C^T], [C, 0]] | [r; gamma], modified in place (SI: kg, kg m, kg m^2;
+        right-hand side in N and N m).
+    rot : ndarray, shape (3, 3)
+        R, board to base frame.
+    mass : float
+        m (kg).
+    first_moment_b : ndarray, shape (3,)
+        m c_b in the board frame (kg m).
+    inertia_b : ndarray, shape (3, 3)
+        I_b about O_B in the board frame (kg m^2).
+    omega : ndarray, shape (3,)
+        Angular velocity, base frame (rad/s).
+    gravity : float
+        |g| (m/s^2), acting along -z.
     """
     n = kkt.shape[1] - 1
     s0 = rot[0, 0] * first_moment_b[0] + rot[0, 1] * first_moment_b[1] + rot[0, 2] * first_moment_b[2]
@@ -204,7 +270,18 @@ def rigid_body_block(kkt, rot, mass: float, first_moment_b, inertia_b, omega, gr
 
 @njit(cache=True, error_model="numpy")
 def add_point_force(kkt, arm, fx: float, fy: float, fz: float) -> None:
-    """Add a force applied at O_B + arm to the right-hand side (force and its moment about O_B)."""
+    """Add a force applied at O_B + arm to the right-hand side (force and its moment about O_B).
+
+    Parameters
+    ----------
+    kkt : ndarray, shape (9, 10)
+        The KKT system [[M, C^T], [C, 0]] | [r; gamma], modified in place (SI: kg, kg m, kg m^2;
+        right-hand side in N and N m).
+    arm : ndarray, shape (3,)
+        Point of application relative to O_B, base frame (m).
+    fx, fy, fz : float
+        The force, base frame (N).
+    """
     n = kkt.shape[1] - 1
     kkt[0, n] += fx
     kkt[1, n] += fy
@@ -220,6 +297,22 @@ def add_leg(kkt, arm, direction, axial_force: float, rod_mass: float, rod_bias: 
 
     With J_i = [n_i; r_i x n_i] and l_ddot_i = J_i . [a; omega_dot] + rod_bias, the rod's equation
     m_rod l_ddot_i = F_i - F_transmitted gives M += m_rod J_i J_i^T, rhs += J_i (F_i - m_rod rod_bias).
+
+    Parameters
+    ----------
+    kkt : ndarray, shape (9, 10)
+        The KKT system [[M, C^T], [C, 0]] | [r; gamma], modified in place (SI: kg, kg m, kg m^2;
+        right-hand side in N and N m).
+    arm : ndarray, shape (3,)
+        r_i = R b_i, from O_B to B_i, base frame (m).
+    direction : ndarray, shape (3,)
+        n_i, the leg's unit vector.
+    axial_force : float
+        F_i along n_i (N): pressure force minus friction and end stop.
+    rod_mass : float
+        m_rod, the piston and rod's moving mass (kg).
+    rod_bias : float
+        The velocity-product part of l_ddot_i (m/s^2).
     """
     n = kkt.shape[1] - 1
     j0, j1, j2 = direction[0], direction[1], direction[2]
@@ -247,7 +340,22 @@ def add_leg(kkt, arm, direction, axial_force: float, rod_mass: float, rod_bias: 
 
 @njit(cache=True, error_model="numpy")
 def add_plane_constraint(kkt, index: int, arm, axis, rhs: float) -> None:
-    """Constraint row 6+index: [u_i; r_i x u_i] . [a; omega_dot] = rhs, and its transpose column."""
+    """Constraint row 6+index: [u_i; r_i x u_i] . [a; omega_dot] = rhs, and its transpose column.
+
+    Parameters
+    ----------
+    kkt : ndarray, shape (9, 10)
+        The KKT system [[M, C^T], [C, 0]] | [r; gamma], modified in place (SI: kg, kg m, kg m^2;
+        right-hand side in N and N m).
+    index : int
+        Leg index i (0, 1, 2).
+    arm : ndarray, shape (3,)
+        r_i = R b_i, base frame (m).
+    axis : ndarray, shape (3,)
+        u_i, the leg's revolute axis.
+    rhs : float
+        Right-hand side: velocity products and Baumgarte stabilisation (m/s^2).
+    """
     n = kkt.shape[1] - 1
     row = 6 + index
     c0, c1, c2 = axis[0], axis[1], axis[2]
@@ -265,7 +373,28 @@ def add_plane_constraint(kkt, index: int, arm, axis, rhs: float) -> None:
 
 def kinetic_energy(rot: np.ndarray, mass: float, first_moment_b: np.ndarray, inertia_b: np.ndarray,
                    velocity: np.ndarray, omega: np.ndarray) -> float:
-    """1/2 [v; omega]^T M6 [v; omega] of the board + load (reference quantity for tests)."""
+    """1/2 [v; omega]^T M6 [v; omega] of the board + load (reference quantity for tests).
+
+    Parameters
+    ----------
+    rot : ndarray, shape (3, 3)
+        R, board to base frame.
+    mass : float
+        m (kg).
+    first_moment_b : ndarray, shape (3,)
+        m c_b in the board frame (kg m).
+    inertia_b : ndarray, shape (3, 3)
+        I_b about O_B in the board frame (kg m^2).
+    velocity : ndarray, shape (3,)
+        Velocity of O_B, base frame (m/s).
+    omega : ndarray, shape (3,)
+        Angular velocity, base frame (rad/s).
+
+    Returns
+    -------
+    float
+        Kinetic energy (J).
+    """
     s = rot @ first_moment_b
     inertia = rot @ inertia_b @ rot.T
     return float(0.5 * mass * velocity @ velocity + velocity @ np.cross(omega, s)

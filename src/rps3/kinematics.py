@@ -33,8 +33,26 @@ class KinematicsError(ValueError):
 class PlatformGeometry:
     """Constant geometry of one platform, built once from configuration.
 
-    Rows of ``base_joints`` are A_i (base frame), rows of ``platform_joints`` are b_i = O_B B_i (board
-    frame), rows of ``revolute_axes`` are u_i (base frame).
+    Attributes
+    ----------
+    base_joints : ndarray, shape (3, 3)
+        Row i is A_i in the base frame (m).
+    platform_joints : ndarray, shape (3, 3)
+        Row i is b_i = O_B B_i in the board frame (m).
+    revolute_axes : ndarray, shape (3, 3)
+        Row i is the unit revolute axis u_i in the base frame (horizontal, tangential).
+    base_radius, platform_radius : float
+        r_A and r_B (m).
+    mid_stroke_length : float
+        L_0, the leg length |L_i| with the rod at mid-stroke (m).
+    half_stroke : float
+        L/2 (m): rod positions lie within +-half_stroke.
+    home_height : float
+        Z0, the height of O_B with every rod at mid-stroke (m).
+    stroke_margin : float
+        Distance from the end stops that the kinematics refuses (m).
+    max_tilt : float
+        Largest |roll| and |pitch| accepted (rad).
     """
     base_joints: np.ndarray
     platform_joints: np.ndarray
@@ -49,6 +67,26 @@ class PlatformGeometry:
 
     @classmethod
     def from_config(cls, geometry: GeometryConfig, cylinder: CylinderConfig) -> "PlatformGeometry":
+        """Build the geometry from the platform configuration.
+
+        Parameters
+        ----------
+        geometry : GeometryConfig
+            platform.yaml ``geometry``: r_A, r_B, L_0, leg angles, margins.
+        cylinder : CylinderConfig
+            platform.yaml ``cylinder``: the stroke L.
+
+        Returns
+        -------
+        PlatformGeometry
+            Legs at ``leg_angles`` about z, A_1 and B_1 on the x axis, tangential revolute axes
+            (docs/equations.md, Eq. 2).
+
+        Raises
+        ------
+        WorkspaceError
+            If L_0 does not exceed |r_A - r_B| (no home pose).
+        """
         angles = np.asarray(geometry.leg_angles, dtype=float)
         radial = np.stack([np.cos(angles), np.sin(angles), np.zeros(3)], axis=1)
         tangential = np.stack([-np.sin(angles), np.cos(angles), np.zeros(3)], axis=1)
@@ -106,7 +144,18 @@ def _drz(g: float) -> np.ndarray:
 
 
 def rotation_matrix(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """Eq. (1): the board's orientation, R = Rx(alpha) Ry(beta) Rz(gamma) (Tait-Bryan)."""
+    """Eq. (1): the board's orientation, R = Rx(alpha) Ry(beta) Rz(gamma) (Tait-Bryan).
+
+    Parameters
+    ----------
+    alpha, beta, gamma : float
+        Roll, pitch and yaw (rad).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Rotation from the board frame to the base frame.
+    """
     return _rx(alpha) @ _ry(beta) @ _rz(gamma)
 
 
@@ -116,6 +165,20 @@ def parasitic_motion(alpha: float, beta: float, platform_radius: float) -> tuple
     Exact under the conventions of docs/equations.md, Eq. 2 (A_1, B_1 on the x axis, legs at
     0/120/240 deg, tangential revolute axes); ``tests/test_kinematics.py`` checks the plane
     condition directly.
+
+    Parameters
+    ----------
+    alpha, beta : float
+        Roll and pitch (rad).
+    platform_radius : float
+        r_B (m).
+
+    Returns
+    -------
+    x, y : float
+        Parasitic position of O_B in the base frame (m).
+    gamma : float
+        Parasitic yaw (rad).
     """
     sa, ca, sb, cb = np.sin(alpha), np.cos(alpha), np.sin(beta), np.cos(beta)
     gamma = -np.arctan(sa * sb / (ca + cb))
@@ -153,33 +216,107 @@ def _as_posture(posture) -> np.ndarray:
 
 
 def platform_pose(geom: PlatformGeometry, posture) -> tuple[np.ndarray, np.ndarray]:
-    """Position of O_B (base frame) and orientation R of the board for a posture (Eqs. 1-2)."""
+    """Position of O_B (base frame) and orientation R of the board for a posture (Eqs. 1-2).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    position : ndarray, shape (3,)
+        P_OB = [x, y, Z0 + z] in the base frame (m), parasitic x and y included.
+    rotation : ndarray, shape (3, 3)
+        R of Eq. (1) with the parasitic yaw.
+    """
     alpha, beta, heave = _as_posture(posture)
     x, y, gamma = parasitic_motion(alpha, beta, geom.platform_radius)
     return np.array([x, y, geom.home_height + heave]), rotation_matrix(alpha, beta, gamma)
 
 
 def full_pose(geom: PlatformGeometry, posture) -> np.ndarray:
-    """[X, Y, Z, alpha, beta, gamma] of the board, parasitic components included."""
+    """[X, Y, Z, alpha, beta, gamma] of the board, parasitic components included.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        Position of O_B in the base frame (m) and the Tait-Bryan angles (rad).
+    """
     alpha, beta, heave = _as_posture(posture)
     x, y, gamma = parasitic_motion(alpha, beta, geom.platform_radius)
     return np.array([x, y, geom.home_height + heave, alpha, beta, gamma])
 
 
 def leg_vectors(geom: PlatformGeometry, posture) -> np.ndarray:
-    """Eq. (3): rows L_i = R b_i + P_OB - A_i, from the base joint to the spherical joint."""
+    """Eq. (3): rows L_i = R b_i + P_OB - A_i, from the base joint to the spherical joint.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Row i is L_i in the base frame (m).
+    """
     position, rotation = platform_pose(geom, posture)
     return geom.platform_joints @ rotation.T + position - geom.base_joints
 
 
 def leg_directions(geom: PlatformGeometry, posture) -> np.ndarray:
-    """Rows n_i: unit vectors of the legs (A_i -> B_i)."""
+    """Rows n_i: unit vectors of the legs (A_i -> B_i).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Row i is n_i = L_i / |L_i| (base frame).
+    """
     legs = leg_vectors(geom, posture)
     return legs / np.linalg.norm(legs, axis=1, keepdims=True)
 
 
 def check_posture(geom: PlatformGeometry, posture) -> np.ndarray:
-    """Refuse a posture outside the tilt limit; returns it as an array."""
+    """Refuse a posture outside the tilt limit; returns it as an array.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The posture.
+
+    Raises
+    ------
+    ValueError
+        If the posture is not three finite numbers.
+    WorkspaceError
+        If |roll| or |pitch| exceeds ``geom.max_tilt``; the message names the axis.
+    """
     q = _as_posture(posture)
     for i, name in enumerate(("roll", "pitch")):
         if abs(q[i]) > geom.max_tilt:
@@ -189,7 +326,27 @@ def check_posture(geom: PlatformGeometry, posture) -> np.ndarray:
 
 
 def check_rod_positions(geom: PlatformGeometry, rods) -> np.ndarray:
-    """Refuse rod positions that are not finite or beyond +-(L/2 - margin)."""
+    """Refuse rod positions that are not finite or beyond +-(L/2 - margin).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    rods : array_like, shape (3,)
+        Rod positions l_i (m), 0 at mid-stroke.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The rod positions.
+
+    Raises
+    ------
+    ValueError
+        If there are not three finite values.
+    WorkspaceError
+        If a rod lies beyond ``geom.rod_limit``; the message names the leg.
+    """
     rods = np.asarray(rods, dtype=float)
     if rods.shape != (3,):
         raise ValueError(f"rod_position: expected 3 values, got shape {rods.shape}")
@@ -205,8 +362,20 @@ def check_rod_positions(geom: PlatformGeometry, rods) -> np.ndarray:
 def inverse_kinematics(geom: PlatformGeometry, posture, check: bool = True) -> np.ndarray:
     """Eq. (3): rod positions l_i = |L_i| - L_0 for a posture (parasitic motion included).
 
-    With ``check`` the posture must be inside the tilt limit and every rod inside its stroke
-    (minus the configured margin); otherwise :class:`WorkspaceError` names the axis or leg.
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+    check : bool
+        Refuse a posture outside the tilt limit or a rod outside its stroke (minus the configured
+        margin) with :class:`WorkspaceError`, naming the axis or leg.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Rod positions l_i (m), 0 at mid-stroke.
     """
     q = check_posture(geom, posture) if check else _as_posture(posture)
     rods = np.linalg.norm(leg_vectors(geom, q), axis=1) - geom.mid_stroke_length
@@ -236,6 +405,18 @@ def velocity_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
     """J with l_dot = J q_dot, q = [roll, pitch, heave]; the parasitic motion's partials included.
 
     Row i is n_i^T dB_i/dq, where B_i = P_OB(q) + R(q) b_i.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        J in m/rad (roll and pitch columns) and m/m (heave column).
     """
     q = _as_posture(posture)
     dp, d_alpha, d_beta, _, _ = _position_partials(geom, q)
@@ -252,6 +433,19 @@ def twist_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
 
     omega = alpha_dot e_x + Rx(alpha) beta_dot e_y + Rx(alpha) Ry(beta) gamma_dot e_z, with
     gamma_dot from Eq. (2)'s partials.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (6, 3)
+        Rows 0-2: the velocity of O_B (m/s per unit q_dot); rows 3-5: the angular velocity (rad/s
+        per unit q_dot).
     """
     q = _as_posture(posture)
     dp, _, _, (g_a, g_b), (rx, ry, _) = _position_partials(geom, q)
@@ -266,6 +460,18 @@ def force_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
     """G (6x3): the wrench about O_B (base frame) of leg forces F along n_i, W = G F.
 
     Column i is [n_i; r_i x n_i] with r_i = R b_i. By virtual work, J = G^T T (tested).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    ndarray, shape (6, 3)
+        Force rows (N per N of leg force) and torque rows (N m per N).
     """
     q = _as_posture(posture)
     _, rotation = platform_pose(geom, q)
@@ -275,7 +481,20 @@ def force_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
 
 
 def jacobian_condition(geom: PlatformGeometry, posture) -> float:
-    """Condition number of the velocity Jacobian: large near a singular pose."""
+    """Condition number of the velocity Jacobian: large near a singular pose.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    posture : array_like, shape (3,)
+        [roll alpha (rad), pitch beta (rad), heave z (m)], z from the home height.
+
+    Returns
+    -------
+    float
+        cond(J) (2-norm); about 6.4 at home for the packaged geometry.
+    """
     return float(np.linalg.cond(velocity_jacobian(geom, posture)))
 
 
@@ -283,8 +502,23 @@ def forward_kinematics(geom: PlatformGeometry, rods, guess=None, tol: float = 1e
                        max_iter: int = 50) -> np.ndarray:
     """Posture from the three rod positions (Newton on Eq. 3 with the analytic Jacobian).
 
-    Rod positions beyond the stroke are refused (:class:`WorkspaceError`); a solve that does not
-    reach ``tol`` (m, on the rod positions) within ``max_iter`` raises :class:`KinematicsError`.
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform (:meth:`PlatformGeometry.from_config`).
+    rods : array_like, shape (3,)
+        Rod positions l_i (m); beyond the stroke they are refused (:class:`WorkspaceError`).
+    guess : array_like, shape (3,), optional
+        Starting posture [roll (rad), pitch (rad), heave (m)]; default the home pose.
+    tol : float
+        Convergence tolerance on the rod positions (m).
+    max_iter : int
+        Newton iterations before :class:`KinematicsError` is raised.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
     """
     target = check_rod_positions(geom, rods)
     q = np.zeros(3) if guess is None else _as_posture(guess).copy()

@@ -21,7 +21,20 @@ _CHANNELS = 10         # 3 rods, 3 chambers a, 3 chambers b, supply
 
 @njit(cache=True, error_model="numpy")
 def quantise(value: float, resolution: float) -> float:
-    """Round to the nearest multiple of ``resolution`` (unchanged when resolution is 0)."""
+    """Round to the nearest multiple of ``resolution`` (unchanged when resolution is 0).
+
+    Parameters
+    ----------
+    value : float
+        The reading (any unit).
+    resolution : float
+        The quantum, same unit.
+
+    Returns
+    -------
+    float
+        The quantised reading.
+    """
     if resolution <= 0.0:
         return value
     return math.floor(value / resolution + 0.5) * resolution
@@ -45,7 +58,15 @@ def _sense(rods, pressure_a, pressure_b, supply, noise, params, out):
 
 
 class Sensors:
-    """Noise, quantisation and saturation of the platform's transducers (config ``sensors``)."""
+    """Noise, quantisation and saturation of the platform's transducers (config ``sensors``).
+
+    Parameters
+    ----------
+    cfg : SensorConfig
+        platform.yaml ``sensors``: resolutions, noise levels, pressure range.
+    seed : int
+        Seed of the noise generator: a run is a pure function of it.
+    """
 
     def __init__(self, cfg: SensorConfig, seed: int):
         self._rng = np.random.default_rng(seed)
@@ -55,7 +76,26 @@ class Sensors:
         self._row = _BLOCK
 
     def read(self, rod_position, pressure_a, pressure_b, supply_pressure):
-        """(rod_position (3,) m, pressure_a (3,) Pa, pressure_b (3,) Pa, supply Pa) as measured."""
+        """One reading of every transducer.
+
+        Parameters
+        ----------
+        rod_position : array_like, shape (3,)
+            True rod positions (m).
+        pressure_a, pressure_b : array_like, shape (3,)
+            True chamber pressures (Pa, absolute).
+        supply_pressure : float
+            True supply pressure (Pa, absolute).
+
+        Returns
+        -------
+        rod_position : ndarray, shape (3,)
+            Measured rods (m).
+        pressure_a, pressure_b : ndarray, shape (3,)
+            Measured chamber pressures (Pa), within 0 and the transducer range.
+        supply_pressure : float
+            Measured supply pressure (Pa).
+        """
         if self._row == _BLOCK:
             self._rng.standard_normal(out=self._noise)
             self._row = 0

@@ -36,7 +36,22 @@ class TrajectoryError(WorkspaceError):
 
 
 def smooth_ramp(t, ramp_time: float):
-    """C3 ramp 0 -> 1 over ``ramp_time`` and its first three time derivatives (arrays)."""
+    """C3 ramp 0 -> 1 over ``ramp_time`` and its first three time derivatives.
+
+    The septic smoothstep 35 s^4 - 84 s^5 + 70 s^6 - 20 s^7, s = t / ramp_time.
+
+    Parameters
+    ----------
+    t : array_like
+        Times (s).
+    ramp_time : float
+        Ramp duration (s); 0 gives a step at t = 0.
+
+    Returns
+    -------
+    tuple of ndarray
+        (r, r', r'', r''') at ``t``, each shaped like ``t`` (1, 1/s, 1/s^2, 1/s^3).
+    """
     t = np.asarray(t, float)
     if ramp_time <= 0.0:
         one = np.where(t >= 0.0, 1.0, 0.0)
@@ -52,7 +67,22 @@ def smooth_ramp(t, ramp_time: float):
 
 
 def workspace_posture(spec: TrajectoryConfig, t, ramp_time: float):
-    """Analytic posture q_d(t) (N,3) and its first three derivatives (each (N,3))."""
+    """Analytic posture q_d(t) and its first three derivatives.
+
+    Parameters
+    ----------
+    spec : TrajectoryConfig
+        The scenario's trajectory: sines per axis about an offset.
+    t : array_like, shape (N,)
+        Times (s).
+    ramp_time : float
+        Duration of the C3 ramp on every amplitude (s).
+
+    Returns
+    -------
+    tuple of ndarray
+        (q, q', q'', q'''), each (N, 3): rad, rad, m per column and their time derivatives.
+    """
     t = np.atleast_1d(np.asarray(t, float))
     r0, r1, r2, r3 = smooth_ramp(t, ramp_time)
     out = [np.zeros((t.size, 3)) for _ in range(4)]
@@ -116,13 +146,39 @@ def _batch_pose(geom: PlatformGeometry, posture, partials: bool = True):
 
 
 def batch_rod_positions(geom: PlatformGeometry, posture) -> np.ndarray:
-    """Eq. (3) for (N,3) postures: rod positions l_i = |L_i| - L_0, (N,3) (no limit check)."""
+    """Eq. (3) for many postures: rod positions l_i = |L_i| - L_0 (no limit check).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (N, 3)
+        Postures [roll (rad), pitch (rad), heave (m)], one per row.
+
+    Returns
+    -------
+    ndarray, shape (N, 3)
+        Rod positions (m).
+    """
     _, _, legs, _ = _batch_pose(geom, posture, partials=False)
     return np.linalg.norm(legs, axis=2) - geom.mid_stroke_length
 
 
 def batch_velocity_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
-    """J (N,3,3) with l_dot = J q_dot (row i: n_i^T dB_i/dq, parasitic partials included)."""
+    """J with l_dot = J q_dot for many postures (row i: n_i^T dB_i/dq, parasitic partials included).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (N, 3)
+        Postures [roll (rad), pitch (rad), heave (m)], one per row.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        As :func:`rps3.kinematics.velocity_jacobian`, per posture.
+    """
     _, _, legs, (x_a, y_a, x_b, y_b, d_alpha, d_beta) = _batch_pose(geom, posture)
     n = legs / np.linalg.norm(legs, axis=2, keepdims=True)
     zero = np.zeros_like(x_a)
@@ -138,7 +194,20 @@ def batch_velocity_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
 
 
 def batch_twist_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
-    """T (N,6,3) with [v_OB; omega] = T q_dot (base frame), as kinematics.twist_jacobian."""
+    """T with [v_OB; omega] = T q_dot (base frame) for many postures.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (N, 3)
+        Postures [roll (rad), pitch (rad), heave (m)], one per row.
+
+    Returns
+    -------
+    ndarray, shape (N, 6, 3)
+        As :func:`rps3.kinematics.twist_jacobian`, per posture.
+    """
     q = np.asarray(posture, float)
     alpha, beta = q[:, 0], q[:, 1]
     _, (x_a, y_a, g_a), (x_b, y_b, g_b) = _parasitic_partials(alpha, beta, geom.platform_radius)
@@ -157,13 +226,39 @@ def batch_twist_jacobian(geom: PlatformGeometry, posture) -> np.ndarray:
 
 
 def batch_leg_directions(geom: PlatformGeometry, posture) -> np.ndarray:
-    """Unit leg vectors n_i (N,3,3), rows per leg."""
+    """Unit leg vectors n_i for many postures, rows per leg.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (N, 3)
+        Postures [roll (rad), pitch (rad), heave (m)], one per row.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        [k, i] is n_i at posture k.
+    """
     _, _, legs, _ = _batch_pose(geom, posture, partials=False)
     return legs / np.linalg.norm(legs, axis=2, keepdims=True)
 
 
 def batch_rotation(geom: PlatformGeometry, posture) -> np.ndarray:
-    """R (N,3,3) of Eq. (1) with the parasitic yaw of Eq. (2)."""
+    """R of Eq. (1) with the parasitic yaw of Eq. (2), for many postures.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (N, 3)
+        Postures [roll (rad), pitch (rad), heave (m)], one per row.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        Board-to-base rotation per posture.
+    """
     return _batch_pose(geom, posture, partials=False)[1]
 
 
@@ -178,7 +273,21 @@ def _central_weights(order: int, half: int) -> np.ndarray:
 
 @dataclass
 class JointReference:
-    """The controller's reference at one sample: posture and x_d with three derivatives."""
+    """The controller's reference at one sample: posture and x_d with three derivatives.
+
+    Attributes
+    ----------
+    index : int
+        Sample index k.
+    time : float
+        t_k (s) from the start of the trajectory.
+    posture, posture_dot, posture_ddot : ndarray, shape (3,)
+        q_d and its derivatives ([rad, rad, m] and per s, per s^2).
+    position, velocity, acceleration, jerk : ndarray, shape (3,)
+        x_d and its three derivatives (m, m/s, m/s^2, m/s^3).
+    source : JointTrajectory or None
+        The trajectory this sample belongs to; None for a reference off the plan (a rejoin blend).
+    """
     index: int
     time: float
     posture: np.ndarray
@@ -193,7 +302,25 @@ class JointReference:
 
 @dataclass
 class JointTrajectory:
-    """A checked trajectory sampled at the control period (arrays (N,3); row k is time k dt)."""
+    """A checked trajectory sampled at the control period (row k is time k dt).
+
+    Attributes
+    ----------
+    time : ndarray, shape (N,)
+        t_k (s).
+    posture, posture_dot, posture_ddot, posture_dddot : ndarray, shape (N, 3)
+        q_d and its three derivatives ([rad, rad, m] and per s, s^2, s^3).
+    position, velocity, acceleration, jerk : ndarray, shape (N, 3)
+        x_d = IK(q_d) and its three derivatives (m, m/s, m/s^2, m/s^3).
+    dt : float
+        Control period (s).
+    spec : TrajectoryConfig
+        The workspace trajectory it was built from.
+    min_stroke_clearance : float
+        Smallest (limit - |l|) over the run (m).
+    max_condition : float
+        Largest cond(J) at the checked samples.
+    """
     time: np.ndarray
     posture: np.ndarray
     posture_dot: np.ndarray
@@ -212,6 +339,18 @@ class JointTrajectory:
         return self.time.size
 
     def reference(self, k: int) -> JointReference:
+        """The reference at sample ``k``, clamped to the trajectory's ends.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+
+        Returns
+        -------
+        JointReference
+            Views of row k of every array.
+        """
         k = min(max(k, 0), self.time.size - 1)
         return JointReference(k, float(self.time[k]), self.posture[k], self.posture_dot[k],
                               self.posture_ddot[k], self.position[k], self.velocity[k],
@@ -219,13 +358,38 @@ class JointTrajectory:
 
     @property
     def peak_to_peak(self) -> np.ndarray:
-        """Range of each workspace axis over the run (the A_m used for relative errors)."""
+        """Range of each workspace axis over the run: twice the amplitude A_m of Eq. 52."""
         return self.posture.max(axis=0) - self.posture.min(axis=0)
 
 
 def build_joint_trajectory(geom: PlatformGeometry, spec: TrajectoryConfig, duration: float,
                            dt: float, check: TrajectoryCheckConfig) -> JointTrajectory:
-    """Sample, map through IK, differentiate and check a workspace trajectory (see module doc)."""
+    """Sample, map through IK, differentiate and check a workspace trajectory (see module doc).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    spec : TrajectoryConfig
+        The workspace trajectory (sines per axis).
+    duration : float
+        Length (s).
+    dt : float
+        Control period (s).
+    check : TrajectoryCheckConfig
+        control.yaml ``trajectory``: ramp time, stroke margin, conditioning limit.
+
+    Returns
+    -------
+    JointTrajectory
+        N = round(duration / dt) + 1 samples.
+
+    Raises
+    ------
+    TrajectoryError
+        If a sample leaves the tilt limit or the strokes, or cond(J) exceeds the limit; the message
+        names the time, the axis or leg and the limit.
+    """
     if duration <= 0.0 or dt <= 0.0:
         raise ValueError(f"duration = {duration:g} s and dt = {dt:g} s: both must be > 0")
     n = int(round(duration / dt)) + 1

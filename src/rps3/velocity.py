@@ -37,7 +37,22 @@ def _model(dt: float, measurement_variance: float, bandwidth_hz: float):
 
 
 def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> np.ndarray:
-    """Steady-state gain (3,) of the [x, v, a_d] filter with white jerk (see module doc)."""
+    """Steady-state gain of the [x, v, a_d] filter with white jerk (see module doc).
+
+    Parameters
+    ----------
+    dt : float
+        Sample period (s).
+    measurement_variance : float
+        R = q^2/12 + sigma^2 of the position sensor (m^2).
+    bandwidth_hz : float
+        Design bandwidth f (Hz); the jerk density is (2 pi f)^6 R dt.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Gains on the position residual for x (1), v (1/s) and a_d (1/s^2).
+    """
     f, qm = _model(dt, measurement_variance, bandwidth_hz)
     h = np.array([[1.0, 0.0, 0.0]])
     p = solve_discrete_are(f.T, h.T, qm, np.array([[measurement_variance]]))
@@ -46,9 +61,27 @@ def kalman_gain(dt: float, measurement_variance: float, bandwidth_hz: float) -> 
 
 
 def gap_gain(dt: float, measurement_variance: float, bandwidth_hz: float, missed: int) -> np.ndarray:
-    """Gain (3,) for a measurement that follows ``missed`` samples that never arrived: the steady
-    state's a-posteriori covariance propagated over missed + 1 periods with no correction (the
-    Kalman filter's treatment of missing data). ``missed = 0`` is the steady-state gain."""
+    """Gain for a measurement that follows ``missed`` samples that never arrived.
+
+    The steady state's a-posteriori covariance is propagated over missed + 1 periods with no
+    correction (the Kalman filter's treatment of missing data).
+
+    Parameters
+    ----------
+    dt : float
+        Sample period (s).
+    measurement_variance : float
+        R = q^2/12 + sigma^2 of the position sensor (m^2).
+    bandwidth_hz : float
+        Design bandwidth f (Hz); the jerk density is (2 pi f)^6 R dt.
+    missed : int
+        Samples lost before this one; 0 gives the steady-state gain.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Gains for x, v and a_d, as :func:`kalman_gain`.
+    """
     f, qm = _model(dt, measurement_variance, bandwidth_hz)
     h = np.array([[1.0, 0.0, 0.0]])
     p = solve_discrete_are(f.T, h.T, qm, np.array([[measurement_variance]]))
@@ -106,7 +139,18 @@ def _observer_update(state, gain, dt, z, a_prev, use_force, mass_inverse, area_a
 
 
 class RodVelocityObserver:
-    """Velocity of the three rods from measured positions (and pressures with force_input)."""
+    """Velocity of the three rods from measured positions (and pressures with force_input).
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        The control period and the sensors' resolution and noise (the measurement variance), the
+        cylinder areas for the force input.
+    cfg : VelocityConfig
+        control.yaml ``velocity``: bandwidth and whether the pressure force is an input.
+    mass_matrix : array_like, shape (3, 3), optional
+        The controller's joint-space mass matrix (kg); without it there is no force input.
+    """
 
     def __init__(self, platform: PlatformConfig, cfg: VelocityConfig, mass_matrix=None):
         self.dt = platform.simulation.control_period
@@ -127,9 +171,17 @@ class RodVelocityObserver:
         self._a_force_prev = np.zeros(3)
 
     def reset(self, measurement, velocity=None) -> None:
-        """At the measured positions, at rest or moving at ``velocity`` (m/s, (3,): what a rejoin
-        knows of the rods' motion, :class:`RodHistory`); the disturbance state starts at -a_force
-        (balance)."""
+        """Start at the measured positions, at rest or moving at ``velocity``.
+
+        The disturbance state starts at -a_force (balance).
+
+        Parameters
+        ----------
+        measurement : Measurement
+            The sample to start from (rod positions in m, pressures in Pa).
+        velocity : array_like, shape (3,), optional
+            Rod velocities (m/s): what a rejoin knows of the rods' motion (:func:`rod_motion`).
+        """
         self.state[:] = 0.0
         self.state[:, 0] = measurement.rod_position
         if velocity is not None:
@@ -146,14 +198,26 @@ class RodVelocityObserver:
         return out
 
     def update(self, measurement, missed: int = 0) -> np.ndarray:
-        """Fold in measurement k; returns the velocity estimate (3,) at its time (a view).
+        """Fold in measurement k; returns the velocity estimate at its time (a view).
 
-        ``missed``: samples since the last update that never arrived (real time skips late
-        samples). They are predicted through with the model and no correction, as a Kalman
-        filter treats a missing measurement; then sample k corrects with the gain of that longer
-        prediction (:func:`gap_gain`). Folding a sample
-        taken n periods later in with a one-period prediction would read the whole n-period
-        displacement as one period's: an n-fold velocity."""
+        Samples that never arrived (real time skips late samples) are predicted through with the
+        model and no correction, as a Kalman filter treats a missing measurement; then sample k
+        corrects with the gain of that longer prediction (:func:`gap_gain`). Folding a sample taken
+        n periods later in with a one-period prediction would read the whole n-period displacement
+        as one period's: an n-fold velocity.
+
+        Parameters
+        ----------
+        measurement : Measurement
+            Sample k (rod positions in m; pressures in Pa when the force input is on).
+        missed : int
+            Samples since the last update that never arrived.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Rod velocity estimate (m/s).
+        """
         # The prediction from k-1 to k uses the force acting over that interval, i.e. the
         # pressures measured at k-1 (held).
         a_prev = self._a_force_prev if self.use_force else self._a_force
@@ -184,9 +248,18 @@ class RodVelocityObserver:
 
 
 class RodHistory:
-    """The newest rod samples: up to ``window`` of them, each the (3,) positions at a sample stamp
-    (what a controller that re-initialises knows of the motion before its observer has run:
-    :func:`rod_motion`)."""
+    """The newest rod samples, each the positions at a sample stamp.
+
+    What a controller that re-initialises knows of the motion before its observer has run
+    (:func:`rod_motion`).
+
+    Parameters
+    ----------
+    window : int
+        Samples kept (>= 3).
+    period_ns : int
+        Sample period (ns).
+    """
 
     def __init__(self, window: int, period_ns: int):
         if window < 3:
@@ -197,14 +270,35 @@ class RodHistory:
         self._next = 0
 
     def add(self, stamp_ns: int, position) -> None:
+        """Keep one sample, replacing the oldest.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Sample time (ns).
+        position : array_like, shape (3,)
+            Measured rod positions (m).
+        """
         slot = self._next % self.window
         self._stamps[slot] = stamp_ns
         self._positions[slot] = position
         self._next += 1
 
     def window_at(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray]:
-        """(stamps (n,), positions (n, 3)) of the samples within ``window`` periods up to
-        ``stamp_ns``, oldest first."""
+        """The samples within ``window`` periods up to ``stamp_ns``, oldest first.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Newest sample time to include (ns).
+
+        Returns
+        -------
+        stamps : ndarray, shape (n,)
+            Sample times (ns).
+        positions : ndarray, shape (n, 3)
+            Rod positions (m).
+        """
         lo = stamp_ns - (self.window - 1) * self.period_ns
         inside = (self._stamps >= max(lo, 0)) & (self._stamps <= stamp_ns)
         order = np.argsort(self._stamps[inside])
@@ -212,17 +306,36 @@ class RodHistory:
 
 
 def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
-    """The rods' velocity and acceleration (3,) at time 0 from samples at ``times`` (s, <= 0):
-    the plan's at time 0 less the first two derivatives of a least-squares quadratic through the
+    """The rods' velocity and acceleration at time 0 from samples at ``times``.
+
+    The plan's at time 0 less the first two derivatives of a least-squares quadratic through the
     tracking error plan_positions - rods. Fitting the error, not the rods, takes the plan's own
     motion out exactly (over 50 ms its jerk would bias a quadratic through the rods by ~20 mm/s^2),
     and rods at rest give the plan's derivatives back as the error's. With the sensor's 4 um
     (quantisation and noise), 50 samples give the velocity to ~0.1 mm/s and the acceleration to
-    ~6 mm/s^2. None with fewer than 3 samples (a start, a gap in real time): take the rods at rest.
+    ~6 mm/s^2.
 
     Why (RejoinReference): a lockstep controller restarted while simulated time stood still finds
-    the rods moving with the plan, and a rejoin that assumed them at rest braked them: 26 mm behind
-    the plan in process, 31 mm on the graph (measured)."""
+    the rods moving with the plan, and a rejoin that assumed them at rest brakes them: 26 mm behind
+    the plan in process, 31 mm on the graph (measured).
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Sample times relative to now (s, <= 0).
+    rods : array_like, shape (n, 3)
+        Measured rod positions (m).
+    plan_positions : array_like, shape (n, 3)
+        The plan's rod positions at the same samples (m).
+    plan_velocity, plan_acceleration : array_like, shape (3,)
+        The plan's rod velocity (m/s) and acceleration (m/s^2) now.
+
+    Returns
+    -------
+    tuple of ndarray or None
+        (velocity (3,) m/s, acceleration (3,) m/s^2); None with fewer than 3 samples (a start, a gap
+        in real time): take the rods at rest.
+    """
     times = np.asarray(times, float)
     if times.size < 3:
         return None
@@ -234,9 +347,25 @@ def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
 
 
 def rod_motion_along(history: RodHistory, stamp_ns: int, index_of, plan):
-    """:func:`rod_motion` at ``stamp_ns`` from the samples ``history`` holds, against ``plan`` (a
-    trajectory: ``position[k]``, ``reference(k)``); ``index_of`` maps a stamp to its sample k of
-    the plan, None for a stamp outside it (another episode's). None: too few samples."""
+    """:func:`rod_motion` at ``stamp_ns`` from the samples ``history`` holds, against ``plan``.
+
+    Parameters
+    ----------
+    history : RodHistory
+        The newest rod samples.
+    stamp_ns : int
+        Now (ns).
+    index_of : callable
+        Maps a stamp (ns) to its sample k of the plan, None for a stamp outside it (another
+        episode's).
+    plan : JointTrajectory
+        The trajectory followed (``position[k]``, ``reference(k)``).
+
+    Returns
+    -------
+    tuple of ndarray or None
+        As :func:`rod_motion`; None with too few samples of this plan.
+    """
     stamps, rods = history.window_at(stamp_ns)
     ks = [index_of(int(s)) for s in stamps]
     inside = [i for i, k in enumerate(ks) if k is not None]
