@@ -26,13 +26,6 @@ MODULES = [
     "rps3.sensors",
     "rps3.trajectory",
     "rps3.velocity",
-    "rps3.estimation",
-    "rps3.identification",
-    "rps3.control.arc",
-    "rps3.control.nominal",
-    "rps3.control.pid",
-    "rps3.control.smc",
-    "rps3.control.valve_model",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)
