@@ -1,16 +1,21 @@
 """``rps3 analyze BAG``: Tables 3/4, JSON and figures from a recorded bag alone (no ROS graph).
 
-Reads the bag with rosbags (no rclpy), rebuilds each tracking episode's record from the wire
-(desired posture and rods, the plant's ground-truth posture and pressures, measured rods and
-pressures, valve voltages, estimates) and runs the same analysis as ``rps3 experiment``
+Reads the bag from its bytes (rps3.bag_repair: a damaged chunk is skipped, the rest is read) and
+decodes with rosbags (no rclpy), rebuilds each tracking episode's record from the wire (desired
+posture and rods, the plant's ground-truth posture and pressures, measured rods and pressures,
+valve voltages, estimates) and runs the same analysis as ``rps3 experiment``
 (rps3.experiment.analyse, Eq. 52 over the last 10 s), so a graph run and the in-process runner
-print comparable tables. The run's configuration comes from the bag's metadata (custom_data).
-A recording a restarted recorder continued in further segments (``BAG.1``, ``BAG.2``...) is read
-whole, every segment in order.
+print comparable tables. What is not the run's is left out and named, one line per topic and
+reason (:func:`load_streams`): a damaged chunk's messages, malformed or non-finite ones, stamps
+off an episode's grid or outside every episode, a second writer's; the tables are then computed
+from what is left, and say so. The run's configuration comes from the bag (the MCAP file's rps3
+metadata record, else metadata.yaml's custom_data). A recording a restarted recorder continued in
+further segments (``BAG.1``, ``BAG.2``...) is read whole, every segment in order.
 """
 from __future__ import annotations
 
 import bisect
+import hashlib
 import json
 import sys
 from pathlib import Path
@@ -53,7 +58,7 @@ def write_outputs(result, stats: dict, out: Path, figures: bool = True) -> None:
     tables = tables_json([result])
     tables["bag"] = stats
     (out / "tables.json").write_text(json.dumps(tables, indent=1))
-    for line in stats.get("left_out", []):
+    for line in stats.get("damage_notes", []) + stats.get("left_out", []):
         print(f"rps3 analyze: {line}")
     print(format_tables(result))
     print(f"bag: {stats['messages']} messages; every 1 kHz stream complete: {stats['complete']}"
@@ -75,6 +80,7 @@ class LeftOut:
 
     def __init__(self):
         self._entries: dict[tuple[str, str], list] = {}      # (topic, reason) -> [count, detail]
+        self.notes: list[str] = []        # damage that cost no message (a CRC outside the chunks...)
 
     def add(self, topic: str, reason: str, detail: str = "", count: int | None = 1) -> None:
         """``count`` None: an unknown number (what follows a file's end)."""
@@ -108,6 +114,8 @@ def _damage_left_out(checks, left_out: LeftOut) -> None:
                 if damage.fatal:
                     left_out.add(scan.path.name, f"every message from byte {damage.offset} on is unreadable: "
                                                  f"{damage.reason}", "", None)
+                elif not damage.lost:
+                    left_out.notes.append(f"{scan.path.name}: damaged, no message lost: {damage.describe(origin)}")
 
 
 def _decoded_config(path: Path) -> dict:
@@ -147,7 +155,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
                c.GROUND_TRUTH: convert.ground_truth}
     by_name = {c.full_name(t, ns): t for t in readers}
     latched = {c.full_name(t, ns): t for t in (c.IDENTIFICATION_REPORT, c.TRUE_PARAMETERS, c.INITIAL_PARAMETERS)}
-    candidates = {t.name: {} for t in readers}      # stream -> stamp -> {raw bytes: (values, frame_id, log_time)}
+    candidates = {t.name: {} for t in readers}      # stream -> stamp -> {digest: (values, frame_id, log_time)}
     documents = {t.name: [] for t in latched.values()}
     left_out = LeftOut()
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -185,7 +193,8 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
         if reason:
             left_out.add(topic, reason, f"e.g. stamp {stamp} ns")
             continue
-        candidates[t.name].setdefault(stamp, {}).setdefault(bytes(raw), (values, msg.header.frame_id, log_time))
+        digest = hashlib.blake2b(raw, digest_size=16).digest()     # the same message twice counts once
+        candidates[t.name].setdefault(stamp, {}).setdefault(digest, (values, msg.header.frame_id, log_time))
     _damage_left_out(checks, left_out)
     streams, receive = {}, {}
     for t in readers:
@@ -223,9 +232,9 @@ def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
 
 
 def _single_writer(topic: str, by_stamp: dict, left_out: LeftOut) -> dict:
-    """{stamp: (values, frame_id, log_time)} with one message per sample: where differing messages arrived for one sample,
-    the one whose frame_id is that of the nearest undisputed sample (the stream's own writer);
-    none when that does not single one out."""
+    """{stamp: (values, frame_id, log_time)}, one message per sample: where differing messages
+    arrived for one sample, the one whose frame_id is that of the nearest undisputed samples (the
+    stream's own writer); none when that does not single one out."""
     stamps = sorted(by_stamp)
     undisputed = [s for s in stamps if len(by_stamp[s]) == 1]
     frame_of = {s: next(iter(by_stamp[s].values()))[1] for s in undisputed}
@@ -312,7 +321,7 @@ def analyze_bag(path: Path, namespace: str | None = None):
     result = ExperimentResult(scenario, tracking.load, float(platform.load(tracking.load).mass),
                               tracking.seed, results, identification, ptp)
     stats = {"messages": data["messages"], "complete": not missing, "missing": missing,
-             "left_out": left_out.lines(),
+             "left_out": left_out.lines(), "damage_notes": left_out.notes,
              "episodes": [json.loads(e.to_json()) for e in episodes],
              "real_time_factor": real_time_factor}
     result.records = records
