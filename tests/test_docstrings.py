@@ -26,6 +26,7 @@ MODULES = [
     "rps3.sensors",
     "rps3.trajectory",
     "rps3.velocity",
+    "rps3.estimation",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

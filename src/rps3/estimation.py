@@ -55,16 +55,42 @@ def coulomb_shape(velocity, coulomb_velocity: float):
     """S_f(v) = tanh(v / v_eps): the smooth sign of the Coulomb term (docs/equations.md, Eqs. 8-12).
 
     The paper does not define S_f; a smooth sign keeps dp_Ld/dt defined for the backstepping.
+
+    Parameters
+    ----------
+    velocity : array_like
+        Rod velocities (m/s).
+    coulomb_velocity : float
+        v_eps (m/s).
+
+    Returns
+    -------
+    ndarray
+        S_f(v) in (-1, 1), shaped like ``velocity``.
     """
     return np.tanh(np.asarray(velocity, dtype=float) / coulomb_velocity)
 
 
 def regressor(velocity, coulomb_velocity: float) -> np.ndarray:
-    """phi_a of Eq. (9), corrected: row i is [-x_dot_i, -S_f(x_dot_i), 1] (docs/equations.md, Eqs. 8-12).
+    """phi_a of Eq. (9), corrected: row i is [-x_dot_i, -S_f(x_dot_i), 1].
+
+    See docs/equations.md, Eqs. 8-12.
 
     Eq. (9) prints 8 rows (axis 2 lacks its S_f row) and positive signs; with positive b_i and A_f,i
     (Table 2, Eq. 6) the block must be [-x_dot, -S_f, 1]. phi_a^T theta_a of Eq. (11) is then
     ``np.sum(regressor(v) * theta_a, axis=1)``.
+
+    Parameters
+    ----------
+    velocity : array_like, shape (3,)
+        Rod velocities x_dot_i (m/s).
+    coulomb_velocity : float
+        v_eps of S_f (m/s).
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Row i is phi_i = [-x_dot_i (m/s), -S_f(x_dot_i) (1), 1].
     """
     velocity = np.asarray(velocity, dtype=float)
     phi = np.empty((velocity.shape[0], 3))
@@ -78,6 +104,18 @@ def load_pressure(pressure_a, pressure_b, area_ratio: float) -> np.ndarray:
     """p_L = (p_a - k_area p_b) / H_p in bar from absolute chamber pressures in Pa (Eq. 6).
 
     See docs/equations.md, Eqs. 6-7.
+
+    Parameters
+    ----------
+    pressure_a, pressure_b : array_like, shape (3,)
+        Chamber pressures (Pa, absolute).
+    area_ratio : float
+        k_area = A_b / A_a (1).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        p_L (bar).
     """
     return (np.asarray(pressure_a, dtype=float) - area_ratio * np.asarray(pressure_b, dtype=float)) \
         / PASCAL_PER_BAR
@@ -94,6 +132,20 @@ def filter_state_space(cfg: FilterConfig) -> tuple[np.ndarray, np.ndarray, float
     with states z = [w, w_dot, w_ddot] of w = u / (s^3 + a2 s^2 + a1 s + a0). Then
     G_f u = b0 w, s G_f u = b0 w_dot and s^2 G_f u = b0 w_ddot: the derivatives are states, not
     differences (relative degree 3). Returns (A, B, b0).
+
+    Parameters
+    ----------
+    cfg : FilterConfig
+        estimation.yaml ``filter``: tau_f (s), omega_f (rad/s), xi (1).
+
+    Returns
+    -------
+    a : ndarray, shape (3, 3)
+        State matrix (1/s).
+    b : ndarray, shape (3,)
+        Input vector.
+    b0 : float
+        Numerator omega_f^2 / tau_f (1/s^3): unit DC gain.
     """
     tau, omega, xi = cfg.time_constant, cfg.natural_frequency, cfg.damping_ratio
     a2 = (1.0 + 2.0 * xi * omega * tau) / tau
@@ -113,6 +165,15 @@ class FilterGf:
     does not mind). :meth:`step` takes the input u_k held over [t_k, t_k + dt] and leaves the state
     at t_k + dt; :attr:`filtered`, :attr:`first_derivative` and :attr:`second_derivative` are then
     G_f u, s G_f u and s^2 G_f u at that instant.
+
+    Parameters
+    ----------
+    cfg : FilterConfig
+        estimation.yaml ``filter``.
+    dt : float
+        Sample period (s), > 0.
+    n_channels : int
+        Number of signals filtered side by side.
     """
 
     def __init__(self, cfg: FilterConfig, dt: float, n_channels: int):
@@ -129,12 +190,24 @@ class FilterGf:
         self.state = np.zeros((3, n_channels))
 
     def reset(self, value=0.0) -> None:
-        """Steady state for an input that has been constant at ``value`` forever (w = u / a0)."""
+        """Steady state for an input that has been constant at ``value`` forever (w = u / a0).
+
+        Parameters
+        ----------
+        value : float or array_like, shape (n_channels,)
+            The constant input (any unit).
+        """
         self.state[:] = 0.0
         self.state[0] = np.asarray(value, dtype=float) / self.gain
 
     def step(self, u) -> None:
-        """Advance one sample with input ``u`` (n_channels,) held over the period."""
+        """Advance one sample with input ``u`` held over the period.
+
+        Parameters
+        ----------
+        u : array_like, shape (n_channels,)
+            The inputs u_k (any unit per channel).
+        """
         _filter_step(self.state, self.a_d, self.b_d, np.asarray(u, dtype=float))
 
     @property
@@ -173,6 +246,19 @@ def adaptation_function(phi, eps, psi_phi, normalisation, sign):
     See docs/equations.md, Eq. 21.
 
     Returns (tau, the normaliser 1 + nu phi^T Psi phi). ``sign`` = +1 is the correction, -1 the print.
+
+    Parameters
+    ----------
+    phi : ndarray, shape (n,)
+        Filtered regressor phi_f.
+    eps : float
+        Prediction error y_hat - y (Eq. 15; N for theta_a, bar/s for theta_b).
+    psi_phi : ndarray, shape (n,)
+        Psi phi.
+    normalisation : float
+        nu (1).
+    sign : float
+        +1 (corrected) or -1 (printed).
     """
     s = 0.0
     for j in range(phi.shape[0]):
@@ -191,6 +277,17 @@ def projected_rate(raw, theta, psi, theta_min, theta_max):
     corner of the box) the rate is projected, in the Psi metric, onto the subspace where every
     active component is zero. A face that the projection turns outward joins the active set. Returns
     (rate, any face active).
+
+    Parameters
+    ----------
+    raw : ndarray, shape (n,)
+        The unprojected rate Psi tau (units of theta per s).
+    theta : ndarray, shape (n,)
+        The current estimate.
+    psi : ndarray, shape (n, n)
+        The adaptation matrix Psi.
+    theta_min, theta_max : ndarray, shape (n,)
+        The box B_theta (units of theta).
     """
     n = raw.shape[0]
     active = np.zeros(n, dtype=np.bool_)
@@ -230,6 +327,13 @@ def saturated_rate(rate, rate_bound):
 
     With equal theta_M (Sec. 3.4: 10 for every parameter) this is Eq. (18) exactly; per-parameter
     bounds weight the norm. The direction is kept. Returns (rate, saturation active).
+
+    Parameters
+    ----------
+    rate : ndarray, shape (n,)
+        theta_hat_dot before saturation (units of theta per s).
+    rate_bound : ndarray, shape (n,)
+        theta_M per parameter (units of theta per s).
     """
     total = 0.0
     for j in range(rate.shape[0]):
@@ -247,6 +351,18 @@ def scaled_max_eigenvalue(psi, inv_sqrt_bound):
     Eq. (20) bounds lambda_max(Psi) by a scalar rho_M; Sec. 3.4 / Table 1 give one value per
     parameter ([1000, 100, 100]). Psi <= diag(rho_M) in the matrix order is the reading that
     covers both (it is Eq. 20 when all rho_M are equal) and implies Psi_jj <= rho_M,j.
+
+    Parameters
+    ----------
+    psi : ndarray, shape (n, n)
+        The adaptation matrix Psi.
+    inv_sqrt_bound : ndarray, shape (n,)
+        1 / sqrt(rho_M) per parameter.
+
+    Returns
+    -------
+    float
+        The largest eigenvalue of the scaled Psi (1).
     """
     n = psi.shape[0]
     if n == 1:
@@ -272,6 +388,23 @@ def covariance_step(psi, phi, psi_phi, norm, fading, dt, inv_sqrt_bound):
     step that would leave Psi <= diag(rho_M) keeps only its information part, which is what the
     continuous law does when it chatters on the boundary lambda_max = rho_M. Returns whether the
     fading part was suppressed by the bound.
+
+    Parameters
+    ----------
+    psi : ndarray, shape (n, n)
+        Psi, updated in place.
+    phi : ndarray, shape (n,)
+        Filtered regressor phi_f.
+    psi_phi : ndarray, shape (n,)
+        Psi phi before the step.
+    norm : float
+        1 + nu phi^T Psi phi.
+    fading : float
+        alpha (1/s).
+    dt : float
+        Step (s).
+    inv_sqrt_bound : ndarray, shape (n,)
+        1 / sqrt(rho_M) per parameter.
     """
     n = psi.shape[0]
     g = dt / norm
@@ -301,6 +434,31 @@ def rls_step(theta, psi, phi, y, dt, fading, normalisation, sign, inv_sqrt_bound
 
     Returns (eps, rate-bound active, projection active, covariance bound active). If the data are so
     large that the step is not finite, nothing is changed and eps is returned as NaN.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (n,)
+        The estimate, updated in place.
+    psi : ndarray, shape (n, n)
+        Psi, updated in place.
+    phi : ndarray, shape (n,)
+        Filtered regressor phi_f.
+    y : float
+        Filtered output y_f (N for theta_a, bar/s for theta_b).
+    dt : float
+        Step (s).
+    fading : float
+        alpha (1/s).
+    normalisation : float
+        nu (1).
+    sign : float
+        +1 (corrected Eq. 21) or -1 (printed).
+    inv_sqrt_bound : ndarray, shape (n,)
+        1 / sqrt(rho_M) per parameter.
+    rate_bound : ndarray, shape (n,)
+        theta_M per parameter (units of theta per s).
+    theta_min, theta_max : ndarray, shape (n,)
+        The box B_theta (units of theta).
     """
     eps = 0.0
     for j in range(phi.shape[0]):
@@ -425,6 +583,21 @@ class OnlineEstimator:
     docs/equations.md, Eqs. 6-7), Abar_a = H_p A_a (N/bar) and initial estimates (theta0 rows [b,
     A_f, theta3]; theta_b0 in bar/s), which must lie inside B_theta (Eq. 16: theta_hat(0) in
     B_theta). Call :meth:`update` once per control period.
+
+    Parameters
+    ----------
+    cfg : EstimationConfig
+        estimation.yaml: filter, RLS, bounds.
+    equivalent_mass : array_like, shape (3,)
+        M_e per axis (kg).
+    bore_area_bar : float
+        Abar_a = H_p A_a (N/bar), > 0.
+    theta0 : array_like, shape (3, 3)
+        Initial estimates, rows [b (N s/m), A_f (N), theta_3 (N)], inside B_theta.
+    theta_b0 : array_like, shape (3,)
+        Initial theta_b (bar/s).
+    dt : float, optional
+        Nominal period (s); default the first update's.
     """
 
     def __init__(self, cfg: EstimationConfig, equivalent_mass, bore_area_bar: float, theta0,
@@ -468,7 +641,15 @@ class OnlineEstimator:
 
     # ---- configuration-time operations -------------------------------------------------------
     def reset(self, theta0, theta_b0) -> None:
-        """Restart from new initial estimates (e.g. the identification's theta_0 of Eq. 8)."""
+        """Restart from new initial estimates (e.g. the identification's theta_0 of Eq. 8).
+
+        Parameters
+        ----------
+        theta0 : array_like, shape (3, 3)
+            Rows [b (N s/m), A_f (N), theta_3 (N)], inside B_theta.
+        theta_b0 : array_like, shape (3,)
+            theta_b (bar/s).
+        """
         theta0 = self._checked(theta0, (AXES, 3), "theta0")
         theta_b0 = self._checked(theta_b0, (AXES,), "theta_b0")
         names = ("b", "A_f", "theta3")
@@ -494,7 +675,13 @@ class OnlineEstimator:
         self._filter_started = False
 
     def set_equivalent_mass(self, equivalent_mass) -> None:
-        """Replace M_e (kg per axis); y_af = M_e s^2 G_f x - Abar_a G_f p_L uses it from now on."""
+        """Replace M_e (kg per axis); y_af = M_e s^2 G_f x - Abar_a G_f p_L uses it from now on.
+
+        Parameters
+        ----------
+        equivalent_mass : array_like, shape (3,)
+            M_e per axis (kg), finite and > 0.
+        """
         mass = self._checked(equivalent_mass, (AXES,), "equivalent_mass")
         for i, value in enumerate(mass):
             if not value > 0.0:
@@ -505,8 +692,23 @@ class OnlineEstimator:
     def update(self, x, xdot_hat, p_L, q_L, F_p, dt: float) -> None:
         """One control period: filter the new samples (Eq. 13) and adapt (Eqs. 15-21).
 
-        x rod positions (m), xdot_hat estimated rod velocities (m/s), p_L (bar), q_L and F_p (bar/s),
-        dt the period (s). NaN or infinity is refused with :class:`EstimatorInputError`.
+        Parameters
+        ----------
+        x : array_like, shape (3,)
+            Rod positions (m).
+        xdot_hat : array_like, shape (3,)
+            Estimated rod velocities (m/s).
+        p_L : array_like, shape (3,)
+            Load pressures (bar).
+        q_L, F_p : array_like, shape (3,)
+            Nominal flow term and pressure-rate term of Eq. 7 (bar/s).
+        dt : float
+            The period (s).
+
+        Raises
+        ------
+        EstimatorInputError
+            For a wrong shape, NaN or infinity, naming the field.
         """
         u = self._u
         u[_CHANNEL_POSITION] = self._checked(x, (AXES,), "x")
@@ -542,6 +744,19 @@ class OnlineEstimator:
         a wrong length, a non-finite value, another period than the filter's, the first sample,
         a restart of G_f - takes :meth:`update`, which refuses bad input naming the field. The numbers are
         those of :meth:`update` to the last bit (same assembly, same kernel).
+
+        Parameters
+        ----------
+        x : ndarray, shape (3,)
+            Rod positions (m).
+        xdot_hat : ndarray, shape (3,)
+            Estimated rod velocities (m/s).
+        p_L : ndarray, shape (3,)
+            Load pressures (bar).
+        q_L, F_p : ndarray, shape (3,)
+            Nominal flow term and pressure-rate term of Eq. 7 (bar/s).
+        dt : float
+            The period (s).
         """
         gf = self._filter
         if gf is None or not self._filter_started or dt != gf.dt:
