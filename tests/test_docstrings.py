@@ -27,6 +27,7 @@ MODULES = [
     "rps3.trajectory",
     "rps3.velocity",
     "rps3.estimation",
+    "rps3.identification",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

@@ -60,8 +60,19 @@ class IdentificationError(ValueError):
 
 @dataclass(frozen=True)
 class IdentificationSamples:
-    """Excitation data as measured: time (N,) s on a uniform grid, rod_position (N, 3) m,
-    pressure_a / pressure_b (N, 3) Pa absolute (cap / rod side)."""
+    """Excitation data as measured, on a uniform time grid.
+
+    Attributes
+    ----------
+    time : ndarray, shape (N,)
+        Sample times (s).
+    rod_position : ndarray, shape (N, 3)
+        Measured rod positions (m).
+    pressure_a, pressure_b : ndarray, shape (N, 3)
+        Measured chamber pressures, cap and rod side (Pa, absolute).
+    received : ndarray of bool, shape (N,), optional
+        False where the sample was lost (its values are then ignored); None: all received.
+    """
     time: np.ndarray
     rod_position: np.ndarray
     pressure_a: np.ndarray
@@ -99,9 +110,26 @@ class IdentificationSamples:
         return int(lost.sum()), int((runs > 0).sum()), int(runs.max(initial=0))
 
     def bridged(self, max_gap: int) -> tuple["IdentificationSamples", np.ndarray]:
-        """The samples with every lost one filled by a straight line between its received
-        neighbours, and (N,) bool: the instants inside a gap longer than ``max_gap`` samples (or
-        before the first / after the last received one), which no row may reach."""
+        """The samples with every lost one filled by a straight line between its neighbours.
+
+        Parameters
+        ----------
+        max_gap : int
+            Longest run of lost samples that may be bridged (samples).
+
+        Returns
+        -------
+        samples : IdentificationSamples
+            The bridged samples (every one received).
+        unbridged : ndarray of bool, shape (N,)
+            The instants inside a gap longer than ``max_gap`` samples (or before the first or
+            after the last received one), which no row may reach.
+
+        Raises
+        ------
+        IdentificationError
+            If no sample was received.
+        """
         received = self.received
         if received.all():
             return self, np.zeros(received.shape, bool)
@@ -124,7 +152,18 @@ class IdentificationSamples:
 
     @classmethod
     def from_measurements(cls, measurements) -> "IdentificationSamples":
-        """From a sequence of :class:`rps3.plant.Measurement` (anything with those attributes)."""
+        """From a sequence of :class:`rps3.plant.Measurement` (anything with those attributes).
+
+        Parameters
+        ----------
+        measurements : sequence of Measurement
+            Samples with ``time`` (s), ``rod_position`` (m), ``pressure_a`` and ``pressure_b`` (Pa).
+
+        Returns
+        -------
+        IdentificationSamples
+            Every sample marked received.
+        """
         return cls(time=np.array([m.time for m in measurements]),
                    rod_position=np.array([m.rod_position for m in measurements]),
                    pressure_a=np.array([m.pressure_a for m in measurements]),
@@ -144,7 +183,41 @@ def _run_lengths(mask: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """Phi_c and what the estimator and controller take from it (SI; theta_b0 in bar/s)."""
+    """Phi_c and what the estimator and controller take from it (SI; theta_b0 in bar/s).
+
+    Attributes
+    ----------
+    phi_c : ndarray, shape (16,)
+        The parameters in ``PARAMETER_NAMES`` order.
+    mass : float
+        m (kg).
+    first_moment : ndarray, shape (3,)
+        m c_b about O_B, board frame (kg m).
+    inertia : ndarray, shape (6,)
+        I11 I12 I13 I22 I23 I33 about O_B, board frame (kg m^2).
+    viscous : ndarray, shape (3,)
+        b_i (N s/m).
+    coulomb : ndarray, shape (3,)
+        A_f,i (N).
+    theta0 : ndarray, shape (3, 3)
+        Rows [b_i, A_f,i, theta_i3] of Eq. (8) (N s/m, N, N).
+    theta_b0 : ndarray, shape (3,)
+        Zeros (Sec. 3.4: theta_b(0) = 0), bar/s.
+    equivalent_mass : ndarray, shape (3,)
+        M_e at the home pose, rod included (kg).
+    condition_number : float
+        Of the scaled observation matrix restricted to the observable parameters (the refusal test).
+    residual_rms : float
+        Per equation, one leg at one instant (N).
+    n_samples : int
+        Instants used.
+    n_rows : int
+        Equations used (legs sliding one way faster than ``min_rod_speed``).
+    condition_number_all : float
+        Of all 16 columns (I13, I23, I33 included).
+    parameter_std : ndarray, shape (16,)
+        Standard deviations from the residual (units of phi_c).
+    """
     phi_c: np.ndarray            # (16,) in PARAMETER_NAMES order
     mass: float                  # kg
     first_moment: np.ndarray     # (3,) kg m, board frame, about O_B
@@ -175,12 +248,34 @@ class IdentificationResult:
 # --------------------------------------------------------------------------------------------
 
 def skew(a) -> np.ndarray:
-    """C(a) of Eq. (31): C(a) b = a x b."""
+    """C(a) of Eq. (31): C(a) b = a x b.
+
+    Parameters
+    ----------
+    a : array_like, shape (3,)
+        The vector.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        The skew-symmetric cross-product matrix.
+    """
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 def inertia_operator(a) -> np.ndarray:
-    """D(a) of Eq. (32): I a = D(a) [I11, I12, I13, I22, I23, I33] for a symmetric I (Eq. 33)."""
+    """D(a) of Eq. (32): I a = D(a) [I11, I12, I13, I22, I23, I33] for a symmetric I (Eq. 33).
+
+    Parameters
+    ----------
+    a : array_like, shape (3,)
+        The vector (rad/s or rad/s^2 in use).
+
+    Returns
+    -------
+    ndarray, shape (3, 6)
+        The operator.
+    """
     return np.array([[a[0], a[1], a[2], 0.0, 0.0, 0.0],
                      [0.0, a[0], 0.0, a[1], a[2], 0.0],
                      [0.0, 0.0, a[0], 0.0, a[1], a[2]]])
@@ -195,6 +290,22 @@ def body_regressor(acceleration, omega, omega_dot, rotation, gravity) -> np.ndar
     The torque row's C_W2 = -C(P_ddot - g) follows from m c x a = -C(a) m c (docs/equations.md,
     Eqs. 22-33); at
     R = I the blocks are Eq. (29)'s C_W2 and C_WP. ``gravity`` is the vector g (0, 0, -9.81).
+
+    Parameters
+    ----------
+    acceleration : array_like, shape (3,)
+        Acceleration of O_B, base frame (m/s^2).
+    omega, omega_dot : array_like, shape (3,)
+        Angular velocity (rad/s) and acceleration (rad/s^2), base frame.
+    rotation : ndarray, shape (3, 3)
+        R, board to base frame.
+    gravity : ndarray, shape (3,)
+        g, base frame (m/s^2).
+
+    Returns
+    -------
+    ndarray, shape (6, 10)
+        Force rows (N) and torque rows (N m) per unit of [m, m c_b, I_b].
     """
     specific = np.asarray(acceleration, dtype=float) - gravity
     w = np.asarray(omega, dtype=float)
@@ -209,7 +320,24 @@ def body_regressor(acceleration, omega, omega_dot, rotation, gravity) -> np.ndar
 
 
 def spatial_inertia(rotation, mass: float, first_moment, inertia6) -> np.ndarray:
-    """M6 = [[m I, -C(s)], [C(s), R I_b R^T]] about O_B in the base frame, s = R m c_b."""
+    """M6 = [[m I, -C(s)], [C(s), R I_b R^T]] about O_B in the base frame, s = R m c_b.
+
+    Parameters
+    ----------
+    rotation : ndarray, shape (3, 3)
+        R, board to base frame.
+    mass : float
+        m (kg).
+    first_moment : array_like, shape (3,)
+        m c_b, board frame (kg m).
+    inertia6 : array_like, shape (6,)
+        I11 I12 I13 I22 I23 I33 about O_B, board frame (kg m^2).
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+        The spatial inertia (kg, kg m, kg m^2 blocks).
+    """
     s = rotation @ np.asarray(first_moment, dtype=float)
     i11, i12, i13, i22, i23, i33 = inertia6
     inertia = np.array([[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]])
@@ -234,6 +362,18 @@ def actuated_projection(geom: PlatformGeometry, posture) -> np.ndarray:
     leg, all in the same unit, and the friction columns become diag(l_dot), diag(S_f(l_dot)).
     The same P with W = -[m g; m c x g] is Eq. (51)'s "actuation rows of the inverse full
     Jacobian" (docs/equations.md, Eq. 51).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
+
+    Returns
+    -------
+    ndarray, shape (3, 6)
+        P: leg forces (N) per unit of wrench (N, N m).
     """
     jac = velocity_jacobian(geom, posture)
     return np.linalg.solve(jac.T, twist_jacobian(geom, posture).T)
@@ -241,7 +381,26 @@ def actuated_projection(geom: PlatformGeometry, posture) -> np.ndarray:
 
 def rod_weight_wrench(geom: PlatformGeometry, posture, rod_mass: float, gravity,
                       rotation=None) -> np.ndarray:
-    """Wrench about O_B of the three rods' weight lumped at B_i (as the plant's dynamics does)."""
+    """Wrench about O_B of the three rods' weight lumped at B_i (as the plant's dynamics does).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
+    rod_mass : float
+        m_rod per leg (kg).
+    gravity : array_like, shape (3,)
+        g, base frame (m/s^2).
+    rotation : ndarray, shape (3, 3), optional
+        R at ``posture`` if the caller has it (saves a pose computation).
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        [force (N); torque about O_B (N m)], base frame.
+    """
     if rotation is None:
         _, rotation = platform_pose(geom, posture)
     arms = geom.platform_joints @ rotation.T
@@ -257,6 +416,28 @@ def observation_rows(geom: PlatformGeometry, posture, acceleration, omega, omega
     = F_i - m_rod l_ddot_i + (P W_rods)_i. The friction enters along n_i (Eq. 27); in the full
     wrench its torque r_i x f_si belongs in the torque rows too (docs/equations.md, Eqs. 22-33),
     which P accounts for.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
+    acceleration : array_like, shape (3,)
+        Acceleration of O_B, base frame (m/s^2).
+    omega, omega_dot : array_like, shape (3,)
+        Angular velocity (rad/s) and acceleration (rad/s^2), base frame.
+    rod_velocity : array_like, shape (3,)
+        l_dot (m/s).
+    coulomb_velocity : float
+        v_eps of S_f (m/s).
+    gravity : array_like, shape (3,)
+        g, base frame (m/s^2).
+
+    Returns
+    -------
+    ndarray, shape (3, 16)
+        One row per leg, columns in ``PARAMETER_NAMES`` order (N per unit parameter).
     """
     _, rotation = platform_pose(geom, posture)
     return _observation_rows(actuated_projection(geom, posture), rotation, acceleration, omega,
@@ -276,6 +457,18 @@ def pressure_leg_force(pressure_a, pressure_b, platform_cfg: PlatformConfig) -> 
     """F = p_a A_a - p_b A_b - p_atm (A_a - A_b) (N) from absolute pressures.
 
     See docs/equations.md, Eqs. 6-7.
+
+    Parameters
+    ----------
+    pressure_a, pressure_b : array_like
+        Chamber pressures (Pa, absolute), any shape with legs last.
+    platform_cfg : PlatformConfig
+        Cylinder areas and the atmospheric pressure (and gravity, rod mass where used).
+
+    Returns
+    -------
+    ndarray
+        Leg force (N), shaped like the pressures.
     """
     cyl, p_atm = platform_cfg.cylinder, platform_cfg.air.atmospheric_pressure
     return (np.asarray(pressure_a) * cyl.bore_area - np.asarray(pressure_b) * cyl.annulus_area
@@ -296,6 +489,24 @@ def static_load_share(geom: PlatformGeometry, posture, mass: float, first_moment
     Eq. 51), plus that of the rods' weight, minus the rod side's atmospheric force
     (A_a - A_b) p_atm (docs/equations.md, Eqs. 6-7).
     Negative for a board that rests on its legs (Table 2: -112, -63, -59 N).
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
+    mass : float
+        m of board + load (kg).
+    first_moment : array_like, shape (3,)
+        m c_b about O_B, board frame (kg m).
+    platform_cfg : PlatformConfig
+        Cylinder areas and the atmospheric pressure (and gravity, rod mass where used).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        theta_i3 (N).
     """
     gravity = np.array([0.0, 0.0, -platform_cfg.simulation.gravity])
     _, rotation = platform_pose(geom, posture)
@@ -313,6 +524,26 @@ def equivalent_masses(geom: PlatformGeometry, posture, mass: float, first_moment
 
     The joint-space mass matrix of board + load at ``posture`` is J^-T T^T M6 T J^-1; Eq. (6)
     keeps its diagonal (the coupling is left to the robust term), and each rod adds its own mass.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    posture : array_like, shape (3,)
+        [roll (rad), pitch (rad), heave (m)].
+    mass : float
+        m of board + load (kg).
+    first_moment : array_like, shape (3,)
+        m c_b about O_B, board frame (kg m).
+    inertia6 : array_like, shape (6,)
+        I11 I12 I13 I22 I23 I33 about O_B, board frame (kg m^2).
+    rod_mass : float
+        m_rod per leg (kg).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        M_e,i (kg).
     """
     _, rotation = platform_pose(geom, posture)
     to_twist = np.linalg.solve(velocity_jacobian(geom, posture).T,
@@ -327,7 +558,25 @@ def equivalent_masses(geom: PlatformGeometry, posture, mass: float, first_moment
 
 @dataclass(frozen=True)
 class BoardMotion:
-    """Smoothed motion at the retained instants (K of them)."""
+    """Smoothed motion at the retained instants (K of them).
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (K,)
+        Sample indices into the input arrays.
+    posture : ndarray, shape (K, 3)
+        [roll (rad), pitch (rad), heave (m)].
+    acceleration : ndarray, shape (K, 3)
+        Of O_B, base frame (m/s^2).
+    omega, omega_dot : ndarray, shape (K, 3)
+        Angular velocity (rad/s) and acceleration (rad/s^2), base frame.
+    rod_velocity, rod_acceleration : ndarray, shape (K, 3)
+        l_dot (m/s) and l_ddot (m/s^2).
+    sliding : ndarray of bool, shape (K, 3)
+        The leg slid one way at >= ``min_rod_speed`` over the whole kernel.
+    pressure_a, pressure_b : ndarray, shape (K, 3)
+        Smoothed chamber pressures (Pa, absolute).
+    """
     index: np.ndarray          # (K,) sample indices into the input arrays
     posture: np.ndarray        # (K, 3)
     acceleration: np.ndarray   # (K, 3) of O_B, base frame
@@ -348,6 +597,18 @@ def smoothing_kernels(sigma: float, truncate: float = 5.0) -> tuple[np.ndarray, 
     corrected to reproduce polynomials exactly (sum h1 = 0, sum k h1 = -1; sum h2 = 0,
     sum k^2 h2 = 2): a sampled g'' alone leaks a fraction of the signal itself into the
     acceleration, which at 0.3 Hz and sigma = 10 ms is several times the true acceleration.
+
+    Parameters
+    ----------
+    sigma : float
+        Standard deviation of the Gaussian (samples).
+    truncate : float
+        Half-width of the kernels in units of sigma.
+
+    Returns
+    -------
+    tuple of ndarray
+        (h0, h1, h2), each of length 2 ceil(truncate sigma) + 1.
     """
     half = int(math.ceil(truncate * sigma))
     k = np.arange(-half, half + 1, dtype=float)
@@ -367,6 +628,20 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
     """Steps 1-2 of the module docstring: zero-phase smoothing, then exact kinematics.
 
     Raises :class:`IdentificationError` for a non-uniform time grid or too short a record.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    samples : IdentificationSamples
+        The excitation data.
+    cfg : IdentificationConfig
+        estimation.yaml ``identification``: smoothing, stride, sliding speed, bridging.
+
+    Returns
+    -------
+    BoardMotion
+        The motion at the retained instants.
     """
     time = samples.time
     if time.shape[0] < 3:
@@ -458,7 +733,18 @@ only the parasitic yaw (Eq. 2, second order in the tilt) reaches."""
 
 
 def parameter_scale(cfg: IdentificationConfig) -> np.ndarray:
-    """Typical parameter sizes (16,) used to scale the columns of W_c."""
+    """Typical parameter sizes used to scale the columns of W_c.
+
+    Parameters
+    ----------
+    cfg : IdentificationConfig
+        The ``*_scale`` entries of estimation.yaml ``identification``.
+
+    Returns
+    -------
+    ndarray, shape (16,)
+        In ``PARAMETER_NAMES`` order (kg, kg m, kg m^2, N s/m, N).
+    """
     return np.array([cfg.mass_scale] + [cfg.first_moment_scale] * 3 + [cfg.inertia_scale] * 6
                     + [cfg.viscous_scale] * 3 + [cfg.coulomb_scale] * 3)
 
@@ -474,6 +760,21 @@ def least_squares(matrix: np.ndarray, rhs: np.ndarray, cfg: IdentificationConfig
     columns; all 16 are solved (I13, I23, I33 with whatever the parasitic yaw reveals; their
     standard deviations say how little). Returns (Phi, condition number of the observable set,
     condition number of all 16, residual rms, parameter standard deviations).
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (rows, 16)
+        The projected observation matrix (N per unit parameter).
+    rhs : ndarray, shape (rows,)
+        The measured side (N).
+    cfg : IdentificationConfig
+        Scales, ``min_rows`` and ``max_condition_number``.
+
+    Raises
+    ------
+    IdentificationError
+        For too few rows or a condition number above the limit, naming the least determined
+        parameter combination.
     """
     rows = matrix.shape[0]
     if rows < cfg.min_rows:
@@ -522,6 +823,22 @@ def identify(samples: IdentificationSamples, geometry: PlatformGeometry,
     ``coulomb_velocity`` so that S_f is the estimator's), or an :class:`IdentificationConfig` (S_f
     then from the packaged estimation.yaml). Raises :class:`IdentificationError` for data that is
     too short, too still, or too poorly exciting, naming the cause and the limit.
+
+    Parameters
+    ----------
+    samples : IdentificationSamples
+        Rod positions and chamber pressures recorded under PID on the excitation trajectory.
+    geometry : PlatformGeometry
+        Geometry of the platform.
+    platform_cfg : PlatformConfig
+        Cylinders, air, gravity, rod mass.
+    cfg : EstimationConfig or IdentificationConfig
+        See above.
+
+    Returns
+    -------
+    IdentificationResult
+        Phi_c, theta_0, M_e and the fit's condition numbers and residual.
     """
     id_cfg, coulomb_velocity = _resolve_config(cfg)
     gravity = np.array([0.0, 0.0, -platform_cfg.simulation.gravity])
