@@ -28,6 +28,8 @@ MODULES = [
     "rps3.velocity",
     "rps3.estimation",
     "rps3.identification",
+    "rps3.control.nominal",
+    "rps3.control.valve_model",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

@@ -30,7 +30,18 @@ N_PNEUMATIC = 21
 
 
 def pack_pneumatics(platform: PlatformConfig) -> np.ndarray:
-    """The nominal pneumatic constants as a float64 vector (indices P_*)."""
+    """The nominal pneumatic constants as a float64 vector (indices P_*).
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        platform.yaml: cylinder, air and orifice (never the plant's truth).
+
+    Returns
+    -------
+    ndarray, shape (N_PNEUMATIC,)
+        SI values: areas m^2, volumes m^3, pressures Pa, temperatures K.
+    """
     cyl, air, ori = platform.cylinder, platform.air, platform.orifice
     gamma, r = air.heat_capacity_ratio, air.gas_constant
     pr, lam = ori.critical_ratio, ori.laminar_ratio
@@ -52,7 +63,20 @@ def pack_pneumatics(platform: PlatformConfig) -> np.ndarray:
 
 @numba.njit(cache=True)
 def chamber_temperature(m, p):
-    """Eq. (4): T = T_s (p / p_bal)^((gamma - 1) / gamma), the polytropic law the paper uses."""
+    """Eq. (4): T = T_s (p / p_bal)^((gamma - 1) / gamma), the polytropic law the paper uses.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_PNEUMATIC,)
+        The packed model of :func:`pack_pneumatics`.
+    p : float
+        Chamber pressure (Pa, absolute).
+
+    Returns
+    -------
+    float
+        Temperature (K).
+    """
     return m[P_TS] * (max(p, 1.0) / m[P_PBAL]) ** m[P_TEXP]
 
 
@@ -62,6 +86,20 @@ def mass_flow_per_area(m, p_up, p_down, t_up):
     (docs/equations.md, Eq. 5).
 
     Zero when the pressure ratio is at or above 1 (no flow against the drop in this direction).
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_PNEUMATIC,)
+        The packed model of :func:`pack_pneumatics`.
+    p_up, p_down : float
+        Upstream and downstream pressures (Pa, absolute).
+    t_up : float
+        Upstream temperature (K).
+
+    Returns
+    -------
+    float
+        Mass flow per unit effective area (kg/(s m^2)).
     """
     if p_up <= 0.0:
         return 0.0
@@ -85,6 +123,18 @@ def chamber_volumes(m, x):
     """V_a = V_0 + A_a (L/2 + x), V_b = V_0 + A_b (L/2 - x) (Eq. 4 with chamber b corrected).
 
     See docs/equations.md, Eq. 4.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_PNEUMATIC,)
+        The packed model of :func:`pack_pneumatics`.
+    x : float
+        Rod position (m), clipped to the stroke.
+
+    Returns
+    -------
+    tuple of float
+        (V_a, V_b) in m^3.
     """
     half = m[P_HALF_L]
     xc = min(max(x, -half), half)
@@ -99,6 +149,20 @@ def flow_coefficients(m, x, pa, pb):
     upstream temperatures T_a and T_s (the correction of Eq. 47 in docs/equations.md). Both
     returned >= 0, so q_L = A c_pos for A > 0 and q_L = A c_neg for A < 0. Chamber b carries
     k_area (docs/equations.md, Eqs. 6-7).
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_PNEUMATIC,)
+        The packed model of :func:`pack_pneumatics`.
+    x : float
+        Rod position (m).
+    pa, pb : float
+        Chamber pressures (Pa, absolute).
+
+    Returns
+    -------
+    c_pos, c_neg : float
+        dq_L/dA for a positive and a negative area (bar/s per m^2), both >= 0.
     """
     va, vb = chamber_volumes(m, x)
     ta, tb, ts = chamber_temperature(m, pa), chamber_temperature(m, pb), m[P_TS]
@@ -117,6 +181,20 @@ def load_pressure_rate_terms(m, x, xdot, pa, pb):
 
     F_p = [-g A_a xdot p_a / V_a - k g A_b xdot p_b / V_b + (g-1) Q_a / V_a - k (g-1) Q_b / V_b] / H_p
     with Q_i = h S_i (T_s - T_i), S_a = 2 A_a + pi D (L/2 + x), S_b = 2 A_b + pi D (L/2 - x).
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_PNEUMATIC,)
+        The packed model of :func:`pack_pneumatics`.
+    x, xdot : float
+        Rod position (m) and velocity (m/s).
+    pa, pb : float
+        Chamber pressures (Pa, absolute).
+
+    Returns
+    -------
+    float
+        F_p (bar/s).
     """
     va, vb = chamber_volumes(m, x)
     g, k, half = m[P_GAMMA], m[P_K], m[P_HALF_L]
@@ -131,7 +209,20 @@ def load_pressure_rate_terms(m, x, xdot, pa, pb):
 
 
 def load_pressure(platform: PlatformConfig, pressure_a, pressure_b) -> np.ndarray:
-    """Eq. (6): p_L = (p_a - k_area p_b) / H_p in bar (absolute chamber pressures in Pa)."""
+    """Eq. (6): p_L = (p_a - k_area p_b) / H_p in bar (absolute chamber pressures in Pa).
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        The cylinder areas (k_area = A_b / A_a).
+    pressure_a, pressure_b : array_like
+        Chamber pressures (Pa, absolute), same shape.
+
+    Returns
+    -------
+    ndarray
+        p_L (bar), shaped like the pressures.
+    """
     k = platform.cylinder.annulus_area / platform.cylinder.bore_area
     return (np.asarray(pressure_a, float) - k * np.asarray(pressure_b, float)) / H_P
 
@@ -141,19 +232,53 @@ def load_pressure(platform: PlatformConfig, pressure_a, pressure_b) -> np.ndarra
 
 @dataclass(frozen=True)
 class RigidBodyModel:
-    """Mass properties of board + load about O_B in the board frame (Eq. 23's M_Phi and I_Phi)."""
+    """Mass properties of board + load about O_B in the board frame (Eq. 23's M_Phi and I_Phi).
+
+    Attributes
+    ----------
+    mass : float
+        m (kg).
+    first_moment : ndarray, shape (3,)
+        m c, board frame (kg m).
+    inertia : ndarray, shape (6,)
+        I11 I12 I13 I22 I23 I33 about O_B, board frame (kg m^2).
+    """
     mass: float
     first_moment: np.ndarray      # m c (3,)
     inertia: np.ndarray           # I11 I12 I13 I22 I23 I33 about O_B
 
     @classmethod
     def board_only(cls, platform: PlatformConfig) -> "RigidBodyModel":
-        """The empty board of Table 2: all the designer knows without identification."""
+        """The empty board of Table 2: all the designer knows without identification.
+
+        Parameters
+        ----------
+        platform : PlatformConfig
+            platform.yaml ``board``.
+
+        Returns
+        -------
+        RigidBodyModel
+            The empty board's mass properties.
+        """
         return cls.from_config(platform.board)
 
     @classmethod
     def from_config(cls, board: RigidBodyConfig, load: LoadConfig | None = None) -> "RigidBodyModel":
-        """Board plus an optional point-like load with its radii of gyration (about O_B)."""
+        """Board plus an optional point-like load with its radii of gyration (about O_B).
+
+        Parameters
+        ----------
+        board : RigidBodyConfig
+            The empty board.
+        load : LoadConfig, optional
+            A seat load: mass, centre of mass offset from O_B (board frame), radii of gyration.
+
+        Returns
+        -------
+        RigidBodyModel
+            Board and load combined about O_B.
+        """
         mass = board.mass
         first = np.array(board.first_moment, float)
         inertia = _inertia_matrix(board.inertia)
@@ -172,7 +297,18 @@ class RigidBodyModel:
 
 
 def same_body(a: RigidBodyModel, b: RigidBodyModel) -> bool:
-    """Equal mass properties (the dataclass holds arrays, so == is not usable)."""
+    """Equal mass properties (the dataclass holds arrays, so == is not usable).
+
+    Parameters
+    ----------
+    a, b : RigidBodyModel
+        The two models.
+
+    Returns
+    -------
+    bool
+        True when mass, first moment and inertia are equal.
+    """
     return a is b or (a.mass == b.mass and np.array_equal(a.first_moment, b.first_moment)
                       and np.array_equal(a.inertia, b.inertia))
 
@@ -201,8 +337,34 @@ def joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gravity: 
     are a third of the diagonal ones, so the full matrix is kept. ``twist_dot`` (6,) is
     d/dt [v_OB; omega]; without it T_dot q_dot is neglected (velocity-product terms).
     ``rod_mass`` (piston + rod, moving along leg i with l_ddot_i = ``rod_acceleration``) adds
-    m_r to the diagonal and m_r (l_ddot + g n_z) to the force. Returns (M_e, F) with F including
-    gravity: the force the legs must supply.
+    m_r to the diagonal and m_r (l_ddot + g n_z) to the force. F includes gravity: it is the force
+    the legs must supply.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel
+        Mass properties of board + load.
+    gravity : float
+        |g| (m/s^2).
+    posture, posture_dot, posture_ddot : array_like, shape (3,)
+        q, q' and q'' ([rad, rad, m] and their time derivatives).
+    twist_dot : array_like, shape (6,), optional
+        d/dt [v_OB; omega] (m/s^2, rad/s^2).
+    rod_mass : float
+        m_r per leg (kg).
+    rod_acceleration : array_like, shape (3,), optional
+        l_ddot (m/s^2).
+
+    Returns
+    -------
+    mass : ndarray, shape (3, 3)
+        M_e(q) (kg).
+    force : ndarray, shape (3,)
+        The leg forces (N), gravity included.
+    static_force : ndarray, shape (3,)
+        The gravity part alone (N).
     """
     q = np.asarray(posture, float)
     qd = np.asarray(posture_dot, float)
@@ -244,7 +406,25 @@ def batch_joint_space_dynamics(geom: PlatformGeometry, body: RigidBodyModel, gra
                                rod_acceleration=None):
     """:func:`joint_space_dynamics` for N samples at once ((N,3) postures, (N,6) twist rates):
     returns M_e (N,3,3), F (N,3), F_static (N,3). The same Newton-Euler and virtual-power mapping
-    on arrays (tests compare it with the per-sample function), for the reference model's setup."""
+    on arrays (tests compare it with the per-sample function), for the reference model's setup.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel
+        Mass properties of board + load.
+    gravity : float
+        |g| (m/s^2).
+    posture, posture_dot : array_like, shape (N, 3)
+        q and q' per sample.
+    twist_dot : array_like, shape (N, 6)
+        d/dt [v_OB; omega] per sample (m/s^2, rad/s^2).
+    rod_mass : float
+        m_r per leg (kg).
+    rod_acceleration : array_like, shape (N, 3), optional
+        l_ddot per sample (m/s^2).
+    """
     from ..trajectory import (batch_leg_directions, batch_rotation, batch_twist_jacobian,
                               batch_velocity_jacobian)
     q = np.asarray(posture, float)
@@ -303,6 +483,25 @@ class ReferenceDynamics:
     as ``mass`` when it is None): the controllers use it where M_e acts as a feedback gain (Eq. 36's
     M_e K_x e_dot), so that gain can be designed on the lightest plant of the load range while the
     feed-forward and the model acceleration use the best model (arc.py, "Feedback mass").
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel
+        Mass properties of board + load.
+    gravity : float
+        |g| (m/s^2).
+    rod_mass : float
+        m_r per leg (kg).
+    trajectory : JointTrajectory
+        The desired trajectory.
+    rigid_body : bool
+        The posture-dependent model (True) or the paper's constant diagonal M_e (False).
+    stride : int
+        Samples between the evaluated grid points.
+    feedback_body : RigidBodyModel, optional
+        The body whose mass matrix is the feedback gain; default ``body``.
     """
 
     def __init__(self, geom: PlatformGeometry, body: RigidBodyModel, gravity: float,
@@ -362,7 +561,21 @@ class ReferenceDynamics:
 
 @dataclass(frozen=True)
 class ReferenceSample:
-    """The rigid-body model at one reference sample: what one row of ReferenceDynamics holds."""
+    """The rigid-body model at one reference sample: what one row of ReferenceDynamics holds.
+
+    Attributes
+    ----------
+    mass, mass_inverse : ndarray, shape (3, 3)
+        M_e(q_r) (kg) and its inverse (1/kg).
+    force : ndarray, shape (3,)
+        F_ff: the leg forces that produce the reference motion (N).
+    force_rate : ndarray, shape (3,)
+        dF_ff/dt, with the M_e x_r''' jerk term (N/s).
+    static_force : ndarray, shape (3,)
+        F_static(q_r), gravity only (N).
+    feedback_mass : ndarray, shape (3, 3)
+        The feedback body's M_e(q_r) (kg) (arc.py, "Feedback mass").
+    """
     mass: np.ndarray              # M_e(q_r) (3,3)
     mass_inverse: np.ndarray
     force: np.ndarray             # F_ff (3,): the leg forces that produce the reference motion
@@ -392,6 +605,21 @@ class OnlineReferenceDynamics:
     about 1e-5 of the signal), so the two agree to that accuracy on the plan (tests/test_rejoin.py)
     and the switch from the blend back onto the plan's model is no jump. With ``rigid_body=False``
     it is the paper's model: F_ff = M_e x_r'', dF_ff/dt = M_e x_r''' with constant diagonal M_e.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel
+        Mass properties of board + load.
+    gravity : float
+        |g| (m/s^2).
+    rod_mass : float
+        m_r per leg (kg).
+    rigid_body : bool
+        The posture-dependent model (True) or the paper's constant diagonal M_e (False).
+    feedback_body : RigidBodyModel, optional
+        The body whose mass matrix is the feedback gain; default ``body``.
     """
 
     TIME_STEP = 1e-4          # s: d and eps; truncation (omega d)^2/6 < 1e-6 below 15 Hz,
@@ -421,8 +649,20 @@ class OnlineReferenceDynamics:
         self._index = -2                             # the next sample
 
     def evaluate(self, ref) -> ReferenceSample:
-        """The model at ``ref`` (a :class:`rps3.trajectory.JointReference`: x, x', x'', x''';
-        the forward kinematics starts from the previous sample's posture, or ``ref.posture``)."""
+        """The model at one reference sample.
+
+        The forward kinematics starts from the previous sample's posture, or from ``ref.posture``.
+
+        Parameters
+        ----------
+        ref : JointReference
+            x_r and its three derivatives (m, m/s, m/s^2, m/s^3), with its index and posture.
+
+        Returns
+        -------
+        ReferenceSample
+            M_e, F_ff, dF_ff/dt, F_static and the feedback mass at the reference.
+        """
         from ..kinematics import KinematicsError
         from ._reference_kernel import reference_sample
 

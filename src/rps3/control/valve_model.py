@@ -34,7 +34,21 @@ N_MODEL = N_PNEUMATIC + 13
 
 @dataclass(frozen=True)
 class AreaMapCoefficients:
-    """K_A..K_G of Eq. (48) and the voltages they refer to."""
+    """K_A..K_G of Eq. (48) and the voltages they refer to.
+
+    Attributes
+    ----------
+    null_voltage : float
+        u_m (V).
+    dead_zone_norm : float
+        u_dz / 10 (1).
+    full_norm : float
+        |u - u_m| / 10 at the nearer rail (1).
+    k_a, k_b, k_c : float
+        The quadratic branch: |A| = K_A d^2 + K_B d + K_C (m^2), d = |u_cd|.
+    k_d, k_e, k_f, k_g : float
+        The rational branch inside the dead zone: |A| = (K_D d + K_E) / (K_F d + K_G).
+    """
     null_voltage: float
     dead_zone_norm: float     # u_dz / 10
     full_norm: float          # |u - u_m| / 10 at the nearer rail
@@ -48,7 +62,25 @@ class AreaMapCoefficients:
 
 
 def fit_area_map(platform: PlatformConfig, cfg: ValveMapConfig) -> AreaMapCoefficients:
-    """Choose K_A..K_G from the nominal valve: A(edge) = band_area, A(rail) = max_area."""
+    """Choose K_A..K_G from the nominal valve: A(edge) = band_area, A(rail) = max_area.
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        platform.yaml ``valve`` (the datasheet) and the pneumatics.
+    cfg : ValveMapConfig
+        control.yaml ``valve_map``: curvature and band area.
+
+    Returns
+    -------
+    AreaMapCoefficients
+        The sign-symmetric map of docs/equations.md, Eqs. 48-49.
+
+    Raises
+    ------
+    ValueError
+        If the band area is not below the full area, or the dead zone reaches a rail.
+    """
     valve = platform.valve
     if cfg.band_area >= valve.max_area:
         raise ValueError(f"valve_map.band_area = {cfg.band_area:g} m^2: must be < valve.max_area "
@@ -69,7 +101,20 @@ def fit_area_map(platform: PlatformConfig, cfg: ValveMapConfig) -> AreaMapCoeffi
 
 
 def pack_model(platform: PlatformConfig, cfg: ValveMapConfig) -> np.ndarray:
-    """Pneumatic constants (P_*) followed by the valve map (V_*): the kernels' one model vector."""
+    """Pneumatic constants (P_*) followed by the valve map (V_*): the kernels' one model vector.
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        platform.yaml ``valve`` (the datasheet) and the pneumatics.
+    cfg : ValveMapConfig
+        control.yaml ``valve_map``: curvature and band area.
+
+    Returns
+    -------
+    ndarray, shape (N_MODEL,)
+        SI values.
+    """
     coeffs = fit_area_map(platform, cfg)
     out = np.zeros(N_MODEL)
     out[:N_PNEUMATIC] = pack_pneumatics(platform)
@@ -83,7 +128,20 @@ def pack_model(platform: PlatformConfig, cfg: ValveMapConfig) -> np.ndarray:
 
 @numba.njit(cache=True)
 def area_of_voltage(m, u):
-    """Eq. (48): nominal signed effective area (m^2) for a valve voltage (V)."""
+    """Eq. (48): nominal signed effective area for a valve voltage.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    u : float
+        Valve voltage (V).
+
+    Returns
+    -------
+    float
+        Signed area (m^2); positive opens supply -> chamber a.
+    """
     d_signed = (u - m[V_UM]) / 10.0
     d = abs(d_signed)
     if d >= m[V_DDZ]:
@@ -95,7 +153,20 @@ def area_of_voltage(m, u):
 
 @numba.njit(cache=True)
 def voltage_of_area(m, area):
-    """Eq. (49): u = J^-1(A), the explicit inverse of both branches, clipped to the rails."""
+    """Eq. (49): u = J^-1(A), the explicit inverse of both branches, clipped to the rails.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    area : float
+        Signed effective area (m^2).
+
+    Returns
+    -------
+    float
+        Valve voltage (V), within the rails.
+    """
     a = abs(area)
     edge = (m[V_KD] * m[V_DDZ] + m[V_KE]) / (m[V_KF] * m[V_DDZ] + m[V_KG])
     if a >= edge:
@@ -115,6 +186,22 @@ def area_for_flow(m, q_l, x, pa, pb):
 
     The coefficient is the magnitude of the active direction's flow coefficient; the sign comes
     from q_L. A direction that cannot flow (coefficient ~ 0) asks for the full opening.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    q_l : float
+        Demanded q_L (bar/s).
+    x : float
+        Rod position (m).
+    pa, pb : float
+        Chamber pressures (Pa, absolute).
+
+    Returns
+    -------
+    float
+        Signed area (m^2).
     """
     c_pos, c_neg = flow_coefficients(m, x, pa, pb)
     coeff = c_pos if q_l >= 0.0 else c_neg
@@ -125,38 +212,134 @@ def area_for_flow(m, q_l, x, pa, pb):
 
 @numba.njit(cache=True)
 def invert_flow(m, q_l, x, pa, pb):
-    """Eqs. (47)-(49): valve voltage (V, within the rails) for a demanded q_L (bar/s)."""
+    """Eqs. (47)-(49): valve voltage for a demanded q_L.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    q_l : float
+        Demanded q_L (bar/s).
+    x : float
+        Rod position (m).
+    pa, pb : float
+        Chamber pressures (Pa, absolute).
+
+    Returns
+    -------
+    float
+        Valve voltage (V), within the rails.
+    """
     return voltage_of_area(m, area_for_flow(m, q_l, x, pa, pb))
 
 
 @numba.njit(cache=True)
 def nominal_flow(m, u, x, pa, pb):
-    """Forward model: the q_L (bar/s) the controller expects from voltage u at this state (Eq. 7)."""
+    """Forward model: the q_L the controller expects from voltage u at this state (Eq. 7).
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    u : float
+        Valve voltage (V).
+    x : float
+        Rod position (m).
+    pa, pb : float
+        Chamber pressures (Pa, absolute).
+
+    Returns
+    -------
+    float
+        q_L (bar/s).
+    """
     area = area_of_voltage(m, u)
     c_pos, c_neg = flow_coefficients(m, x, pa, pb)
     return area * (c_pos if area >= 0.0 else c_neg)
 
 
 class NominalValve:
-    """Convenience wrapper: the packed model plus vectorised forward/inverse maps for 3 valves."""
+    """Convenience wrapper: the packed model plus vectorised forward/inverse maps for 3 valves.
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        platform.yaml ``valve`` (the datasheet) and the pneumatics.
+    cfg : ValveMapConfig
+        control.yaml ``valve_map``: curvature and band area.
+    """
 
     def __init__(self, platform: PlatformConfig, cfg: ValveMapConfig):
         self.model = pack_model(platform, cfg)
         self.coefficients = fit_area_map(platform, cfg)
 
     def area(self, voltage) -> np.ndarray:
+        """Eq. (48) for each voltage.
+
+        Parameters
+        ----------
+        voltage : array_like
+            Valve voltages (V).
+
+        Returns
+        -------
+        ndarray
+            Signed areas (m^2), one per voltage.
+        """
         return np.array([area_of_voltage(self.model, float(u)) for u in np.atleast_1d(voltage)])
 
     def voltage(self, area) -> np.ndarray:
+        """Eq. (49) for each area.
+
+        Parameters
+        ----------
+        area : array_like
+            Signed areas (m^2).
+
+        Returns
+        -------
+        ndarray
+            Valve voltages (V), one per area.
+        """
         return np.array([voltage_of_area(self.model, float(a)) for a in np.atleast_1d(area)])
 
     def flow(self, voltage, rod_position, pressure_a, pressure_b) -> np.ndarray:
-        """Nominal q_L (bar/s, (3,)) of the applied voltages: what the estimator's caller feeds in."""
+        """Nominal q_L of the applied voltages: what the estimator's caller feeds in.
+
+        Parameters
+        ----------
+        voltage : array_like, shape (3,)
+            Applied valve voltages (V).
+        rod_position : array_like, shape (3,)
+            Rod positions (m).
+        pressure_a, pressure_b : array_like, shape (3,)
+            Chamber pressures (Pa, absolute).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            q_L (bar/s).
+        """
         return np.array([nominal_flow(self.model, float(u), float(x), float(pa), float(pb))
                          for u, x, pa, pb in zip(voltage, rod_position, pressure_a, pressure_b)])
 
     def command(self, q_l, rod_position, pressure_a, pressure_b) -> np.ndarray:
-        """Voltages (3,) that the nominal model says give the demanded q_L."""
+        """Voltages that the nominal model says give the demanded q_L.
+
+        Parameters
+        ----------
+        q_l : array_like, shape (3,)
+            Demanded q_L (bar/s).
+        rod_position : array_like, shape (3,)
+            Rod positions (m).
+        pressure_a, pressure_b : array_like, shape (3,)
+            Chamber pressures (Pa, absolute).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V).
+        """
         return np.array([invert_flow(self.model, float(q), float(x), float(pa), float(pb))
                          for q, x, pa, pb in zip(q_l, rod_position, pressure_a, pressure_b)])
 
@@ -169,6 +352,25 @@ def estimator_inputs(m, u_applied, x, xdot, pa, pb, static_force, p_l, q_l, f_p)
     explains, so that theta_3 is the residual: zero F_static gives the paper's p_L), q_l the
     nominal flow of the voltage applied over the last period (Eq. 7 through Eq. 48), f_p Eq. 7's
     F_p at the estimated velocity.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed model of :func:`pack_model`.
+    u_applied : ndarray, shape (3,)
+        Voltages applied over the last period (V).
+    x, xdot : ndarray, shape (3,)
+        Rod positions (m) and estimated velocities (m/s).
+    pa, pb : ndarray, shape (3,)
+        Chamber pressures (Pa, absolute).
+    static_force : ndarray, shape (3,)
+        F_static of the rigid-body model (N); zeros for the paper's p_L.
+    p_l : ndarray, shape (3,)
+        Receives p_L less F_static / A_a_bar (bar).
+    q_l : ndarray, shape (3,)
+        Receives the nominal q_L (bar/s).
+    f_p : ndarray, shape (3,)
+        Receives F_p (bar/s).
     """
     abar = m[P_HP_INDEX] * m[P_AA_INDEX]
     k = m[P_K_INDEX]
