@@ -28,7 +28,10 @@ MODULES = [
     "rps3.velocity",
     "rps3.estimation",
     "rps3.identification",
+    "rps3.control.arc",
     "rps3.control.nominal",
+    "rps3.control.pid",
+    "rps3.control.smc",
     "rps3.control.valve_model",
 ]
 

@@ -91,6 +91,39 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
     (the model acceleration); see the module doc, "Feedback mass". ``bumpless``: d_c1_hat first
     takes the value (within its bound) that makes the desired load pressure p_Ld the measured one
     (ARC.reset, re-initialised mid-episode).
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed nominal model (valve_model.pack_model).
+    gains : ndarray
+        The packed gains.
+    state : ndarray
+        [d_c1_hat (3) N, d_c2_hat (3) bar/s], updated in place.
+    x : ndarray, shape (3,)
+        Measured rod positions (m).
+    pa, pb : ndarray, shape (3,)
+        Measured chamber pressures (Pa, absolute).
+    v : ndarray, shape (3,)
+        Estimated rod velocities (m/s).
+    xd, xd1, xd2 : ndarray, shape (3,)
+        x_d, x_d' and x_d'' (m, m/s, m/s^2).
+    ff, ff_dot : ndarray, shape (3,)
+        F_ff (N) and dF_ff/dt (N/s) of the reference model.
+    mass : ndarray, shape (3, 3)
+        The feedback mass (kg).
+    mass_inv : ndarray, shape (3, 3)
+        The model's M_e^-1 (1/kg).
+    theta, theta_b : ndarray
+        theta_a (3, 3) and theta_b (3,) estimates.
+    dt : float
+        Control period (s).
+    u_out : ndarray, shape (3,)
+        Receives the valve voltages (V).
+    terms : ndarray, shape (len(TERM_NAMES), 3)
+        Receives the rows of ``TERM_NAMES`` (bar, bar/s, m/s, bar, N, bar/s, bar, bar/s).
+    bumpless : bool
+        Start d_c1_hat where the desired load pressure is the measured one.
     """
     abar = H_P * m[P_AA]
     k = m[P_K]
@@ -153,7 +186,21 @@ class ReferenceModelCache:
     """Shared by the model-based controllers: the rigid-body model along the plan
     (ReferenceDynamics per trajectory, built on demand) and, for references that leave the plan
     (the rejoin after a hold, supervisor.RejoinReference), the same model evaluated on the fly
-    (nominal.OnlineReferenceDynamics)."""
+    (nominal.OnlineReferenceDynamics).
+
+    Parameters
+    ----------
+    platform : PlatformConfig
+        Gravity and the rods' moving mass.
+    geometry : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel
+        The controller's rigid-body model.
+    rigid_body : bool
+        The posture-dependent model (True) or the paper's constant diagonal M_e (False).
+    feedback_body : RigidBodyModel, optional
+        The body whose mass matrix is the feedback gain; default ``body``.
+    """
 
     def __init__(self, platform: PlatformConfig, geometry: PlatformGeometry, body: RigidBodyModel,
                  rigid_body: bool, feedback_body: RigidBodyModel | None = None):
@@ -166,6 +213,23 @@ class ReferenceModelCache:
         self.fallbacks = 0                # ... of which had no posture: the plan's model was used
 
     def for_reference(self, ref) -> tuple[ReferenceDynamics, int]:
+        """The precomputed model of ``ref``'s trajectory and ``ref``'s sample index in it.
+
+        Parameters
+        ----------
+        ref : JointReference
+            A sample with its ``source`` trajectory.
+
+        Returns
+        -------
+        tuple
+            (ReferenceDynamics, index).
+
+        Raises
+        ------
+        ValueError
+            If ``ref`` has no source trajectory.
+        """
         source = ref.source
         if source is None:
             raise ValueError("reference: the model-based controllers need a JointReference from a "
@@ -173,6 +237,18 @@ class ReferenceModelCache:
         return self.for_trajectory(source), ref.index
 
     def for_trajectory(self, source) -> ReferenceDynamics:
+        """The precomputed model along ``source``, built on first use, kept for the next call.
+
+        Parameters
+        ----------
+        source : JointTrajectory
+            The trajectory.
+
+        Returns
+        -------
+        ReferenceDynamics
+            The model along it.
+        """
         if source is not self._source:
             self.dynamics = ReferenceDynamics(
                 self.geometry, self.body, self.platform.simulation.gravity,
@@ -182,6 +258,18 @@ class ReferenceModelCache:
         return self.dynamics
 
     def prepare(self, trajectory) -> ReferenceDynamics:
+        """Build the model along ``trajectory`` now, before the 1 kHz loop needs it.
+
+        Parameters
+        ----------
+        trajectory : JointTrajectory
+            The trajectory about to be followed.
+
+        Returns
+        -------
+        ReferenceDynamics
+            The model along it.
+        """
         return self.for_trajectory(trajectory)
 
     @property
@@ -194,9 +282,22 @@ class ReferenceModelCache:
         return self._online
 
     def feedforward(self, ref) -> tuple:
-        """(F_ff, dF_ff/dt, feedback M_e, M_e^-1) for ``ref``: the precomputed row when ``ref`` is
-        its trajectory's own sample (the plan: the same arrays as step_at reads, so the numbers are
-        those of the plan to the last digit), else the model evaluated for ``ref`` itself."""
+        """The model terms for ``ref``.
+
+        The precomputed row when ``ref`` is its trajectory's own sample (the plan: the same arrays
+        as step_at reads, so the numbers are those of the plan to the last digit), else the model
+        evaluated for ``ref`` itself.
+
+        Parameters
+        ----------
+        ref : JointReference
+            The reference to follow.
+
+        Returns
+        -------
+        tuple of ndarray
+            (F_ff (3,) N, dF_ff/dt (3,) N/s, feedback M_e (3, 3) kg, M_e^-1 (3, 3) 1/kg).
+        """
         if on_plan(ref):
             dyn, k = self.for_reference(ref)
             return dyn.force[k], dyn.force_rate[k], dyn.feedback_mass[k], dyn.mass_inverse[k]
@@ -219,8 +320,20 @@ _REFERENCE_FIELDS = ("position", "velocity", "acceleration", "jerk", "posture", 
 
 
 def on_plan(ref) -> bool:
-    """True when ``ref`` is sample ``ref.index`` of its trajectory ``ref.source`` unchanged (a
-    blended reference keeps index and source but not the values)."""
+    """True when ``ref`` is sample ``ref.index`` of its trajectory ``ref.source`` unchanged.
+
+    A blended reference keeps index and source but not the values.
+
+    Parameters
+    ----------
+    ref : JointReference
+        The reference.
+
+    Returns
+    -------
+    bool
+        Whether every field equals the trajectory's row exactly.
+    """
     source = ref.source
     if source is None or not 0 <= ref.index < len(source):
         return False
@@ -230,7 +343,20 @@ def on_plan(ref) -> bool:
 
 
 def feedback_body_for(control_cfg: ControlConfig, platform_cfg: PlatformConfig):
-    """The body whose mass matrix is the feedback gain of M_e K_x e_dot (None: the model's own)."""
+    """The body whose mass matrix is the feedback gain of M_e K_x e_dot (None: the model's own).
+
+    Parameters
+    ----------
+    control_cfg : ControlConfig
+        control.yaml ``feedback_mass``.
+    platform_cfg : PlatformConfig
+        The empty board.
+
+    Returns
+    -------
+    RigidBodyModel or None
+        The empty board for ``feedback_mass: board``, None for ``model``.
+    """
     if control_cfg.feedback_mass == "board":
         return RigidBodyModel.board_only(platform_cfg)
     return None
@@ -255,6 +381,19 @@ class ArcController:
     ``body`` is the rigid-body model the controller believes in (default: the empty board of
     Table 2, ``RigidBodyModel.board_only``); ARCPI passes the identified one. ``rigid_body``
     selects the posture-dependent model (default) or the paper's constant diagonal M_e.
+
+    Parameters
+    ----------
+    control_cfg : ControlConfig
+        control.yaml: gains, valve map, feedback mass.
+    platform_cfg : PlatformConfig
+        The nominal platform (never the plant's truth).
+    geometry : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel, optional
+        The rigid-body model the controller believes in; default the empty board.
+    rigid_body : bool
+        The posture-dependent model (True) or the paper's constant diagonal M_e (False).
     """
 
     name = "ARC"
@@ -284,7 +423,15 @@ class ArcController:
         ``bumpless`` (re-initialised mid-episode: after a hold or a restart), d_c1_hat where the
         next step's desired load pressure is the measured one, so the force loop takes over from
         the pressures that hold the load now instead of from no compensation (bumpless transfer):
-        the load's unmodelled force is not lost for the time Eq. (38) takes to learn it again."""
+        the load's unmodelled force is not lost for the time Eq. (38) takes to learn it again.
+
+        Parameters
+        ----------
+        measurement : Measurement, optional
+            Not used (the controllers share this signature).
+        bumpless : bool
+            Start d_c1_hat where the measured pressures hold the load.
+        """
         self.state[:] = 0.0
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
@@ -295,14 +442,58 @@ class ArcController:
         k-1. ``ref`` is the plan's desired(k) or any other reference, e.g. the rejoin blend after a
         hold (supervisor.RejoinReference): F_ff, its rate and M_e are then evaluated for ``ref``
         itself (ReferenceModelCache.feedforward), so that Eqs. (36)-(42) see the motion they are
-        asked to follow."""
+        asked to follow.
+
+        Parameters
+        ----------
+        measurement : Measurement
+            Sample k: rod positions (m), chamber pressures (Pa).
+        xdot_hat : ndarray, shape (3,)
+            Estimated rod velocities (m/s).
+        ref : JointReference
+            desired(k) of the plan, or another reference (the rejoin blend).
+        theta_a : ndarray, shape (3, 3)
+            The estimate of step k-1, rows [b (N s/m), A_f (N), theta_3 (N)].
+        theta_b : ndarray, shape (3,)
+            The estimate of theta_b (bar/s).
+        dt : float
+            Control period (s).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V), within the rails (a view of the controller's buffer).
+        """
         ff, ff_dot, mass, mass_inv = self.reference_model.feedforward(ref)
         return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
                           ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a, theta_b,
                 dt: float) -> np.ndarray:
-        """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop)."""
+        """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop).
+
+        Parameters
+        ----------
+        measurement : Measurement
+            Sample k: rod positions (m), chamber pressures (Pa).
+        xdot_hat : ndarray, shape (3,)
+            Estimated rod velocities (m/s).
+        trajectory : JointTrajectory
+            The plan.
+        k : int
+            Sample index in ``trajectory``.
+        theta_a : ndarray, shape (3, 3)
+            The estimate of step k-1, rows [b (N s/m), A_f (N), theta_3 (N)].
+        theta_b : ndarray, shape (3,)
+            The estimate of theta_b (bar/s).
+        dt : float
+            Control period (s).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V), within the rails.
+        """
         dyn = self.reference_model.for_trajectory(trajectory)
         return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
                           trajectory.acceleration[k], dyn.force[k], dyn.force_rate[k],

@@ -35,7 +35,17 @@ from ..config.pid import JointPIDConfig
 
 
 class JointPID:
-    """``JointPID(cfg, nominal_null_voltage).reset()``; ``.step(x, x_d, xdot_d, dt) -> u (3,)``."""
+    """Joint-space PID: ``JointPID(cfg, nominal_null_voltage).reset()``, then ``step`` per period.
+
+    Parameters
+    ----------
+    cfg : JointPIDConfig
+        pid.yaml: gains, filters, dead-zone compensation, pressure feedback.
+    nominal_null_voltage : float
+        u_m of the nominal valve (V), strictly between the rails.
+    voltage_min, voltage_max : float
+        The valve's rails (V).
+    """
 
     def __init__(self, cfg: JointPIDConfig, nominal_null_voltage: float, voltage_min: float = 0.0,
                  voltage_max: float = 10.0):
@@ -60,7 +70,26 @@ class JointPID:
 
     def step(self, x_measured, x_desired, xdot_desired, dt: float,
              load_pressure=None) -> np.ndarray:
-        """Valve voltages (3,) for one control period ``dt`` (s); ``load_pressure`` p_L (3,) bar."""
+        """Valve voltages for one control period.
+
+        Parameters
+        ----------
+        x_measured : array_like, shape (3,)
+            Measured rod positions (m).
+        x_desired : array_like, shape (3,)
+            x_d (m).
+        xdot_desired : array_like, shape (3,)
+            x_d' (m/s), for the feed-forward and the derivative term.
+        dt : float
+            Control period (s), > 0.
+        load_pressure : array_like, shape (3,), optional
+            p_L (bar) for the pressure feedback; without it the position-only gain is used.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V), within the rails.
+        """
         if not dt > 0.0:
             raise ValueError(f"dt = {dt!r} s: must be > 0")
         cfg = self.cfg

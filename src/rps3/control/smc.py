@@ -50,7 +50,35 @@ def _sat(z):
 
 @numba.njit(cache=True)
 def smc_kernel(m, g, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, u_out, terms):
-    """One SMC step for three axes; ``state`` (3,) holds int e and is updated in place."""
+    """One SMC step for three axes; ``state`` (3,) holds int e and is updated in place.
+
+    Parameters
+    ----------
+    m : ndarray, shape (N_MODEL,)
+        The packed nominal model (valve_model.pack_model).
+    g : ndarray
+        The packed gains.
+    state : ndarray
+        int e (3,) in m s, updated in place.
+    x : ndarray, shape (3,)
+        Measured rod positions (m).
+    pa, pb : ndarray, shape (3,)
+        Measured chamber pressures (Pa, absolute).
+    v : ndarray, shape (3,)
+        Estimated rod velocities (m/s).
+    xd, xd1, xd2 : ndarray, shape (3,)
+        x_d, x_d' and x_d'' (m, m/s, m/s^2).
+    ff, ff_dot : ndarray, shape (3,)
+        F_ff (N) and dF_ff/dt (N/s) of the reference model.
+    mass : ndarray, shape (3, 3)
+        The feedback mass (kg).
+    mass_inv : ndarray, shape (3, 3)
+        The model's M_e^-1 (1/kg).
+    u_out : ndarray, shape (3,)
+        Receives the valve voltages (V).
+    terms : ndarray, shape (len(TERM_NAMES), 3)
+        Receives p_Ld (bar), q_Ld (bar/s), s (m/s), e_p (bar) and p_L (bar): ``TERM_NAMES``.
+    """
     abar = H_P * m[P_AA]
     lam_i = g[S_LAMBDA_I]
     int_limit = g[S_PHI1] / lam_i if lam_i > 0.0 else 0.0
@@ -99,10 +127,25 @@ def smc_kernel(m, g, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_i
 
 
 class SmcController:
-    """``SmcController(control_cfg, platform_cfg, geometry)``; same step interface as ARC (theta ignored).
+    """Sliding-mode baseline with the step interface of ARC (the estimates are ignored).
 
     ``integral=False`` is the classical boundary-layer SMC ("SMC"); ``integral=True`` adds
     control.yaml's ``surface_integral`` to the surface ("SMC-integral").
+
+    Parameters
+    ----------
+    control_cfg : ControlConfig
+        control.yaml: gains, valve map, feedback mass.
+    platform_cfg : PlatformConfig
+        The nominal platform (never the plant's truth).
+    geometry : PlatformGeometry
+        Geometry of the platform.
+    body : RigidBodyModel, optional
+        The rigid-body model the controller believes in; default the empty board.
+    rigid_body : bool
+        The posture-dependent model (True) or the paper's constant diagonal M_e (False).
+    integral : bool
+        Add control.yaml's ``surface_integral`` to the surface ("SMC-integral").
     """
 
     name = "SMC"
@@ -131,7 +174,15 @@ class SmcController:
 
     def reset(self, measurement=None, bumpless: bool = False) -> None:
         """Start afresh (``bumpless`` as for ARC.reset changes nothing here: SMC's only state is
-        the integral of its position error, which starts at 0 after a hold too)."""
+        the integral of its position error, which starts at 0 after a hold too).
+
+        Parameters
+        ----------
+        measurement : Measurement, optional
+            Not used (the controllers share this signature).
+        bumpless : bool
+            Accepted for ARC's interface; no effect.
+        """
         self.state[:] = 0.0
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
@@ -139,14 +190,54 @@ class SmcController:
     def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3) -> np.ndarray:
         """Valve voltages for measurement(k) and the reference ``ref``: the plan's desired(k) or
         any other (the rejoin blend), whose model terms are then evaluated for ``ref`` itself
-        (arc.ReferenceModelCache.feedforward)."""
+        (arc.ReferenceModelCache.feedforward).
+
+        Parameters
+        ----------
+        measurement : Measurement
+            Sample k: rod positions (m), chamber pressures (Pa).
+        xdot_hat : ndarray, shape (3,)
+            Estimated rod velocities (m/s).
+        ref : JointReference
+            desired(k) of the plan, or another reference (the rejoin blend).
+        theta_a, theta_b : optional
+            Ignored (the interface is ARC's).
+        dt : float
+            Control period (s).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V), within the rails.
+        """
         ff, ff_dot, mass, mass_inv = self.reference_model.feedforward(ref)
         return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
                           ff, ff_dot, mass, mass_inv, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a=None, theta_b=None,
                 dt: float = 1e-3) -> np.ndarray:
-        """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop)."""
+        """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop).
+
+        Parameters
+        ----------
+        measurement : Measurement
+            Sample k: rod positions (m), chamber pressures (Pa).
+        xdot_hat : ndarray, shape (3,)
+            Estimated rod velocities (m/s).
+        trajectory : JointTrajectory
+            The plan.
+        k : int
+            Sample index in ``trajectory``.
+        theta_a, theta_b : optional
+            Ignored (the interface is ARC's).
+        dt : float
+            Control period (s).
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            Valve voltages (V), within the rails.
+        """
         dyn = self.reference_model.for_trajectory(trajectory)
         return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
                           trajectory.acceleration[k], dyn.force[k], dyn.force_rate[k],
