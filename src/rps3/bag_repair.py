@@ -1013,33 +1013,37 @@ def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
             raise BagError(f"bag {path}: repair refused: keeping the original would overwrite {kept} "
                            f"(an earlier repair's?); move it away first")
 
-    if rewrite:
-        handle, name = tempfile.mkstemp(dir=directory, prefix=f".{source.name}.", suffix=".repairing")
-        os.close(handle)
-        try:
-            _write_mcap(Path(name), scan, chunk_size)
-            shutil.copymode(source, name)
-            _keep(source, kept_file)
-        except BaseException:
-            os.unlink(name)
-            raise
-        os.replace(name, source)
-        report.original_file = kept_file
-        report.actions.append(f"rewrote {source.name} from every readable message; the original is "
-                              f"kept as {kept_file.name}")
-    metadata = _rebuilt_metadata(scan, source.name, check.custom_data)
-    handle, name = tempfile.mkstemp(dir=directory, prefix=".metadata.yaml.", suffix=".repairing")
-    with os.fdopen(handle, "w") as stream:
-        stream.write(yaml.safe_dump(metadata, sort_keys=False))
-    shutil.copymode(source, name)
-    if kept_metadata is not None:
-        _keep(metadata_file, kept_metadata)
-        report.original_metadata = kept_metadata
-        report.actions.append(f"rebuilt metadata.yaml; the one there is kept as {kept_metadata.name}")
-    else:
-        report.actions.append("wrote metadata.yaml (there was none)")
-    os.replace(name, metadata_file)
+    try:
+        if rewrite:
+            _replace_keeping(source, kept_file, lambda target: _write_mcap(target, scan, chunk_size))
+            report.original_file = kept_file
+            report.actions.append(f"rewrote {source.name} from every readable message; the original is "
+                                  f"kept as {kept_file.name}")
+        text = yaml.safe_dump(_rebuilt_metadata(scan, source.name, check.custom_data), sort_keys=False)
+        _replace_keeping(metadata_file, kept_metadata, lambda target: target.write_text(text), mode_of=source)
+    except OSError as exc:
+        raise BagError(f"bag {path}: repair cannot write in {directory} ({exc.strerror or exc})") from None
+    report.original_metadata = kept_metadata
+    report.actions.append(f"rebuilt metadata.yaml; the one there is kept as {kept_metadata.name}"
+                          if kept_metadata is not None else "wrote metadata.yaml (there was none)")
     return report
+
+
+def _replace_keeping(path: Path, kept: Path | None, write, mode_of: Path | None = None) -> None:
+    """Put a new ``path`` in place, written by ``write(temporary path)`` beside it; the old one (if
+    ``kept`` is given) stays as ``kept``, and a failure leaves everything as it was."""
+    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".repairing")
+    os.close(handle)
+    temporary = Path(name)
+    try:
+        write(temporary)
+        shutil.copymode(mode_of or path, temporary)
+        if kept is not None:
+            _keep(path, kept)
+    except BaseException:
+        temporary.unlink()
+        raise
+    os.replace(temporary, path)
 
 
 def writer_finished(path: str | Path) -> bool:
