@@ -92,7 +92,7 @@ EPISODE = c.Episode(index=0, phase="tracking", controller="PID", load="none", se
 
 def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES):
     """An rps3 run's bag as the recorder writes it (one PID tracking episode, lockstep); ``inject``
-    (k, write) may add messages after sample k's, ``write(topic, raw)``; ``samples`` fewer than
+    (k, write, writer) may add messages after sample k's, ``write(topic, raw)``; ``samples`` fewer than
     the episode's cut it short (what a small bag for many checks needs)."""
     writer = BagWriter(path, chunk_size=chunk_size)
     qos = [qos_profile_dict("reliable", "transient_local", 5000)]
@@ -110,7 +110,7 @@ def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES):
         for name, raw in _sample(k).items():
             writer.write(f"/{name}", log_time, raw)
         if inject is not None:
-            inject(k, lambda topic, raw, t=log_time: writer.write(topic, t + 500_000, raw))
+            inject(k, lambda topic, raw, t=log_time: writer.write(topic, t + 500_000, raw), writer)
     writer.close()
     return path
 
@@ -394,7 +394,7 @@ def test_analyze_leaves_out_a_second_writer_and_nan_messages_naming_each(clean_r
     left out lies before Eq. (52)'s window)."""
     other_epoch, same_epoch, off_grid, outside, nans = [1000, 2000, 5000], [200], [300, 301], [SAMPLES + 10], [4000]
 
-    def inject(k, write):
+    def inject(k, write, _):
         stamp = START + k * c.CONTROL_PERIOD_NS
         if k in other_epoch:
             write("/valve_voltages", valve_command(stamp, [10.0, 10.0, 10.0], frame_id="epoch:999"))
@@ -432,6 +432,41 @@ def test_analyze_leaves_out_a_second_writer_and_nan_messages_naming_each(clean_r
     assert code == 0 and "Traceback" not in err, err
     printed = [x for x in out.splitlines() if x.startswith("rps3 analyze: left out")]
     assert printed == [f"rps3 analyze: {x}" for x in lines] and "tables computed from what is left" in out
+
+
+def test_analyze_leaves_out_messages_of_another_type_garbage_and_bad_documents(tmp_path):
+    """Messages on the run's topics that are of another type, undecodable CDR or documents that are
+    no JSON object: each kind left out in one line, no traceback, the tables still computed."""
+    store = _store()
+    string = lambda text: bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data=text),
+                                                    "std_msgs/msg/String"))
+    foreign = {}
+
+    def inject(k, write, writer):
+        if k == 0:              # a channel of another type on the same topic (mcap's writer under BagWriter)
+            schema = writer._writer.register_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+            foreign["channel"] = writer._writer.register_channel("/valve_voltages", "cdr", schema)
+            writer.add_topic("/identification_report", "std_msgs/msg/String",
+                             [qos_profile_dict("reliable", "transient_local", 1)])
+        if k in (10, 20):
+            writer._writer.add_message(foreign["channel"], log_time=T0 + k * 10**6, publish_time=T0 + k * 10**6,
+                                       data=string("10.0 10.0 10.0"), sequence=0)
+        if k == 30:
+            write("/joint_states", b"\x00\x01\x00\x00\xff\xff")
+        if k == 40:
+            write("/identification_report", string("not json {"))
+            write("/identification_report", string("[1, 2]"))
+
+    path = write_run(tmp_path / "run", inject)
+    result, stats = _analyze(path)
+    lines = stats["left_out"]
+    assert len(lines) == 3, lines
+    assert "left out /valve_voltages: 2 messages, of type std_msgs/msg/String, not the contract's " \
+           "sensor_msgs/msg/JointState" in lines
+    assert any(x.startswith("left out /joint_states: 1 message, undecodable as sensor_msgs/msg/JointState")
+               for x in lines)
+    assert any(x.startswith("left out /identification_report: 2 messages, not a JSON object") for x in lines)
+    assert len(result.records["PID"].time) == SAMPLES
 
 
 def test_analyze_a_bag_with_a_corrupt_chunk_uses_every_other_chunk(clean_run, clean_tables, tmp_path):

@@ -163,13 +163,16 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     count = 0
     for topic, log_time, raw, type_name in read_recording_checked(path, set(by_name) | set(latched), checks):
         count += 1
+        t = latched.get(topic) or by_name[topic]
+        if type_name != t.type:
+            left_out.add(topic, f"of type {type_name or '(schema lost)'}, not the contract's {t.type}")
+            continue
         try:
             msg = store.deserialize_cdr(raw, type_name)
         except Exception as exc:          # rosbags raises several kinds on a bad buffer
             left_out.add(topic, f"undecodable as {type_name}", f"e.g. {type(exc).__name__}: {_one_line(exc)}")
             continue
         if topic in latched:
-            t = latched[topic]
             if t is c.INITIAL_PARAMETERS:
                 documents[t.name].append(msg)
                 continue
@@ -182,13 +185,12 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
                 continue
             documents[t.name].append(document)
             continue
-        t = by_name[topic]
         try:
             values = readers[t](msg)
-        except convert.MessageLayoutError as exc:
-            left_out.add(topic, "malformed (contract layout or a value not finite)", f"e.g. {exc}")
+            stamp = convert.stamp_ns(msg)
+        except (convert.MessageLayoutError, AttributeError, TypeError, ValueError) as exc:
+            left_out.add(topic, "malformed (contract layout or a value not finite)", f"e.g. {_one_line(exc)}")
             continue
-        stamp = convert.stamp_ns(msg)
         reason = _stamp_problem(stamp, episodes, t is c.ESTIMATES)
         if reason:
             left_out.add(topic, reason, f"e.g. stamp {stamp} ns")
