@@ -33,6 +33,13 @@ MODULES = [
     "rps3.control.pid",
     "rps3.control.smc",
     "rps3.control.valve_model",
+    "rps3.config.platform",
+    "rps3.config.control",
+    "rps3.config.estimation",
+    "rps3.config.pid",
+    "rps3.config.safety",
+    "rps3.config.scenario",
+    "rps3.config.simulate",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

@@ -23,7 +23,17 @@ PARAMETER_NAMES = ("viscous", "coulomb", "load")
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """G_f = omega_f^2 / ((tau_f s + 1)(s^2 + 2 xi omega_f s + omega_f^2)) (Eq. 14, Table 1)."""
+    """G_f = omega_f^2 / ((tau_f s + 1)(s^2 + 2 xi omega_f s + omega_f^2)) (Eq. 14, Table 1).
+
+    Attributes
+    ----------
+    time_constant : float
+        tau_f (s; [0.0001, 100]).
+    natural_frequency : float
+        omega_f (rad/s; [0.1, 2000]).
+    damping_ratio : float
+        xi ([0.01, 10]).
+    """
     time_constant: float = quantity(unit="s", lo=1e-4, hi=100.0, doc="tau_f")
     natural_frequency: float = quantity(unit="rad/s", lo=0.1, hi=2000.0, doc="omega_f")
     damping_ratio: float = quantity(unit="1", lo=0.01, hi=10.0, doc="xi")
@@ -31,7 +41,34 @@ class FilterConfig:
 
 @dataclass(frozen=True)
 class RlsConfig:
-    """Eqs. (16)-(21): recursive least squares with fading, normalisation and bounds."""
+    """Eqs. (16)-(21): recursive least squares with fading, normalisation and bounds.
+
+    Attributes
+    ----------
+    fading_factor : float
+        alpha (Eq. 20) (1/s; [0, 1]).
+    normalisation : float
+        nu (Eqs. 20-21) (>= 0).
+    initial_covariance : tuple of float
+        Psi_i(0)_jj for [b, A_f, theta_3] (> 0).
+    covariance_bound : tuple of float
+        rho_M per parameter: Psi <= diag(rho_M) (> 0).
+    rate_bound : tuple of float
+        theta_M per parameter, units of theta per s (1/s; > 0).
+    coulomb_velocity : float
+        v_eps of S_f(v) = tanh(v / v_eps) (m/s; [1e-05, 1]).
+    pressure_initial_covariance : float
+        Psi_b(0) for theta_b (> 0).
+    pressure_covariance_bound : float
+        rho_M for theta_b (> 0).
+    pressure_rate_bound : float
+        theta_Mb, bar/s per s (1/s; > 0).
+    health_time_constant : float
+        window of the health() running averages (s; [0.001, 1000]).
+    adaptation_sign : str
+        corrected: tau = -phi eps/(...) (docs/equations.md, Eq. 21); printed: the paper's sign, kept
+        only to demonstrate that it diverges.
+    """
     fading_factor: float = quantity(unit="1/s", lo=0.0, hi=1.0, doc="alpha (Eq. 20)")
     normalisation: float = quantity(unit="1", lo=0.0, doc="nu (Eqs. 20-21)")
     initial_covariance: tuple[float, ...] = quantity(unit="1", lo=0.0, lo_open=True,
@@ -56,6 +93,18 @@ class RlsConfig:
                                       "the paper's sign, kept only to demonstrate that it diverges")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         for name in ("initial_covariance", "covariance_bound", "rate_bound"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"{where}.{name}: expected 3 values (b, A_f, theta_3)")
@@ -71,7 +120,27 @@ class RlsConfig:
 
 @dataclass(frozen=True)
 class BoundsConfig:
-    """B_theta (Eq. 12, Theorem 1): theta_min <= theta_hat <= theta_max, the same on every axis."""
+    """B_theta (Eq. 12, Theorem 1): theta_min <= theta_hat <= theta_max, the same on every axis.
+
+    Attributes
+    ----------
+    viscous_min : float
+        Lower bound of b in B_theta (N*s/m; >= 0).
+    viscous_max : float
+        Upper bound of b in B_theta (N*s/m; >= 0).
+    coulomb_min : float
+        Lower bound of A_f in B_theta (N; >= 0).
+    coulomb_max : float
+        Upper bound of A_f in B_theta (N; >= 0).
+    load_min : float
+        theta_3 = -F_L + f_n (N; [-100000, 100000]).
+    load_max : float
+        Upper bound of theta_3 in B_theta (N; [-100000, 100000]).
+    pressure_min : float
+        theta_b lower bound, bar/s ([-10000, 10000]).
+    pressure_max : float
+        theta_b upper bound, bar/s ([-10000, 10000]).
+    """
     viscous_min: float = quantity(unit="N*s/m", lo=0.0)
     viscous_max: float = quantity(unit="N*s/m", lo=0.0)
     coulomb_min: float = quantity(unit="N", lo=0.0)
@@ -82,6 +151,18 @@ class BoundsConfig:
     pressure_max: float = quantity(unit="1", lo=-1e4, hi=1e4, doc="theta_b upper bound, bar/s")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         for name in (*PARAMETER_NAMES, "pressure"):
             lo, hi = getattr(self, f"{name}_min"), getattr(self, f"{name}_max")
             if not lo < hi:
@@ -100,7 +181,42 @@ class BoundsConfig:
 
 @dataclass(frozen=True)
 class IdentificationConfig:
-    """Sec. 3.2 / 4: least squares on excitation data, and its refusal limits."""
+    """Sec. 3.2 / 4: least squares on excitation data, and its refusal limits.
+
+    Attributes
+    ----------
+    smoothing_sigma : float
+        standard deviation of the zero-phase Gaussian smoother (s; [0.002, 0.5]).
+    sample_stride : int
+        use every k-th smoothed sample ([1, 1000]).
+    min_rod_speed : float
+        rows whose leg is slower over the kernel are left out (m/s; [0, 1]).
+    min_rows : int
+        fewest equations accepted (>= 16).
+    max_bridged_gap : float
+        samples lost in a run at most this long are bridged linearly; rows whose kernel reaches a
+        longer gap are left out (s; [0, 0.1]).
+    max_condition_number : float
+        of the column-scaled regressor of the observable set (>= 1).
+    mass_scale : float
+        typical m (column scaling) (kg; > 0).
+    first_moment_scale : float
+        typical m c (kg*m; > 0).
+    inertia_scale : float
+        typical I about O_B (kg*m^2; > 0).
+    viscous_scale : float
+        typical b (N*s/m; > 0).
+    coulomb_scale : float
+        typical A_f (N; > 0).
+    min_roll_range : float
+        peak-to-peak roll required (rad; >= 0).
+    min_pitch_range : float
+        peak-to-peak pitch required (rad; >= 0).
+    min_heave_range : float
+        peak-to-peak heave required (m; >= 0).
+    max_sample_jitter : float
+        allowed relative deviation of the sample interval ([0, 0.5]).
+    """
     smoothing_sigma: float = quantity(unit="s", lo=0.002, hi=0.5,
                                       doc="standard deviation of the zero-phase Gaussian smoother")
     sample_stride: int = quantity(unit="1", lo=1, hi=1000, doc="use every k-th smoothed sample")
@@ -125,7 +241,19 @@ class IdentificationConfig:
 
 @dataclass(frozen=True)
 class EstimationConfig:
-    """All constants of the online estimator and the identification."""
+    """All constants of the online estimator and the identification.
+
+    Attributes
+    ----------
+    filter : FilterConfig
+        estimation.yaml ``filter``.
+    rls : RlsConfig
+        estimation.yaml ``rls``.
+    bounds : BoundsConfig
+        estimation.yaml ``bounds``.
+    identification : IdentificationConfig
+        estimation.yaml ``identification``.
+    """
     filter: FilterConfig
     rls: RlsConfig
     bounds: BoundsConfig
@@ -136,6 +264,21 @@ def load_estimation_config(path: str | Path | None = None,
                            overrides: dict | None = None) -> EstimationConfig:
     """Read and validate ``estimation.yaml`` (the packaged default when ``path`` is None).
 
-    ``overrides`` is a nested mapping merged over the file (tests and scenarios).
+    Parameters
+    ----------
+    path : str or Path, optional
+        A YAML file in the same format.
+    overrides : dict, optional
+        A nested mapping merged over the file (scenarios, tests, node parameters).
+
+    Returns
+    -------
+    EstimationConfig
+        The validated configuration.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and the limit.
     """
     return load_config(EstimationConfig, DEFAULT_ESTIMATION_YAML, path, overrides)

@@ -21,7 +21,23 @@ DEFAULT_PLATFORM_YAML = Path(__file__).with_name("platform.yaml")
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    """3-RPS geometry (Fig. 1). Leg i sits at ``leg_angles[i]`` about z; A_1 and B_1 on the x axis."""
+    """3-RPS geometry (Fig. 1). Leg i sits at ``leg_angles[i]`` about z; A_1 and B_1 on the x axis.
+
+    Attributes
+    ----------
+    base_radius : float
+        r_A = |O_A A_i| (m; (0.05, 2]).
+    platform_radius : float
+        r_B = |O_B B_i| (m; (0.05, 2]).
+    mid_stroke_length : float
+        L_0i: |A_i B_i| at l_i = 0 (m; [0.1, 3]).
+    leg_angles : tuple of float
+        0, 120, 240 deg (rad; [-7, 7]).
+    stroke_margin : float
+        IK refuses |l_i| > L/2 - margin (keeps off the end stops) (m; [0, 0.05]).
+    max_tilt : float
+        |roll|, |pitch| beyond this are outside the workspace (rad; (0, 1.2]).
+    """
     base_radius: float = quantity(unit="m", lo=0.05, hi=2.0, lo_open=True, doc="r_A = |O_A A_i|")
     platform_radius: float = quantity(unit="m", lo=0.05, hi=2.0, lo_open=True, doc="r_B = |O_B B_i|")
     mid_stroke_length: float = quantity(unit="m", lo=0.1, hi=3.0, doc="L_0i: |A_i B_i| at l_i = 0")
@@ -32,13 +48,41 @@ class GeometryConfig:
                                doc="|roll|, |pitch| beyond this are outside the workspace")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if len(self.leg_angles) != 3:
             raise ConfigError(f"{where}.leg_angles: expected 3 angles, got {len(self.leg_angles)}")
 
 
 @dataclass(frozen=True)
 class CylinderConfig:
-    """ISO 15552 double-acting cylinder (Table 1). x = 0 at mid-stroke, |x| <= stroke/2."""
+    """ISO 15552 double-acting cylinder (Table 1). x = 0 at mid-stroke, |x| <= stroke/2.
+
+    Attributes
+    ----------
+    bore_area : float
+        A_a, cap side (m^2; > 0).
+    annulus_area : float
+        A_b, rod side (m^2; > 0).
+    bore_diameter : float
+        D (heat-exchange area) (m; > 0).
+    stroke : float
+        L (m; > 0).
+    dead_volume : float
+        V_0a = V_0b (m^3; > 0).
+    moving_mass : float
+        piston + rod, moving along the leg (kg; >= 0).
+    """
     bore_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="A_a, cap side")
     annulus_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="A_b, rod side")
     bore_diameter: float = quantity(unit="m", lo=0.0, lo_open=True, doc="D (heat-exchange area)")
@@ -47,6 +91,18 @@ class CylinderConfig:
     moving_mass: float = quantity(unit="kg", lo=0.0, doc="piston + rod, moving along the leg")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if self.annulus_area >= self.bore_area:
             raise ConfigError(f"{where}.annulus_area = {self.annulus_area:g} m^2: must be < "
                               f"bore_area = {self.bore_area:g} m^2")
@@ -59,7 +115,23 @@ class CylinderConfig:
 
 @dataclass(frozen=True)
 class AirConfig:
-    """Air and supply (Table 1; p_s is not in the paper)."""
+    """Air and supply (Table 1; p_s is not in the paper).
+
+    Attributes
+    ----------
+    gas_constant : float
+        R (J/(kg*K); > 0).
+    heat_capacity_ratio : float
+        gamma_a ((1, 2]).
+    supply_temperature : float
+        T_s (K; [200, 400]).
+    supply_pressure : float
+        p_s, absolute (Pa; [150000, 1.2e+06]).
+    atmospheric_pressure : float
+        p_0, absolute (Pa; [50000, 120000]).
+    heat_transfer_coefficient : float
+        h (W/(m^2*K); >= 0).
+    """
     gas_constant: float = quantity(unit="J/(kg*K)", lo=0.0, lo_open=True, doc="R")
     heat_capacity_ratio: float = quantity(unit="1", lo=1.0, hi=2.0, lo_open=True, doc="gamma_a")
     supply_temperature: float = quantity(unit="K", lo=200.0, hi=400.0, doc="T_s")
@@ -73,6 +145,17 @@ class OrificeConfig:
     """Eq. (5) flow law, ISO 6358 form with the corrected laminar branch.
 
     See docs/equations.md, Eq. 5.
+
+    Attributes
+    ----------
+    critical_ratio : float
+        p_r ([0.05, 0.95]).
+    laminar_ratio : float
+        lambda ([0.9, 0.99999]).
+    discharge_offset : float
+        C_d = offset - slope * P_d/P_u ([0, 2]).
+    discharge_slope : float
+        C_d slope ([-1, 1]).
     """
     critical_ratio: float = quantity(unit="1", lo=0.05, hi=0.95, doc="p_r")
     laminar_ratio: float = quantity(unit="1", lo=0.9, hi=0.99999, doc="lambda")
@@ -80,6 +163,18 @@ class OrificeConfig:
     discharge_slope: float = quantity(unit="1", lo=-1.0, hi=1.0, doc="C_d slope")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if self.laminar_ratio <= self.critical_ratio:
             raise ConfigError(f"{where}.laminar_ratio = {self.laminar_ratio:g}: must be > "
                               f"critical_ratio = {self.critical_ratio:g}")
@@ -87,7 +182,23 @@ class OrificeConfig:
 
 @dataclass(frozen=True)
 class ValveNominalConfig:
-    """What the controller is told about its valves (datasheet + Table 1 + Eq. 48)."""
+    """What the controller is told about its valves (datasheet + Table 1 + Eq. 48).
+
+    Attributes
+    ----------
+    null_voltage : float
+        u_m (Table 1 'u_c' = 5.02 V) (V; [0, 10]).
+    dead_zone : float
+        u_dz, compared with |u - u_m| (V; [0, 2]).
+    max_area : float
+        effective area at full opening (m^2; > 0).
+    voltage_min : float
+        command range lower rail (V; [0, 10]).
+    voltage_max : float
+        command range upper rail (V; [0, 10]).
+    bandwidth : float
+        spool bandwidth (datasheet) (Hz; [1, 2000]).
+    """
     null_voltage: float = quantity(unit="V", lo=0.0, hi=10.0, doc="u_m (Table 1 'u_c' = 5.02 V)")
     dead_zone: float = quantity(unit="V", lo=0.0, hi=2.0, doc="u_dz, compared with |u - u_m|")
     max_area: float = quantity(unit="m^2", lo=0.0, lo_open=True, doc="effective area at full opening")
@@ -96,6 +207,18 @@ class ValveNominalConfig:
     bandwidth: float = quantity(unit="Hz", lo=1.0, hi=2000.0, doc="spool bandwidth (datasheet)")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if not self.voltage_min < self.null_voltage < self.voltage_max:
             raise ConfigError(f"{where}.null_voltage = {self.null_voltage:g} V: must lie inside "
                               f"({self.voltage_min:g}, {self.voltage_max:g}) V")
@@ -103,7 +226,25 @@ class ValveNominalConfig:
 
 @dataclass(frozen=True)
 class ValvePlantConfig:
-    """The simulated valves' truth: differs from ValveNominalConfig on purpose."""
+    """The simulated valves' truth: differs from ValveNominalConfig on purpose.
+
+    Attributes
+    ----------
+    null_voltage : tuple of float
+        per valve (V; [0, 10]).
+    dead_zone : tuple of float
+        per valve (V; [0, 2]).
+    max_area : tuple of float
+        per valve (m^2; > 0).
+    area_exponent : float
+        A = A_max * opening^exponent (the controller fits a quadratic) ([0.5, 3]).
+    leakage_area : float
+        null leakage, each of the four paths (m^2; >= 0).
+    natural_frequency : float
+        spool omega_v / 2 pi (Hz; [1, 2000]).
+    damping_ratio : float
+        spool zeta ([0.05, 3]).
+    """
     null_voltage: tuple[float, ...] = quantity(unit="V", lo=0.0, hi=10.0, doc="per valve")
     dead_zone: tuple[float, ...] = quantity(unit="V", lo=0.0, hi=2.0, doc="per valve")
     max_area: tuple[float, ...] = quantity(unit="m^2", lo=0.0, lo_open=True, doc="per valve")
@@ -114,6 +255,18 @@ class ValvePlantConfig:
     damping_ratio: float = quantity(unit="1", lo=0.05, hi=3.0, doc="spool zeta")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         for name in ("null_voltage", "dead_zone", "max_area"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"{where}.{name}: expected 3 values (one per valve)")
@@ -121,7 +274,27 @@ class ValvePlantConfig:
 
 @dataclass(frozen=True)
 class FrictionPlantConfig:
-    """LuGre friction of each cylinder (Canudas de Wit 1995); not the controller's model."""
+    """LuGre friction of each cylinder (Canudas de Wit 1995); not the controller's model.
+
+    Attributes
+    ----------
+    coulomb : tuple of float
+        F_c per cylinder (N; >= 0).
+    static : tuple of float
+        F_s per cylinder (>= F_c) (N; >= 0).
+    stribeck_velocity : float
+        v_s (m/s; > 0).
+    viscous : tuple of float
+        sigma_2 per cylinder (N*s/m; >= 0).
+    bristle_stiffness : float
+        sigma_0 (N/m; > 0).
+    bristle_damping : float
+        sigma_1 (N*s/m; >= 0).
+    smoothing_velocity : float
+        tanh width of sign(v) in the stribeck model (m/s; > 0).
+    model : str
+        lugre: bristle state; stribeck: static Stribeck + viscous.
+    """
     coulomb: tuple[float, ...] = quantity(unit="N", lo=0.0, doc="F_c per cylinder")
     static: tuple[float, ...] = quantity(unit="N", lo=0.0, doc="F_s per cylinder (>= F_c)")
     stribeck_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True, doc="v_s")
@@ -134,6 +307,18 @@ class FrictionPlantConfig:
                         doc="lugre: bristle state; stribeck: static Stribeck + viscous")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         for name in ("coulomb", "static", "viscous"):
             if len(getattr(self, name)) != 3:
                 raise ConfigError(f"{where}.{name}: expected 3 values (one per cylinder)")
@@ -144,14 +329,32 @@ class FrictionPlantConfig:
 
 @dataclass(frozen=True)
 class EndStopConfig:
-    """Cushioned end stops at x = +-L/2 (spring-damper acting only beyond the stop)."""
+    """Cushioned end stops at x = +-L/2 (spring-damper acting only beyond the stop).
+
+    Attributes
+    ----------
+    stiffness : float
+        Cushion stiffness beyond the stroke (N/m; > 0).
+    damping : float
+        Cushion damping (N*s/m; >= 0).
+    """
     stiffness: float = quantity(unit="N/m", lo=0.0, lo_open=True)
     damping: float = quantity(unit="N*s/m", lo=0.0)
 
 
 @dataclass(frozen=True)
 class RigidBodyConfig:
-    """Mass properties of a rigid body in the platform frame O_B (Table 2 for the empty board)."""
+    """Mass properties of a rigid body in the platform frame O_B (Table 2 for the empty board).
+
+    Attributes
+    ----------
+    mass : float
+        m of the empty board (kg; >= 0).
+    first_moment : tuple of float
+        m c = (mc_x, mc_y, mc_z) about O_B (kg*m; [-100, 100]).
+    inertia : tuple of float
+        (I11, I12, I13, I22, I23, I33) about O_B (kg*m^2; [-100, 100]).
+    """
     mass: float = quantity(unit="kg", lo=0.0)
     first_moment: tuple[float, ...] = quantity(unit="kg*m", lo=-100.0, hi=100.0,
                                                doc="m c = (mc_x, mc_y, mc_z) about O_B")
@@ -159,6 +362,18 @@ class RigidBodyConfig:
                                           doc="(I11, I12, I13, I22, I23, I33) about O_B")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if len(self.first_moment) != 3:
             raise ConfigError(f"{where}.first_moment: expected 3 values")
         if len(self.inertia) != 6:
@@ -167,7 +382,17 @@ class RigidBodyConfig:
 
 @dataclass(frozen=True)
 class LoadConfig:
-    """A seat load (seat + person) fixed to the moving board: a point-like body."""
+    """A seat load (seat + person) fixed to the moving board: a point-like body.
+
+    Attributes
+    ----------
+    mass : float
+        m_L of the seat load (kg; [0, 300]).
+    com_offset : tuple of float
+        load centre of mass in the O_B frame (m; [-1, 1]).
+    radius_of_gyration : tuple of float
+        about the load's own COM, x y z (m; [0, 1]).
+    """
     mass: float = quantity(unit="kg", lo=0.0, hi=300.0)
     com_offset: tuple[float, ...] = quantity(unit="m", lo=-1.0, hi=1.0,
                                              doc="load centre of mass in the O_B frame")
@@ -175,13 +400,39 @@ class LoadConfig:
                                                      doc="about the load's own COM, x y z")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if len(self.com_offset) != 3 or len(self.radius_of_gyration) != 3:
             raise ConfigError(f"{where}: com_offset and radius_of_gyration need 3 values each")
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Sensors of the real platform (velocity is not measured)."""
+    """Sensors of the real platform (velocity is not measured).
+
+    Attributes
+    ----------
+    position_resolution : float
+        quantisation step of l_i (m; >= 0).
+    position_noise : float
+        standard deviation (m; >= 0).
+    pressure_resolution : float
+        Quantum of the pressure readings (Pa; >= 0).
+    pressure_noise : float
+        standard deviation (Pa; >= 0).
+    pressure_range : float
+        transducer full scale, absolute (Pa; >= 100000).
+    """
     position_resolution: float = quantity(unit="m", lo=0.0, doc="quantisation step of l_i")
     position_noise: float = quantity(unit="m", lo=0.0, doc="standard deviation")
     pressure_resolution: float = quantity(unit="Pa", lo=0.0)
@@ -191,7 +442,23 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """Fixed-step integration inside each control period."""
+    """Fixed-step integration inside each control period.
+
+    Attributes
+    ----------
+    control_period : float
+        1 ms (s; [0.0001, 0.1]).
+    substeps : int
+        RK4 steps per control period ([1, 1000]).
+    gravity : float
+        |g| (m/s^2; [0, 20]).
+    constraint_stabilisation : float
+        Baumgarte rate for the leg-plane constraints (1/s; >= 0).
+    command_delay : float
+        plant truth: a valve command acts this long after the measurement it answers (the
+        computation and messaging of a real loop); a multiple of control_period / substeps (s; [0,
+        0.02]).
+    """
     control_period: float = quantity(unit="s", lo=1e-4, hi=0.1, doc="1 ms")
     substeps: int = quantity(unit="1", lo=1, hi=1000, doc="RK4 steps per control period")
     gravity: float = quantity(unit="m/s^2", lo=0.0, hi=20.0, doc="|g|")
@@ -203,6 +470,18 @@ class SimulationConfig:
                                         "a real loop); a multiple of control_period / substeps")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         step = self.control_period / self.substeps
         steps = self.command_delay / step
         if abs(steps - round(steps)) > 1e-6:
@@ -219,7 +498,26 @@ class SimulationConfig:
 class PlantTruthConfig:
     """The simulated plant's own copies of constants that a controller is also told (cylinder, air,
     sensors sections): factors on the told values. All 1.0 = the plant has exactly what the
-    controller is told. Only the plant reads them (a Monte Carlo campaign perturbs them)."""
+    controller is told. Only the plant reads them (a Monte Carlo campaign perturbs them).
+
+    Attributes
+    ----------
+    cylinder_area_scale : float
+        plant A_a and A_b = told cylinder areas x this ([0.5, 1.5]).
+    dead_volume_scale : float
+        plant V_0 = told cylinder.dead_volume x this ([0.1, 10]).
+    supply_pressure_scale : float
+        plant p_s = told air.supply_pressure x this ([0.2, 1.7]).
+    sensor_noise_scale : float
+        plant rod and pressure noise = sensors' x this ([0, 20]).
+    load_step_time : float
+        an occupant sits down or stands up at this time of a run (0: no step) (s; [0, 3600]).
+    load_step_mass : float
+        the carried load's mass changes by this (same centre of mass and radii; never below 0 kg)
+        (kg; [-300, 300]).
+    load_step_load : str
+        The load step applies when the plant carries this named load ("": any).
+    """
     cylinder_area_scale: float = quantity(1.0, unit="1", lo=0.5, hi=1.5,
                                           doc="plant A_a and A_b = told cylinder areas x this")
     dead_volume_scale: float = quantity(1.0, unit="1", lo=0.1, hi=10.0,
@@ -239,7 +537,37 @@ class PlantTruthConfig:
 
 @dataclass(frozen=True)
 class PlatformConfig:
-    """Everything physical about one platform."""
+    """Everything physical about one platform.
+
+    Attributes
+    ----------
+    geometry : GeometryConfig
+        platform.yaml ``geometry``.
+    cylinder : CylinderConfig
+        platform.yaml ``cylinder``.
+    air : AirConfig
+        platform.yaml ``air``.
+    orifice : OrificeConfig
+        platform.yaml ``orifice``.
+    valve : ValveNominalConfig
+        platform.yaml ``valve``: what the controllers are told.
+    valve_plant : ValvePlantConfig
+        platform.yaml ``valve_plant``: the simulated valves' truth.
+    friction_plant : FrictionPlantConfig
+        platform.yaml ``friction_plant``: the simulated friction's truth.
+    end_stop : EndStopConfig
+        platform.yaml ``end_stop``.
+    board : RigidBodyConfig
+        platform.yaml ``board``: the empty board (Table 2).
+    loads : dict
+        platform.yaml ``loads``: seat loads by name.
+    sensors : SensorConfig
+        platform.yaml ``sensors``.
+    simulation : SimulationConfig
+        platform.yaml ``simulation``.
+    plant_truth : PlantTruthConfig
+        platform.yaml ``plant_truth``: the plant's own copies of told constants, as factors.
+    """
     geometry: GeometryConfig
     cylinder: CylinderConfig
     air: AirConfig
@@ -255,7 +583,23 @@ class PlatformConfig:
     plant_truth: PlantTruthConfig = field(default_factory=PlantTruthConfig)
 
     def load(self, name: str) -> LoadConfig:
-        """The named seat load (``loads`` in platform.yaml), e.g. ``"50kg"``."""
+        """The named seat load (``loads`` in platform.yaml).
+
+        Parameters
+        ----------
+        name : str
+            A load name, e.g. ``"50kg"``.
+
+        Returns
+        -------
+        LoadConfig
+            The load.
+
+        Raises
+        ------
+        ConfigError
+            For an unknown name, listing the known ones.
+        """
         try:
             return self.loads[name]
         except KeyError:
@@ -292,7 +636,22 @@ def _load_platform(data: dict, where: str = "") -> PlatformConfig:
 def load_platform_config(path: str | Path | None = None, overrides: dict | None = None) -> PlatformConfig:
     """Read and validate ``platform.yaml`` (the packaged default when ``path`` is None).
 
-    ``overrides`` is a nested mapping merged over the file (for scenarios and tests).
+    Parameters
+    ----------
+    path : str or Path, optional
+        A YAML file in the same format.
+    overrides : dict, optional
+        A nested mapping merged over the file (scenarios, tests, node parameters).
+
+    Returns
+    -------
+    PlatformConfig
+        The validated configuration.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and the limit.
     """
     data = read_yaml(path or DEFAULT_PLATFORM_YAML)
     if overrides:

@@ -18,7 +18,19 @@ DEFAULT_SAFETY_YAML = Path(__file__).with_name("safety.yaml")
 
 @dataclass(frozen=True)
 class WatchdogConfig:
-    """How old an input may get before its consumer stops acting on it (simulation time)."""
+    """How old an input may get before its consumer stops acting on it (simulation time).
+
+    Attributes
+    ----------
+    command_timeout : float
+        plant/driver: no valid valve command -> valves at null (s; (0, 1]).
+    state_timeout : float
+        controller: no fresh valid measurement -> command null (s; (0, 1]).
+    estimate_timeout : float
+        controller: no fresh parameter estimate -> command null (s; (0, 1]).
+    trajectory_timeout : float
+        controller: no fresh reference sample -> command null (s; (0, 1]).
+    """
     command_timeout: float = quantity(unit="s", lo=0.0, hi=1.0, lo_open=True,
                                       doc="plant/driver: no valid valve command -> valves at null")
     state_timeout: float = quantity(unit="s", lo=0.0, hi=1.0, lo_open=True,
@@ -31,7 +43,28 @@ class WatchdogConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    """What a measurement must satisfy for the platform to keep moving (supervisor.MeasurementMonitor)."""
+    """What a measurement must satisfy for the platform to keep moving (supervisor.MeasurementMonitor).
+
+    Attributes
+    ----------
+    rod_tolerance : float
+        a rod reading beyond half stroke + this is impossible: rejected (m; [0, 0.02]).
+    pressure_min : float
+        pressure envelope, lower bound (absolute) (Pa; >= 0).
+    pressure_max : float
+        pressure envelope, upper bound (absolute), below full scale (Pa; > 0).
+    supply_min : float
+        below this supply the platform stops (Pa; >= 100000).
+    frozen_window : float
+        bit-identical rod readings for this long = frozen sensor (s; (0, 5]).
+    frozen_false_alarm : float
+        largest accepted chance that a live sensor at rest repeats itself over the whole window ((0,
+        0.001]).
+    tracking_error_limit : float
+        |x - x_d| of any rod beyond this (latched): stuck valve (m; (0, 0.1]).
+    recovery_time : float
+        a cleared condition must stay clear this long to resume (s; [0, 10]).
+    """
     rod_tolerance: float = quantity(unit="m", lo=0.0, hi=0.02,
                                     doc="a rod reading beyond half stroke + this is impossible: rejected")
     pressure_min: float = quantity(unit="Pa", lo=0.0,
@@ -50,6 +83,18 @@ class MonitorConfig:
                                     doc="a cleared condition must stay clear this long to resume")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
         if self.pressure_max <= self.pressure_min:
             raise ConfigError(f"{where}.pressure_max = {self.pressure_max:g} Pa: must be > "
                               f"pressure_min = {self.pressure_min:g} Pa")
@@ -57,7 +102,15 @@ class MonitorConfig:
 
 @dataclass(frozen=True)
 class ResumeConfig:
-    """How the controller rejoins its trajectory after a safe-state hold (supervisor.RejoinReference)."""
+    """How the controller rejoins its trajectory after a safe-state hold (supervisor.RejoinReference).
+
+    Attributes
+    ----------
+    rejoin_time : float
+        C3 blend from where the rods stopped back onto the trajectory (s; [0, 30]).
+    motion_window : float
+        rod samples the rods' velocity and acceleration at the rejoin are fitted to (s; [0.003, 1]).
+    """
     rejoin_time: float = quantity(unit="s", lo=0.0, hi=30.0,
                                   doc="C3 blend from where the rods stopped back onto the trajectory")
     motion_window: float = quantity(unit="s", lo=0.003, hi=1.0,
@@ -66,13 +119,42 @@ class ResumeConfig:
 
 @dataclass(frozen=True)
 class SafetyConfig:
+    """SafetyConfig
+
+    Attributes
+    ----------
+    watchdog : WatchdogConfig
+        safety.yaml ``watchdog``.
+    monitor : MonitorConfig
+        safety.yaml ``monitor``.
+    resume : ResumeConfig
+        safety.yaml ``resume``.
+    """
     watchdog: WatchdogConfig
     monitor: MonitorConfig
     resume: ResumeConfig
 
 
 def load_safety_config(path: str | Path | None = None, overrides: dict | None = None) -> SafetyConfig:
-    """Read and validate ``safety.yaml`` (the packaged default when ``path`` is None)."""
+    """Read and validate ``safety.yaml`` (the packaged default when ``path`` is None).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A YAML file in the same format.
+    overrides : dict, optional
+        A nested mapping merged over the file (scenarios, tests, node parameters).
+
+    Returns
+    -------
+    SafetyConfig
+        The validated configuration.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and the limit.
+    """
     return load_config(SafetyConfig, DEFAULT_SAFETY_YAML, path, overrides)
 
 
@@ -83,6 +165,18 @@ def repeat_probability(position_noise: float, position_resolution: float) -> flo
     j is P_j; N readings all alike has probability sum_j P_j^N <= (max_j P_j)^(N-1), and the largest
     P_j is the bin centred on x: erf(q / (2 sqrt(2) sigma)). With no quantisation (q = 0) a noisy
     reading never repeats; with no noise (sigma = 0) a still rod repeats for ever.
+
+    Parameters
+    ----------
+    position_noise : float
+        sigma of the rod sensor (m).
+    position_resolution : float
+        q, its quantum (m).
+
+    Returns
+    -------
+    float
+        The probability, in [0, 1].
     """
     if position_noise <= 0.0:
         return 1.0
@@ -93,12 +187,40 @@ def repeat_probability(position_noise: float, position_resolution: float) -> flo
 
 def frozen_false_alarm_bound(window_samples: int, position_noise: float,
                              position_resolution: float) -> float:
-    """Upper bound on P(a live, still rod gives ``window_samples`` bit-identical readings)."""
+    """Upper bound on P(a live, still rod gives ``window_samples`` bit-identical readings).
+
+    Parameters
+    ----------
+    window_samples : int
+        Readings in the frozen-sensor window.
+    position_noise : float
+        sigma of the rod sensor (m).
+    position_resolution : float
+        q, its quantum (m).
+
+    Returns
+    -------
+    float
+        The bound, in [0, 1].
+    """
     return repeat_probability(position_noise, position_resolution) ** max(window_samples - 1, 0)
 
 
 def check_against_platform(cfg: SafetyConfig, platform) -> None:
-    """Refuse limits that contradict the platform they guard (names the field and the limit)."""
+    """Refuse limits that contradict the platform they guard (names the field and the limit).
+
+    Parameters
+    ----------
+    cfg : SafetyConfig
+        The safety limits.
+    platform : PlatformConfig
+        The platform they guard: transducer range, supply, sensor noise, control period.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and the limit.
+    """
     mon, sensors, air = cfg.monitor, platform.sensors, platform.air
     dt = platform.simulation.control_period
     if mon.pressure_max >= sensors.pressure_range:

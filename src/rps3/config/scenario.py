@@ -25,7 +25,18 @@ ALL_CONTROLLERS = CONTROLLERS + EXTRA_BASELINES + PAPER_MODEL_VARIANTS
 
 
 def split_controller(name: str) -> tuple[str, bool]:
-    """``"ARCPI-paper-model"`` -> ("ARCPI", True); ``"ARC"`` -> ("ARC", False)."""
+    """``"ARCPI-paper-model"`` -> ("ARCPI", True); ``"ARC"`` -> ("ARC", False).
+
+    Parameters
+    ----------
+    name : str
+        A controller name, possibly with the "-paper-model" suffix.
+
+    Returns
+    -------
+    tuple
+        (base name, whether the suffix was there).
+    """
     if name.endswith(PAPER_MODEL_SUFFIX):
         return name[:-len(PAPER_MODEL_SUFFIX)], True
     return name, False
@@ -33,7 +44,17 @@ def split_controller(name: str) -> tuple[str, bool]:
 
 @dataclass(frozen=True)
 class SineConfig:
-    """One sine term of one workspace axis: amplitude * sin(2 pi f t + phase)."""
+    """One sine term of one workspace axis: amplitude * sin(2 pi f t + phase).
+
+    Attributes
+    ----------
+    amplitude : float
+        half the peak-to-peak range: rad for roll/pitch, m for heave ([-1, 1]).
+    frequency : float
+        Frequency f of the sine (Hz; [0, 5]).
+    phase : float
+        Phase of the sine (rad; [-7, 7]).
+    """
     amplitude: float = quantity(unit="1", lo=-1.0, hi=1.0,
                                 doc="half the peak-to-peak range: rad for roll/pitch, m for heave")
     frequency: float = quantity(unit="Hz", lo=0.0, hi=5.0)
@@ -49,7 +70,19 @@ def _angle_or_length(value, axis: str, where: str):
 
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    """Workspace trajectory: a sum of sines per axis about ``offset``, ramped from rest."""
+    """Workspace trajectory: a sum of sines per axis about ``offset``, ramped from rest.
+
+    Attributes
+    ----------
+    roll : tuple of SineConfig
+        Sines on roll (amplitudes in rad).
+    pitch : tuple of SineConfig
+        Sines on pitch (amplitudes in rad).
+    heave : tuple of SineConfig
+        Sines on heave (amplitudes in m).
+    offset : tuple of float
+        [roll rad, pitch rad, heave m] about which it moves ([-1, 1]).
+    """
     roll: tuple[SineConfig, ...] = ()
     pitch: tuple[SineConfig, ...] = ()
     heave: tuple[SineConfig, ...] = ()
@@ -57,12 +90,36 @@ class TrajectoryConfig:
                                          doc="[roll rad, pitch rad, heave m] about which it moves")
 
     def components(self, axis: str) -> tuple[SineConfig, ...]:
+        """The sines of one axis.
+
+        Parameters
+        ----------
+        axis : str
+            ``"roll"``, ``"pitch"`` or ``"heave"``.
+
+        Returns
+        -------
+        tuple of SineConfig
+            That axis's terms.
+        """
         return getattr(self, axis)
 
 
 @dataclass(frozen=True)
 class IdentificationConfig:
-    """The paper's first step (Sec. 4): PID on a compound-sine excitation, then Eq. (50)."""
+    """The paper's first step (Sec. 4): PID on a compound-sine excitation, then Eq. (50).
+
+    Attributes
+    ----------
+    enabled : bool
+        Whether ARCPI's identification runs first.
+    duration : float
+        Length of the excitation (s; [1, 600]).
+    settle_time : float
+        samples before this are not used (s; [0, 60]).
+    trajectory : TrajectoryConfig
+        The excitation trajectory (a compound sine under PID).
+    """
     enabled: bool = True
     duration: float = quantity(30.0, unit="s", lo=1.0, hi=600.0)
     settle_time: float = quantity(3.0, unit="s", lo=0.0, hi=60.0, doc="samples before this are not used")
@@ -71,6 +128,30 @@ class IdentificationConfig:
 
 @dataclass(frozen=True)
 class Scenario:
+    """One experiment: the trajectory, its duration, the load, the controllers and the seed.
+
+    Attributes
+    ----------
+    name : str
+        Scenario name (its file name for a packaged one).
+    trajectory : TrajectoryConfig
+        The tracked workspace trajectory.
+    duration : float
+        Tracking duration (s).
+    load : str
+        The load the plant carries: a platform.yaml ``loads`` name.
+    identification_load : str
+        The load carried during identification ("": the tracked load; another name: the
+        controller was identified with another load than it carries).
+    controllers : tuple of str
+        Controllers to run, in order.
+    seed : int
+        Sensor-noise seed.
+    identification : IdentificationConfig
+        The identification run before ARCPI.
+    description : str
+        One line on what the scenario tests.
+    """
     name: str
     trajectory: TrajectoryConfig
     duration: float
@@ -87,6 +168,18 @@ class Scenario:
         return self.identification_load or self.load
 
     def with_options(self, **changes) -> "Scenario":
+        """A copy with some fields replaced (the run's overrides).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        Scenario
+            The changed copy.
+        """
         return replace(self, **changes)
 
 
@@ -123,6 +216,27 @@ def _trajectory(data, where: str) -> TrajectoryConfig:
 
 
 def scenario_from_dict(data: dict, name: str) -> Scenario:
+    """Build and validate a scenario from its parsed YAML.
+
+    Parameters
+    ----------
+    data : dict
+        The file's mapping: trajectory, duration, load, identification_load, controllers, seed,
+        identification, description.
+    name : str
+        The scenario's name, for messages.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown key, a missing trajectory, a duration outside [10, 3600] s, an unknown
+        controller or a bad seed.
+    """
     data = dict(data)
     known = {"trajectory", "duration", "load", "identification_load", "controllers", "seed",
              "identification", "description"}
@@ -156,11 +270,28 @@ def scenario_from_dict(data: dict, name: str) -> Scenario:
 
 
 def available_scenarios() -> list[str]:
+    """The names of the packaged scenarios (``src/rps3/config/scenarios/*.yaml``), sorted."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml"))
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A scenario by name (``scenarios/<name>.yaml``) or by file path."""
+    """A scenario by name (``scenarios/<name>.yaml``) or by file path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A packaged scenario's name or a YAML path.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name, listing the known ones.
+    """
     path = Path(name_or_path)
     if path.suffix not in (".yaml", ".yml"):
         path = SCENARIO_DIR / f"{name_or_path}.yaml"
