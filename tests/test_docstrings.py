@@ -40,6 +40,7 @@ MODULES = [
     "rps3.config.safety",
     "rps3.config.scenario",
     "rps3.config.simulate",
+    "rps3.config.schema",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

@@ -62,6 +62,24 @@ def quantity(default: Any = dataclasses.MISSING, *, unit: str = "1", lo: float |
     """Declare a numeric field (scalar or list) with its SI unit and its allowed range.
 
     ``lo``/``hi`` are inclusive unless ``lo_open`` (then ``value > lo`` is required).
+
+    Parameters
+    ----------
+    default : float or list, optional
+        The default in SI units; a list becomes a tuple. Without it the field is required.
+    unit : str
+        The SI unit, a key of the unit table ("1" for dimensionless).
+    lo, hi : float, optional
+        The allowed range (SI), inclusive.
+    lo_open : bool
+        Require ``value > lo`` instead of ``>=``.
+    doc : str
+        What the field means (shown by ``ros2 param describe``).
+
+    Returns
+    -------
+    dataclasses.Field
+        The field, with unit, range and doc in its metadata.
     """
     if unit not in _UNITS:
         raise KeyError(f"unknown unit {unit!r} in a field declaration")
@@ -164,12 +182,47 @@ def _convert(value: Any, annotation: Any, meta: Mapping[str, Any], where: str) -
 
 
 def choice(default: str, choices: tuple[str, ...], doc: str = "") -> Any:
-    """Declare a string field restricted to ``choices``."""
+    """Declare a string field restricted to ``choices``.
+
+    Parameters
+    ----------
+    default : str
+        The default, one of ``choices``.
+    choices : tuple of str
+        The accepted values.
+    doc : str
+        What the field means.
+
+    Returns
+    -------
+    dataclasses.Field
+        The field, with its choices in the metadata.
+    """
     return field(default=default, metadata={"choices": choices, "doc": doc})
 
 
 def load_section(cls: type, data: Mapping[str, Any], where: str = "") -> Any:
-    """Build dataclass ``cls`` from ``data``, validating every field (see module docstring)."""
+    """Build dataclass ``cls`` from ``data``, validating every field (see module docstring).
+
+    Parameters
+    ----------
+    cls : type
+        A configuration dataclass.
+    data : Mapping
+        The parsed YAML of that section.
+    where : str
+        Dotted path of the section, for error messages.
+
+    Returns
+    -------
+    object
+        An instance of ``cls`` in SI units.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field and what is wrong with it.
+    """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     prefix = f"{where}." if where else ""
@@ -193,7 +246,18 @@ def load_section(cls: type, data: Mapping[str, Any], where: str = "") -> Any:
 
 
 def merge(base: dict, overrides: dict) -> dict:
-    """Nested dict merge: ``overrides`` wins, sub-mappings merge recursively."""
+    """Nested dict merge: ``overrides`` wins, sub-mappings merge recursively.
+
+    Parameters
+    ----------
+    base, overrides : dict
+        The mappings; neither is modified.
+
+    Returns
+    -------
+    dict
+        The merged mapping.
+    """
     out = dict(base)
     for key, value in overrides.items():
         if isinstance(value, dict) and isinstance(out.get(key), dict):
@@ -205,8 +269,24 @@ def merge(base: dict, overrides: dict) -> dict:
 
 def load_config(cls: type, default_path: Path, path: str | Path | None = None,
                 overrides: dict | None = None) -> Any:
-    """Read a YAML file (``default_path`` when ``path`` is None), merge ``overrides`` (a nested
-    mapping, for scenarios and tests) and build the validated dataclass ``cls`` from it."""
+    """Read a YAML file, merge ``overrides`` and build the validated dataclass ``cls`` from it.
+
+    Parameters
+    ----------
+    cls : type
+        The configuration dataclass of the whole file.
+    default_path : Path
+        The packaged YAML.
+    path : str or Path, optional
+        Another file in the same format; default ``default_path``.
+    overrides : dict, optional
+        A nested mapping merged over the file (scenarios, tests, node parameters).
+
+    Returns
+    -------
+    object
+        An instance of ``cls``.
+    """
     data = read_yaml(path or default_path)
     if overrides:
         data = merge(data, overrides)
@@ -214,7 +294,23 @@ def load_config(cls: type, default_path: Path, path: str | Path | None = None,
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Parse a YAML file into a mapping, with a clear error for a missing or malformed file."""
+    """Parse a YAML file into a mapping, with a clear error for a missing or malformed file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    dict
+        Its top-level mapping.
+
+    Raises
+    ------
+    ConfigError
+        For a file that cannot be read, is not valid YAML, or is not a mapping.
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -232,7 +328,18 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def to_dict(instance: Any) -> dict[str, Any]:
-    """A section as plain SI numbers, lists and mappings (for bags and result files)."""
+    """A section as plain SI numbers, lists and mappings (for bags and result files).
+
+    Parameters
+    ----------
+    instance : object
+        A configuration dataclass instance.
+
+    Returns
+    -------
+    dict
+        Plain values, nested like the YAML.
+    """
     def plain(value: Any) -> Any:
         if isinstance(value, (tuple, list)):
             return [plain(v) for v in value]
@@ -243,9 +350,22 @@ def to_dict(instance: Any) -> dict[str, Any]:
 
 
 def parameters_of(instance: Any, prefix: str = "") -> list[tuple[str, Any, Mapping[str, Any]]]:
-    """Every leaf field of a section as (dotted name, SI value, its metadata: unit, range, doc,
-    choices), in declaration order: what a ROS node declares as parameters
-    (``arc.robust_h2``). Lists become tuples of numbers."""
+    """Every leaf field of a section, in declaration order: what a ROS node declares as parameters.
+
+    Lists become tuples of numbers; names are dotted (``arc.robust_h2``).
+
+    Parameters
+    ----------
+    instance : object
+        A configuration dataclass instance.
+    prefix : str
+        Prepended to every name (for nested sections).
+
+    Returns
+    -------
+    list of tuple
+        (dotted name, SI value, metadata: unit, range, doc, choices) per field.
+    """
     out = []
     for f in dataclasses.fields(instance):
         value = getattr(instance, f.name)
@@ -258,7 +378,18 @@ def parameters_of(instance: Any, prefix: str = "") -> list[tuple[str, Any, Mappi
 
 
 def nested(dotted: Mapping[str, Any]) -> dict[str, Any]:
-    """{"arc.robust_h2": 80.0} -> {"arc": {"robust_h2": 80.0}} (overrides for :func:`load_config`)."""
+    """``{"arc.robust_h2": 80.0}`` -> ``{"arc": {"robust_h2": 80.0}}``: overrides for load_config.
+
+    Parameters
+    ----------
+    dotted : Mapping
+        Values by dotted name; tuples become lists.
+
+    Returns
+    -------
+    dict
+        The nested mapping.
+    """
     out: dict[str, Any] = {}
     for name, value in dotted.items():
         *parents, leaf = name.split(".")
