@@ -859,6 +859,7 @@ class RepairReport:
     damage: list                        # Damage of the file, in file order
     problems: list = field(default_factory=list)   # what was wrong with the bag beyond its file
     actions: list = field(default_factory=list)    # what was written, one line each
+    first_timestamp_ns: int | None = None          # the damage's log times are given from here
 
     @property
     def total_messages(self) -> int:
@@ -875,7 +876,7 @@ class RepairReport:
                   for topic, count in self.messages.items()]
         if self.last_timestamp_ns is not None:
             lines.append(f"  last message at {self.last_timestamp_ns} ns")
-        lines += [f"  at {d.describe()}" for d in self.damage]
+        lines += [f"  at {d.describe(self.first_timestamp_ns)}" for d in self.damage]
         lines += [f"  {problem}" for problem in self.problems]
         return "\n".join(lines)
 
@@ -1000,9 +1001,9 @@ def repair_bag(path: str | Path, chunk_size: int = 1 << 20) -> RepairReport:
     metadata_file = directory / "metadata.yaml"
     rewrite = check.files_damaged
     rebuild_metadata = rewrite or bool(check.problems) or not metadata_file.exists()
-    report = RepairReport(directory, source, None, None, scan.counts, scan.lost,
-                          scan.time_range[1] if scan.time_range else None, scan.bytes_lost,
-                          list(scan.damage), list(check.problems))
+    first, last = scan.time_range or (None, None)
+    report = RepairReport(directory, source, None, None, scan.counts, scan.lost, last, scan.bytes_lost,
+                          list(scan.damage), list(check.problems), first_timestamp_ns=first)
     if not rebuild_metadata:
         return report
     kept_file = source.with_name(source.name + ORIGINAL_SUFFIX) if rewrite else None
