@@ -41,6 +41,7 @@ MODULES = [
     "rps3.config.scenario",
     "rps3.config.simulate",
     "rps3.config.schema",
+    "rps3.config.graph",
 ]
 
 _HEADER = re.compile(r"^(\w[\w ]*)\n-{3,}\s*$", re.MULTILINE)

@@ -16,7 +16,25 @@ def _niceness(doc: str):
 
 @dataclass(frozen=True)
 class NicenessConfig:
-    """Nice value (-20 first .. 19 last; 0 = default) of each node process (rps3.scheduling)."""
+    """Nice value (-20 first .. 19 last; 0 = default) of each node process (rps3.scheduling).
+
+    Attributes
+    ----------
+    plant : int
+        samples and applies valve commands (the driver seam) ([-20, 19]).
+    controller : int
+        closes the loop ([-20, 19]).
+    estimator : int
+        online RLS, one sample behind the controller ([-20, 19]).
+    trajectory : int
+        desired samples, ahead of the loop ([-20, 19]).
+    recorder : int
+        keeps up with every stream, on no deadline ([-20, 19]).
+    identification : int
+        collects and solves once ([-20, 19]).
+    sequencer : int
+        paces episodes at ~10 Hz ([-20, 19]).
+    """
     plant: int = _niceness("samples and applies valve commands (the driver seam)")
     controller: int = _niceness("closes the loop")
     estimator: int = _niceness("online RLS, one sample behind the controller")
@@ -26,6 +44,18 @@ class NicenessConfig:
     sequencer: int = _niceness("paces episodes at ~10 Hz")
 
     def of(self, node_name: str) -> int:
+        """The nice value of one node.
+
+        Parameters
+        ----------
+        node_name : str
+            A graph node's name (``plant``, ``controller``, ...).
+
+        Returns
+        -------
+        int
+            Its nice value; 0 for a name not in the table.
+        """
         return int(getattr(self, node_name, 0))
 
 
@@ -34,6 +64,29 @@ NODE_NAMES = tuple(f.name for f in fields(NicenessConfig))     # every node of t
 
 @dataclass(frozen=True)
 class GraphConfig:
+    """How the launcher runs the node processes of one platform (graph.yaml).
+
+    Attributes
+    ----------
+    niceness : NicenessConfig
+        graph.yaml ``niceness``: each node's nice value.
+    containers : tuple of tuple of str
+        Node names per container process; a node not listed runs in a process of its own.
+    recorder_middleware_niceness : int
+        nice value of the recorder's receive threads ([-20, 19]).
+    startup_timeout : float
+        start of a node process -> all its nodes spinning (s; [1, 3600]).
+    connect_timeout : float
+        node process up -> every input of its nodes has a publisher (s; [1, 3600]).
+    connect_attempts : int
+        starts of a process that does not connect, the first included ([1, 10]).
+    takeup_timeout : float
+        episode announced -> every follower has taken it up (s; [1, 3600]).
+    stall_timeout : float
+        lockstep episode standing at one sample -> the run ends (s; [1, 3600]).
+    deaf_timeout : float
+        lockstep episode standing at one sample -> a deaf reader is restarted (s; [1, 3600]).
+    """
     niceness: NicenessConfig
     # Nodes that share one process (a container, rps3_msgs_py.container), per platform; every
     # node not listed runs in a process of its own. Default: none shared.
@@ -67,6 +120,18 @@ class GraphConfig:
                                    doc="lockstep episode standing at one sample -> a deaf reader is restarted")
 
     def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ValueError
+            For an empty container, an unknown node name or a node in two containers.
+        """
         seen: set[str] = set()
         for i, members in enumerate(self.containers):
             if not members:
@@ -86,7 +151,18 @@ class GraphConfig:
         return sorted(grouped + alone, key=lambda m: NODE_NAMES.index(m[0]))
 
     def niceness_of(self, members: tuple[str, ...]) -> int:
-        """A process's nice value: its most urgent node's (the lowest value)."""
+        """A process's nice value: its most urgent node's (the lowest value).
+
+        Parameters
+        ----------
+        members : tuple of str
+            The node names of one process.
+
+        Returns
+        -------
+        int
+            The lowest nice value among them.
+        """
         return min(self.niceness.of(name) for name in members)
 
     def composed(self) -> "GraphConfig":
@@ -94,7 +170,23 @@ class GraphConfig:
         return replace(self, containers=(NODE_NAMES,))
 
     def with_layout(self, layout: str) -> "GraphConfig":
-        """The same nice values with the processes of a named layout (:data:`LAYOUTS`)."""
+        """The same nice values with the processes of a named layout (:data:`LAYOUTS`).
+
+        Parameters
+        ----------
+        layout : str
+            ``separate``, ``composed`` or ``plant-apart``.
+
+        Returns
+        -------
+        GraphConfig
+            The changed copy.
+
+        Raises
+        ------
+        ValueError
+            For an unknown layout.
+        """
         if layout not in LAYOUTS:
             raise ValueError(f"layout {layout!r}: must be one of {', '.join(LAYOUTS)}")
         return replace(self, containers=LAYOUTS[layout])
@@ -113,5 +205,18 @@ LAYOUTS = {
 
 
 def load_graph_config(path: str | Path | None = None, overrides: dict | None = None) -> GraphConfig:
-    """Read and validate ``graph.yaml`` (the packaged default when ``path`` is None)."""
+    """Read and validate ``graph.yaml`` (the packaged default when ``path`` is None).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        A YAML file in the same format.
+    overrides : dict, optional
+        A nested mapping merged over the file.
+
+    Returns
+    -------
+    GraphConfig
+        The validated configuration.
+    """
     return load_config(GraphConfig, DEFAULT_GRAPH_YAML, path, overrides)
