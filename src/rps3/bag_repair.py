@@ -530,11 +530,11 @@ def _account_losses(data: bytes, result: ScanResult, summary: _Summary | None) -
             for ci in summary.chunk_indexes:
                 if not damage.offset <= ci.chunk_start_offset < stop:
                     continue
-                for offset in ci.message_index_offsets.values():
-                    index = _message_index_at(data, offset)
+                indexes = [_message_index_at(data, offset) for offset in ci.message_index_offsets.values()]
+                for index in indexes:
                     if index is not None:
                         _index_into(damage, index)
-                if not ci.message_index_offsets or damage.first_ns is None:
+                if not any(indexes):      # no message index survived: the chunk's time range at least
                     damage.first_ns = ci.message_start_time if damage.first_ns is None else min(
                         damage.first_ns, ci.message_start_time)
                     damage.last_ns = max(damage.last_ns or 0, ci.message_end_time)
