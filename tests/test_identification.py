@@ -444,3 +444,17 @@ def test_too_few_samples_received_is_refused_in_one_line():
         identify(_with_losses(samples, lost), GEOM, PLATFORM, EST)
     text = str(refused.value)
     assert "max_bridged_gap" in text and "\n" not in text and len(text) < 300
+
+
+def test_instants_at_an_end_stop_are_left_out_not_refused(synthetic_result):
+    """A rod driven past its stroke limit for 50 ms (an end stop's cushion, which the regressor
+    does not hold) costs the rows whose kernel reaches it; the rest identifies as before."""
+    samples = synthetic_samples()
+    rods = samples.rod_position.copy()
+    middle = rods.shape[0] // 2
+    rods[middle:middle + 50, 0] = GEOM.rod_limit + 2e-3
+    pushed = IdentificationSamples(samples.time, rods, samples.pressure_a, samples.pressure_b)
+    result = identify(pushed, GEOM, PLATFORM, EST)
+    mass, first_moment, _, _ = _truth("50kg")
+    assert result.mass == pytest.approx(mass, rel=0.05)
+    assert result.n_rows < synthetic_result.n_rows

@@ -67,7 +67,7 @@ from .nodes_common import EpisodeNode
 
 class ControllerNode(EpisodeNode):
     def __init__(self):
-        super().__init__(c.CONTROLLER_NODE.node_name)
+        super().__init__(c.CONTROLLER_NODE.node_name, callback_priority=40)
         self.desired: dict[int, dict] = {}
         self.estimates: dict[int, tuple] = {}
         self.core: ControllerStep | None = None

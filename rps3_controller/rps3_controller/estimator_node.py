@@ -98,7 +98,7 @@ def _finite_array(data: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
 
 class EstimatorNode(EpisodeNode):
     def __init__(self):
-        super().__init__(c.ESTIMATOR_NODE.node_name, batched=True)
+        super().__init__(c.ESTIMATOR_NODE.node_name, batched=True, callback_priority=30)
         self.commands: dict[int, np.ndarray] = {}
         self.core: EstimatorStep | None = None
         self.k = 0
@@ -210,21 +210,17 @@ class EstimatorNode(EpisodeNode):
             for buffer in (self.rods, self.pressures, self.commands):
                 self.prune(buffer, episode.end_ns + 1)
             return
-        lockstep = self.clock_mode == "lockstep"
-        if lockstep:
-            self.lockstep_resume(episode)
+        if self.clock_mode != "lockstep":
+            self.advance_in_order(episode, core)
+            return
+        self.lockstep_resume(episode)
         while self.k < episode.samples:
             stamp = episode.stamp_ns(self.k)
-            if not lockstep:
-                sample = self.oldest_sample(episode, self.k)
-                if sample is None:
-                    return
-                self.k, stamp = sample
             previous = stamp - c.CONTROL_PERIOD_NS
             u_previous = None
             if self.k > 0 and not self.first:      # the first sample re-initialises: no u(k-1) needed
                 u_previous = self.commands.get(previous)
-                if u_previous is None and lockstep:
+                if u_previous is None:
                     later = [s for s in self.commands if s > previous]
                     if not later:
                         return                                # still to come
@@ -234,29 +230,50 @@ class EstimatorNode(EpisodeNode):
                         self.k, self.first = episode.index_of(min(later)) + 1, True
                         continue
                     # mid-run: the valves held a command we never saw; fold in the last one known
-                elif u_previous is None:                      # real time: see applied_command
-                    u_previous = self.applied_command(stamp)
-            self.folded = self.folded or u_previous is not None
-            measurement = self.measurement(stamp, self.k)
-            if measurement is None:
+            if not self.fold_in(episode, core, stamp, u_previous):
                 return
-            if self.first and self.k > 0:
-                self.resume(episode)          # joining an episode under way: a restart
-            estimate = core.update(self.k, measurement, u_previous, first=self.first)
-            theta, theta_b = estimate.theta, estimate.theta_b
-            self.first = False
-            if lockstep or not self.deferring:
-                self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
-            else:
-                self.unpublished = (stamp, theta, theta_b)
-            if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:
-                self.keep_checkpoint(episode, theta, theta_b)
-            self.loop_timing.tick(time.monotonic())
             self.commands.pop(previous, None)
-            self.k += 1
-            if not lockstep:
-                for buffer in (self.rods, self.pressures, self.commands):
-                    self.prune(buffer, stamp - c.CONTROL_PERIOD_NS)
+
+    def advance_in_order(self, episode: c.Episode, core) -> None:
+        """Real time: every complete sample from ``self.k`` on, in order (a batch holds ~10; none
+        is skipped), with u(k-1) or, lost, the command the plant then held (applied_command);
+        what is older than the newest folded in is dropped once (a half lost on the way)."""
+        first, period = episode.stamp_ns(self.k), c.CONTROL_PERIOD_NS
+        ready = sorted(s for s in self.rods if first <= s <= episode.end_ns and s in self.pressures)
+        for stamp in ready:
+            self.k = episode.index_of(stamp)
+            u_previous = None
+            if self.k > 0 and not self.first:
+                u_previous = self.commands.get(stamp - period)
+                if u_previous is None:
+                    u_previous = self.applied_command(stamp)
+            self.fold_in(episode, core, stamp, u_previous)
+        if ready:
+            for buffer in (self.rods, self.pressures):
+                self.prune(buffer, ready[-1] + 1)
+            self.prune(self.commands, ready[-1])
+
+    def fold_in(self, episode: c.Episode, core, stamp: int, u_previous) -> bool:
+        """Sample ``self.k`` (at ``stamp``) into the estimate, sent (one per batch in real time)
+        and checkpointed; False when its measurement is not complete."""
+        self.folded = self.folded or u_previous is not None
+        measurement = self.measurement(stamp, self.k)
+        if measurement is None:
+            return False
+        if self.first and self.k > 0:
+            self.resume(episode)          # joining an episode under way: a restart
+        estimate = core.update(self.k, measurement, u_previous, first=self.first)
+        theta, theta_b = estimate.theta, estimate.theta_b
+        self.first = False
+        if self.deferring:
+            self.unpublished = (stamp, theta, theta_b)
+        else:
+            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+        if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:
+            self.keep_checkpoint(episode, theta, theta_b)
+        self.loop_timing.tick(time.monotonic())
+        self.k += 1
+        return True
 
 
     def after_batch(self) -> None:

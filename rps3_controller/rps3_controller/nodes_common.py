@@ -213,8 +213,20 @@ class EpisodeNode(ros.GraphNode):
     joint_states(k) + pressures(k) by stamp. Subclasses implement :meth:`configure` and
     :meth:`advance` (called whenever new samples may complete a step)."""
 
-    def __init__(self, name: str, batched: bool = False):
+    def __init__(self, name: str, batched: bool = False, callback_priority: int = 0):
         super().__init__(name)
+        self.declare_parameter("callback_priority", callback_priority, ros.describe(
+            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of the thread that runs this "
+            "node's callbacks, below the plant loop's 50 (rps3.scheduling.real_time_thread): it "
+            "sleeps between samples or batches, and time-shared at nice -10 the controller went "
+            "without the CPU for the watchdog's 20 ms dozens of times a minute on 2 busy cores",
+            0, 99, integer=True))
+        priority = self.get_parameter("callback_priority").value
+        if priority and self.clock_mode != "lockstep":
+            from rps3.scheduling import real_time_thread
+            refused = real_time_thread(priority)
+            if refused:
+                self.get_logger().warning(f"callback_priority {priority}: {refused}; time-shared")
         self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.dt = self.settings.platform.simulation.control_period
@@ -365,17 +377,6 @@ class EpisodeNode(ros.GraphNode):
         if newest is None or episode.index_of(newest) is None:
             return None
         return episode.index_of(newest), newest
-
-    def oldest_sample(self, episode: c.Episode, k: int):
-        """Real time, batched: (k', stamp) of the oldest complete measurement from sample ``k`` on,
-        or None; the incomplete ones before it (a half lost on the way) are dropped."""
-        first = episode.stamp_ns(k)
-        oldest = min((s for s in self.rods if s >= first and s in self.pressures), default=None)
-        if oldest is None or episode.index_of(oldest) is None:
-            return None
-        for buffer in (self.rods, self.pressures):
-            self.prune(buffer, oldest)
-        return episode.index_of(oldest), oldest
 
     def measurement(self, stamp: int, k: int):
         """measurement(k) once both halves arrived (None before), consumed from the buffers."""

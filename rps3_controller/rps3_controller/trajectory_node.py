@@ -1,16 +1,16 @@
 """Trajectory node: desired(k) (rods and posture with three derivatives) for the episode.
 
-Lockstep: publishes a window of ``lead`` samples ahead of the loop when an episode starts and
+Publishes a window of ``lead`` samples ahead of the loop when an episode starts and
 tops it up whenever the plant's episode_status reports progress (every 100 samples), so desired(k)
 is always there before measurement(k) and the node costs no 1 kHz subscription; ``lead`` stays
 well below the stream's QoS depth, so no unread sample is ever overwritten. Real time: publishes
-desired up to ``real_time_lead`` samples ahead of the plant's newest sample, in one burst every
-``take_period`` (it takes joint_states in batches: no wake-up per sample).
+the same, ``real_time_lead`` samples ahead (the plan is fixed, so a sample sent early is not
+stale; the controller takes them when it acts): no 1 kHz subscription, no wake-up per sample.
 
 /diagnostics (beside the base report): the episode, samples published, the plan's workspace check
 (``plan.*``: stroke clearance and Jacobian condition of the checked trajectory, ERROR with the
 refusal when it leaves the workspace) and the loop timing (``loop.*``, rps3.supervisor.LoopTiming):
-real time on the wall clock per published sample; lockstep in sample time per top-up, with the
+per top-up, real time on the wall clock, lockstep in sample time, with the
 lead as budget (an overrun is a top-up that came later than the samples published ahead, i.e. the
 controller could have waited for desired(k)).
 """
@@ -20,11 +20,10 @@ import json
 import sys
 import time
 
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from rps3_msgs_py import cdr, contract as c
+from rps3_msgs_py import contract as c
 from rps3_msgs_py import ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
@@ -52,20 +51,14 @@ class TrajectoryNode(ros.GraphNode):
         self.plan_health = {"level": "OK", "message": "no episode yet"}
         self.min_lead: int | None = None     # lockstep: fewest samples published ahead at a top-up
         self.subscription(c.EPISODE, String, self.on_episode)
-        if self.clock_mode == "lockstep":
-            self.subscription(c.EPISODE_STATUS, String, self.on_status)
-        else:
-            self.declare_parameter("real_time_lead", 20, ros.describe(
-                "real time: samples published ahead of the plant's newest one", 1, 1000, integer=True))
-            self.declare_parameter("take_period", 0.01, ros.describe(
-                "real time: seconds (steady clock) between two looks at the plant's progress "
-                "(joint_states taken in batches) and top-ups", 0.001, 0.1))
-            self.real_time_lead = self.get_parameter("real_time_lead").value
-            take = self.get_parameter("take_period").value
-            self.loop_timing = LoopTiming(take, budget=self.real_time_lead * dt)   # lead spent: late
-            self.rods = self.batch_subscription(c.JOINT_STATES, JointState)
-            self.create_timer(self.get_parameter("take_period").value, self.on_take,
-                              clock=ros.steady_clock())
+        if self.clock_mode != "lockstep":
+            self.declare_parameter("real_time_lead", 300, ros.describe(
+                "real time: samples published ahead of the plant's progress (episode_status, every "
+                "100 samples); below the controller's desired reader history (2000)", 150, 1500,
+                integer=True))
+            self.lead = self.get_parameter("real_time_lead").value
+            self.loop_timing = LoopTiming(dt, budget=self.lead * dt)
+        self.subscription(c.EPISODE_STATUS, String, self.on_status)
 
     def on_episode(self, msg: String) -> None:
         episode = c.Episode.from_json(msg.data)
@@ -83,15 +76,14 @@ class TrajectoryNode(ros.GraphNode):
         # episode (and, with the loop stalled for want of desired samples, no other will follow),
         # so the window starts where the plant stands, not at sample 0.
         status = self.last_status
-        start = (status["k"] if self.clock_mode == "lockstep" and status is not None
-                 and status["episode"] == episode.index else 0)
+        start = (status["k"] if status is not None and status["episode"] == episode.index else 0)
         self.next_k = start
         self.loop_timing.reset()
         self.min_lead = None
         self.get_logger().info(f"episode {episode.index}: {episode.phase} ({episode.samples} samples)"
                                + (f", from sample {start}" if start else ""))
         self.took_episode(episode.index)
-        self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
+        self.publish_up_to(start + self.lead)
 
     def on_status(self, msg: String) -> None:
         status = json.loads(msg.data)
@@ -100,27 +92,9 @@ class TrajectoryNode(ros.GraphNode):
             if self.next_k < self.episode.samples:     # (at the episode's end nothing is left to lead)
                 ahead = self.next_k - 1 - status["k"]
                 self.min_lead = ahead if self.min_lead is None else min(self.min_lead, ahead)
-            self.loop_timing.tick(status["k"] * self.dt)
+            self.loop_timing.tick(status["k"] * self.dt if self.clock_mode == "lockstep"
+                                  else time.monotonic())
             self.publish_up_to(status["k"] + self.lead)
-
-    def on_take(self) -> None:
-        """Real time: desired up to real_time_lead samples ahead of the plant's newest sample
-        (before the first one, the episode's start), in one burst per take: the controller takes
-        them when it acts, so they cost it no wake-up of their own."""
-        batch = self.rods.take()
-        if self.episode is None:
-            return
-        newest = -1
-        for raw, _ in batch:
-            try:
-                k = self.episode.index_of(cdr.stamp_ns(raw))
-            except (ValueError, cdr.CdrError):
-                continue
-            if k is not None:
-                newest = max(newest, k)
-        self.publish_up_to(max(newest, 0) + self.real_time_lead)
-        if newest >= 0:
-            self.loop_timing.tick(time.monotonic())
 
     def publish_up_to(self, k: int) -> None:
         episode = self.episode

@@ -136,6 +136,10 @@ NODE_STATUSES = QosSpec("reliable", "transient_local", 100)
 # with the figures in graph.yaml, recorder_middleware_niceness).
 RECORDER_LOCKSTEP = QosSpec("reliable", "transient_local", 10000)
 RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 2000)
+# The recorder takes in batches (every 10 ms): a latched topic that changes several times between
+# two takes (valve_gate: holding, awaiting a new epoch, passing within a few ms) must all be kept.
+RECORDER_LATCHED = QosSpec("reliable", "transient_local", 100)
+RECORDER_DIAGNOSTICS = QosSpec("reliable", "volatile", 100)
 
 CLOCK_MODES = ("lockstep", "real_time")
 
@@ -252,11 +256,11 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
     if clock_mode not in CLOCK_MODES:
         raise ValueError(f"clock_mode = {clock_mode!r}: must be one of {', '.join(CLOCK_MODES)}")
     if topic.kind == "latched":
-        return LATCHED
+        return RECORDER_LATCHED if recorder else LATCHED
     if topic.kind == "status":
         return NODE_STATUSES
     if topic.kind == "diagnostics":
-        return DIAGNOSTICS
+        return RECORDER_DIAGNOSTICS if recorder else DIAGNOSTICS
     if topic.kind == "clock":
         # rclpy's TimeSource subscribes best effort depth 1; a reliable writer matches it, and the
         # recorder reads it reliably (every published tick in the bag).
@@ -431,9 +435,8 @@ CONTAINER = ExecutableSpec("rps3_msgs_py", "container", "rps3_msgs_py.container"
 
 def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:
     """The nodes that listen to joint_states (the plant waits for them before an episode starts).
-    The trajectory node paces itself on episode_status in lockstep and on joint_states in real time."""
-    nodes = (CONTROLLER_NODE, ESTIMATOR_NODE, IDENTIFICATION_NODE, RECORDER_NODE)
-    return nodes if clock_mode == "lockstep" else nodes + (TRAJECTORY_NODE,)
+    The trajectory node paces itself on episode_status in either clock mode."""
+    return (CONTROLLER_NODE, ESTIMATOR_NODE, IDENTIFICATION_NODE, RECORDER_NODE)
 
 
 # The nodes that take up each announced episode (and say so on node_status).

@@ -509,8 +509,8 @@ class _StampedPublisher:
         return getattr(self.publisher, name)
 
 
-BATCH_DEPTH = 500       # samples a batch reader's history holds: 0.5 s at 1 kHz, beyond this
-#                         machine's stalls of tens of ms between two takes
+BATCH_DEPTH = 2000      # samples a batch reader's history holds: 2 s at 1 kHz (a reader at a
+#                         low priority on 2 busy cores went without the CPU for over 1 s)
 
 
 class BatchSubscription:

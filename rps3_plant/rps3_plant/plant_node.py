@@ -76,6 +76,12 @@ class PlantNode(ros.GraphNode):
         self.declare_parameter("fault_scenario", "", ros.describe(
             "fault scenario applied in each tracking episode: a packaged name (rps3 faults, "
             "src/rps3/config/faults/) or a YAML path in that format; '' = none"))
+        self.declare_parameter("loop_priority", 50, ros.describe(
+            "real time: SCHED_FIFO priority of the 1 kHz loop thread (1-99; 0 = time-shared like the "
+            "rest of the process). The thread sleeps every period, so it cannot starve a core; at "
+            "nice -10 alone it still lost a fifth of its deadlines to other processes on 2 busy cores",
+            0, 99, integer=True))
+        self.loop_priority = self.get_parameter("loop_priority").value
         self.expected = self.get_parameter("expected_subscribers").value
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
@@ -370,6 +376,12 @@ class PlantNode(ros.GraphNode):
         under the held command without publishing the sample (a late sample is worthless)."""
         period = c.CONTROL_PERIOD_NS
         episode = self.episode
+        if self.loop_priority:
+            from rps3.scheduling import real_time_thread
+            refused = real_time_thread(self.loop_priority)
+            if refused:
+                self.get_logger().warning(f"loop_priority {self.loop_priority}: {refused}; the loop "
+                                          f"stays time-shared")
         # sample k is stamped start + k ms on the system clock: its ROS time (contract)
         early = (episode.start_ns - time.time_ns()) * 1e-9
         if early > 0:

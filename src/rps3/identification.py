@@ -677,12 +677,15 @@ def board_motion(geom: PlatformGeometry, samples: IdentificationSamples,
     slowest_down = maximum_filter1d(rod_velocity, reach, axis=0, mode="nearest")
     sliding = (slowest_up >= cfg.min_rod_speed) | (slowest_down <= -cfg.min_rod_speed)
     index = np.arange(half, time.shape[0] - half, cfg.sample_stride)
-    near_gap = maximum_filter1d(unbridged.astype(np.uint8), 2 * half + 1, mode="nearest")
-    index = index[near_gap[index] == 0]
+    # Left out: instants whose kernel reaches a gap too long to bridge, or a rod beyond its stroke
+    # limit (an end stop's cushion pushes there, which Eq. 27's regressor does not hold).
+    beyond = np.any(np.abs(samples.rod_position) > geom.rod_limit, axis=1)
+    excluded = maximum_filter1d((unbridged | beyond).astype(np.uint8), 2 * half + 1, mode="nearest")
+    index = index[excluded[index] == 0]
     if index.shape[0] == 0:
         raise IdentificationError(f"samples: no instant whose smoothing kernel ({2 * half + 1} "
                                   f"samples) stays clear of the gaps longer than max_bridged_gap "
-                                  f"= {cfg.max_bridged_gap * 1e3:g} ms")
+                                  f"= {cfg.max_bridged_gap * 1e3:g} ms and of the end stops")
     count = index.shape[0]
     posture = np.empty((count, 3))
     acceleration = np.empty((count, 3))

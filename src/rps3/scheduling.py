@@ -65,3 +65,18 @@ def apply_niceness(niceness: int, middleware: int | None = None) -> str:
     if middleware == niceness:
         return f"nice {niceness} ({len(threads)} threads)"
     return f"nice {niceness} (main thread), {middleware} (its {len(threads) - 1} other threads)"
+
+
+def real_time_thread(priority: int) -> str:
+    """Put the calling thread under SCHED_FIFO at ``priority`` (1-99), as ros2_control runs its
+    control loop: it then runs whenever it is ready, ahead of every time-shared thread. Only for a
+    thread that sleeps every period (the plant's or a driver's 1 kHz loop): the rejected case above
+    was whole processes whose middleware waits spin. Returns '' or why the OS refused."""
+    if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
+        raise ValueError(f"priority = {priority!r}: must be an integer in 1..99")
+    import threading
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"refused by the OS ({getattr(exc, 'strerror', None) or exc})"
+    return ""

@@ -15,7 +15,7 @@ niceness:
   estimator: -6
   trajectory: -6
   recorder: -3
-  identification: 0
+  identification: -3
   sequencer: 0
 
 # The recorder's middleware threads (Fast DDS's receive threads: each moves an arriving sample

@@ -9,7 +9,11 @@ watchdog:
   # The controller acts on measurements(k) at step k: 10 periods of staleness is already 10 periods
   # of open-loop flow.
   state_timeout: "10 ms"
-  estimate_timeout: "20 ms"     # theta changes slowly (rate bound), a few stale estimates are harmless
+  # theta changes slowly (its rate is bounded, Eq. 17): a stale estimate is harmless for far longer
+  # than a stale measurement. In real time the estimator sends the newest estimate once per batch
+  # (10 ms) and lags by as much as the machine makes it (on 2 busy cores, stretches of a few hundred
+  # ms were seen); at 20 ms the controller held the valves at null for each of them.
+  estimate_timeout: "200 ms"
   trajectory_timeout: "20 ms"
 
 monitor:
