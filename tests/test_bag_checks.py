@@ -210,8 +210,8 @@ def test_one_flipped_bit_names_the_chunk_its_offset_topics_counts_and_time_range
     assert "corrupt Chunk" in line and "into the bag" in line
     for topic, times in held.items():
         assert f"{len(times)} on {topic}" in line
-    # metadata.yaml still says every sample is there: the difference is named per topic
-    assert any(f"/valve_voltages: {len(held['/valve_voltages'])} of {SAMPLES} messages" in x for x in out.splitlines())
+    # metadata.yaml still says every sample is there: the damage line accounts for the difference
+    assert not [x for x in out.splitlines() if "(metadata.yaml) unreadable" in x]
 
 
 def test_truncated_file_and_missing_metadata_are_damage(clean_run, tmp_path):
@@ -226,6 +226,9 @@ def test_truncated_file_and_missing_metadata_are_damage(clean_run, tmp_path):
                 kept[topic] = kept.get(topic, 0) + len(times)
     with open(file, "r+b") as f:
         f.truncate(cut)
+    lines = check_bag(bag).lines()              # metadata.yaml says what the cut took, per topic
+    for name in STREAMS:
+        assert f"/{name}: {SAMPLES - kept[f'/{name}']} of {SAMPLES} messages (metadata.yaml) unreadable" in lines
     (bag / "metadata.yaml").unlink()
     check = check_bag(bag)
     assert check.counts == kept

@@ -735,12 +735,12 @@ def _metadata_disagreements(info: dict, check: BagCheck, directory: Path) -> lis
         if said is None:
             out.append(f"metadata.yaml lacks {topic}, which the files hold {held} messages of")
         elif said != held:
+            known = lost.get(topic, 0)
             if complete or held > said:
                 out.append(f"metadata.yaml says {said} messages on {topic}, the files hold {held}")
-            else:
-                known = lost.get(topic, 0)
+            elif held + known != said:       # what the damage lines do not account for
                 out.append(f"{topic}: {said - held} of {said} messages (metadata.yaml) unreadable"
-                           + (f" ({known} of them in the damaged chunks listed above)" if known else ""))
+                           + (f", {known} of them in the damaged chunks listed above" if known else ""))
     if complete and total != sum(counts.values()):
         out.append(f"metadata.yaml says {total} messages in all, the files hold {sum(counts.values())}")
     return out
@@ -1049,7 +1049,8 @@ def _replace_keeping(path: Path, kept: Path | None, write, mode_of: Path | None 
 
 def writer_finished(path: str | Path) -> bool:
     """True when the bag's writer closed it: metadata.yaml present and every .mcap file ends with
-    the MCAP magic (the footer's last bytes), so there is nothing to repair."""
+    the MCAP magic (the footer's last bytes). A quick look at the ends only; whether the content
+    is intact is :func:`check_bag`'s question (what :func:`repair_recording` asks)."""
     path = Path(path)
     if not (path / "metadata.yaml").is_file():
         return False

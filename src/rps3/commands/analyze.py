@@ -97,9 +97,10 @@ class LeftOut:
                 for (topic, reason), (count, detail) in self._entries.items()]
 
 
-def _damage_left_out(checks, left_out: LeftOut) -> None:
-    """One entry per topic and damaged place of every segment (what the file's index says was lost
-    there), and one per segment for what no index accounts for (a file cut short)."""
+def _damage_left_out(checks, topics: set, left_out: LeftOut) -> None:
+    """One entry per topic the analysis reads (``topics``) and damaged place of every segment (what
+    the file's index says was lost there), one per segment for what no index accounts for (a file
+    cut short), and a note for damage that cost no message."""
     for check in checks:
         origin = check.time_range[0] if check.time_range else None
         for scan in check.scans:
@@ -110,6 +111,8 @@ def _damage_left_out(checks, left_out: LeftOut) -> None:
                     span = (f"log time {(damage.first_ns - origin) / 1e9:.3f}-"
                             f"{(damage.last_ns - origin) / 1e9:.3f} s into {check.path.name}")
                 for topic, n in sorted(damage.lost.items()):
+                    if topic not in topics:
+                        continue            # not read by the analysis
                     left_out.add(topic, f"unreadable: {damage.reason.split(' (')[0]} in {where}", span, n)
                 if damage.fatal:
                     left_out.add(scan.path.name, f"every message from byte {damage.offset} on is unreadable: "
@@ -197,7 +200,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
             continue
         digest = hashlib.blake2b(raw, digest_size=16).digest()     # the same message twice counts once
         candidates[t.name].setdefault(stamp, {}).setdefault(digest, (values, msg.header.frame_id, log_time))
-    _damage_left_out(checks, left_out)
+    _damage_left_out(checks, set(by_name) | set(latched), left_out)
     streams, receive = {}, {}
     for t in readers:
         kept = _single_writer(c.full_name(t, ns), candidates[t.name], left_out)
