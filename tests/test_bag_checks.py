@@ -90,10 +90,11 @@ EPISODE = c.Episode(index=0, phase="tracking", controller="PID", load="none", se
                     start_ns=START, final=True)
 
 
-def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES):
+def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES, omit=()):
     """An rps3 run's bag as the recorder writes it (one PID tracking episode, lockstep); ``inject``
     (k, write, writer) may add messages after sample k's, ``write(topic, raw)``; ``samples`` fewer than
-    the episode's cut it short (what a small bag for many checks needs)."""
+    the episode's cut it short (what a small bag for many checks needs); ``omit`` holds the
+    (k, stream) whose message the recording lacks (real time loses samples)."""
     writer = BagWriter(path, chunk_size=chunk_size)
     qos = [qos_profile_dict("reliable", "transient_local", 5000)]
     for name in STREAMS:
@@ -108,7 +109,8 @@ def write_run(path, inject=None, chunk_size=64 * 1024, samples=SAMPLES):
     for k in range(samples):
         log_time = T0 + k * 1_000_000
         for name, raw in _sample(k).items():
-            writer.write(f"/{name}", log_time, raw)
+            if (k, name) not in omit:
+                writer.write(f"/{name}", log_time, raw)
         if inject is not None:
             inject(k, lambda topic, raw, t=log_time: writer.write(topic, t + 500_000, raw), writer)
     writer.close()
@@ -390,17 +392,21 @@ def _e_rms(result):
 
 
 def test_analyze_leaves_out_a_second_writer_and_nan_messages_naming_each(clean_run, clean_tables, tmp_path):
-    """A second writer on valve_voltages: other commands for existing samples (another epoch),
-    one for a sample with the genuine epoch (which then cannot be told apart: the sample goes),
-    stamps off the 1 ms grid, stamps outside the episode; and NaN messages. Each kind is left out
-    with one line naming topic, count and reason; the tables equal the clean bag's (the sample
-    left out lies before Eq. (52)'s window)."""
+    """A second writer on valve_voltages: other commands for existing samples and for samples the
+    recording lacks (another epoch, higher or lower: the controller's epochs never decrease), one
+    for a sample with the genuine epoch (which then cannot be told apart: the sample goes), stamps
+    off the 1 ms grid, stamps outside the episode; and NaN messages. Each kind is left out with one
+    line naming topic, count and reason; the tables equal the clean bag's (the samples left out
+    lie before Eq. (52)'s window)."""
     other_epoch, same_epoch, off_grid, outside, nans = [1000, 2000, 5000], [200], [300, 301], [SAMPLES + 10], [4000]
+    gaps = {250: "epoch:999", 260: "epoch:3"}          # samples whose genuine command is not in the bag
 
     def inject(k, write, _):
         stamp = START + k * c.CONTROL_PERIOD_NS
         if k in other_epoch:
             write("/valve_voltages", valve_command(stamp, [10.0, 10.0, 10.0], frame_id="epoch:999"))
+        if k in gaps:
+            write("/valve_voltages", valve_command(stamp, [10.0, 10.0, 10.0], frame_id=gaps[k]))
         if k in same_epoch:
             write("/valve_voltages", valve_command(stamp, [0.0, 0.0, 0.0]))
         if k in off_grid:
@@ -412,10 +418,10 @@ def test_analyze_leaves_out_a_second_writer_and_nan_messages_naming_each(clean_r
             write("/valve_voltages", valve_command(stamp, [float("nan"), 5.0, 5.0]))
             write("/ground_truth", _state(stamp, c.GROUND_TRUTH_NAMES,
                                           position=[float("nan")] * len(c.GROUND_TRUTH_NAMES)))
-    bag = write_run(tmp_path / "tampered", inject)
+    bag = write_run(tmp_path / "tampered", inject, omit={(k, "valve_voltages") for k in gaps})
     result, stats = _analyze(bag)
     lines = stats["left_out"]
-    expect = {("/valve_voltages", "a second writer's"): len(other_epoch),
+    expect = {("/valve_voltages", "epoch breaks the controller's non-decreasing epochs"): len(other_epoch) + len(gaps),
               ("/valve_voltages", "none of them told apart"): 2 * len(same_epoch),
               ("/valve_voltages", "off the 1 ms grid"): len(off_grid),
               ("/valve_voltages", "outside every episode"): len(outside),
@@ -428,8 +434,8 @@ def test_analyze_leaves_out_a_second_writer_and_nan_messages_naming_each(clean_r
         assert len(matching) == 1, (topic, words, n, lines)
     assert all("must be finite" in x for x in lines if "malformed" in x)
     record = result.records["PID"]
-    assert len(record.time) == SAMPLES - len(same_epoch)
-    assert not np.isin(np.round(record.time * 1000).astype(int), same_epoch).any()
+    assert len(record.time) == SAMPLES - len(same_epoch) - len(gaps)
+    assert not np.isin(np.round(record.time * 1000).astype(int), same_epoch + list(gaps)).any()
     assert _e_rms(result) == _e_rms(clean_tables)
     code, out, err = rps3("analyze", bag, "--no-figures", "--out", tmp_path / "out")
     assert code == 0 and "Traceback" not in err, err

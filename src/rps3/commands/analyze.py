@@ -154,7 +154,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     episodes = _episodes(path, config)
     readers = {c.JOINT_STATES: convert.rod_positions, c.PRESSURES: convert.pressures,
                c.DESIRED: convert.desired, c.ESTIMATES: convert.estimates,
-               c.VALVE_VOLTAGES: lambda m: convert.valve_voltages(m, -np.inf, np.inf),
+               c.VALVE_VOLTAGES: _valve_command,
                c.GROUND_TRUTH: convert.ground_truth}
     by_name = {c.full_name(t, ns): t for t in readers}
     latched = {c.full_name(t, ns): t for t in (c.IDENTIFICATION_REPORT, c.TRUE_PARAMETERS, c.INITIAL_PARAMETERS)}
@@ -202,6 +202,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
         candidates[t.name].setdefault(stamp, {}).setdefault(digest, (values, msg.header.frame_id, log_time))
     _damage_left_out(checks, set(by_name) | set(latched), left_out)
     streams, receive = {}, {}
+    _growing_epochs(c.full_name(c.VALVE_VOLTAGES, ns), candidates[c.VALVE_VOLTAGES.name], left_out)
     for t in readers:
         kept = _single_writer(c.full_name(t, ns), candidates[t.name], left_out)
         streams[t.name] = {stamp: values for stamp, (values, _, _) in kept.items()}
@@ -234,6 +235,57 @@ def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
                 return f"stamp off the 1 ms grid of episode {episode.index}"
             return ""
     return "stamp outside every episode of the run"
+
+
+def _valve_command(msg) -> np.ndarray:
+    """valve_voltages -> u (3,) V, any voltage (the analysis reports rails, it does not refuse
+    them); the frame_id must carry the controller's epoch (contract.epoch_of)."""
+    from rps3_msgs_py import contract as c
+    from rps3_msgs_py import convert
+    c.epoch_of(msg.header.frame_id)
+    return convert.valve_voltages(msg, -np.inf, np.inf)
+
+
+def _growing_epochs(topic: str, by_stamp: dict, left_out: LeftOut) -> None:
+    """Remove from ``by_stamp`` the valve commands that are not the controller's by its epochs.
+
+    The controller's epochs never decrease along the run (contract: a re-initialisation or a
+    restarted controller only raises them), so its commands, in stamp order, are the longest run
+    of non-decreasing epochs; a command outside it is another writer's, whether it duplicates a
+    sample or fills a gap the controller left (real time), whatever epoch it claims.
+    """
+    from rps3_msgs_py import contract as c
+    entries = sorted(((stamp, log_time, c.epoch_of(frame), digest)
+                      for stamp, messages in by_stamp.items()
+                      for digest, (_, frame, log_time) in messages.items()))
+    kept = _longest_non_decreasing([epoch for _, _, epoch, _ in entries])
+    for i, (stamp, _, epoch, digest) in enumerate(entries):
+        if i in kept:
+            continue
+        del by_stamp[stamp][digest]
+        if not by_stamp[stamp]:
+            del by_stamp[stamp]
+        left_out.add(topic, "another writer's: its epoch breaks the controller's non-decreasing epochs",
+                     f"e.g. stamp {stamp} ns, epoch {epoch}")
+
+
+def _longest_non_decreasing(values: list) -> set:
+    """Indices of one longest non-decreasing subsequence of ``values`` (patience sorting, n log n)."""
+    tails, tail_index, previous = [], [], [-1] * len(values)
+    for i, value in enumerate(values):
+        j = bisect.bisect_right(tails, value)
+        if j == len(tails):
+            tails.append(value)
+            tail_index.append(i)
+        else:
+            tails[j] = value
+            tail_index[j] = i
+        previous[i] = tail_index[j - 1] if j else -1
+    out, i = set(), tail_index[-1] if tail_index else -1
+    while i >= 0:
+        out.add(i)
+        i = previous[i]
+    return out
 
 
 def _single_writer(topic: str, by_stamp: dict, left_out: LeftOut) -> dict:
