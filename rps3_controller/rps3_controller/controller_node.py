@@ -220,6 +220,7 @@ class ControllerNode(EpisodeNode):
                 if sample is None:
                     return
                 self.k, stamp = sample
+                self.received_since_last_step(stamp)
             if stamp not in self.rods or stamp not in self.pressures:
                 return
             want = self.desired.get(stamp)
@@ -342,6 +343,19 @@ class ControllerNode(EpisodeNode):
             self.prune(buffer, newest)
         self.prune(self.estimates, newest - c.CONTROL_PERIOD_NS)
         return newest
+
+    def received_since_last_step(self, stamp: int) -> None:
+        """Real time: the samples this controller skipped to act on the newest (it was late) came,
+        so the state input was fresh: the state watchdog judges the newest sample received
+        before this one, not the gap since the last step. A controller that fell behind for a
+        few periods then acts at once on the newest sample (integrating over the gap) instead of
+        holding null and re-initialising, which cost the rods mm each time."""
+        dog = self.guard.dogs["state"] if self.guard is not None else None
+        if dog is None or dog.last_feed is None:
+            return
+        before = [s for s in self.rods if s < stamp and s in self.pressures]
+        if before and max(before) * 1e-9 > dog.last_feed:
+            self.guard.feed("state", max(before) * 1e-9)
 
     def guarded(self, stamp: int, desired_now: bool, hold_reason: str = ""):
         """The guard's decision for the step at ``stamp``: the state is judged on the gap since the

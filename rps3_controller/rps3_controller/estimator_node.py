@@ -98,7 +98,7 @@ def _finite_array(data: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
 
 class EstimatorNode(EpisodeNode):
     def __init__(self):
-        super().__init__(c.ESTIMATOR_NODE.node_name, batched=True, callback_priority=30)
+        super().__init__(c.ESTIMATOR_NODE.node_name, batched=True)
         self.commands: dict[int, np.ndarray] = {}
         self.core: EstimatorStep | None = None
         self.k = 0

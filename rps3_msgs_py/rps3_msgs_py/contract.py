@@ -140,6 +140,9 @@ RECORDER_REAL_TIME = QosSpec("best_effort", "volatile", 2000)
 # two takes (valve_gate: holding, awaiting a new epoch, passing within a few ms) must all be kept.
 RECORDER_LATCHED = QosSpec("reliable", "transient_local", 100)
 RECORDER_DIAGNOSTICS = QosSpec("reliable", "volatile", 100)
+# valve_gate changes in bursts (a trip, awaiting a new epoch, passing) and a reader that matches
+# late (the recorder's reader of it can match after the run started) needs them all, not the last.
+GATE_LOG = QosSpec("reliable", "transient_local", 100)
 
 CLOCK_MODES = ("lockstep", "real_time")
 
@@ -255,6 +258,8 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
     """The QoS a topic is offered (or, ``recorder=True``, requested by the recorder) with."""
     if clock_mode not in CLOCK_MODES:
         raise ValueError(f"clock_mode = {clock_mode!r}: must be one of {', '.join(CLOCK_MODES)}")
+    if topic is VALVE_GATE:
+        return GATE_LOG
     if topic.kind == "latched":
         return RECORDER_LATCHED if recorder else LATCHED
     if topic.kind == "status":

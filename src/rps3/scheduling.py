@@ -8,10 +8,11 @@ middleware's threads) at a configured nice value (rps3/config/graph.yaml): the s
 of a nice -10 thread is about 10x that of a nice 0 one, so the critical chain (plant ->
 controller) gets the CPU first when it wakes, while nothing can starve.
 
-SCHED_FIFO, what ros2_control uses for its control thread, was measured and rejected here: under
-FIFO two nodes of this graph (controller, estimator) spun at full CPU in the middleware's waits
-(their time-shared helper threads never ran), which starves a 2-core machine. Nice values keep
-the ordering without that failure mode.
+SCHED_FIFO, what ros2_control uses for its control thread, is not for whole processes: under FIFO
+two nodes of this graph (controller, estimator) spun at full CPU in the middleware's waits (their
+time-shared helper threads never ran), which starves a 2-core machine. Nice values keep the
+ordering without that failure mode; :func:`real_time_thread` puts single threads that sleep every
+period (the plant's loop, the controller's callbacks) under FIFO.
 
 No ROS here; the nodes call :func:`apply_niceness` once their middleware threads exist.
 """
