@@ -239,6 +239,29 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
     again = fake.now_stamp()
     _wait(lambda: _settled(fake.spools_since(again), GOOD) is not None, 5, "resume after reset + new epoch")
+
+    # the e-stop topic, with whatever QoS a tool publishes it: `ros2 topic pub`'s default
+    # (reliable, volatile), best effort, latched
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Bool
+    for reliability, durability in ((ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
+                                    (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
+                                    (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)):
+        button = node.create_publisher(Bool, c.ESTOP.name, QoSProfile(
+            depth=1, reliability=reliability, durability=durability))
+        _wait(lambda: button.get_subscription_count() >= 1, 10, f"the plant's e-stop reader ({reliability.name})")
+        pressed = fake.now_stamp()
+        for _ in range(5):                       # a button repeats while pressed
+            button.publish(Bool(data=True))
+            time.sleep(0.02)
+        _wait_samples(fake, 200)
+        assert _settled(fake.spools_since(pressed), null) is not None, \
+            f"e-stop by topic ({reliability.name}, {durability.name}) did not reach null"
+        assert client.call(SetBool.Request(data=False), timeout_sec=5).success
+        node.destroy_publisher(button)
+        fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
+        resumed = fake.now_stamp()
+        _wait(lambda: _settled(fake.spools_since(resumed), GOOD) is not None, 5, "resume after the topic's e-stop")
     assert proc.poll() is None, (logs / "plant.log").read_text()[-2000:]
 
 

@@ -126,7 +126,13 @@ class PlantNode(ros.GraphNode):
             self.subscription(c.VALVE_VOLTAGES, JointState, self.on_command, raw=True)
         else:
             self.commands = self.batch_subscription(c.VALVE_VOLTAGES, JointState)
-        self.subscription(c.ESTOP, Bool, self.on_estop_topic)
+        # An operator's e-stop must not depend on QoS flags: a volatile reader matches volatile and
+        # transient-local writers, and one reader of each reliability matches every writer (the
+        # CLI's `ros2 topic pub` is reliable and volatile by default; a latched or best-effort
+        # e-stop button matches too)
+        for reliability in ("reliable", "best_effort"):
+            self.create_subscription(Bool, c.ESTOP.name, self.on_estop_topic,
+                                     ros.qos_profile(c.QosSpec(reliability, "volatile", 10)))
         self.create_service(SetBool, c.ESTOP_SERVICE, self.on_estop_service)
         self.gate_timer = self.create_timer(0.01, self.on_gate)
 
