@@ -303,11 +303,13 @@ class EpisodeNode(ros.GraphNode):
         if episode.controller == "ARCPI" and self.identified is None:
             return                      # wait for the identification result (latched)
         self.pending = None
-        self.episode = episode
+        # the plan first: an episode this node cannot follow (another configuration's, a forged
+        # one) is refused before anything of the episode in force changes
+        settings = settings_of(self.options, self.configuration)        # parameters set since
+        trajectory = trajectory_of(episode, self.scenario, settings)
+        self.episode, self.settings, self.trajectory = episode, settings, trajectory
         self.rods = {k: v for k, v in self.rods.items() if episode.index_of(k) is not None}
         self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
-        self.settings = settings_of(self.options, self.configuration)   # parameters set since
-        self.trajectory = trajectory_of(episode, self.scenario, self.settings)
         self.configure(episode)
         if self.clock_mode != "lockstep":
             self.warm_up()

@@ -131,6 +131,8 @@ class IdentificationNode(ros.GraphNode):
         episode = c.Episode.from_json(msg.data)
         if self.announced is not None and episode.index <= self.announced.index:
             return
+        trajectory = (trajectory_of(episode, self.scenario, self.settings)   # refused first: a plan
+                      if episode.phase == "identification" else None)       # this node cannot follow
         first = self.announced is None
         self.announced = episode
         if episode.phase != "identification":
@@ -142,7 +144,7 @@ class IdentificationNode(ros.GraphNode):
             return
         with self.lock:
             self.episode = episode
-            self.trajectory = trajectory_of(episode, self.scenario, self.settings)
+            self.trajectory = trajectory
             self.rods = {}
             self.pressures = {}
             self.last_in = set()

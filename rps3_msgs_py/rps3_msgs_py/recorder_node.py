@@ -110,7 +110,11 @@ class RecorderNode(ros.GraphNode):
             if topic.kind == "stream":
                 self.last_write = time.monotonic()
             if topic is c.RUN_CONFIG:
-                self.run_configuration(batch[-1][0])
+                try:
+                    self.run_configuration(batch[-1][0])
+                except (ValueError, TypeError, KeyError) as exc:      # recorded, not understood
+                    self.rejected += 1
+                    self.get_logger().warning(f"run_config refused: {type(exc).__name__}: {exc}")
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
                 if any(cdr.stamp_ns(raw) == self.final_stamp for raw, _ in batch):
                     print(c.Status.RECORDED, flush=True)      # the launcher waits for this line

@@ -687,6 +687,8 @@ class GraphNode(rclpy.node.Node):
         for. On a 1 kHz stream taken raw it keeps the newest stamp received (contract.NEWEST_IN)."""
         if topic.kind == "stream" and raw:
             callback = self._stamp_keeping(self.resolve_topic_name(topic.name), callback)
+        elif topic.kind != "stream":
+            callback = self._refusing(topic, callback)
         sub = self.create_subscription(msg_type, topic.name, callback,
                                        topic_qos(topic, self.clock_mode), raw=raw)
         if c.published_in_graph(topic, self.clock_mode):
@@ -723,6 +725,19 @@ class GraphNode(rclpy.node.Node):
             lost[3] = True
             self.get_logger().warning(f"fault injection: {topic_name} is lost from now on (fault_lost_input)")
         return True
+
+    def _refusing(self, topic: c.Topic, callback):
+        """A latched or status message that does not parse (malformed JSON, a wrong schema or
+        types, a foreign episode) is refused and counted, naming the topic and what is wrong, and
+        the node keeps running: one bad message must not stop a node, and with it the run."""
+        def refuse_garbage(msg) -> None:
+            try:
+                callback(msg)
+            except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                self.rejected += 1
+                self.get_logger().warning(f"{topic.name} message refused: {type(exc).__name__}: {exc}",
+                                          throttle_duration_sec=1.0)
+        return refuse_garbage
 
     def _stamp_keeping(self, topic_name: str, callback):
         def keep_stamp(raw: bytes) -> None:

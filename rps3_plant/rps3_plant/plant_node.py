@@ -159,10 +159,11 @@ class PlantNode(ros.GraphNode):
         if self.episode is not None and episode.index <= self.episode.index:
             return
         from rps3.plant import Plant
+        plant = Plant(self.settings.platform, episode.load, seed=episode.seed)   # refused first:
+        measurement = plant.reset(np.asarray(episode.initial_posture, float))   # an unknown load
         with self.lock:
             self.episode = episode
-            self.plant = Plant(self.settings.platform, episode.load, seed=episode.seed)
-            self.measurement = self.plant.reset(np.asarray(episode.initial_posture, float))
+            self.plant, self.measurement = plant, measurement
             self.injector = None
             self.fault_events = 0
             if self.faults and episode.phase == "tracking":
