@@ -302,3 +302,17 @@ def test_host_stalls_explain_a_watchdog_trip_only_when_long_and_recent():
     assert stalls.explaining(1.110, 0.020) == pytest.approx(15e-3)
     assert stalls.explaining(1.200, 0.020) is None          # long over before this trip
     assert stalls.count == 2 and stalls.longest == pytest.approx(15e-3)
+
+
+def test_an_estimate_outside_b_theta_is_named_with_its_bounds():
+    from rps3.config.estimation import load_estimation_config
+    from rps3.supervisor import outside_bounds
+    bounds = load_estimation_config().bounds
+    inside = np.array([[0.5 * (bounds.viscous_min + bounds.viscous_max),
+                        0.5 * (bounds.coulomb_min + bounds.coulomb_max),
+                        0.5 * (bounds.load_min + bounds.load_max)]] * 3)
+    assert outside_bounds(inside, np.zeros(3), bounds) == ""
+    absurd = inside.copy()
+    absurd[1, 2] = 1e12                       # finite: a finiteness check lets it through
+    assert outside_bounds(absurd, np.zeros(3), bounds).startswith("estimates: theta3_2 = 1e+12 outside B_theta")
+    assert "theta_b_3" in outside_bounds(inside, np.array([0.0, 0.0, bounds.pressure_max + 1.0]), bounds)

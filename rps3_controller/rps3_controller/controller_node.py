@@ -77,6 +77,8 @@ class ControllerNode(EpisodeNode):
 
         from rps3.velocity import RodHistory
         # from the first sample on: a restart's replay can come before its episode is configured
+        from rps3.supervisor import rod_limit
+        self.rod_reading_limit = rod_limit(self.safety, self.settings.platform)
         self.rod_history = RodHistory(max(round(self.safety.resume.motion_window / self.dt), 3),
                                       c.CONTROL_PERIOD_NS)
         self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
@@ -151,8 +153,14 @@ class ControllerNode(EpisodeNode):
             self.changed()
 
     def on_estimates(self, raw: bytes) -> None:
+        from rps3.supervisor import outside_bounds
         stamp = self.store(raw, cdr.JointStateView, convert.estimates, self.estimates)
         if stamp is not None:
+            why = outside_bounds(*self.estimates[stamp], self.settings.estimation.bounds)
+            if why:                        # finite but absurd (1e12): never acted on
+                del self.estimates[stamp]
+                self.reject(ValueError(why))
+                return
             self.newest_estimate = max(stamp, self.newest_estimate or stamp)
             self.changed()
 

@@ -352,8 +352,9 @@ class EpisodeNode(ros.GraphNode):
     def on_rods(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods)
         if stamp is not None:
-            if self.rod_history is not None:
-                self.rod_history.add(stamp, self.rods[stamp])
+            rods = self.rods[stamp]
+            if self.rod_history is not None and np.all(np.abs(rods) <= self.rod_reading_limit):
+                self.rod_history.add(stamp, rods)     # a rod no sensor can read moves no rejoin
             self.changed()
 
     def on_pressures(self, raw: bytes) -> None:

@@ -79,6 +79,29 @@ class Verdict:
         return "; ".join(self.causes.values())
 
 
+def outside_bounds(theta, theta_b, bounds) -> str:
+    """Why an estimate lies outside B_theta (Eq. 12: every genuine estimate is projected into
+    it), naming the first value and its bounds; '' when inside. ``theta`` (3, 3) rows [b, A_f,
+    theta_3], ``theta_b`` (3,), ``bounds`` a rps3.config.estimation.BoundsConfig."""
+    columns = (("b", bounds.viscous_min, bounds.viscous_max), ("A_f", bounds.coulomb_min, bounds.coulomb_max),
+               ("theta3", bounds.load_min, bounds.load_max))
+    for axis in range(3):
+        for col, (name, lo, hi) in enumerate(columns):
+            value = float(theta[axis][col])
+            if not lo - 1e-9 * abs(lo) <= value <= hi + 1e-9 * abs(hi):
+                return f"estimates: {name}_{axis + 1} = {value:.6g} outside B_theta [{lo:g}, {hi:g}]"
+        value = float(theta_b[axis])
+        if not bounds.pressure_min <= value <= bounds.pressure_max:
+            return (f"estimates: theta_b_{axis + 1} = {value:.6g} outside B_theta "
+                    f"[{bounds.pressure_min:g}, {bounds.pressure_max:g}] bar/s")
+    return ""
+
+
+def rod_limit(cfg: SafetyConfig, platform) -> float:
+    """The largest rod position a sensor can read (m): half the stroke plus the cushion's give."""
+    return platform.cylinder.stroke / 2.0 + cfg.monitor.rod_tolerance
+
+
 class MeasurementMonitor:
     """Validates measurements and detects the sensor and plant faults that need the safe state."""
 
@@ -87,7 +110,7 @@ class MeasurementMonitor:
         self.cfg = cfg.monitor
         self.period = platform.simulation.control_period
         self.full_scale = platform.sensors.pressure_range
-        self.rod_limit = platform.cylinder.stroke / 2.0 + self.cfg.rod_tolerance
+        self.rod_limit = rod_limit(cfg, platform)
         self.window = int(round(self.cfg.frozen_window / self.period))
         self.false_alarm_bound = frozen_false_alarm_bound(
             self.window, platform.sensors.position_noise, platform.sensors.position_resolution)
