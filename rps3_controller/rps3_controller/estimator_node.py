@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
-from rps3.experiment import ADAPTIVE
+from rps3.loop import ADAPTIVE
 
 from rps3.loop import EstimatorStep, Identified
 from .nodes_common import EpisodeNode, command_reader

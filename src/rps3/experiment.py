@@ -39,8 +39,7 @@ from .config.platform import PlatformConfig, load_platform_config
 from .config.scenario import Scenario, TrajectoryConfig, split_controller
 from .control.nominal import RigidBodyModel
 from .kinematics import PlatformGeometry
-from .loop import (ADAPTIVE, MODEL_BASED, ControllerStep, EstimatorStep, Identified, Loop,
-                   SimulatedDriver, build_controller, nominal_body, residual_theta0)
+from .loop import ADAPTIVE, ControllerStep, EstimatorStep, Identified, Loop, SimulatedDriver
 from .metrics import pressure_ripple, rail_share, tracking_errors
 from .plant import Plant
 from .trajectory import JointTrajectory, build_joint_trajectory

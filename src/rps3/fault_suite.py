@@ -327,7 +327,7 @@ class _Loop:
     def __init__(self, ctx: SuiteContext, faults=(), seed: int | None = None):
         from .control.nominal import H_P
         from .estimation import OnlineEstimator
-        from .experiment import build_controller, residual_theta0
+        from .loop import build_controller, residual_theta0
         from .velocity import RodVelocityObserver
 
         self.ctx = ctx

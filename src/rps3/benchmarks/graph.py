@@ -111,7 +111,7 @@ def core_costs(repeats: int = 2000) -> dict:
     import timeit
     from ..config.scenario import load_scenario
     from ..experiment import Settings, trajectory_for
-    from ..loop import ControllerStep, EstimatorStep, Estimate
+    from ..loop import ControllerStep, EstimatorStep
     from ..plant import Plant
     settings = Settings.default()
     trajectory = trajectory_for(settings, load_scenario("compound").trajectory, 3.0)

@@ -28,7 +28,7 @@ def register(subparsers) -> None:
 def main(args) -> int:
     from ..config.scenario import load_scenario
     from ..control.nominal import RigidBodyModel
-    from ..experiment import Settings, residual_theta0, run_tracking, trajectory_for
+    from ..experiment import Settings, run_tracking, trajectory_for
 
     settings = Settings.default()
     scenario = load_scenario(args.scenario).with_options(load=args.load)
@@ -62,7 +62,7 @@ def main(args) -> int:
 def _parts(settings, trajectory, load, body) -> None:
     from ..control.valve_model import estimator_inputs
     from ..estimation import OnlineEstimator
-    from ..experiment import build_controller
+    from ..loop import build_controller
     from ..control.nominal import H_P
     from ..plant import Plant
     from ..velocity import RodVelocityObserver
