@@ -344,7 +344,7 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     hold = run.truth[k_resume][ROD]
     offset = np.abs(run.desired[k_resume] - hold)
     blend = (run.time >= run.time[k_resume]) & (run.time < run.time[k_resume] + rejoin)
-    reference = RejoinReference(rejoin)
+    reference = RejoinReference(rejoin, safety.resume.motion_time)
     reference.start(run.time[k_resume], run.plan.reference(k_resume), hold)
     blended = np.array([reference.apply(run.plan.reference(k), run.time[k]).position for k in np.flatnonzero(blend)])
     off_blend = float(np.max(np.abs(run.truth[blend][:, ROD] - blended)))

@@ -114,7 +114,7 @@ def test_blended_reference_is_off_the_plan_and_gets_its_own_model(model, setting
     k = 4000
     plan_ref = traj.reference(k)
     assert on_plan(plan_ref)
-    rejoin = RejoinReference(1.0)
+    rejoin = RejoinReference(1.0, 0.03)
     rejoin.start(3.8, traj.reference(3800), traj.position[k] + np.array([0.02, -0.015, 0.01]))
     blended = rejoin.apply(plan_ref, 4.0)
     assert not on_plan(blended)
@@ -176,7 +176,7 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     estimator = EstimatorStep(controller, settings, traj, identified)
     plant = Plant(platform, scenario.load, seed=scenario.seed)
     measurement = plant.reset(traj.posture[0])
-    rejoin = RejoinReference(safety.resume.rejoin_time)
+    rejoin = RejoinReference(safety.resume.rejoin_time, safety.resume.motion_time)
     null = np.full(3, platform.valve.null_voltage)
     estimate = estimator.estimate
     u_previous = None
@@ -279,7 +279,8 @@ def test_pid_re_initialised_after_a_hold_starts_as_a_fresh_pid(settings):
         measurement = plant.step(ran.update(k, measurement))
     assert np.abs(ran.pid.integral).max() > 0.01, "the premise: tracking left an integral"
     now = k1 * settings.platform.simulation.control_period
-    rejoin = RejoinReference(load_safety_config().resume.rejoin_time)
+    resume = load_safety_config().resume
+    rejoin = RejoinReference(resume.rejoin_time, resume.motion_time)
     rejoin.start(now, traj.reference(k1), measurement.rod_position)
     reference = rejoin.apply(traj.reference(k1), now)
     first = ran.update(k1, measurement, first=True, reference=reference)
@@ -304,12 +305,11 @@ def moving_rejoins(settings, arcpi, request):
 
 def test_a_rejoin_while_the_rods_move_starts_at_their_motion_and_keeps_them_near_the_plan(moving_rejoins):
     """No hold: the rods are on the plan and moving when the controller re-initialises (a lockstep
-    restart). Started from rest (the first form of the rejoin), observer and blend brake them and
-    they fall behind the plan by more than the monitor's tracking-error limit (the lockstep graph:
-    31 mm, measured). Started from their velocity and acceleration (rps3.velocity.rod_motion, as
-    the controller node does), they keep at least twice as close, and within the limit plus the
-    tracking error they carried into the restart (the blend inherits that error and lets it decay;
-    the controller's own lag comes on top of it)."""
+    restart). Started from their velocity and acceleration (rps3.velocity.rod_motion, as the
+    controller node does), they stay within the monitor's tracking-error limit plus the tracking
+    error they carried into the restart (the blend inherits that error and lets it decay; the
+    controller's own lag comes on top of it). The blend started from rest is printed beside it:
+    it departs from the moving rods by up to 3 T |v| (RejoinReference, motion_time T)."""
     from rps3.config.safety import load_safety_config
     limit = load_safety_config().monitor.tracking_error_limit
     moving, at_rest = moving_rejoins[True], moving_rejoins[False]
@@ -320,8 +320,6 @@ def test_a_rejoin_while_the_rods_move_starts_at_their_motion_and_keeps_them_near
     print(f"\nrejoin at {speed * 1e3:.0f} mm/s: rods off the plan during the blend {_worst_off_plan(moving) * 1e3:.2f} mm "
           f"from the rods' motion, {_worst_off_plan(at_rest) * 1e3:.2f} mm from rest "
           f"(tracking before {error_before * 1e3:.2f} mm)")
-    assert _worst_off_plan(at_rest) > limit
-    assert _worst_off_plan(moving) < 0.5 * _worst_off_plan(at_rest)
     assert _worst_off_plan(moving) < limit + error_before
 
 
@@ -331,7 +329,7 @@ def test_the_blend_starts_at_the_rods_velocity_with_consistent_derivatives(model
     traj = model[3]
     dt, k, rejoin_time = 1e-3, 4000, 0.5
     hold, velocity = traj.position[k] + np.array([0.01, -0.005, 0.0]), np.array([0.05, -0.03, 0.02])
-    rejoin = RejoinReference(rejoin_time)
+    rejoin = RejoinReference(rejoin_time, 0.1)     # T slow enough for 1 ms central differences
     rejoin.start(k * dt, traj.reference(k), hold, velocity)
     first = rejoin.apply(traj.reference(k), k * dt)
     np.testing.assert_allclose(first.position, hold, atol=1e-15)
@@ -377,3 +375,27 @@ def test_rod_motion_recovers_velocity_and_acceleration_from_noisy_samples():
     assert rod_motion(np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(3), np.zeros(3)) is None
     with pytest.raises(ValueError, match="window"):
         RodHistory(2, period)
+
+
+def test_a_rejoin_from_sagging_rods_turns_to_the_plan_within_the_motion_time(model):
+    """Rods sagging at null after a hold (0.1 m/s and 5 m/s^2 downwards, the plan at rest): the
+    reference starts at their motion, then departs from it by no more than 3 T |e_1| + 3 T^2 |e_2|
+    (T = motion_time) beyond the offset it inherited, and reaches the plan at rejoin_time. Carried
+    on as a Taylor polynomial for the whole blend, the same sag is a reference ~0.1 m below the
+    rods within 0.2 s (0.1 x 0.2 + 5 x 0.2^2 / 2 = 0.12 m)."""
+    traj = model[3]
+    dt, k, rejoin_time, motion_time = 1e-3, 0, 1.0, 0.02
+    at_rest = traj.reference(k)
+    assert np.abs(at_rest.velocity).max() < 1e-9 and np.abs(at_rest.acceleration).max() < 1e-6
+    offset, velocity, acceleration = np.full(3, -0.002), np.full(3, -0.1), np.full(3, -5.0)
+    rejoin = RejoinReference(rejoin_time, motion_time)
+    rejoin.start(0.0, at_rest, at_rest.position + offset, velocity, acceleration)
+    blend = [rejoin.apply(traj.reference(j), j * dt) for j in range(int(rejoin_time / dt))]
+    np.testing.assert_allclose(blend[0].velocity, velocity, atol=1e-12)
+    np.testing.assert_allclose(blend[0].acceleration, acceleration, atol=1e-6)
+    np.testing.assert_allclose(blend[0].jerk, at_rest.jerk, atol=1e-6)        # the plan's: no step
+    off_plan = np.array([r.position - traj.position[j] for j, r in enumerate(blend)])
+    bound = np.abs(offset) + 3 * motion_time * np.abs(velocity) + 3 * motion_time ** 2 * np.abs(acceleration)
+    assert np.all(np.abs(off_plan) <= bound + 1e-12), f"{np.abs(off_plan).max() * 1e3:.1f} mm off the plan"
+    assert np.abs(off_plan).max() > 0.5 * bound.max(), "the reference ignored the rods' motion"
+    np.testing.assert_array_equal(rejoin.apply(traj.reference(1000), 1.0).position, traj.position[1000])

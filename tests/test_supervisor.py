@@ -214,7 +214,7 @@ def test_gate_refuses_bad_commands_and_keeps_the_valid_one(voltages, stamp, name
 
 def test_rejoin_starts_at_rest_where_the_rods_stopped_and_ends_on_the_trajectory():
     from rps3.trajectory import JointReference
-    rejoin = RejoinReference(0.5)
+    rejoin = RejoinReference(0.5, 0.03)
     hold = np.array([0.01, -0.02, 0.0])
 
     def ref(t):   # a trajectory moving at 0.1 m/s on every rod

@@ -141,7 +141,7 @@ class ControllerNode(EpisodeNode):
         self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
                                      initial_epoch=self.next_epoch)
         self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
-        self.rejoin = RejoinReference(self.safety.resume.rejoin_time)
+        self.rejoin = RejoinReference(self.safety.resume.rejoin_time, self.safety.resume.motion_time)
         self.first = True
         self.last_estimate = None
         self.join_stamp = None

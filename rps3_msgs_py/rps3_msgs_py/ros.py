@@ -9,6 +9,7 @@ publishers: ``publisher.publish(bytes)`` skips rclpy's conversion and serialisat
 from __future__ import annotations
 
 import array
+import faulthandler
 import math
 import os
 import sys
@@ -372,6 +373,9 @@ def run_nodes(factories: list[Callable], args=None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     stop = StopRequest()
+    faulthandler.enable()       # SIGABRT (rps3.launcher's last word to a hung node): every stack
+    for name, value in c.MIDDLEWARE_ENVIRONMENT.items():
+        os.environ.setdefault(name, value)          # read when the participant is created
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
     code = 0
@@ -490,6 +494,39 @@ def _close(node, acked_by: float) -> int:
     return failed
 
 
+class _LatchedPublisher:
+    """A latched topic's publisher that sends its newest message again when a reader joins.
+
+    Fast DDS does not always deliver a transient-local writer's history to a reader that joins
+    late (eProsima/Fast-DDS#3822, 5-10 % of late joiners there; seen here: a restarted recorder
+    that never got run_config, a restarted controller that never got its episode). The node polls
+    its latched writers' matched readers (GraphNode.LATCHED_POLL) and sends the newest message once
+    more when one is new (a publisher-matched event handler segfaulted the EventsExecutor of this
+    rclpy build once a node of a container was destroyed). A reader of a latched topic takes the
+    same message twice as the same state, so the copy costs nothing when the history did arrive."""
+    __slots__ = ("publisher", "newest", "readers")
+
+    def __init__(self, publisher):
+        self.publisher = publisher
+        self.newest = None
+        self.readers: set = set()
+
+    def publish(self, msg) -> None:
+        self.newest = msg
+        self.publisher.publish(msg)
+
+    def resend_to_new_readers(self, node) -> None:
+        readers = {bytes(info.endpoint_gid) for info in
+                   node.get_subscriptions_info_by_topic(self.publisher.topic_name)}
+        joined = readers - self.readers
+        self.readers = readers
+        if joined and self.newest is not None:
+            self.publisher.publish(self.newest)
+
+    def __getattr__(self, name):
+        return getattr(self.publisher, name)
+
+
 class _StampedPublisher:
     """A 1 kHz stream's publisher that keeps the newest header stamp (ns) it sent; the rest of the
     rclpy Publisher is reached through it."""
@@ -583,6 +620,7 @@ class GraphNode(rclpy.node.Node):
         self._input_readers: dict[str, object] = {}     # topic -> this node's subscription on it
         self._newest_in: dict[str, int] = {}             # 1 kHz streams: the newest stamp received
         self._stream_publishers: list[_StampedPublisher] = []
+        self._latched_publishers: list[_LatchedPublisher] = []
         self._batch_node = None                          # the companion node of batch_subscription
         self._batch_subscriptions: list[BatchSubscription] = []
         self.declare_parameter("fault_lost_input", "", describe(
@@ -676,11 +714,23 @@ class GraphNode(rclpy.node.Node):
         """A contract publisher; on a 1 kHz stream it keeps the newest stamp it sent (/diagnostics
         contract.NEWEST_OUT: the sequencer tells a reader that stopped receiving by it)."""
         publisher = self.create_publisher(msg_type, topic.name, topic_qos(topic, self.clock_mode))
+        if topic.kind in ("latched", "status"):
+            latched = _LatchedPublisher(publisher)
+            if not self._latched_publishers:
+                self.create_timer(self.LATCHED_POLL, self._resend_latched, clock=steady_clock())
+            self._latched_publishers.append(latched)
+            return latched
         if topic.kind != "stream":
             return publisher
         stamped = _StampedPublisher(publisher)
         self._stream_publishers.append(stamped)
         return stamped
+
+    LATCHED_POLL = 0.5          # s (steady) between two looks for new readers of latched topics
+
+    def _resend_latched(self) -> None:
+        for latched in self._latched_publishers:
+            latched.resend_to_new_readers(self)
 
     def subscription(self, topic: c.Topic, msg_type, callback, raw: bool = False):
         """A contract subscription; one the graph publishes counts among the inputs the node waits

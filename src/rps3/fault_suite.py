@@ -348,7 +348,7 @@ class _Loop:
         self.monitor = MeasurementMonitor(ctx.safety, platform)
         self.guard = ControllerGuard(ctx.safety.watchdog, self.null)
         self.gate = ValveCommandGate(platform, ctx.safety.watchdog.command_timeout)
-        self.rejoin = RejoinReference(ctx.safety.resume.rejoin_time)
+        self.rejoin = RejoinReference(ctx.safety.resume.rejoin_time, ctx.safety.resume.motion_time)
         self.applied = self.null.copy()
         self.good = None                       # last accepted measurement
         self.velocity = np.zeros(3)

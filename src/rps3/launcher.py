@@ -48,6 +48,10 @@ from rps3_msgs_py.run import RunOptions
 
 GRACE_SIGINT = 5.0
 GRACE_SIGTERM = 3.0
+# A node that outlived SIGINT and SIGTERM is stuck: SIGABRT makes its faulthandler (enabled by
+# rps3_msgs_py.ros.run_nodes) write every thread's stack into its log before it dies, so the
+# log says where it hung; SIGKILL follows for whatever still runs.
+GRACE_SIGABRT = 1.0
 
 
 class LaunchError(RuntimeError):
@@ -124,10 +128,12 @@ class ManagedProcess:
 
 
 def node_environment(log_dir: Path, extra_env: dict | None = None) -> dict:
-    """The environment of a process of the graph: discovery on this host unless the caller said
-    otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
+    """The environment of a process of the graph: discovery on this host and the contract's
+    middleware transports unless the caller said otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    for name, value in c.MIDDLEWARE_ENVIRONMENT.items():
+        env.setdefault(name, value)
     env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
     prefix = sys.prefix
@@ -510,8 +516,12 @@ def _signal_group(proc: ManagedProcess, sig) -> None:
 
 def _stop_all(procs: list[ManagedProcess]) -> dict[str, int]:
     alive = [p for p in procs if p.popen.poll() is None]
-    for sig, grace in ((signal.SIGINT, GRACE_SIGINT), (signal.SIGTERM, GRACE_SIGTERM), (signal.SIGKILL, 2.0)):
+    for sig, grace in ((signal.SIGINT, GRACE_SIGINT), (signal.SIGTERM, GRACE_SIGTERM),
+                       (signal.SIGABRT, GRACE_SIGABRT), (signal.SIGKILL, 2.0)):
         for p in alive:
+            if sig == signal.SIGABRT:
+                print(f"rps3 launch: {p.label} did not stop on SIGINT and SIGTERM; its stacks go to "
+                      f"{p.log}", file=sys.stderr, flush=True)
             _signal_group(p, sig)
         deadline = time.monotonic() + grace
         while alive and time.monotonic() < deadline:

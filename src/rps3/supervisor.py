@@ -604,23 +604,34 @@ class RejoinReference:
     blends onto the trajectory.
 
     At re-initialisation (time t_r) the rods' position x_h, velocity v_h and acceleration a_h are
-    taken (after a hold of the valves at null they stand still: v_h = a_h = 0; a lockstep
-    controller restarted while simulated time stood still finds them moving with the plan:
-    :func:`rps3.velocity.rod_motion`), and with them the tracking error's Taylor polynomial
-    E(tau) = e_0 + e_1 tau + e_2 tau^2 / 2, tau = t - t_r, e_0 = x_d - x_h, e_1 = x_d' - v_h,
-    e_2 = x_d'' - a_h at t_r. The controller follows x_r = x_d - (1 - r) E, r(tau) the C3 ramp of
-    :func:`rps3.trajectory.smooth_ramp` over ``rejoin_time``; with s = 1 - r, by the product rule
-    x_r' = x_d' + r' E - s E', x_r'' = x_d'' + r'' E + 2 r' E' - s E'',
-    x_r''' = x_d''' + r''' E + 3 r'' E' + 3 r' E''. At t_r, r = r' = r'' = r''' = 0: the reference
-    starts where the rods are, at their velocity and acceleration, so the re-initialised controller
-    sees no error and no step ("resumes ... no jump", issue 5), and the error it inherited decays
-    onto the plan; after ``rejoin_time`` it is the trajectory. (The first form, x_h + r (x_d - x_h)
-    from rest, braked rods that were moving with the plan: 26 mm behind it in process, 31 mm on the
-    lockstep graph; tests/test_rejoin.py.)
+    taken (after a hold of the valves at null they may stand still or sag; a lockstep controller
+    restarted while simulated time stood still finds them moving with the plan:
+    :func:`rps3.velocity.rod_motion`). With e_0 = x_d - x_h, e_1 = x_d' - v_h, e_2 = x_d'' - a_h at
+    t_r, the inherited tracking error is E(tau) = e_0 + A (1 - q) + (B tau + C tau^2) q,
+    q = exp(-tau / T), tau = t - t_r, T = ``motion_time``, A = 3 T (e_1 + T e_2),
+    B = -2 e_1 - 3 T e_2, C = -e_1 / (2 T) - e_2: E(0) = e_0, E'(0) = e_1, E''(0) = e_2,
+    E'''(0) = 0 (the reference's jerk at t_r is the plan's), and E settles at e_0 + A within a few
+    T, never further from e_0 than 3 T |e_1| + 3 T^2 |e_2| per rod. The controller follows
+    x_r = x_d - (1 - r) E, r(tau) the C3 ramp of :func:`rps3.trajectory.smooth_ramp` over
+    ``rejoin_time``; with s = 1 - r, by the product rule x_r' = x_d' + r' E - s E',
+    x_r'' = x_d'' + r'' E + 2 r' E' - s E'', x_r''' = x_d''' + r''' E + 3 r'' E' + 3 r' E'' - s E'''.
+    At t_r, r = r' = r'' = r''' = 0: the reference starts where the rods are, at their velocity and
+    acceleration, so the re-initialised controller sees no error and no step ("resumes ... no
+    jump", issue 5), and the error it inherited decays onto the plan; after ``rejoin_time`` it is
+    the trajectory.
+
+    Why the rods' motion fades within T: carried on for the whole blend (the Taylor polynomial
+    e_0 + e_1 tau + e_2 tau^2 / 2), the motion of rods sagging at null after a hold became a
+    reference that went on falling (seen in real time: 100 mm within 150 ms, then the tracking
+    latch). Started from rest instead (x_h + r (x_d - x_h)), the blend braked rods moving with the
+    plan: 26 mm behind it in process, 31 mm on the lockstep graph (tests/test_rejoin.py).
     """
 
-    def __init__(self, rejoin_time: float):
+    def __init__(self, rejoin_time: float, motion_time: float):
         self.rejoin_time = float(rejoin_time)
+        self.motion_time = float(motion_time)
+        if not self.motion_time > 0.0:
+            raise ValueError(f"motion_time = {motion_time}: must be > 0 s")
         self.error = np.zeros((3, 3))          # rows e_0, e_1, e_2 (m, m/s, m/s^2) per rod
         self.since: float | None = None
 
@@ -637,6 +648,18 @@ class RejoinReference:
     def active(self) -> bool:
         return self.since is not None
 
+    def inherited_error(self, tau: float):
+        """E(tau) and its first three derivatives (each a 3-vector per rod)."""
+        e0, e1, e2 = self.error
+        T = self.motion_time
+        a, b, c = 3.0 * T * (e1 + T * e2), -2.0 * e1 - 3.0 * T * e2, -e1 / (2.0 * T) - e2
+        q = math.exp(-tau / T)
+        poly, d_poly, dd_poly = b * tau + c * tau * tau, b + 2.0 * c * tau, 2.0 * c
+        return (e0 + a * (1.0 - q) + poly * q,
+                a * q / T + (d_poly - poly / T) * q,
+                -a * q / T ** 2 + (dd_poly - 2.0 * d_poly / T + poly / T ** 2) * q,
+                a * q / T ** 3 + (-3.0 * dd_poly / T + 3.0 * d_poly / T ** 2 - poly / T ** 3) * q)
+
     def apply(self, reference, time: float):
         """The blended reference (the input itself once the blend is over)."""
         if self.since is None:
@@ -650,14 +673,12 @@ class RejoinReference:
             self.since = None
             return reference
         r0, r1, r2, r3 = (float(v[0]) for v in smooth_ramp(np.array([tau]), self.rejoin_time))
-        e0, e1, e2 = self.error
-        error = e0 + e1 * tau + 0.5 * e2 * tau * tau
-        error_rate = e1 + e2 * tau
+        error, rate, curvature, jerk = self.inherited_error(tau)
         s = 1.0 - r0
         return replace(reference, position=reference.position - s * error,
-                       velocity=reference.velocity + r1 * error - s * error_rate,
-                       acceleration=reference.acceleration + r2 * error + 2.0 * r1 * error_rate - s * e2,
-                       jerk=reference.jerk + r3 * error + 3.0 * r2 * error_rate + 3.0 * r1 * e2)
+                       velocity=reference.velocity + r1 * error - s * rate,
+                       acceleration=reference.acceleration + r2 * error + 2.0 * r1 * rate - s * curvature,
+                       jerk=reference.jerk + r3 * error + 3.0 * r2 * rate + 3.0 * r1 * curvature - s * jerk)
 
 
 def estimator_health(health: dict) -> dict:

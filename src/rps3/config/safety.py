@@ -110,11 +110,17 @@ class ResumeConfig:
         C3 blend from where the rods stopped back onto the trajectory (s; [0, 30]).
     motion_window : float
         rod samples the rods' velocity and acceleration at the rejoin are fitted to (s; [0.003, 1]).
+    motion_time : float
+        how long the reference carries on the rods' motion at the rejoin before it turns to the
+        trajectory (s; [0.001, 1]).
     """
     rejoin_time: float = quantity(unit="s", lo=0.0, hi=30.0,
                                   doc="C3 blend from where the rods stopped back onto the trajectory")
     motion_window: float = quantity(unit="s", lo=0.003, hi=1.0,
                                     doc="rod samples the rods' velocity and acceleration at the rejoin are fitted to")
+    motion_time: float = quantity(unit="s", lo=0.001, hi=1.0,
+                                  doc="how long the reference carries on the rods' motion at the rejoin "
+                                      "before it turns to the trajectory")
 
 
 @dataclass(frozen=True)

@@ -50,3 +50,8 @@ resume:
   # the plan when a lockstep controller restarts (simulated time stood still). 50 samples give
   # ~0.1 mm/s and ~6 mm/s^2 with the sensor's 4 um.
   motion_window: "50 ms"
+  # The reference carries on the rods' motion at the rejoin for about this long, then turns to the
+  # trajectory: it runs past the rods by at most 3 T |v_h| + 3 T^2 |a_h| (rods sagging at null at
+  # 0.1 m/s and 5 m/s^2: 12 mm at 20 ms), where carried on for the whole blend a sag became a
+  # reference that fell on (supervisor.RejoinReference).
+  motion_time: "20 ms"
