@@ -140,6 +140,7 @@ class ControllerNode(EpisodeNode):
         inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
         self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
                                      initial_epoch=self.next_epoch)
+        self.holds_logged = 0
         self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
         self.rejoin = RejoinReference(self.safety.resume.rejoin_time, self.safety.resume.motion_time)
         self.first = True
@@ -273,6 +274,10 @@ class ControllerNode(EpisodeNode):
         if plant_hold:
             hold = f"{hold}; {plant_hold}" if hold else plant_hold
         decision = self.guarded(stamp, want is not None, hold)
+        if self.guard.holds != self.holds_logged:       # it went from acting to holding null
+            self.holds_logged = self.guard.holds
+            self.get_logger().warning(f"holding null from sample {self.k}: {self.guard.reason}",
+                                      throttle_duration_sec=1.0)
         u = None
         if decision.act:
             velocity = None

@@ -161,6 +161,7 @@ class PlantNode(ros.GraphNode):
         from rps3.plant import Plant
         plant = Plant(self.settings.platform, episode.load, seed=episode.seed)   # refused first:
         measurement = plant.reset(np.asarray(episode.initial_posture, float))   # an unknown load
+        plant.warm_up()
         with self.lock:
             self.episode = episode
             self.plant, self.measurement = plant, measurement

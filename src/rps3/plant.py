@@ -310,6 +310,16 @@ class Plant:
         self._measurement = self._read()
         return self._measurement
 
+    def warm_up(self) -> None:
+        """One period on copies of this plant's state, so that numba loads the plant's kernel now
+        (10-20 ms here) and not in the first period of a real-time episode, whose loop then missed
+        its first deadlines with the valves held at the first command. The copies are of the
+        arrays the kernel writes; it reads this plant's own constants, whose types pick the
+        kernel's compiled version (a deep copy of the whole plant picked another)."""
+        w, st, model = self._work, self.state, self.model
+        kern.advance(st.x.copy(), self._command.copy(), model.constants, st.environment.copy(),
+                     model.substeps, *(a.copy() for a in (w.stages, w.rot, w.arm, w.direction, w.legs, w.kkt)))
+
     def measure(self) -> Measurement:
         """The latest measurement (drawn once per control period; repeated calls return the same)."""
         return self._measurement
