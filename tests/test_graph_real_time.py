@@ -37,9 +37,6 @@ def pid_run(tmp_path_factory):
     return _run(tmp_path_factory, ["PID"], duration=8.0)
 
 
-# Not yet met on this 2-core machine (docs/real-time.md, "Where it stands"): run with
-# ./run-tests -m real_time_target. The default run deselects it (pyproject.toml).
-@pytest.mark.real_time_target
 def test_the_protocol_completes_and_arcpi_tracks_on_the_wall_clock(real_time_run):
     from rps3.commands.analyze import analyze_bag
     run, outcome = real_time_run

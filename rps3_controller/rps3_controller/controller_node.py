@@ -274,7 +274,7 @@ class ControllerNode(EpisodeNode):
         if plant_hold:
             hold = f"{hold}; {plant_hold}" if hold else plant_hold
         decision = self.guarded(stamp, want is not None, hold)
-        if self.guard.holds != self.holds_logged:       # it went from acting to holding null
+        if not decision.act and self.guard.holds != self.holds_logged:     # it began holding null
             self.holds_logged = self.guard.holds
             self.get_logger().warning(f"holding null from sample {self.k}: {self.guard.reason}",
                                       throttle_duration_sec=1.0)

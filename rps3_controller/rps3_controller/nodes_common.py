@@ -312,7 +312,9 @@ class EpisodeNode(ros.GraphNode):
         self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
         self.configure(episode)
         if self.clock_mode != "lockstep":
+            from rps3.scheduling import settle_memory
             self.warm_up()
+            settle_memory()
         self.took_episode(episode.index)
         self.advance()
 

@@ -103,6 +103,7 @@ class PlantNode(ros.GraphNode):
         from rps3.supervisor import HostStalls
         self.host_stalls = HostStalls(self.settings.platform.simulation.control_period)
         self.watchdog_trips = 0
+        self.commanded = False          # a valid command of the episode in force has come
         self.trips_after_stall = 0
         self.estops = 0
 
@@ -162,6 +163,9 @@ class PlantNode(ros.GraphNode):
         plant = Plant(self.settings.platform, episode.load, seed=episode.seed)   # refused first:
         measurement = plant.reset(np.asarray(episode.initial_posture, float))   # an unknown load
         plant.warm_up()
+        if self.clock_mode != "lockstep":
+            from rps3.scheduling import settle_memory
+            settle_memory()
         with self.lock:
             self.episode = episode
             self.plant, self.measurement = plant, measurement
@@ -173,6 +177,7 @@ class PlantNode(ros.GraphNode):
             self.k = 0
             self.command[:] = self.null_voltage
             self.waiting_for_gate = True
+            self.commanded = False               # no valid command of this episode yet
         truth = self.plant.true_parameters()
         self.pub_true_params.publish(String(data=json.dumps(
             {"episode": episode.index, "load": episode.load, **_jsonable(truth)}, sort_keys=True)))
@@ -297,6 +302,7 @@ class PlantNode(ros.GraphNode):
             if not self.gate.receive(now, msg.effort, msg.stamp * 1e-9, epoch, msg.name):
                 self.log_refusal()
                 return                           # never applied; lockstep waits for a valid one
+            self.commanded = True
             if not lockstep:
                 return                           # held by the gate until the next valid command
             if self.k >= episode.samples - 1:
@@ -325,7 +331,9 @@ class PlantNode(ros.GraphNode):
         status = GateStatus.of(self.gate.guard, now, stamp_ns)
         if status.change_key != self.gate_key:
             self.gate_key = status.change_key
-            if status.holding and status.reason == GATE_WATCHDOG and stamp_ns:
+            # a trip is a command stream that stopped: not the wait for an episode's first command
+            tripped = status.holding and status.reason == GATE_WATCHDOG and self.commanded
+            if tripped:
                 self.watchdog_trips += 1
                 stall = self.host_stalls.explaining(time.monotonic(), self.gate.guard.watchdog.timeout)
                 if stall is not None:
@@ -333,7 +341,7 @@ class PlantNode(ros.GraphNode):
                     status = replace(status, message=f"{status.message}, after a host stall of "
                                                      f"{stall * 1e3:.0f} ms (this plant's own loop)")
             self.pub_gate.publish(String(data=status.to_json()))
-            if status.holding and stamp_ns:
+            if status.holding and (tripped or status.reason != GATE_WATCHDOG) and stamp_ns:
                 self.get_logger().warning(f"valves held at null ({status.reason}): {status.message}",
                                           throttle_duration_sec=1.0)
 
