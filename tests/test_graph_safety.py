@@ -91,7 +91,11 @@ class FakeController:
         backwards = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp - 50 * c.CONTROL_PERIOD_NS,
                                             [9.5] * 3, self.epoch)
         no_epoch = ros.fill_valve_voltages(JointState(name=list(c.VALVE_NAMES)), stamp, [9.5] * 3)
-        return bad + [unknown, backwards, no_epoch]
+        # ahead of the plant's newest sample: applied, one would lock the genuine commands out as
+        # "going backwards" until the plant's clock caught up with it (3 s: 3 s of lock-out)
+        ahead = [ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp + lead, [9.5] * 3, self.epoch)
+                 for lead in (2 * c.CONTROL_PERIOD_NS, 3000 * c.CONTROL_PERIOD_NS)]
+        return bad + [unknown, backwards, no_epoch] + ahead
 
     def on_truth(self, raw):
         view = cdr.JointStateView(raw)

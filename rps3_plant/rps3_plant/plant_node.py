@@ -282,6 +282,10 @@ class PlantNode(ros.GraphNode):
             self.timing["command_ns"].setdefault(k, arrival)
         lockstep = self.clock_mode == "lockstep"
         with self.lock:
+            if k > self.k:                       # a command answers a sample already published
+                self.refuse(InputRejected("valve_voltages.header.stamp",
+                                          f"command for sample {k} is ahead of the plant's sample {self.k}"))
+                return
             if lockstep and (k != self.k or self.waiting_for_gate):
                 return                           # a duplicate or a replay of an older sample
             try:

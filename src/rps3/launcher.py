@@ -17,7 +17,8 @@ AMENT_PREFIX_PATH), in its own session / process group, with
   restarted estimator resumes from (rps3_controller.estimator_node; cleared when a run starts).
 
 Shutdown (end of run, Ctrl-C, SIGTERM, or a node that died): SIGINT to every process group at
-once, then SIGTERM, then SIGKILL, with a grace period each. The recorder writes what is still
+once, then SIGTERM, SIGABRT (a hung node's stacks go to its log) and SIGKILL, with a grace
+period each. The recorder writes what is still
 queued for it (the plant's samples stop within 0.1 s of the SIGINT) before it closes the bag
 (index, metadata.yaml); at the end of a run it has reported that it holds the run's last command
 before any of this starts.

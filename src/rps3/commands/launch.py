@@ -7,12 +7,12 @@ analyses the bag exactly as ``rps3 analyze`` does (Tables 3/4, tables.json, figu
 
 Clocks: ``--clock lockstep`` (default; repeatable, equal to ``rps3 experiment`` for the same
 seed) or ``--clock real_time`` (the plant on the wall clock at 1 kHz, holding the last command).
-Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, then SIGKILL per process
+Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, SIGABRT and SIGKILL per process
 group) and still leaves a readable bag.
 
 Processes: every node its own process (the default), or ``--layout composed``: every node of a
 platform in one container process (rps3_msgs_py.container; same topics, bag and tables; in
-lockstep about 3x faster on a 2-core VM, README "Graph timing"; a crash takes the whole
+lockstep about 3x faster on a 2-core VM, docs/benchmarks.md; a crash takes the whole
 container), or ``--layout plant-apart``: the plant alone, the rest in one container (the best
 real-time figures here). Any other grouping: ``containers`` in ``--graph-config``.
 
