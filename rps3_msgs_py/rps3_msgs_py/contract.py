@@ -208,15 +208,6 @@ EPOCH_PREFIX = "epoch:"
 # parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
 SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
 
-# The middleware's transports, set by every node process unless the user's environment says
-# otherwise. Fast DDS 2.14 (Jazzy's) shares memory between processes on one host by default, and
-# a process restarted after a SIGKILL can stay deaf on that transport (eProsima/Fast-DDS#5053,
-# #5469), the restart a real platform needs. Over UDP on loopback the real-time graph answered
-# as many commands within the period (bench graph, one run each: 92.7 % against 87.7 % with shared
-# memory, CPU 57 % against 63 %). A reader of another process (ros2 topic echo) still matches:
-# every Fast DDS participant speaks UDP.
-MIDDLEWARE_ENVIRONMENT = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
-
 
 class Status:
     """First words of the status lines nodes print on stdout for their supervisor (rps3.launcher

@@ -374,8 +374,6 @@ def run_nodes(factories: list[Callable], args=None) -> int:
 
     stop = StopRequest()
     faulthandler.enable()       # SIGABRT (rps3.launcher's last word to a hung node): every stack
-    for name, value in c.MIDDLEWARE_ENVIRONMENT.items():
-        os.environ.setdefault(name, value)          # read when the participant is created
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
     code = 0
@@ -501,8 +499,8 @@ class _LatchedPublisher:
     late (eProsima/Fast-DDS#3822, 5-10 % of late joiners there; seen here: a restarted recorder
     that never got run_config, a restarted controller that never got its episode). The node polls
     its latched writers' matched readers (GraphNode.LATCHED_POLL) and sends the newest message once
-    more when one is new (a publisher-matched event handler segfaulted the EventsExecutor of this
-    rclpy build once a node of a container was destroyed). A reader of a latched topic takes the
+    more when one is new (with a publisher-matched event handler instead, a container died of a
+    segmentation fault in this rclpy build's EventsExecutor once one of its nodes was destroyed). A reader of a latched topic takes the
     same message twice as the same state, so the copy costs nothing when the history did arrive."""
     __slots__ = ("publisher", "newest", "readers")
 

@@ -129,12 +129,10 @@ class ManagedProcess:
 
 
 def node_environment(log_dir: Path, extra_env: dict | None = None) -> dict:
-    """The environment of a process of the graph: discovery on this host and the contract's
-    middleware transports unless the caller said otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
+    """The environment of a process of the graph: discovery on this host unless the caller said
+    otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    for name, value in c.MIDDLEWARE_ENVIRONMENT.items():
-        env.setdefault(name, value)
     env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
     prefix = sys.prefix
