@@ -68,14 +68,25 @@ def apply_niceness(niceness: int, middleware: int | None = None) -> str:
     return f"nice {niceness} (main thread), {middleware} (its {len(threads) - 1} other threads)"
 
 
+# s: how long a thread that wants the GIL waits before the holder is asked to drop it (Python's
+# default: 5 ms, five periods).
+GIL_SWITCH_INTERVAL = 1e-4
+
+
 def real_time_thread(priority: int) -> str:
     """Put the calling thread under SCHED_FIFO at ``priority`` (1-99), as ros2_control runs its
     control loop: it then runs whenever it is ready, ahead of every time-shared thread. Only for a
     thread that sleeps every period (the plant's or a driver's 1 kHz loop): the rejected case above
-    was whole processes whose middleware waits spin. Returns '' or why the OS refused."""
+    was whole processes whose middleware waits spin. Returns '' or why the OS refused.
+
+    The process's switch interval drops to GIL_SWITCH_INTERVAL: the CPU is not all a Python
+    thread needs, and a FIFO thread that wakes while another thread of its process holds the GIL
+    (the plant's executor, serving a timer) would otherwise wait up to 5 ms for it."""
     if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
         raise ValueError(f"priority = {priority!r}: must be an integer in 1..99")
+    import sys
     import threading
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     try:
         os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
