@@ -13,8 +13,8 @@ group) and still leaves a readable bag.
 Processes: every node its own process (the default), or ``--layout composed``: every node of a
 platform in one container process (rps3_msgs_py.container; same topics, bag and tables; in
 lockstep about 3x faster on a 2-core VM, docs/benchmarks.md; a crash takes the whole
-container), or ``--layout plant-apart``: the plant alone, the rest in one container (the best
-real-time figures here). Any other grouping: ``containers`` in ``--graph-config``.
+container), or ``--layout plant-apart``: the plant alone, the rest in one container. In real
+time a process per node does best here (docs/real-time.md). Any other grouping: ``containers`` in ``--graph-config``.
 
 ``--fault-scenario NAME|YAML`` (issue 5) has the plant node apply a fault scenario of
 ``rps3 faults`` (src/rps3/config/faults/) in every tracking episode, times from the episode's
