@@ -48,6 +48,7 @@ class FakeController:
         self.last_sent = None                     # (stamp ns, wall s) of the last good command
         self.truth: list[tuple[int, np.ndarray]] = []
         self.diagnostics: dict = {}
+        self.status = (None, "")                  # the plant's /diagnostics level and message
         self.pub = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, ros.topic_qos(c.VALVE_VOLTAGES, "real_time"))
         self.msg = ros.named_state(c.VALVE_NAMES)
         self.pub_episode = node.create_publisher(String, c.EPISODE.name, ros.topic_qos(c.EPISODE, "real_time"))
@@ -108,6 +109,7 @@ class FakeController:
             if status.name.endswith("/plant"):
                 with self.lock:
                     self.diagnostics = {kv.key: kv.value for kv in status.values}
+                    self.status = (status.level, status.message)
 
     def set(self, **changes):
         with self.lock:
@@ -267,6 +269,26 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
         resumed = fake.now_stamp()
         _wait(lambda: _settled(fake.spools_since(resumed), GOOD) is not None, 5, "resume after the topic's e-stop")
     assert proc.poll() is None, (logs / "plant.log").read_text()[-2000:]
+
+
+def test_a_second_writer_on_valve_voltages_is_an_error_on_diagnostics_within_a_second(plant):
+    """Any process of the host can publish well-formed commands: the plant says ERROR on
+    /diagnostics, naming the count of writers, while a second one is there (checked at each
+    report: within diagnostics_period of its discovery), and no ERROR once it is gone."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import JointState
+    from rps3_msgs_py import ros
+    proc, node, fake, logs = plant
+    _wait(lambda: fake.diagnostics.get("valves.writers") == "1", 10, "the plant sees the fake controller")
+    assert fake.status[0] != DiagnosticStatus.ERROR, fake.status
+    intruder = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, ros.topic_qos(c.VALVE_VOLTAGES, "real_time"))
+    appeared = time.monotonic()
+    _wait(lambda: fake.status[0] == DiagnosticStatus.ERROR, 5, "ERROR for a second writer")
+    print(f"\nsecond writer reported after {time.monotonic() - appeared:.2f} s: {fake.status[1]}")
+    assert "2 writers on valve_voltages" in fake.status[1] and fake.diagnostics["valves.writers"] == "2"
+    node.destroy_publisher(intruder)
+    _wait(lambda: fake.status[0] != DiagnosticStatus.ERROR, 10, "no ERROR once the second writer is gone")
+    assert proc.poll() is None
 
 
 def test_a_parameter_set_outside_its_declared_range_is_refused(plant):

@@ -700,13 +700,22 @@ class GraphNode(rclpy.node.Node):
                   "scheduling": self.scheduling,
                   "inputs_without_publishers": ", ".join(self.missing_inputs or []) or "-",
                   **self.stream_stamps(), **self.diagnostic_values()}
-        status = DiagnosticStatus(level=DiagnosticStatus.OK if not self.rejected else DiagnosticStatus.WARN,
-                                  name=self.get_fully_qualified_name(), hardware_id="rps3",
-                                  message="ok" if not self.rejected else f"{self.rejected} messages refused",
-                                  values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        errors = self.diagnostic_errors()
+        if errors:
+            level, message = DiagnosticStatus.ERROR, "; ".join(errors)
+        elif self.rejected:
+            level, message = DiagnosticStatus.WARN, f"{self.rejected} messages refused"
+        else:
+            level, message = DiagnosticStatus.OK, "ok"
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), hardware_id="rps3",
+                                  message=message, values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(array)
+
+    def diagnostic_errors(self) -> list[str]:
+        """What makes this node's /diagnostics status ERROR now (none by default)."""
+        return []
 
     def publisher(self, topic: c.Topic, msg_type):
         """A contract publisher; on a 1 kHz stream it keeps the newest stamp it sent (/diagnostics

@@ -370,6 +370,7 @@ class PlantNode(ros.GraphNode):
             gate = self.gate.health(now)
             m = getattr(self, "measurement", None)
         out = {"episode": -1 if e is None else e.index, "sample": self.k,
+               "valves.writers": self.count_publishers(self.resolve_topic_name(c.VALVE_VOLTAGES.name)),
                "missed_deadlines": self.timing["missed"], "estops": self.estops,
                "watchdog_trips": self.watchdog_trips,
                "watchdog_trips_after_a_host_stall": self.trips_after_stall}
@@ -385,6 +386,16 @@ class PlantNode(ros.GraphNode):
             out["pressure_max"] = f"{p.max() / 1e5:.3f} bar"
             out["supply_pressure"] = f"{m.supply_pressure / 1e5:.3f} bar"
         return out
+
+    def diagnostic_errors(self) -> list[str]:
+        """More than one writer on valve_voltages: only the controller may command the valves, and
+        any process of the host can publish well-formed commands (docs/design.md, threat model)."""
+        writers = self.count_publishers(self.resolve_topic_name(c.VALVE_VOLTAGES.name))
+        if writers <= 1:
+            return []
+        error = f"{writers} writers on valve_voltages (one controller expected): another process may be commanding the valves"
+        self.get_logger().error(error, throttle_duration_sec=5.0)
+        return [error]
 
     def publish_status(self, done: bool) -> None:
         e = self.episode
