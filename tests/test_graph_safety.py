@@ -308,12 +308,19 @@ def test_a_parameter_set_outside_its_declared_range_is_refused(plant):
         return getter.call(GetParameters.Request(names=["status_every"]), timeout_sec=5).values[0].integer_value
 
     before = status_every()
-    for bad in (0, -5, 100001):                   # declared range 1..100000
+    # declared range 1..250: from the trajectory's lead of 300 samples (real time) on, it would run
+    # out of desired between two reports (lockstep: 1000, the loop stalled)
+    for bad in (0, -5, 300, 1000, 100001):
         result = set_status_every(bad)
         assert not result.successful and result.reason, bad
         assert status_every() == before
     assert set_status_every(250).successful
     assert status_every() == 250
+    # the plant owns the clock: use_sim_time is refused, saying why
+    request = SetParameters.Request(parameters=[ParameterMsg(
+        name="use_sim_time", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=True))])
+    result = setter.call(request, timeout_sec=5).results[0]
+    assert not result.successful and "owns the clock" in result.reason, result.reason
     # a read-only parameter is refused whatever the value
     request = SetParameters.Request(parameters=[ParameterMsg(
         name="clock_every", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=5))])

@@ -58,6 +58,10 @@ from rps3_msgs_py.run import settings_of
 
 
 REAL_TIME_SUMMARY = "plant: real time:"      # the launcher repeats this line of the log
+# Below the trajectory node's leads (lockstep 1000, real time 300 samples): see status_every.
+STATUS_EVERY_MAX = 250
+OWN_CLOCK = ("use_sim_time = true: the plant owns the clock (/clock in lockstep, the wall clock in "
+             "real time) and cannot run on a clock it publishes itself")
 
 
 class PlantNode(ros.GraphNode):
@@ -70,7 +74,10 @@ class PlantNode(ros.GraphNode):
             "1 kHz streams carry their exact sample time in their stamps", 1, 1000, integer=True))
         self.declare_parameter("status_every", 100, ros.describe(
             "episode_status every this many samples (settable at run time; rclpy refuses a value "
-            "outside the range)", 1, 100000, integer=True, read_only=False))
+            "outside the range). The trajectory node tops desired up on each episode_status and "
+            f"runs dry after its lead: above {STATUS_EVERY_MAX} the controller would wait for "
+            "desired and the loop stall (lockstep) or hold (real time)",
+            1, STATUS_EVERY_MAX, integer=True, read_only=False))
         self.declare_parameter("timing_log", "", ros.describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
         self.declare_parameter("fault_scenario", "", ros.describe(
@@ -86,6 +93,9 @@ class PlantNode(ros.GraphNode):
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
         self.status_every = self.get_parameter("status_every").value
+        if self.get_parameter("use_sim_time").value:
+            raise ValueError(OWN_CLOCK)
+        self.add_on_set_parameters_callback(self.refuse_own_clock)
         self.add_post_set_parameters_callback(self.on_parameters_set)
         self.settings = settings_of(self.options, self.configuration)
         valve = self.settings.platform.valve
@@ -222,6 +232,13 @@ class PlantNode(ros.GraphNode):
         if self.timing_log:
             self.timing["k"].append(self.k)
             self.timing["publish_ns"].append(time.time_ns())
+
+    def refuse_own_clock(self, parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        for parameter in parameters:
+            if parameter.name == "use_sim_time" and parameter.value:
+                return SetParametersResult(successful=False, reason=OWN_CLOCK)
+        return SetParametersResult(successful=True)
 
     def on_parameters_set(self, parameters) -> None:
         for parameter in parameters:          # only in-range values get here (descriptor ranges)
