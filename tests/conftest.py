@@ -12,3 +12,6 @@ import tempfile
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="rps3-test-roslog-"))
+# a node started without command_key_file makes its key under ROS_HOME (rps3.authentication):
+# the tests' keys stay out of the user's ~/.ros
+os.environ.setdefault("ROS_HOME", tempfile.mkdtemp(prefix="rps3-test-roshome-"))

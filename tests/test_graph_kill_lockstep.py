@@ -252,7 +252,7 @@ class _JoiningController:
 
     def acknowledge(self, epoch: int, k: int) -> None:
         from rps3.supervisor import GateStatus
-        self.node.on_valve_gate(self.String(data=GateStatus("passing", "", epoch, self.episode.stamp_ns(k)).to_json()))
+        self.node.on_valve_gate(self.String(data=GateStatus("passing", "", epoch, self.episode.stamp_ns(k)).to_json(self.node.key)))
 
     def close(self) -> None:
         import rclpy

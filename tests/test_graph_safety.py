@@ -30,13 +30,14 @@ SPOOL = [c.GROUND_TRUTH_NAMES.index(f"spool_position_{i + 1}") for i in range(3)
 class FakeController:
     """Answers joint_states(k) with valve_voltages(k) from a thread of the test process."""
 
-    def __init__(self, node):
+    def __init__(self, node, key):
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
         from diagnostic_msgs.msg import DiagnosticArray
         from rps3_msgs_py import ros
         self.ros = ros
         self.node = node
+        self.key = key                            # the plant's (rps3.authentication): seals every command
         self.lock = threading.Lock()
         self.latest_stamp = None
         self.sending = False
@@ -77,7 +78,7 @@ class FakeController:
             kinds = self.garbage_messages(stamp)
             self.pub.publish(kinds[(k // 2) % len(kinds)])
             return
-        self.pub.publish(self.ros.fill_valve_voltages(self.msg, stamp, u, epoch))
+        self.pub.publish(self.ros.fill_valve_voltages(self.msg, stamp, u, epoch, self.key))
         with self.lock:
             self.last_sent = (stamp, time.monotonic())
 
@@ -85,18 +86,27 @@ class FakeController:
         from sensor_msgs.msg import JointState
         ros = self.ros
         bad = []
-        for values in ([np.nan, 9.5, 9.5], [9.5, 11.0, 9.5], [9.5, 9.5], [9.5, 9.5, 10.5], [np.inf, 9.5, 9.5]):
-            bad.append(ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, values, self.epoch))
+        key = self.key                 # garbage from a key holder: each refused for what it is
+        for values in ([np.nan, 9.5, 9.5], [9.5, 11.0, 9.5], [9.5, 9.5, 10.5], [np.inf, 9.5, 9.5]):
+            bad.append(ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, values, self.epoch, key))
+        short = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, [9.5, 9.5], self.epoch)
+        short.header.frame_id = c.epoch_frame_id(self.epoch, "0" * 32)     # no seal covers 2 voltages
         unknown = ros.fill_valve_voltages(ros.named_state(("valve_1", "valve_2", "valve_9")), stamp,
-                                          [9.5] * 3, self.epoch)
+                                          [9.5] * 3, self.epoch, key)
         backwards = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp - 50 * c.CONTROL_PERIOD_NS,
-                                            [9.5] * 3, self.epoch)
+                                            [9.5] * 3, self.epoch, key)
+        # and from a process without the key: well-formed, unsealed or with a forged seal
+        unsealed = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, [9.5] * 3, self.epoch)
+        forged = ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, [9.5] * 3, self.epoch)
+        forged.header.frame_id = c.epoch_frame_id(self.epoch, self.key.seal_command(stamp, self.epoch, GOOD))
         no_epoch = ros.fill_valve_voltages(JointState(name=list(c.VALVE_NAMES)), stamp, [9.5] * 3)
         # ahead of the plant's newest sample: applied, one would lock the genuine commands out as
-        # "going backwards" until the plant's clock caught up with it (3 s: 3 s of lock-out)
-        ahead = [ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp + lead, [9.5] * 3, self.epoch)
-                 for lead in (2 * c.CONTROL_PERIOD_NS, 3000 * c.CONTROL_PERIOD_NS)]
-        return bad + [unknown, backwards, no_epoch] + ahead
+        # "going backwards" until the plant's clock caught up with it (3 s: 3 s of lock-out). The
+        # leads exceed the lag of this test process behind the plant (a 2 ms lead, sealed, fell
+        # behind the plant's sample on a loaded machine and was rightly applied)
+        ahead = [ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp + lead, [9.5] * 3, self.epoch, key)
+                 for lead in (500 * c.CONTROL_PERIOD_NS, 3000 * c.CONTROL_PERIOD_NS)]
+        return bad + [short, unknown, backwards, no_epoch, unsealed, forged] + ahead
 
     def on_truth(self, raw):
         view = cdr.JointStateView(raw)
@@ -159,13 +169,17 @@ def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path)
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
+    from functools import partial
+    from rps3.authentication import CommandKey
     from rps3.launcher import find_executable
     logs = tmp_path_factory.mktemp("plant")
+    key = CommandKey.create(logs / "command.key")
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
                ROS_LOG_DIR=str(logs))
     args = find_executable(c.PLANT_NODE) + ["--ros-args", "-p", "clock_mode:=real_time",
-                                            "-p", "diagnostics_period:=0.2"]
-    with node_beside_test(args, env, logs / "plant.log", "safety_test", FakeController) as (proc, node, fake):
+                                            "-p", "diagnostics_period:=0.2", "-p", f"command_key_file:={key.path}"]
+    with node_beside_test(args, env, logs / "plant.log", "safety_test",
+                          partial(FakeController, key=key)) as (proc, node, fake):
         yield proc, node, fake, logs
 
 
@@ -201,7 +215,7 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     diag = fake.diagnostics
     for fieldname in ("valve_voltages.effort[0]", "valve_voltages.effort[1]", "valve_voltages.effort[2]",
                       "valve_voltages.effort", "valve_voltages.name", "valve_voltages.header.stamp",
-                      "valve_voltages.header.frame_id"):
+                      "valve_voltages.header.frame_id", "valve_voltages.seal"):
         # best effort, keep last 1 (real time): a burst loses messages before the gate; each kind
         # that arrives is refused and counted under its field
         assert int(diag.get(f"valves.rejected.{fieldname}", 0)) >= 1, (fieldname, diag)

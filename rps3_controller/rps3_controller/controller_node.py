@@ -88,6 +88,7 @@ class ControllerNode(EpisodeNode):
         self.newest_desired = None
         self.newest_estimate = None
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
+        self.key = ros.declare_command_key(self)          # every command sealed with it
         self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
         # Real time: only the measurement wakes the controller; desired (published ahead) and
         # the estimates are taken when it acts, the newest of each held (one wake-up per sample)
@@ -169,7 +170,7 @@ class ControllerNode(EpisodeNode):
         from rps3.safety import InputRejected
         from rps3.supervisor import GATE_ESTOP, GateStatus
         try:
-            status = GateStatus.from_json(msg.data)
+            status = GateStatus.from_json(msg.data, self.key)
         except InputRejected as exc:
             self.reject(exc)
             return
@@ -296,7 +297,7 @@ class ControllerNode(EpisodeNode):
             self.first = False
         self.next_epoch = decision.epoch + 1
         self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, self.guard.command(decision, u),
-                                                     decision.epoch))
+                                                     decision.epoch, self.key))
         self.desired.pop(stamp, None)
         self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
         return decision

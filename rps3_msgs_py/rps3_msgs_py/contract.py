@@ -56,7 +56,12 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
   ``"epoch:<n>"`` (:func:`epoch_frame_id`, :func:`epoch_of`), n a non-negative integer that grows
   with every re-initialisation and starts from the process start time in ns, so a restarted
   controller's epochs exceed its predecessor's. The plant/driver refuses a command without one and
-  resumes after a watchdog trip or an e-stop only on a new epoch (rps3.safety.ValveGuard).
+  resumes after a watchdog trip or an e-stop only on a new epoch (rps3.safety.ValveGuard). The
+  command's seal follows it, ``"epoch:<n>;seal:<32 hex>"``: HMAC-SHA256 over stamp, epoch and
+  voltages with the run's key (rps3.authentication; parameter ``command_key_file`` of plant and
+  controller). A plant with a key refuses a command without a seal or with one that does not
+  match. (Both ride in frame_id, which JointState readers leave alone, for want of a message type
+  with a field of its own among the registry's packages.)
 * ``valve_gate`` (std_msgs/String, latched): JSON ``{"state", "reason", "epoch", "stamp_ns",
   "message"}`` (:class:`rps3.supervisor.GateStatus` writes and reads it), from the plant/driver
   whenever its command gate changes. ``state`` "passing" | "holding" (valves at null); ``reason``
@@ -203,6 +208,7 @@ ESTOP_SERVICE = "estop"                # std_srvs/srv/SetBool: data True = e-sto
 ESTOP_SERVICE_TYPE = "std_srvs/srv/SetBool"
 
 EPOCH_PREFIX = "epoch:"
+SEAL_PREFIX = ";seal:"
 
 # A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
 # parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
@@ -238,16 +244,23 @@ NEWEST_OUT = "newest.out."
 WAITING_FOR_PUBLISHERS = "for publishers on: "
 
 
-def epoch_frame_id(epoch: int) -> str:
-    """``valve_voltages.header.frame_id`` carrying the controller's initialisation epoch."""
+def epoch_frame_id(epoch: int, seal: str | None = None) -> str:
+    """``valve_voltages.header.frame_id`` carrying the controller's initialisation epoch and, with
+    a key, the command's seal."""
     if int(epoch) < 0:
         raise ValueError(f"epoch = {epoch}: must be >= 0")
-    return f"{EPOCH_PREFIX}{int(epoch)}"
+    return f"{EPOCH_PREFIX}{int(epoch)}" + (f"{SEAL_PREFIX}{seal}" if seal else "")
+
+
+def seal_of(frame_id: str) -> str | None:
+    """The seal in a valve command's frame_id, None without one."""
+    _, found, seal = str(frame_id).partition(SEAL_PREFIX)
+    return seal if found else None
 
 
 def epoch_of(frame_id: str) -> int:
     """The epoch in a valve command's frame_id; ValueError naming the field when absent or malformed."""
-    text = str(frame_id)
+    text = str(frame_id).partition(SEAL_PREFIX)[0]
     digits = text[len(EPOCH_PREFIX):]
     if not text.startswith(EPOCH_PREFIX) or not digits.isdigit():
         raise ValueError(f"valve_voltages.header.frame_id = {text!r}: expected '{EPOCH_PREFIX}<n>'")

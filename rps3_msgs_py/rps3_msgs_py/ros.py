@@ -97,11 +97,13 @@ def fill_pressures(msg: JointState, stamp_ns: int, p_a, p_b, p_s: float) -> Join
     return msg
 
 
-def fill_valve_voltages(msg: JointState, stamp_ns: int, u, epoch: int | None = None) -> JointState:
-    """``epoch``: the controller's initialisation epoch, carried in header.frame_id (contract)."""
+def fill_valve_voltages(msg: JointState, stamp_ns: int, u, epoch: int | None = None, key=None) -> JointState:
+    """``epoch``: the controller's initialisation epoch, carried in header.frame_id with the
+    command's seal when a ``key`` (rps3.authentication.CommandKey) is given (contract)."""
     set_stamp(msg.header, stamp_ns)
     if epoch is not None:
-        msg.header.frame_id = c.epoch_frame_id(epoch)
+        seal = None if key is None else key.seal_command(stamp_ns, epoch, u)
+        msg.header.frame_id = c.epoch_frame_id(epoch, seal)
     msg.effort = doubles(u)
     return msg
 
@@ -146,8 +148,26 @@ def encode_pressures(encoder: cdr.JointStateEncoder, stamp_ns: int, p_a, p_b, p_
     return encoder.encode(stamp_ns, effort=pressure_payload(p_a, p_b, p_s))
 
 
-def encode_valve_voltages(encoder: cdr.JointStateEncoder, stamp_ns: int, u, epoch: int) -> bytes:
-    return encoder.encode(stamp_ns, effort=u, frame_id=c.epoch_frame_id(epoch))
+def encode_valve_voltages(encoder: cdr.JointStateEncoder, stamp_ns: int, u, epoch: int, key=None) -> bytes:
+    """valve_voltages(k), sealed with ``key`` (rps3.authentication.CommandKey) when one is given."""
+    seal = None if key is None else key.seal_command(stamp_ns, epoch, u)
+    return encoder.encode(stamp_ns, effort=u, frame_id=c.epoch_frame_id(epoch, seal))
+
+
+def declare_command_key(node):
+    """The node's ``command_key_file`` parameter and the key in it (rps3.authentication): the
+    launcher makes one per platform and run; a node started by hand uses the documented default
+    path, made by the first node that needs it. A key file other users can read, or a malformed
+    one, stops the node with a line that names it."""
+    from rps3.authentication import CommandKeyError, default_key_path, load_or_create
+    node.declare_parameter("command_key_file", "", describe(
+        "file of the key that seals valve commands (mode 0600; '' = $ROS_HOME/rps3/command.key, made "
+        "if missing); the plant applies only commands sealed with it"))
+    path = node.get_parameter("command_key_file").value or default_key_path()
+    try:
+        return load_or_create(Path(path))
+    except CommandKeyError as exc:
+        raise ValueError(f"parameter command_key_file: {exc}") from None
 
 
 def encode_estimates(encoder: cdr.JointStateEncoder, stamp_ns: int, theta, theta_b) -> bytes:

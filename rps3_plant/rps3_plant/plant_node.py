@@ -41,6 +41,7 @@ launcher's job), before the node starts.
 from __future__ import annotations
 
 import json
+import struct
 import sys
 import threading
 import time
@@ -104,6 +105,7 @@ class PlantNode(ros.GraphNode):
         from rps3.supervisor import LoopTiming, ValveCommandGate
         safety = self.configuration["safety"]         # the watchdog: read at start-up
         self.gate = ValveCommandGate(self.settings.platform, safety.watchdog.command_timeout, c.VALVE_NAMES)
+        self.key = ros.declare_command_key(self)          # a command is applied only sealed with it
         from rps3.supervisor import load_plant_faults
         fault_scenario = self.get_parameter("fault_scenario").value
         self.faults = load_plant_faults(fault_scenario, self.clock_mode == "lockstep") if fault_scenario else ()
@@ -310,6 +312,19 @@ class PlantNode(ros.GraphNode):
             except ValueError as exc:
                 self.refuse(InputRejected("valve_voltages.header.frame_id", str(exc)))
                 return
+            seal = c.seal_of(msg.frame_id)
+            if seal is None:
+                self.refuse(InputRejected("valve_voltages.seal", "missing: a command must be sealed "
+                                          f"with the run's key ({self.key.path})"))
+                return
+            try:
+                sealed = self.key.verify_command(seal, msg.stamp, epoch, msg.effort)
+            except (TypeError, ValueError, struct.error):     # not three numbers: the gate says why
+                sealed = True
+            if not sealed:
+                self.refuse(InputRejected("valve_voltages.seal", "does not match: not from a holder "
+                                          "of the run's key"))
+                return
             now = self.sample_time()
             if not lockstep:
                 # Real time: a command older than the watchdog's limit is stale, whatever order
@@ -361,7 +376,7 @@ class PlantNode(ros.GraphNode):
                     self.trips_after_stall += 1
                     status = replace(status, message=f"{status.message}, after a host stall of "
                                                      f"{stall * 1e3:.0f} ms (this plant's own loop)")
-            self.pub_gate.publish(String(data=status.to_json()))
+            self.pub_gate.publish(String(data=status.to_json(self.key)))
             if status.holding and (tripped or status.reason != GATE_WATCHDOG) and stamp_ns:
                 self.get_logger().warning(f"valves held at null ({status.reason}): {status.message}",
                                           throttle_duration_sec=1.0)

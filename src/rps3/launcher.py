@@ -13,6 +13,8 @@ AMENT_PREFIX_PATH), in its own session / process group, with
   stops itself as on SIGINT instead of running on as an orphan (rps3_msgs_py.ros.StopRequest),
 * the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
   by the node itself: rps3.scheduling),
+* for the plant and the controller, ``<run>/state/<namespace>/command.key``, the key that seals
+  every valve command (made per run, mode 0600; rps3.authentication);
 * for the estimator, ``<run>/state/<namespace>/estimator_checkpoint.json``, the estimate a
   restarted estimator resumes from (rps3_controller.estimator_node; cleared when a run starts).
 
@@ -212,6 +214,8 @@ class GraphLauncher:
             log_dir = self.run_dir / "logs" / (platform.namespace or "root")
             log_dir.mkdir(parents=True, exist_ok=True)
             env = self.environment(log_dir)
+            from .authentication import CommandKey
+            key = CommandKey.create(self.command_key_file(platform)).path
             for members in self.graph_config.processes():
                 name, args = process_command(members)
                 args += ["--ros-args", "--params-file", str(params)]
@@ -223,9 +227,16 @@ class GraphLauncher:
                     args += ["-p", f"bag_path:={platform.bag}"]
                 if c.ESTIMATOR_NODE.node_name in members:
                     args += ["-p", f"checkpoint_file:={self.checkpoint_file(platform)}"]
+                if c.PLANT_NODE.node_name in members or c.CONTROLLER_NODE.node_name in members:
+                    args += ["-p", f"command_key_file:={key}"]
                 log = log_dir / f"{name}.log"
                 self.processes.append(self._spawn(name, platform.namespace, args, env, log, members))
         self._write_processes()
+
+    def command_key_file(self, platform: Platform) -> Path:
+        """The key that seals the platform's valve commands (rps3.authentication), made when the
+        run starts (mode 0600) and read by its plant and controller, a restarted one too."""
+        return self.run_dir / "state" / (platform.namespace or "root") / "command.key"
 
     def checkpoint_file(self, platform: Platform) -> Path:
         """Where the platform's estimator keeps the estimate a restart resumes from (a file per run:

@@ -544,14 +544,20 @@ class GateStatus:
         """True when the gate holds null on a command of controller epoch ``epoch``."""
         return self.holding and self.epoch == int(epoch)
 
-    def to_json(self) -> str:
+    def to_json(self, key=None) -> str:
+        """The report; sealed with ``key`` (rps3.authentication.CommandKey) when one is given."""
         import json
-        return json.dumps({"state": self.state, "reason": self.reason, "epoch": self.epoch,
-                           "stamp_ns": self.stamp_ns, "message": self.message}, sort_keys=True)
+        doc = {"state": self.state, "reason": self.reason, "epoch": self.epoch,
+               "stamp_ns": self.stamp_ns, "message": self.message}
+        if key is not None:
+            doc["seal"] = key.seal_text(json.dumps(doc, sort_keys=True))
+        return json.dumps(doc, sort_keys=True)
 
     @classmethod
-    def from_json(cls, text: str) -> "GateStatus":
-        """Parse and validate; InputRejected naming the field otherwise."""
+    def from_json(cls, text: str, key=None) -> "GateStatus":
+        """Parse and validate; InputRejected naming the field otherwise. With ``key``, the report
+        must carry that key's seal (a forged report would make the controller hold or
+        re-initialise)."""
         import json
         try:
             data = json.loads(text)
@@ -560,10 +566,16 @@ class GateStatus:
         if not isinstance(data, dict):
             raise InputRejected("valve_gate", "expected a JSON object")
         known = ("state", "reason", "epoch", "stamp_ns", "message")
+        seal = data.pop("seal", None)
         unknown = sorted(set(data) - set(known))
         missing = [k for k in known[:4] if k not in data]
         if unknown or missing:
             raise InputRejected("valve_gate", f"unknown keys {unknown}" if unknown else f"missing {missing}")
+        if key is not None:
+            if seal is None:
+                raise InputRejected("valve_gate.seal", "missing: a gate report must be sealed with the run's key")
+            if not key.verify_text(seal, json.dumps(data, sort_keys=True)):
+                raise InputRejected("valve_gate.seal", "does not match: not from a holder of the run's key")
         return cls(data["state"], data["reason"], data["epoch"], data["stamp_ns"], str(data.get("message", "")))
 
 

@@ -1,0 +1,51 @@
+"""The valve commands' seal (rps3.authentication): only a holder of the run's key can make one,
+any change to the command breaks it, and a key file other users can read is refused."""
+import os
+import stat
+
+import numpy as np
+import pytest
+
+from rps3.authentication import CommandKey, CommandKeyError, SEAL_BYTES, load_or_create
+
+
+def test_a_seal_is_the_keys_and_breaks_with_any_field_of_the_command(tmp_path):
+    key = CommandKey.create(tmp_path / "command.key")
+    other = CommandKey.create(tmp_path / "other.key")
+    command = (1_797_000_000_123_000_000, 42, np.array([5.5, 4.25, 6.0]))
+    seal = key.seal_command(*command)
+    assert len(seal) == 2 * SEAL_BYTES and key.verify_command(seal, *command)
+    assert not other.verify_command(seal, *command)                     # another key
+    stamp, epoch, u = command
+    for changed in ((stamp + 1_000_000, epoch, u), (stamp, epoch + 1, u), (stamp, epoch, u + [0, 0, 1e-9])):
+        assert not key.verify_command(seal, *changed)
+    assert not key.verify_command("0" * 2 * SEAL_BYTES, *command)
+    assert not key.verify_command("", *command)
+
+
+def test_the_key_file_is_private_and_made_once(tmp_path):
+    path = tmp_path / "keys" / "command.key"
+    key = CommandKey.create(path)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert CommandKey.load(path).seal_text("reset") == key.seal_text("reset")
+    with pytest.raises(CommandKeyError, match="exists already"):
+        CommandKey.create(path)
+    assert load_or_create(path).seal_text("x") == key.seal_text("x")      # made once, then read
+    os.chmod(path, 0o644)
+    with pytest.raises(CommandKeyError, match=r"mode 0644 lets other users read it \(chmod 600"):
+        CommandKey.load(path)
+
+
+def test_a_missing_or_malformed_key_file_is_refused_naming_it(tmp_path):
+    with pytest.raises(CommandKeyError, match="missing.key"):
+        CommandKey.load(tmp_path / "missing.key")
+    bad = tmp_path / "bad.key"
+    bad.write_text("not a key")
+    os.chmod(bad, 0o600)
+    with pytest.raises(CommandKeyError, match="bad.key: not hex"):
+        CommandKey.load(bad)
+    short = tmp_path / "short.key"
+    short.write_text("abcd")
+    os.chmod(short, 0o600)
+    with pytest.raises(CommandKeyError, match="short.key: 2 bytes, expected 32"):
+        CommandKey.load(short)
