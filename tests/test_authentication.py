@@ -49,3 +49,24 @@ def test_a_missing_or_malformed_key_file_is_refused_naming_it(tmp_path):
     os.chmod(short, 0o600)
     with pytest.raises(CommandKeyError, match="short.key: 2 bytes, expected 32"):
         CommandKey.load(short)
+
+
+def test_a_gate_report_is_sealed_and_a_forged_or_unsealed_one_refused(tmp_path):
+    """The controller acts on valve_gate (it holds or re-initialises): with the key, only the
+    plant's sealed report passes; readers without the key (the recorder, the analysis) read it."""
+    import json
+    from rps3.safety import InputRejected
+    from rps3.supervisor import GateStatus
+    key = CommandKey.create(tmp_path / "command.key")
+    report = GateStatus("holding", "estop", 17, 1_000_000_000, "e-stop: button")
+    sealed = report.to_json(key)
+    assert GateStatus.from_json(sealed, key) == report and GateStatus.from_json(sealed) == report
+    tampered = json.loads(sealed)
+    tampered["reason"] = "watchdog"
+    with pytest.raises(InputRejected, match="valve_gate.seal.*does not match"):
+        GateStatus.from_json(json.dumps(tampered), key)
+    with pytest.raises(InputRejected, match="valve_gate.seal.*missing"):
+        GateStatus.from_json(report.to_json(), key)
+    other = CommandKey.create(tmp_path / "other.key")
+    with pytest.raises(InputRejected, match="does not match"):
+        GateStatus.from_json(report.to_json(other), key)
