@@ -15,7 +15,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NoReturn
 
 import numpy as np
 import rclpy
@@ -369,15 +369,18 @@ def freeze_startup_objects() -> None:
     gc.freeze()
 
 
-def run(factory: Callable, args=None) -> int:
+def run(factory: Callable, args=None) -> NoReturn:
     """One node, one process: :func:`run_nodes` with a single factory."""
-    return run_nodes([factory], args)
+    run_nodes([factory], args)
 
 
-def run_nodes(factories: list[Callable], args=None) -> int:
+def run_nodes(factories: list[Callable], args=None) -> NoReturn:
     """rclpy.init, build the nodes, spin them on one EventsExecutor until they are done or the
     process is asked to stop (SIGINT/SIGTERM: :class:`StopRequest`), then close, destroy and shut
-    down. Returns the process's exit code.
+    down, and end the process with its exit code. What would be left after that is the
+    interpreter's own teardown, in which rclpy's event handlers can hang for good (seen: a plant
+    that outlived SIGINT and SIGTERM in rclpy.event_handler's __exit__, faulthandler's stacks in
+    its log); nothing of the nodes' remains to finalise by then, so the process leaves at once.
 
     A node that finishes with code 0 while others still run (the sequencer at the end of a run) is
     closed and removed on its own; a node that finishes with another code, or an exception out of
@@ -476,7 +479,9 @@ def run_nodes(factories: list[Callable], args=None) -> int:
         except RuntimeError as exc:     # the context was shut down meanwhile (a race in rclpy)
             if "already called" not in str(exc):
                 raise
-    return code
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 CONNECT_POLL = 0.2          # s between two checks of a node's inputs, until it is connected
@@ -518,16 +523,23 @@ class _LatchedPublisher:
     Fast DDS does not always deliver a transient-local writer's history to a reader that joins
     late (eProsima/Fast-DDS#3822, 5-10 % of late joiners there; seen here: a restarted recorder
     that never got run_config, a restarted controller that never got its episode). The node polls
-    its latched writers' matched readers (GraphNode.LATCHED_POLL) and sends the newest message once
-    more when one is new (with a publisher-matched event handler instead, a container died of a
-    segmentation fault in this rclpy build's EventsExecutor once one of its nodes was destroyed). A reader of a latched topic takes the
-    same message twice as the same state, so the copy costs nothing when the history did arrive."""
-    __slots__ = ("publisher", "newest", "readers")
+    its latched writers (GraphNode.LATCHED_POLL) and sends the newest message once more for a new
+    reader: when the graph first lists it and on the next RESENDS polls, since the graph can list
+    a reader before the writer has matched it (a copy sent then reaches nobody: a restarted
+    controller took its episode 8 s late), and whenever the writer's matched count grows. (With a
+    publisher-matched event handler instead, a container died of a segmentation fault in this
+    rclpy build's EventsExecutor once one of its nodes was destroyed.) A reader of a latched topic
+    takes the same message twice as the same state, so the copies cost nothing when the history
+    did arrive."""
+    __slots__ = ("publisher", "newest", "readers", "matched", "pending")
+    RESENDS = 2
 
     def __init__(self, publisher):
         self.publisher = publisher
         self.newest = None
         self.readers: set = set()
+        self.matched = 0
+        self.pending = 0
 
     def publish(self, msg) -> None:
         self.newest = msg
@@ -536,9 +548,11 @@ class _LatchedPublisher:
     def resend_to_new_readers(self, node) -> None:
         readers = {bytes(info.endpoint_gid) for info in
                    node.get_subscriptions_info_by_topic(self.publisher.topic_name)}
-        joined = readers - self.readers
-        self.readers = readers
-        if joined and self.newest is not None:
+        matched = self.publisher.get_subscription_count()
+        resend = bool(readers - self.readers) or matched > self.matched or self.pending > 0
+        self.pending = self.RESENDS if readers - self.readers else max(self.pending - 1, 0)
+        self.readers, self.matched = readers, matched
+        if resend and self.newest is not None:
             self.publisher.publish(self.newest)
 
     def __getattr__(self, name):
