@@ -312,9 +312,8 @@ class EpisodeNode(ros.GraphNode):
         self.pressures = {k: v for k, v in self.pressures.items() if episode.index_of(k) is not None}
         self.configure(episode)
         if self.clock_mode != "lockstep":
-            from rps3.scheduling import settle_memory
             self.warm_up()
-            settle_memory()
+            ros.freeze_objects()
         self.took_episode(episode.index)
         self.advance()
 

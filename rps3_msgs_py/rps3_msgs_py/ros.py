@@ -355,14 +355,16 @@ class StopRequest:
         node.create_timer(self.POLL_PERIOD, check, clock=steady_clock())
 
 
-def freeze_startup_objects() -> None:
-    """Move every object that exists once the nodes are built out of the cyclic collector's reach.
+def freeze_objects() -> None:
+    """Move every object that exists now out of the cyclic collector's reach: once the nodes are
+    built, and in real time once an episode is set up (its plan, model tables, warmed kernels).
 
     Left alone, Python runs full collections over everything the imports made (100-160 thousand
     objects per node process here, 60-330 ms per collection on this VM) in the first seconds of a
     run: on the real-time graph a controller stalled 166 ms by one tripped the plant's 20 ms
-    command watchdog. Frozen, they are never traversed again, and later collections see only the
-    objects made since (``gc.freeze``; the objects themselves live on as usual).
+    command watchdog, and one over an episode's set-up held it ~55 ms at the episode's start.
+    Frozen, they are never traversed again, and later collections see only the objects made since
+    (``gc.freeze``; the objects themselves live on as usual).
     """
     import gc
     gc.collect()
@@ -424,7 +426,7 @@ def run_nodes(factories: list[Callable], args=None) -> NoReturn:
             waiting[:] = [f for f in waiting if not f.done()]
             if not waiting:
                 print(f"{c.Status.CONNECTED} {names}", flush=True)
-        freeze_startup_objects()
+        freeze_objects()
         print(f"{c.Status.UP} {names}", flush=True)
         for future in list(waiting):
             future.add_done_callback(on_connected)
@@ -549,8 +551,9 @@ class _LatchedPublisher:
         readers = {bytes(info.endpoint_gid) for info in
                    node.get_subscriptions_info_by_topic(self.publisher.topic_name)}
         matched = self.publisher.get_subscription_count()
-        resend = bool(readers - self.readers) or matched > self.matched or self.pending > 0
-        self.pending = self.RESENDS if readers - self.readers else max(self.pending - 1, 0)
+        joined = bool(readers - self.readers)
+        resend = joined or matched > self.matched or self.pending > 0
+        self.pending = self.RESENDS if joined else max(self.pending - 1, 0)
         self.readers, self.matched = readers, matched
         if resend and self.newest is not None:
             self.publisher.publish(self.newest)

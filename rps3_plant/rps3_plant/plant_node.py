@@ -176,8 +176,7 @@ class PlantNode(ros.GraphNode):
         measurement = plant.reset(np.asarray(episode.initial_posture, float))   # an unknown load
         plant.warm_up()
         if self.clock_mode != "lockstep":
-            from rps3.scheduling import settle_memory
-            settle_memory()
+            ros.freeze_objects()
         with self.lock:
             self.episode = episode
             self.plant, self.measurement = plant, measurement

@@ -93,13 +93,3 @@ def real_time_thread(priority: int) -> str:
         return f"refused by the OS ({getattr(exc, 'strerror', None) or exc})"
     return ""
 
-
-def settle_memory() -> None:
-    """Collect, then move every object alive into the collector's permanent generation
-    (gc.freeze): a real-time node calls this once its episode is set up (the plan, the model
-    tables, the warmed kernels), so that a collection during the episode scans only what the
-    loop allocated since. Unfrozen, a full collection over the setup's objects held the
-    controller's thread past the plant's 20 ms watchdog at the start of a tracking episode."""
-    import gc
-    gc.collect()
-    gc.freeze()
