@@ -14,7 +14,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
-        ("lib/" + package_name, ["bin/plant"]),
+        ("lib/" + package_name, ["bin/plant", "bin/estop"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "rps3-plant = rps3_plant.plant_node:main",
+            "rps3-estop = rps3_plant.estop:main",
         ],
     },
 )

@@ -70,3 +70,33 @@ def test_a_gate_report_is_sealed_and_a_forged_or_unsealed_one_refused(tmp_path):
     other = CommandKey.create(tmp_path / "other.key")
     with pytest.raises(InputRejected, match="does not match"):
         GateStatus.from_json(report.to_json(other), key)
+
+
+def test_an_estop_reset_is_taken_only_sealed_fresh_for_this_platform_and_once(tmp_path):
+    import json
+    from rps3.authentication import RESET_MAX_AGE_NS, ResetVerifier, seal_reset
+    from rps3.safety import InputRejected
+    key = CommandKey.create(tmp_path / "command.key")
+    other = CommandKey.create(tmp_path / "other.key")
+    now = 1_797_000_000_000_000_000
+    verifier = ResetVerifier(key, "seat1")
+    refused = {
+        "estop_reset.seal": [seal_reset(other, "seat1", now),
+                             json.dumps({**json.loads(seal_reset(key, "seat1", now)), "issued_ns": now + 1})],
+        "estop_reset.platform": [seal_reset(key, "seat2", now)],
+        "estop_reset.issued_ns": [seal_reset(key, "seat1", now - RESET_MAX_AGE_NS - 1),
+                                  seal_reset(key, "seat1", now + RESET_MAX_AGE_NS + 1)],
+        "estop_reset": ["", "[]", '{"platform": "seat1", "issued_ns": 1}'],
+    }
+    for field, texts in refused.items():
+        for text in texts:
+            with pytest.raises(InputRejected) as error:
+                verifier.accept(text, now)
+            assert error.value.field == field, (text, error.value)
+    first = seal_reset(key, "seat1", now - 1_000_000)
+    assert verifier.accept(first, now) == now - 1_000_000
+    with pytest.raises(InputRejected, match="replay"):
+        verifier.accept(first, now + 1_000_000)             # the same reset, sent again
+    with pytest.raises(InputRejected, match="replay"):
+        verifier.accept(seal_reset(key, "seat1", now - 2_000_000), now)   # an older one
+    assert verifier.accept(seal_reset(key, "seat1", now), now) == now

@@ -169,12 +169,17 @@ class Run:
         return float(np.max(np.abs(self.truth[mask][:, ROD] - self.desired[mask])))
 
 
-def _graph_run(tmp_path, namespace, duration=DURATION, plant_parameters=None, during=None):
-    """One lockstep PID run of the whole graph; ``during(launcher)`` runs while it goes."""
+IDENTIFICATION = 10.0        # s of excitation before an ARCPI run (as tests/test_graph.py)
+
+
+def _graph_run(tmp_path, namespace, duration=DURATION, plant_parameters=None, during=None, controller="PID"):
+    """One lockstep run of the whole graph under ``controller`` (ARCPI: after identification
+    under PID); ``during(launcher)`` runs while it goes."""
     from rps3.launcher import GraphLauncher, Platform
     from rps3_msgs_py.run import RunOptions
     run = tmp_path / "run"
-    launcher = GraphLauncher(RunOptions(duration=duration), ["PID"], run,
+    options = RunOptions(duration=duration, identification_duration=IDENTIFICATION if controller == "ARCPI" else 0.0)
+    launcher = GraphLauncher(options, [controller], run,
                              [Platform(namespace, run / "bag")],
                              node_parameters={c.PLANT_NODE.node_name: plant_parameters or {}},
                              progress=lambda text: None)
@@ -208,7 +213,7 @@ def _capture(failure, during, launcher):
 class GraphClient:
     """An rclpy node of the test process, in its own context: e-stop client, gate/status readers."""
 
-    def __init__(self, namespace):
+    def __init__(self, namespace, key_file, tracking_episode=0):
         import rclpy
         from rclpy.experimental import EventsExecutor
         from std_msgs.msg import String
@@ -218,7 +223,8 @@ class GraphClient:
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("faults_test", namespace=f"/{namespace}", context=self.context)
         self.lock = threading.Lock()
-        self.k = -1
+        self.k = -1                          # the tracking episode's newest sample
+        self.tracking_episode, self.key_file, self.namespace = tracking_episode, key_file, namespace
         self.gate = []
         self.node.create_subscription(String, c.EPISODE_STATUS.name, self.on_status,
                                       ros.topic_qos(c.EPISODE_STATUS, "lockstep"))
@@ -239,7 +245,7 @@ class GraphClient:
 
     def on_status(self, msg):
         status = json.loads(msg.data)
-        if status["episode"] >= 0:
+        if status["episode"] == self.tracking_episode:
             with self.lock:
                 self.k = status["k"]
 
@@ -256,17 +262,22 @@ class GraphClient:
             time.sleep(0.02)
         raise AssertionError(f"{what}: not within {timeout} s")
 
-    def set_estop(self, engaged: bool) -> int:
+    def engage_estop(self) -> int:
         """Call the plant's e-stop service; the stamp of the first sample it acts on."""
         import re
         from std_srvs.srv import SetBool
         assert self.estop.wait_for_service(timeout_sec=30)
-        future = self.estop.call_async(SetBool.Request(data=engaged))
+        future = self.estop.call_async(SetBool.Request(data=True))
         deadline = time.monotonic() + 10
         while not future.done() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert future.done() and future.result().success
         return int(re.search(r"t_k = (\d+) ns", future.result().message).group(1))
+
+    def reset_estop(self) -> int:
+        """The signed reset (./rps3 estop reset); the stamp of the first sample it acts on."""
+        from rps3_plant.estop import reset
+        return reset(self.key_file, self.namespace, timeout=30).stamp_ns
 
     def close(self):
         self.stop.set_result(True)
@@ -278,23 +289,26 @@ class GraphClient:
 
 @pytest.mark.graph
 @pytest.mark.slow
-def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path):
+@pytest.mark.parametrize("controller", ["PID", "ARC", "ARCPI"])
+def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path, controller):
     from rps3.config.safety import load_safety_config
+    from rps3.launcher import Platform
     safety = load_safety_config()
-    namespace = "gate1"
+    namespace = f"gate_{controller.lower()}"
     engage_at, hold_for = 1500, 600            # samples: e-stop at 1.5 s, reset >= 0.6 s later
     marks = {}
 
     def estop_and_reset(launcher):
-        client = GraphClient(namespace)
+        key = launcher.command_key_file(Platform(namespace, tmp_path / "run" / "bag"))
+        client = GraphClient(namespace, key, tracking_episode=1 if controller == "ARCPI" else 0)
         try:
             client.wait(lambda s: s.k >= engage_at, 240, "tracking under way")
-            client.set_estop(True)
+            client.engage_estop()
             client.wait(lambda s: any(g["reason"] == "estop" for g in s.gate), 30, "plant reports the e-stop")
             with client.lock:
                 held_from = client.k
             client.wait(lambda s: s.k >= held_from + hold_for, 60, "the run goes on under the e-stop")
-            marks["reset_ns"] = client.set_estop(False)
+            marks["reset_ns"] = client.reset_estop()
             estop_epoch = next(g["epoch"] for g in client.gate if g["reason"] == "estop")
             client.wait(lambda s: s.gate[-1]["state"] == "passing" and s.gate[-1]["epoch"] > estop_epoch,
                         60, "commands pass again after the reset (new epoch), with no controller restart")
@@ -302,7 +316,7 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
         finally:
             client.close()
 
-    run = _graph_run(tmp_path, namespace, duration=6.0, during=estop_and_reset)
+    run = _graph_run(tmp_path, namespace, duration=6.0, during=estop_and_reset, controller=controller)
     assert run.finite, "a non-finite value in the bag"
     # the gate's story, as the plant told it: latched (reliable, keep last 1), so a reader as busy
     # as the recorder may miss a state that lasted a millisecond; the bag and this test's own
@@ -332,7 +346,11 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     # (a PID re-initialised at rest where the rods stand may answer its first sample with exactly
     # the null voltage: no error, no integral yet; it acts from the samples after)
     assert not run.at_null[k_resume:k_resume + 20].all() and not run.at_null[-100:].all()
-    assert np.abs(run.u[k_resume] - run.null).max() < 0.5, "the first command after the reset jumped off null"
+    # the first command opens no valve: within the nominal dead zone of null (the model-based
+    # controllers' inversion spans the dead band with a thin linear branch, control.yaml valve_map)
+    from rps3.config.platform import load_platform_config
+    dead_zone = load_platform_config().valve.dead_zone
+    assert np.abs(run.u[k_resume] - run.null).max() < dead_zone, "the first command after the reset jumped off null"
     # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
     # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag's
     # rods (at rest after the e-stop) and the plan, the rods must follow that blend within the

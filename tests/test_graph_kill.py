@@ -63,7 +63,8 @@ JUDGED_FOR = 1.5               # s of tracking judged after a restart
 # for tracking (CI: 1.5-4.6 mm just before the estimator's kill, 45-66 mm a second earlier).
 STEADY_FOR = 3.0
 RESUME_ERROR = 0.005           # m: median rod error after a restart (the monitor's latch is 10 mm)
-RUN_SECONDS = 150.0            # the episode: longer than the test, which stops the graph before
+RUN_SECONDS = 400.0            # the episode: longer than the test (five restarts of up to 120 s
+                               # at worst), which stops the graph before
 PROGRESS_EVERY = 0.002         # the sequencer's PROGRESS line every 300 samples: what the plant published
 KILL_ORDER = ("trajectory", "estimator", "controller", "recorder")
 
@@ -121,9 +122,10 @@ def _let_the_plant_publish(logs: Path, seconds: float, timeout: float = 120.0) -
     """Wait until the plant has published ``seconds`` more of samples: a loaded VM can keep the
     real-time plant from publishing for many seconds (it steps late samples without publishing
     them), and a node's recovery can only be judged on samples that exist."""
-    start = _published(logs)
-    _wait(lambda: _published(logs) >= start + int(seconds * 1000), timeout,
-          f"{seconds} s of samples published by the plant")
+    start, since = _published(logs), time.monotonic()
+    # (and as long on the wall clock: a plant's loop that stalls skips the samples it stepped late)
+    _wait(lambda: _published(logs) >= start + int(seconds * 1000) and time.monotonic() - since >= seconds,
+          timeout, f"{seconds} s of samples published by the plant")
 
 
 # A process restarted after a SIGKILL can stay deaf to some of the graph's other processes: seen
@@ -152,7 +154,9 @@ def _kill_and_restart(launcher, logs: Path, node: str, up_text: str, boot_timeou
         # not take the episode up is restarted again (seen in CI: its middleware mute after the kill)
         launcher.supervise()
         proc = launcher.process(node, NS)
-        return _log_has(proc.log, up_text) or proc.popen.poll() is not None
+        # (connected too: a restarted estimator took the episode up 2.5 s before its inputs matched)
+        return (_log_has(proc.log, up_text) and _log_has(proc.log, f"{c.Status.CONNECTED} {node}")) \
+            or proc.popen.poll() is not None
     try:
         _wait(up, boot_timeout, f"restarted {node} up")
     except AssertionError:
@@ -254,8 +258,9 @@ def kill_run(tmp_path_factory) -> KillRun:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")
             _let_the_plant_publish(logs, TRACK_AFTER)
         # up: it has the latched run configuration (a late joiner gets it after discovery)
+        # (a late joiner gets the resend within a second or two: 60 s means it never will)
         kills["recorder"] = _kill_and_restart(launcher, logs, "recorder", "run configuration received",
-                                              deaf_if_connected="the latched run_config")
+                                              boot_timeout=60.0, deaf_if_connected="the latched run_config")
         _let_the_plant_publish(logs, 3.0)
         dead = {p.label: p.popen.poll() for p in launcher.processes if p.popen.poll() is not None}
         assert not dead, f"nodes died during the run: {dead}"

@@ -184,8 +184,9 @@ def plant(tmp_path_factory):
 
 
 def test_plant_gate_watchdog_epoch_and_estop(plant):
-    from std_msgs.msg import String
+    from std_msgs.msg import Bool, String
     from std_srvs.srv import SetBool
+    from rps3_msgs_py import ros
     from rps3.config.platform import load_platform_config
     from rps3.config.safety import load_safety_config
     proc, node, fake, logs = plant
@@ -252,8 +253,34 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     assert client.call(SetBool.Request(data=True), timeout_sec=5).success
     _wait_samples(fake, 200)
     assert _settled(fake.spools_since(stop_from), null) is not None, "e-stop did not reach null"
+    # anyone may latch it; no one without the run's key may clear it: an unsigned reset (the
+    # service's False, the topic's False), a forged one, a stale one and a replay are refused, the
+    # valves stay at null and each is counted under its field
+    from rps3.authentication import CommandKey, seal_reset
+    from rps3_plant.estop import reset
+    refusal = client.call(SetBool.Request(data=False), timeout_sec=5)
+    assert not refusal.success and "./rps3 estop reset" in refusal.message, refusal.message
+    reset_writer = node.create_publisher(String, c.ESTOP_RESET.name, ros.topic_qos(c.ESTOP_RESET, "real_time"))
+    button = node.create_publisher(Bool, c.ESTOP.name, 1)
+    _wait(lambda: reset_writer.get_subscription_count() >= 1 and button.get_subscription_count() >= 1, 10,
+          "the plant's e-stop readers")
+    button.publish(Bool(data=False))
+    forger = CommandKey.create(logs / "forged.key")
+    for text in (seal_reset(forger, "", time.time_ns()),                       # another key
+                 seal_reset(fake.key, "", time.time_ns() - 60_000_000_000),     # a minute old
+                 seal_reset(fake.key, "other_platform", time.time_ns()),        # another platform
+                 '{"platform": "", "issued_ns": 1}', "not JSON"):
+        reset_writer.publish(String(data=text))
+    _wait_samples(fake, 300)
+    assert _settled(fake.spools_since(stop_from), null) is not None, "an unsigned or forged reset cleared the e-stop"
+    time.sleep(0.5)                              # a diagnostics period
+    for fieldname, count in (("estop.data", 2), ("estop_reset.seal", 1), ("estop_reset.issued_ns", 1),
+                             ("estop_reset.platform", 1), ("estop_reset", 2)):
+        assert int(fake.diagnostics.get(f"valves.rejected.{fieldname}", 0)) >= count, (fieldname, fake.diagnostics)
+    # the signed reset (./rps3 estop reset): taken; the valves stay at null until a new epoch
     reset_from = fake.now_stamp()
-    assert client.call(SetBool.Request(data=False), timeout_sec=5).success
+    gate = reset(fake.key.path, "", timeout=10)
+    assert gate.holding and gate.reason == "awaiting_epoch", gate
     _wait_samples(fake, 200)
     assert _settled(fake.spools_since(reset_from), null) is not None, "resumed on reset without re-init"
     fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
@@ -263,7 +290,7 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     # the e-stop topic, with whatever QoS a tool publishes it: `ros2 topic pub`'s default
     # (reliable, volatile), best effort, latched
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Bool
+    node.destroy_publisher(button)
     for reliability, durability in ((ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE),
                                     (ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE),
                                     (ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)):
@@ -277,7 +304,7 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
         _wait_samples(fake, 200)
         assert _settled(fake.spools_since(pressed), null) is not None, \
             f"e-stop by topic ({reliability.name}, {durability.name}) did not reach null"
-        assert client.call(SetBool.Request(data=False), timeout_sec=5).success
+        reset(fake.key.path, "", timeout=10)
         node.destroy_publisher(button)
         fake.set(epoch=fake.epoch + 1, reinitialise_on_gaps=True)
         resumed = fake.now_stamp()

@@ -48,9 +48,13 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
 * ``identification_report``, ``true_parameters``, ``run_config`` (std_msgs/String, latched): JSON
   documents for the analysis (the report of the solve, the plant's truth, the run's configuration).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): health at about 1 Hz.
-* ``estop`` (std_msgs/Bool, latched): an e-stop request to the plant/driver: ``True`` forces every
-  valve to its null voltage until an explicit ``False`` (the reset). The plant also serves
-  ``estop`` (std_srvs/SetBool, same meaning); after a reset the valves stay at null until the
+* ``estop`` (std_msgs/Bool, any QoS a writer picks): ``True`` latches the plant/driver's e-stop,
+  every valve at its null voltage; so does the ``estop`` service (std_srvs/SetBool, ``data``
+  True). Anyone may latch it. Only a holder of the run's key may clear it: ``False`` on the topic
+  or the service is refused (the service's reply says how to reset), and the reset is a sealed
+  JSON document ``{"platform", "issued_ns", "seal"}`` on ``estop_reset`` (std_msgs/String,
+  latched; rps3.authentication.seal_reset, ``./rps3 estop reset``), taken only within 5 s of its
+  issue and newer than the last one taken. After a reset the valves stay at null until the
   controller announces a new initialisation epoch (below).
 * The controller's initialisation epoch rides in ``valve_voltages``' ``header.frame_id`` as
   ``"epoch:<n>"`` (:func:`epoch_frame_id`, :func:`epoch_of`), n a non-negative integer that grows
@@ -148,6 +152,9 @@ RECORDER_DIAGNOSTICS = QosSpec("reliable", "volatile", 100)
 # valve_gate changes in bursts (a trip, awaiting a new epoch, passing) and a reader that matches
 # late (the recorder's reader of it can match after the run started) needs them all, not the last.
 GATE_LOG = QosSpec("reliable", "transient_local", 100)
+# Resets come one at a time, but a flood of forged ones must not push a genuine one out of the
+# plant's reader before its callback takes it.
+RESETS = QosSpec("reliable", "transient_local", 100)
 
 CLOCK_MODES = ("lockstep", "real_time")
 
@@ -181,7 +188,9 @@ EPISODE_STATUS = Topic("episode_status", "std_msgs/msg/String", "latched", "JSON
 IDENTIFICATION_REPORT = Topic("identification_report", "std_msgs/msg/String", "latched", "JSON report of the solve")
 TRUE_PARAMETERS = Topic("true_parameters", "std_msgs/msg/String", "latched", "JSON plant truth per episode")
 RUN_CONFIG = Topic("run_config", "std_msgs/msg/String", "latched", "JSON run configuration")
-ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null, False resets")
+ESTOP = Topic("estop", "std_msgs/msg/Bool", "latched", "e-stop request: True latches valves at null")
+ESTOP_RESET = Topic("estop_reset", "std_msgs/msg/String", "latched",
+                    "JSON e-stop reset sealed with the run's key (rps3.authentication.seal_reset)")
 VALVE_GATE = Topic("valve_gate", "std_msgs/msg/String", "latched", "JSON plant/driver command gate state on change")
 NODE_STATUS = Topic("node_status", "std_msgs/msg/String", "status",
                     "JSON state of one node: its inputs without a publisher yet, the episode it took up")
@@ -189,10 +198,10 @@ DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray",
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
           INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
-          ESTOP, VALVE_GATE, NODE_STATUS, DIAGNOSTICS_TOPIC)
+          ESTOP, ESTOP_RESET, VALVE_GATE, NODE_STATUS, DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
 # Published by an operator or a tool, by no node of the graph: a node does not wait for them.
-OPERATOR_TOPICS = (ESTOP,)
+OPERATOR_TOPICS = (ESTOP, ESTOP_RESET)
 
 
 def published_in_graph(topic: Topic, clock_mode: str) -> bool:
@@ -204,7 +213,7 @@ def published_in_graph(topic: Topic, clock_mode: str) -> bool:
 
 IDENTIFY_SERVICE = "identify"          # std_srvs/srv/Trigger
 IDENTIFY_SERVICE_TYPE = "std_srvs/srv/Trigger"
-ESTOP_SERVICE = "estop"                # std_srvs/srv/SetBool: data True = e-stop, False = reset
+ESTOP_SERVICE = "estop"                # std_srvs/srv/SetBool: data True = e-stop (False is refused)
 ESTOP_SERVICE_TYPE = "std_srvs/srv/SetBool"
 
 EPOCH_PREFIX = "epoch:"
@@ -273,6 +282,8 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
         raise ValueError(f"clock_mode = {clock_mode!r}: must be one of {', '.join(CLOCK_MODES)}")
     if topic is VALVE_GATE:
         return GATE_LOG
+    if topic is ESTOP_RESET:
+        return RESETS
     if topic.kind == "latched":
         return RECORDER_LATCHED if recorder else LATCHED
     if topic.kind == "status":

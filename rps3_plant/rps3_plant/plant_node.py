@@ -61,6 +61,8 @@ from rps3_msgs_py.run import settings_of
 REAL_TIME_SUMMARY = "plant: real time:"      # the launcher repeats this line of the log
 # Below the trajectory node's leads (lockstep 1000, real time 300 samples): see status_every.
 STATUS_EVERY_MAX = 250
+UNSIGNED_RESET = ("an e-stop is reset only by a reset sealed with the run's key: ./rps3 estop reset "
+                  "[--namespace NS] --key <run>/state/<namespace>/command.key")
 OWN_CLOCK = ("use_sim_time = true: the plant owns the clock (/clock in lockstep, the wall clock in "
              "real time) and cannot run on a clock it publishes itself")
 
@@ -147,6 +149,9 @@ class PlantNode(ros.GraphNode):
             self.create_subscription(Bool, c.ESTOP.name, self.on_estop_topic,
                                      ros.qos_profile(c.QosSpec(reliability, "volatile", 10)))
         self.create_service(SetBool, c.ESTOP_SERVICE, self.on_estop_service)
+        from rps3.authentication import ResetVerifier
+        self.resets = ResetVerifier(self.key, self.get_namespace().strip("/"))
+        self.subscription(c.ESTOP_RESET, String, self.on_estop_reset)
         self.gate_timer = self.create_timer(0.01, self.on_gate)
 
         self.episode: c.Episode | None = None
@@ -248,8 +253,8 @@ class PlantNode(ros.GraphNode):
 
     # ---- e-stop ------------------------------------------------------------------------------
     def set_estop(self, engaged: bool, reason: str) -> int:
-        """Engage or reset; returns the stamp (ns) of the sample whose step it acts on first (-1: no
-        episode yet)."""
+        """Engage, or reset (a reset verified by the caller); returns the stamp (ns) of the sample
+        whose step it acts on first (-1: no episode yet)."""
         with self.lock:
             if engaged:
                 self.estops += 1
@@ -257,19 +262,41 @@ class PlantNode(ros.GraphNode):
             else:
                 self.gate.guard.reset_estop()
             stamp = -1 if self.episode is None else self.episode.stamp_ns(max(self.k, 0))
+            self.report_gate(0.0 if self.episode is None else self.sample_time(), max(stamp, 0))
         self.get_logger().warning(f"e-stop {'engaged' if engaged else 'reset'}: {reason} "
                                   f"(sample t_k = {stamp} ns)")
         return stamp
 
     def on_estop_topic(self, msg: Bool) -> None:
-        self.set_estop(bool(msg.data), "estop topic")
+        if msg.data:
+            self.set_estop(True, "estop topic")
+        else:
+            self.refuse_operator("estop.data", UNSIGNED_RESET)
 
     def on_estop_service(self, request, response):
-        stamp = self.set_estop(bool(request.data), "estop service")
+        if not request.data:
+            self.refuse_operator("estop.data", UNSIGNED_RESET)
+            response.success, response.message = False, f"refused: {UNSIGNED_RESET}"
+            return response
+        stamp = self.set_estop(True, "estop service")
         response.success = True
-        response.message = ((f"e-stop latched from t_k = {stamp} ns: valves at null until reset" if request.data else
-                             f"e-stop reset from t_k = {stamp} ns: valves resume on the controller's next epoch"))
+        response.message = f"e-stop latched from t_k = {stamp} ns: valves at null until a signed reset"
         return response
+
+    def on_estop_reset(self, msg: String) -> None:
+        from rps3.safety import InputRejected
+        try:
+            self.resets.accept(msg.data, time.time_ns())
+        except InputRejected as error:
+            self.refuse_operator(error.field, error.reason)
+            return
+        self.set_estop(False, "signed reset")
+
+    def refuse_operator(self, field: str, reason: str) -> None:
+        """An e-stop request refused: counted on /diagnostics with the field, and logged."""
+        from rps3.safety import InputRejected
+        self.gate.rejections.record(InputRejected(field, reason))
+        self.get_logger().warning(f"{field} refused: {reason}", throttle_duration_sec=1.0)
 
     # ---- commands ----------------------------------------------------------------------------
     def sample_time(self) -> float:

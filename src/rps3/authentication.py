@@ -115,3 +115,58 @@ def load_or_create(path: Path) -> CommandKey:
         import time
         time.sleep(0.01)
     return CommandKey.load(path)
+
+
+# ---- signed e-stop resets ------------------------------------------------------------------------
+# Anyone may latch the e-stop; only a holder of the run's key may clear it. A reset is a short JSON
+# document, sealed: the platform it is for and when it was issued (the host's wall clock: the
+# issuer and the plant share the host). The plant takes one only if it is fresh and newer than the
+# last it took, so a recorded reset cannot be replayed.
+RESET_MAX_AGE_NS = 5_000_000_000      # a reset older than this (or from further ahead) is stale
+
+
+def seal_reset(key: CommandKey, platform: str, issued_ns: int) -> str:
+    """The sealed reset of ``platform``'s e-stop (the namespace, '' for none), issued at ``issued_ns``
+    (wall clock, ns): the text to publish on the plant's ``estop_reset`` topic."""
+    import json
+    doc = {"platform": str(platform), "issued_ns": int(issued_ns)}
+    doc["seal"] = key.seal_text(json.dumps(doc, sort_keys=True))
+    return json.dumps(doc, sort_keys=True)
+
+
+class ResetVerifier:
+    """The plant's check of a reset (:func:`seal_reset`): sealed with its key, for its platform,
+    issued within RESET_MAX_AGE_NS of ``now_ns`` and after the last reset it took.
+    :meth:`accept` raises rps3.safety.InputRejected naming the field otherwise."""
+
+    def __init__(self, key: CommandKey, platform: str, max_age_ns: int = RESET_MAX_AGE_NS):
+        self.key, self.platform, self.max_age_ns = key, str(platform), int(max_age_ns)
+        self.last_issued_ns = -1
+
+    def accept(self, text: str, now_ns: int) -> int:
+        """The reset's issue time when it is taken."""
+        import json
+        from .safety import InputRejected
+        try:
+            doc = json.loads(text)
+        except (TypeError, ValueError) as error:
+            raise InputRejected("estop_reset", f"not JSON: {error}") from None
+        if not isinstance(doc, dict) or set(doc) != {"platform", "issued_ns", "seal"}:
+            raise InputRejected("estop_reset", "expected a JSON object with exactly platform, issued_ns and "
+                                               "seal (made by ./rps3 estop reset)")
+        seal = doc.pop("seal")
+        if not isinstance(doc["issued_ns"], int) or not isinstance(doc["platform"], str):
+            raise InputRejected("estop_reset.issued_ns", "issued_ns must be an integer (ns), platform a string")
+        if not self.key.verify_text(seal, json.dumps(doc, sort_keys=True)):
+            raise InputRejected("estop_reset.seal", "does not match: not from a holder of the run's key")
+        if doc["platform"] != self.platform:
+            raise InputRejected("estop_reset.platform", f"{doc['platform']!r} is not this platform "
+                                                        f"({self.platform!r})")
+        age = int(now_ns) - doc["issued_ns"]
+        if abs(age) > self.max_age_ns:
+            raise InputRejected("estop_reset.issued_ns", f"{age / 1e9:+.3f} s old: a reset is taken only within "
+                                                         f"{self.max_age_ns / 1e9:g} s of its issue")
+        if doc["issued_ns"] <= self.last_issued_ns:
+            raise InputRejected("estop_reset.issued_ns", "not newer than the last reset taken (a replay)")
+        self.last_issued_ns = doc["issued_ns"]
+        return doc["issued_ns"]

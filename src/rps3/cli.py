@@ -12,7 +12,7 @@ import importlib
 import sys
 
 # Order of appearance in `rps3 --help`.
-COMMAND_MODULES = ("simulate", "experiment", "montecarlo", "demo", "launch", "analyze", "bag", "cueing", "faults",
+COMMAND_MODULES = ("simulate", "experiment", "montecarlo", "demo", "launch", "estop", "analyze", "bag", "cueing", "faults",
                    "bench")
 
 

@@ -111,6 +111,10 @@ class ArcConfig:
         d_c1M, bound of the force-level compensator (N; >= 0).
     dc2_max : float
         d_c2M, bound of the flow-level compensator (bar/s) (>= 0).
+    dc1_release_time : float
+        a bumpless re-initialisation may start d_c1_hat beyond d_c1M (the pressures that hold the
+        load at rest on stiction); the excess returns to the bound with this time constant (s; >
+        0).
     friction_velocity : float
         S_f(v) = tanh(v / friction_velocity) (docs/equations.md, Eqs. 8-12) (m/s; > 0).
     initial_theta : tuple of float
@@ -131,6 +135,9 @@ class ArcConfig:
     gamma2: tuple[float, ...] = quantity(unit="1", lo=0.0, doc="adaptation rate of d_c2 (bar/s per bar per s)")
     dc1_max: float = quantity(unit="N", lo=0.0, doc="d_c1M, bound of the force-level compensator")
     dc2_max: float = quantity(unit="1", lo=0.0, doc="d_c2M, bound of the flow-level compensator (bar/s)")
+    dc1_release_time: float = quantity(unit="s", lo=0.0, lo_open=True, hi=10.0,
+                                       doc="time constant of d_c1_hat's return within d_c1M after a "
+                                           "bumpless start beyond it")
     friction_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True,
                                         doc="S_f(v) = tanh(v / friction_velocity) "
                                             "(docs/equations.md, Eqs. 8-12)")

@@ -67,8 +67,8 @@ from .valve_model import invert_flow, pack_model
 
 # Gains vector layout.
 G_KX, G_KS, G_KQ, G_G1, G_G2 = 0, 3, 6, 9, 12
-G_DC1M, G_DC2M, G_VEPS, G_WES, G_JERK = 15, 16, 17, 18, 19
-N_GAINS = 20
+G_DC1M, G_DC2M, G_VEPS, G_WES, G_JERK, G_RELEASE = 15, 16, 17, 18, 19, 20
+N_GAINS = 21
 
 # Rows of the terms matrix (analysis output).
 TERM_NAMES = ("p_Ld", "q_Ld", "e_s", "e_p", "d_c1", "d_c2", "p_L", "dp_Ld_dt")
@@ -83,14 +83,24 @@ def _project(value, rate, bound):
 
 
 @numba.njit(cache=True)
+def _release(value, bound, decay):
+    """Within [-bound, bound]: the value clipped; beyond it only after a bumpless start: the
+    excess shrinks by ``decay`` per step (ARC.reset)."""
+    if abs(value) <= bound:
+        return value
+    excess = (abs(value) - bound) * decay
+    return bound + excess if value > 0.0 else -bound - excess
+
+
+@numba.njit(cache=True)
 def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
                theta, theta_b, dt, u_out, terms, bumpless):
     """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place.
 
     ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
     (the model acceleration); see the module doc, "Feedback mass". ``bumpless``: d_c1_hat first
-    takes the value (within its bound) that makes the desired load pressure p_Ld the measured one
-    (ARC.reset, re-initialised mid-episode).
+    takes the value that makes the desired load pressure p_Ld the measured one (ARC.reset,
+    re-initialised mid-episode); beyond d_c1M it returns to the bound over dc1_release_time.
 
     Parameters
     ----------
@@ -138,8 +148,19 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         model_force[i] = (theta[i, 0] * v[i] + theta[i, 1] * math.tanh(v[i] / veps) - theta[i, 2]
                           + ff[i])
         terms[6, i] = (pa[i] - k * pb[i]) / H_P
-        force_err[i] = abar * terms[6, i] - model_force[i]
-    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model)
+    mkx_edv = np.empty(3)        # M_e K_x e_dot (feedback mass)
+    for i in range(3):
+        acc = 0.0
+        for j in range(3):
+            acc += mass[i, j] * gains[G_KX + j] * ed[j]
+        mkx_edv[i] = acc
+        if bumpless:       # unbounded: beyond d_c1M the excess is released over dc1_release_time
+            state[i] = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
+        # the force the model does not explain: the cylinder's, less the model's, plus the
+        # unmodelled force d_c1_hat stands for (at rest on stiction after a hold, zero: no
+        # acceleration the controller would chase)
+        force_err[i] = abar * terms[6, i] - model_force[i] + state[i]
+    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + d_c1_hat)
     for i in range(3):
         acc = 0.0
         for j in range(3):
@@ -147,19 +168,21 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         acc_errv[i] = acc
     for i in range(3):
         acc_err = acc_errv[i]
-        mkx_ed = 0.0             # (M_e K_x e_dot)_i
+        mkx_ed = mkx_edv[i]      # (M_e K_x e_dot)_i
         mkx_acc = 0.0            # (M_e K_x (x_ddot_c - x_d''))_i
         for j in range(3):
-            mkx_ed += mass[i, j] * gains[G_KX + j] * ed[j]     # feedback mass
             mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
         ks, kx = gains[G_KS + i], gains[G_KX + i]
-        if bumpless:
-            state[i] = min(max(model_force[i] - mkx_ed - ks * es[i] - abar * terms[6, i],
-                               -gains[G_DC1M]), gains[G_DC1M])
         d1 = state[i]
         fd = model_force[i] - mkx_ed - ks * es[i] - d1
         p_ld = fd / abar
-        d1_rate = _project(d1, gains[G_G1 + i] * es[i], gains[G_DC1M])
+        bound1 = gains[G_DC1M]
+        if abs(d1) > bound1:       # only after a bumpless start: released, no adaptation until within
+            d1_next = _release(d1, bound1, math.exp(-dt / gains[G_RELEASE]))
+            d1_rate = (d1_next - d1) / dt
+        else:
+            d1_rate = _project(d1, gains[G_G1 + i] * es[i], bound1)
+            d1_next = min(max(d1 + dt * d1_rate, -bound1), bound1)
         fd_dot = (theta[i, 0] * (xd2[i] + acc_err) + gains[G_JERK] * ff_dot[i] - mkx_acc
                   - ks * (acc_err + kx * ed[i]) - d1_rate)
         p_ld_dot = fd_dot / abar
@@ -170,8 +193,8 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         q_ld = (-gains[G_WES] * abar * es[i] - f_p - theta_b[i] + p_ld_dot
                 - gains[G_KQ + i] * e_p - d2)
         u_out[i] = invert_flow(m, q_ld, x[i], pa[i], pb[i])
-        bound1, bound2 = gains[G_DC1M], gains[G_DC2M]
-        state[i] = min(max(d1 + dt * d1_rate, -bound1), bound1)
+        bound2 = gains[G_DC2M]
+        state[i] = d1_next
         state[3 + i] = min(max(d2 + dt * d2_rate, -bound2), bound2)
         terms[0, i] = p_ld
         terms[1, i] = q_ld
@@ -372,6 +395,7 @@ def _gains(cfg) -> np.ndarray:
     g[G_DC1M], g[G_DC2M] = cfg.dc1_max, cfg.dc2_max
     g[G_VEPS], g[G_WES] = cfg.friction_velocity, cfg.es_weight
     g[G_JERK] = 1.0 if cfg.jerk_feedforward else 0.0
+    g[G_RELEASE] = cfg.dc1_release_time
     return g
 
 
