@@ -1,8 +1,9 @@
 """The identification node listens to the 1 kHz streams only while it may need them (issue 4).
 
 The test process plays the plant and the sequencer against a real identification process (lockstep
-QoS): the node's joint_states and pressures readers exist at start-up (the plant's first episode
-waits for them), survive a tracking episode's announcement, go at its first sample, come back for a
+QoS): the node's joint_states and pressures readers exist at start-up (a plant whose first episode
+is an identification one waits for them), go at a tracking episode's announcement (the plant does
+not wait for them then, and a sample of another writer proves nothing), come back for a
 later identification episode and receive it from k = 0 even when the samples were published before
 they matched (transient local), go again after its last sample, and a solve over an episode with
 samples missing is refused at once, naming them, instead of waiting for samples that cannot come.
@@ -105,17 +106,11 @@ def test_stream_readers_exist_only_while_the_node_may_need_them(graph):
     tracking = replace(tracking, index=0, start_ns=identification.start_ns)
     identification = replace(identification, index=1, start_ns=tracking.end_ns + 1_000_000_000)
 
-    # start-up: both readers match, as the plant's first-episode gate expects
+    # start-up: both readers match, as the gate of a plant whose first episode identifies expects
     wait_until(lambda: fake.readers() == (1, 1), 60.0, "the identification node's stream readers")
     fake.announce(tracking)
-    wait_until(lambda: fake.last_diagnostics(announced="0") is not None, 30.0,
-               "a /diagnostics report after the tracking announcement")
-    assert fake.last_diagnostics(announced="0")["listening"] == "True"
-    assert fake.readers() == (1, 1)            # the plant has not started: keep the gate open
-
-    fake.publish_samples(tracking, range(5))
-    wait_until(lambda: fake.readers() == (0, 0), 30.0, "readers gone after the tracking episode's first sample")
-    fake.publish_samples(tracking, range(5, tracking.samples))     # nobody listens
+    wait_until(lambda: fake.readers() == (0, 0), 30.0, "readers gone at the tracking episode's announcement")
+    fake.publish_samples(tracking, range(tracking.samples))     # nobody listens
 
     # a later identification episode: readers again; the samples go out before they can have
     # matched, and the deep transient-local history still brings them from k = 0

@@ -77,8 +77,6 @@ class ControllerNode(EpisodeNode):
 
         from rps3.velocity import RodHistory
         # from the first sample on: a restart's replay can come before its episode is configured
-        from rps3.supervisor import rod_limit
-        self.rod_reading_limit = rod_limit(self.safety, self.settings.platform)
         self.rod_history = RodHistory(max(round(self.safety.resume.motion_window / self.dt), 3),
                                       c.CONTROL_PERIOD_NS)
         self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
@@ -149,8 +147,14 @@ class ControllerNode(EpisodeNode):
         self.join_stamp = None
 
     def on_desired(self, raw: bytes) -> None:
-        stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
+        stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired, planned=True)
         if stamp is not None:
+            rods = self.desired[stamp]["position"]
+            if not np.all(np.abs(rods) <= self.rod_reading_limit):      # finite but beyond the strokes
+                del self.desired[stamp]
+                self.reject(ValueError(f"desired.points[0].positions = {np.round(rods, 3).tolist()} m: "
+                                       f"beyond the strokes (|l| <= {self.rod_reading_limit:g} m)"))
+                return
             self.newest_desired = max(stamp, self.newest_desired or stamp)
             self.changed()
 
@@ -177,8 +181,8 @@ class ControllerNode(EpisodeNode):
         self.plant_gate = status
         guard = self.guard
         if guard is not None and status.holds(guard.epoch):
-            self.get_logger().warning(f"plant holds epoch {status.epoch} at null ({status.reason}): "
-                                      f"{status.message}", throttle_duration_sec=1.0)
+            self.log_throttled("warning", f"plant holds epoch {status.epoch} at null ({status.reason}): "
+                                      f"{status.message}", 1.0)
             if status.reason != GATE_ESTOP and guard.acting:
                 guard.request_reinitialisation(f"plant/driver holds null ({status.reason}: {status.message})")
         if self.join_stamp is not None:
@@ -277,8 +281,7 @@ class ControllerNode(EpisodeNode):
         decision = self.guarded(stamp, want is not None, hold)
         if not decision.act and self.guard.holds != self.holds_logged:     # it began holding null
             self.holds_logged = self.guard.holds
-            self.get_logger().warning(f"holding null from sample {self.k}: {self.guard.reason}",
-                                      throttle_duration_sec=1.0)
+            self.log_throttled("warning", f"holding null from sample {self.k}: {self.guard.reason}", 1.0)
         u = None
         if decision.act:
             velocity = None

@@ -170,8 +170,7 @@ class EstimatorNode(EpisodeNode):
                                tuple(map(tuple, np.asarray(theta).tolist())),
                                tuple(np.asarray(theta_b).tolist())).write(self.checkpoint_file)
         except OSError as exc:            # a full disk must not stop the estimates
-            self.get_logger().warning(f"checkpoint {self.checkpoint_file} not written: {exc}",
-                                      throttle_duration_sec=10.0)
+            self.log_throttled("warning", f"checkpoint {self.checkpoint_file} not written: {exc}", 10.0)
 
     def on_command(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import re
 import struct
+import time
 
 import numpy as np
 from std_msgs.msg import String
@@ -230,6 +231,10 @@ class EpisodeNode(ros.GraphNode):
         self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.dt = self.settings.platform.simulation.control_period
+        # the physical envelope of a measurement: what no sensor can read never enters a buffer
+        from rps3.supervisor import rod_limit
+        self.rod_reading_limit = rod_limit(self.configuration["safety"], self.settings.platform)
+        self.pressure_full_scale = self.settings.platform.sensors.pressure_range
         self.episode: c.Episode | None = None
         self.pending: c.Episode | None = None
         self.identified: dict | None = None
@@ -331,35 +336,65 @@ class EpisodeNode(ros.GraphNode):
         raise NotImplementedError
 
     # ---- samples -----------------------------------------------------------------------------
-    def store(self, raw: bytes, view, decode, buffer: dict, fast=None) -> int | None:
+    def store(self, raw: bytes, view, decode, buffer: dict, fast=None, planned: bool = False) -> int | None:
         """Decode one raw 1 kHz sample into ``buffer`` under its stamp and return the stamp; a
         malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
         reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
-        recognise goes through ``view`` and ``decode``."""
+        recognise goes through ``view`` and ``decode``. ``planned``: a sample of the plan, which
+        is published ahead of its time (desired)."""
         try:
             if fast is None:
                 fast = FAST_READERS.get((view, decode))
             got = fast.read(raw) if fast is not None else None
-            if got is not None:
-                buffer[got[0]] = got[1]
-                return got[0]
-            msg = view(raw)
-            buffer[msg.stamp] = decode(msg)
+            if got is None:
+                msg = view(raw)
+                got = msg.stamp, decode(msg)
         except _MALFORMED as exc:                  # a truncated buffer, a frame_id not UTF-8...
             self.reject(exc)
             return None
-        return msg.stamp
+        refusal = self.stamp_refusal(got[0], planned)
+        if refusal:
+            self.reject(ValueError(f"header.stamp: {refusal}"))
+            return None
+        buffer[got[0]] = got[1]
+        return got[0]
+
+    def stamp_refusal(self, stamp: int, planned: bool = False) -> str:
+        """Why a sample stamped ``stamp`` (ns) cannot be one of the episode in force ('' if it can):
+        off its 1 ms grid, or, in real time, a measurement or command later than now (every node
+        reads the same system clock, and such a sample is published after its time; a sample of
+        the plan, ``planned``, is published ahead). Such a sample never enters a buffer, a history
+        or the choice of the newest sample."""
+        episode = self.episode
+        if episode is not None and (stamp - episode.start_ns) % c.CONTROL_PERIOD_NS:
+            return f"{stamp} ns is not on the 1 ms grid of episode {episode.index}"
+        if not planned and self.clock_mode == "real_time" and stamp > time.time_ns() + c.CONTROL_PERIOD_NS:
+            return f"{stamp} ns is {(stamp - time.time_ns()) * 1e-9:.3f} s ahead of the system clock"
+        return ""
 
     def on_rods(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods)
         if stamp is not None:
             rods = self.rods[stamp]
-            if self.rod_history is not None and np.all(np.abs(rods) <= self.rod_reading_limit):
-                self.rod_history.add(stamp, rods)     # a rod no sensor can read moves no rejoin
+            if not np.all(np.abs(rods) <= self.rod_reading_limit):
+                del self.rods[stamp]
+                self.reject(ValueError(f"joint_states.position = {np.round(rods, 4).tolist()} m: no sensor "
+                                       f"reads beyond |l| = {self.rod_reading_limit:g} m"))
+                return
+            if self.rod_history is not None:
+                self.rod_history.add(stamp, rods)
             self.changed()
 
     def on_pressures(self, raw: bytes) -> None:
-        if self.store(raw, cdr.JointStateView, convert.pressures, self.pressures) is not None:
+        stamp = self.store(raw, cdr.JointStateView, convert.pressures, self.pressures)
+        if stamp is not None:
+            p_a, p_b, p_s = self.pressures[stamp]
+            values = np.concatenate([p_a, p_b, [p_s]])
+            if not np.all((values >= 0.0) & (values <= self.pressure_full_scale)):
+                del self.pressures[stamp]
+                self.reject(ValueError(f"pressures.effort = {np.round(values / 1e5, 3).tolist()} bar: beyond "
+                                       f"the sensors' 0-{self.pressure_full_scale / 1e5:g} bar"))
+                return
             self.changed()
 
     def lockstep_resume(self, episode: c.Episode) -> None:
@@ -392,7 +427,7 @@ class EpisodeNode(ros.GraphNode):
 
     def reject(self, exc: Exception) -> None:
         self.rejected += 1
-        self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
+        self.log_throttled("warning", f"message refused: {exc}", 1.0)
 
     @staticmethod
     def prune(buffer: dict, below: int) -> None:

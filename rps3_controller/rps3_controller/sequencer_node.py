@@ -170,9 +170,8 @@ class SequencerNode(ros.GraphNode):
                             into[kv.key[len(prefix):]] = int(kv.value)
                         except ValueError:
                             self.rejected += 1
-                            self.get_logger().warning(f"refused: /diagnostics {status.name} {kv.key} = "
-                                                      f"{kv.value!r} is not a stamp in ns",
-                                                      throttle_duration_sec=10.0)
+                            self.log_throttled("warning", f"refused: /diagnostics {status.name} {kv.key} = "
+                                                      f"{kv.value!r} is not a stamp in ns", 10.0)
             self.stream_reports[node] = (time.monotonic(), ins, outs)
 
     def deaf_readers(self) -> list[tuple[str, str, str, int, float]]:
@@ -303,7 +302,7 @@ class SequencerNode(ros.GraphNode):
     def call_identify(self) -> None:
         if not self.client.service_is_ready():
             self.identify_due = True          # on_tick retries
-            self.get_logger().info("waiting for the identify service", throttle_duration_sec=2.0)
+            self.log_throttled("info", "waiting for the identify service", 2.0)
             return
         self.identify_due = False
         future = self.client.call_async(Trigger.Request())

@@ -13,10 +13,10 @@ The 1 kHz readers (``joint_states``, ``pressures``) are taken in batches every `
 (rps3_msgs_py.ros.GraphNode.batch_subscription) and exist only while the node may need them, since
 each costs this process and every publisher a reception per sample:
 
-* from start-up until the first sample arrives while the latest announced episode is not an
-  identification one: the plant starts the run's first episode only when its expected joint_states
-  readers (rps3_msgs_py.contract.joint_states_subscribers, this node among them) have matched, and
-  any sample proves it has started;
+* from start-up until the first episode announced is not an identification one: the plant starts
+  a run that begins with identification only when its expected joint_states readers
+  (rps3_msgs_py.contract.joint_states_subscribers, this node among them) have matched, and a run
+  that begins with tracking without this node's;
 * from an identification episode's announcement (created then if absent: the EventsExecutor picks
   up entities created after the node was added) until its collection is over: both streams' last
   sample k = N-1 is in, or a later episode is announced.
@@ -65,11 +65,15 @@ class IdentificationNode(ros.GraphNode):
         self.solve_timeout = self.get_parameter("solve_timeout").value
         self.declare_parameter("keep_listening", False, ros.describe(
             "keep the 1 kHz subscriptions for the whole run (by default they exist only until the "
-            "first episode has started and during an identification episode: each costs a "
+            "first episode is announced and during an identification episode: each costs a "
             "reception per sample here and in the publisher)"))
         self.keep_listening = self.get_parameter("keep_listening").value
         self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
+        from rps3.supervisor import rod_limit
+        limit = rod_limit(self.configuration["safety"], self.settings.platform)
+        self.envelope = {c.JOINT_STATES.name: (-limit, limit),            # what a sensor can read
+                         c.PRESSURES.name: (0.0, self.settings.platform.sensors.pressure_range)}
         self.announced: c.Episode | None = None     # the latest episode of any phase
         self.episode: c.Episode | None = None       # the latest identification episode
         self.lock = threading.Lock()
@@ -91,7 +95,7 @@ class IdentificationNode(ros.GraphNode):
         self.msg_params = ros.named_state(c.INITIAL_PARAMETER_NAMES)
         self.subscription(c.EPISODE, String, self.on_episode)
         self.sample_subscriptions: list = []      # (BatchSubscription, collect)
-        self.listen()                 # the plant's first episode waits for this joint_states reader
+        self.listen()                 # a run that begins with identification waits for this reader
         self.declare_parameter("take_period", 0.01, ros.describe(
             "seconds (steady clock) between two takes of the queued samples", 0.001, 0.2))
         self.create_timer(self.get_parameter("take_period").value, self.take, clock=ros.steady_clock())
@@ -133,13 +137,11 @@ class IdentificationNode(ros.GraphNode):
             return
         trajectory = (trajectory_of(episode, self.scenario, self.settings)   # refused first: a plan
                       if episode.phase == "identification" else None)       # this node cannot follow
-        first = self.announced is None
         self.announced = episode
         if episode.phase != "identification":
             with self.lock:
                 self.close_collection()
-            if not first:                 # the plant gates only its first episode on our reader
-                self.stop_listening()
+            self.stop_listening()
             self.took_episode(episode.index)
             return
         with self.lock:
@@ -165,16 +167,20 @@ class IdentificationNode(ros.GraphNode):
         try:
             stamp = cdr.stamp_ns(raw)
             if announced is None or announced.phase != "identification":
-                self.stop_listening()     # a sample: the plant is past its first-episode gate
-                return
+                return                    # before the first episode: not ours to collect
             k = episode.index_of(stamp)
             if k is None:
                 return                    # another episode's (a transient-local replay)
             msg = cdr.JointStateView(raw)
             value = read(msg)
+            values = np.concatenate([np.ravel(v) for v in (value if isinstance(value, tuple) else (value,))])
+            low, high = self.envelope[stream]
+            if not np.all((values >= low) & (values <= high)):
+                raise ValueError(f"{stream}: {np.round(values, 4).tolist()} beyond what its sensors read "
+                                 f"({low:g} to {high:g}, SI)")
         except (convert.MessageLayoutError, cdr.CdrError, ValueError) as exc:
             self.rejected += 1
-            self.get_logger().warning(f"message refused: {exc}", throttle_duration_sec=1.0)
+            self.log_throttled("warning", f"message refused: {exc}", 1.0)
             return
         with self.lock:
             if self.episode is not episode:

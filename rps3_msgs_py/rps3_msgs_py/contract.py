@@ -134,6 +134,10 @@ class QosSpec:
 LOCKSTEP = QosSpec("reliable", "transient_local", 5000)
 REAL_TIME = QosSpec("best_effort", "volatile", 1)
 LATCHED = QosSpec("reliable", "transient_local", 1)
+# A reader of a latched topic keeps more than the newest: the topic is keyless (one instance), so
+# with keep-last 1 any other writer's messages (a buggy or hostile process's flood) replace the
+# genuine one before the callback takes it (seen: an episode lost, the plant never started).
+LATCHED_READER_DEPTH = 1000
 DIAGNOSTICS = QosSpec("reliable", "volatile", 10)
 # Latched, with every node of a platform writing: a keep-last reader history holds the newest
 # samples of all its writers together (a keyless topic is one instance), so depth 1 would keep one

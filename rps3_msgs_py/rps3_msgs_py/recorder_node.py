@@ -37,6 +37,7 @@ from std_msgs.msg import String
 from rps3.bag import BagWriter, qos_profile_dict
 
 from . import contract as c
+from .run import RunOptions
 from . import cdr, ros
 
 
@@ -110,11 +111,12 @@ class RecorderNode(ros.GraphNode):
             if topic.kind == "stream":
                 self.last_write = time.monotonic()
             if topic is c.RUN_CONFIG:
-                try:
-                    self.run_configuration(batch[-1][0])
-                except (ValueError, TypeError, KeyError) as exc:      # recorded, not understood
-                    self.rejected += 1
-                    self.get_logger().warning(f"run_config refused: {type(exc).__name__}: {exc}")
+                for raw, _ in batch:           # every one recorded; only a valid one configures
+                    try:
+                        self.run_configuration(raw)
+                    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+                        self.rejected += 1
+                        self.log_throttled("warning", f"run_config refused: {type(exc).__name__}: {exc}")
             elif topic is c.VALVE_VOLTAGES and self.final_stamp is not None:
                 if any(cdr.stamp_ns(raw) == self.final_stamp for raw, _ in batch):
                     print(c.Status.RECORDED, flush=True)      # the launcher waits for this line
@@ -122,10 +124,17 @@ class RecorderNode(ros.GraphNode):
     def run_configuration(self, raw: bytes) -> None:
         """The latched run_config: into the bag's custom_data now (a SIGKILL must not lose it)."""
         config = json.loads(deserialize_message(raw, String).data)
+        if not (isinstance(config, dict) and isinstance(config.get("options"), dict)
+                and isinstance(config.get("episodes"), list) and config["episodes"]):
+            raise ValueError("expected a JSON object with options (an object) and episodes (a non-empty list)")
+        RunOptions.from_parameters(config["options"])
+        episodes = [c.Episode.from_json(json.dumps(e)) for e in config["episodes"]]
+        if config == self.writer.custom_data.get("rps3_run"):
+            return                             # a resend of the one in force
         self.writer.custom_data["rps3_run"] = config
         self.writer.record_custom_data()
         self.get_logger().info("run configuration received (in the bag's custom_data)")
-        self.final_stamp = c.Episode(**{**config["episodes"][-1], "initial_posture": ()}).end_ns
+        self.final_stamp = episodes[-1].end_ns
 
     def ready_to_stop(self) -> bool:
         """Asked to stop, the recorder first writes what is still queued for it: it stops once the

@@ -23,6 +23,8 @@ import rclpy.node
 import rclpy.task
 from builtin_interfaces.msg import Duration, Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
+from rclpy.logging import LoggingSeverity
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -31,6 +33,9 @@ from . import cdr, contract as c
 
 _RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+
+_SEVERITY = {"info": LoggingSeverity.INFO, "warning": LoggingSeverity.WARN, "error": LoggingSeverity.ERROR}
 
 
 def qos_profile(spec: c.QosSpec) -> QoSProfile:
@@ -622,6 +627,7 @@ class GraphNode(rclpy.node.Node):
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
+        self._logged_at: dict = {}                # log_throttled: (code, line) -> when last logged
         self.done = rclpy.task.Future()
         from .run import RunOptions
         self.common = declare_common(self)
@@ -783,8 +789,10 @@ class GraphNode(rclpy.node.Node):
             callback = self._stamp_keeping(self.resolve_topic_name(topic.name), callback)
         elif topic.kind != "stream":
             callback = self._refusing(topic, callback)
-        sub = self.create_subscription(msg_type, topic.name, callback,
-                                       topic_qos(topic, self.clock_mode), raw=raw)
+        spec = c.qos_for(topic, self.clock_mode)
+        if topic.kind == "latched":     # a flood from another writer must not push the genuine one out
+            spec = c.QosSpec(spec.reliability, spec.durability, max(spec.depth, c.LATCHED_READER_DEPTH))
+        sub = self.create_subscription(msg_type, topic.name, callback, qos_profile(spec), raw=raw)
         if c.published_in_graph(topic, self.clock_mode):
             self.expect_publishers(sub.topic_name, reader=sub)
         return sub
@@ -829,9 +837,27 @@ class GraphNode(rclpy.node.Node):
                 callback(msg)
             except (ValueError, TypeError, KeyError, AttributeError) as exc:
                 self.rejected += 1
-                self.get_logger().warning(f"{topic.name} message refused: {type(exc).__name__}: {exc}",
-                                          throttle_duration_sec=1.0)
+                self.log_throttled("warning", f"{topic.name} message refused: {type(exc).__name__}: {exc}", 1.0)
         return refuse_garbage
+
+    def log_throttled(self, level: str, text: str, period: float = 1.0) -> None:
+        """Log ``text`` at ``level`` ("info", "warning", "error") at most once per ``period`` s for
+        each logging site, straight to rcutils (what rclpy's logger calls in the end). rclpy's
+        Python logger looks up its caller's source line (inspect, file reads) on every call,
+        throttled or not: about a millisecond here, tens under load, and a node that refuses a
+        flood of messages stalled its 1 kHz work on it (seen: the trajectory node's desired stream
+        gapping 20 ms once a second under garbage)."""
+        site = sys._getframe(1)
+        key = (site.f_code, site.f_lineno)
+        now = time.monotonic()
+        if now - self._logged_at.get(key, -math.inf) < period:
+            return
+        self._logged_at[key] = now
+        severity = _SEVERITY[level]
+        logger = self.get_logger()
+        if logger.is_enabled_for(severity):
+            _rclpy_impl.rclpy_logging_rcutils_log(severity, logger.name, text, site.f_code.co_name,
+                                                  site.f_code.co_filename, site.f_lineno)
 
     def _stamp_keeping(self, topic_name: str, callback):
         def keep_stamp(raw: bytes) -> None:

@@ -71,7 +71,9 @@ class PlantNode(ros.GraphNode):
     def __init__(self):
         super().__init__(c.PLANT_NODE.node_name)
         self.declare_parameter("expected_subscribers", 0, ros.describe(
-            "subscriptions on joint_states to wait for before an episode's first sample", 0, 64, integer=True))
+            "subscriptions on joint_states to wait for before the run's first sample, the identification "
+            "node's among them (one fewer when the first episode is not an identification one: that "
+            "node reads identification episodes only)", 0, 64, integer=True))
         self.declare_parameter("clock_every", 10, ros.describe(
             "publish /clock (lockstep) every this many samples: sim time for timers and logs; the "
             "1 kHz streams carry their exact sample time in their stamps", 1, 1000, integer=True))
@@ -205,7 +207,8 @@ class PlantNode(ros.GraphNode):
         """Start an episode once the graph listens (the samples must not outrun the recorder)."""
         if not self.waiting_for_gate:
             return
-        if self.first_episode and self.pub_rods.get_subscription_count() < self.expected:
+        expected = self.expected if self.episode.phase == "identification" else max(self.expected - 1, 0)
+        if self.first_episode and self.pub_rods.get_subscription_count() < expected:
             return                 # later episodes: the graph is up (and may have shrunk on purpose)
         self.first_episode = False
         self.waiting_for_gate = False
@@ -296,7 +299,7 @@ class PlantNode(ros.GraphNode):
         """An e-stop request refused: counted on /diagnostics with the field, and logged."""
         from rps3.safety import InputRejected
         self.gate.rejections.record(InputRejected(field, reason))
-        self.get_logger().warning(f"{field} refused: {reason}", throttle_duration_sec=1.0)
+        self.log_throttled("warning", f"{field} refused: {reason}", 1.0)
 
     # ---- commands ----------------------------------------------------------------------------
     def sample_time(self) -> float:
@@ -404,8 +407,7 @@ class PlantNode(ros.GraphNode):
                                                      f"{stall * 1e3:.0f} ms (this plant's own loop)")
             self.pub_gate.publish(String(data=status.to_json(self.key)))
             if status.holding and (tripped or status.reason != GATE_WATCHDOG) and stamp_ns:
-                self.get_logger().warning(f"valves held at null ({status.reason}): {status.message}",
-                                          throttle_duration_sec=1.0)
+                self.log_throttled("warning", f"valves held at null ({status.reason}): {status.message}", 1.0)
 
     def log_faults(self) -> None:
         for when, what in self.injector.log[self.fault_events:]:
@@ -418,8 +420,7 @@ class PlantNode(ros.GraphNode):
 
     def log_refusal(self) -> None:
         self.rejected = self.gate.rejections.total
-        self.get_logger().warning(f"valve_voltages refused: {self.gate.rejections.last_reason}",
-                                  throttle_duration_sec=1.0)
+        self.log_throttled("warning", f"valve_voltages refused: {self.gate.rejections.last_reason}", 1.0)
 
     def diagnostic_values(self) -> dict:
         e = self.episode
@@ -452,7 +453,7 @@ class PlantNode(ros.GraphNode):
         if writers <= 1:
             return []
         error = f"{writers} writers on valve_voltages (one controller expected): another process may be commanding the valves"
-        self.get_logger().error(error, throttle_duration_sec=5.0)
+        self.log_throttled("error", error, 5.0)
         return [error]
 
     def publish_status(self, done: bool) -> None:
