@@ -336,7 +336,7 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     k_estop = run.episode.index_of(estop_g["stamp_ns"])
     k_reset = run.episode.index_of(marks["reset_ns"])        # the step the reset acted on first
     k_resume = run.episode.index_of(resumed_g["stamp_ns"])
-    assert k_estop < k_reset < k_resume
+    assert k_estop < k_reset <= k_resume        # (the new epoch can pass on the reset's own sample)
     assert estop_g["epoch"] < resumed_g["epoch"]                              # a new initialisation
     # the controller followed the plant: it held null while the valves were held (no wind-up) ...
     lag = int(np.argmax(run.at_null[k_estop:])) if run.at_null[k_estop:].any() else None

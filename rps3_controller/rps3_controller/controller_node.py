@@ -147,7 +147,7 @@ class ControllerNode(EpisodeNode):
         self.join_stamp = None
 
     def on_desired(self, raw: bytes) -> None:
-        stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired, planned=True)
+        stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
         if stamp is not None:
             rods = self.desired[stamp]["position"]
             if not np.all(np.abs(rods) <= self.rod_reading_limit):      # finite but beyond the strokes

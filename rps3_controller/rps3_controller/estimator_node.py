@@ -174,7 +174,7 @@ class EstimatorNode(EpisodeNode):
 
     def on_command(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointStateView, self.decode_command, self.commands,
-                           fast=self.command_reader)
+                           fast=self.command_reader, measured=True)
         if stamp is not None:
             if self.newest_command is None or stamp > self.newest_command[0]:
                 self.newest_command = (stamp, self.commands[stamp])

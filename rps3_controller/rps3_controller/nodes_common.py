@@ -336,12 +336,12 @@ class EpisodeNode(ros.GraphNode):
         raise NotImplementedError
 
     # ---- samples -----------------------------------------------------------------------------
-    def store(self, raw: bytes, view, decode, buffer: dict, fast=None, planned: bool = False) -> int | None:
+    def store(self, raw: bytes, view, decode, buffer: dict, fast=None, measured: bool = False) -> int | None:
         """Decode one raw 1 kHz sample into ``buffer`` under its stamp and return the stamp; a
         malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
         reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
-        recognise goes through ``view`` and ``decode``. ``planned``: a sample of the plan, which
-        is published ahead of its time (desired)."""
+        recognise goes through ``view`` and ``decode``. ``measured``: a measurement, or a command
+        computed from one, which cannot be published before its sample time."""
         try:
             if fast is None:
                 fast = FAST_READERS.get((view, decode))
@@ -352,28 +352,29 @@ class EpisodeNode(ros.GraphNode):
         except _MALFORMED as exc:                  # a truncated buffer, a frame_id not UTF-8...
             self.reject(exc)
             return None
-        refusal = self.stamp_refusal(got[0], planned)
+        refusal = self.stamp_refusal(got[0], measured)
         if refusal:
             self.reject(ValueError(f"header.stamp: {refusal}"))
             return None
         buffer[got[0]] = got[1]
         return got[0]
 
-    def stamp_refusal(self, stamp: int, planned: bool = False) -> str:
+    def stamp_refusal(self, stamp: int, measured: bool = False) -> str:
         """Why a sample stamped ``stamp`` (ns) cannot be one of the episode in force ('' if it can):
-        off its 1 ms grid, or, in real time, a measurement or command later than now (every node
-        reads the same system clock, and such a sample is published after its time; a sample of
-        the plan, ``planned``, is published ahead). Such a sample never enters a buffer, a history
-        or the choice of the newest sample."""
+        off its 1 ms grid, or, in real time, a ``measured`` sample (a measurement, or a command
+        computed from one) later than now: every node reads the same system clock, and the plant
+        publishes sample k at t_k at the earliest (the plan and the estimate for an episode's start
+        go out before it). Such a sample never enters a buffer, a history or the choice of the
+        newest sample."""
         episode = self.episode
         if episode is not None and (stamp - episode.start_ns) % c.CONTROL_PERIOD_NS:
             return f"{stamp} ns is not on the 1 ms grid of episode {episode.index}"
-        if not planned and self.clock_mode == "real_time" and stamp > time.time_ns() + c.CONTROL_PERIOD_NS:
+        if measured and self.clock_mode == "real_time" and stamp > time.time_ns() + c.CONTROL_PERIOD_NS:
             return f"{stamp} ns is {(stamp - time.time_ns()) * 1e-9:.3f} s ahead of the system clock"
         return ""
 
     def on_rods(self, raw: bytes) -> None:
-        stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods)
+        stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods, measured=True)
         if stamp is not None:
             rods = self.rods[stamp]
             if not np.all(np.abs(rods) <= self.rod_reading_limit):
@@ -386,7 +387,7 @@ class EpisodeNode(ros.GraphNode):
             self.changed()
 
     def on_pressures(self, raw: bytes) -> None:
-        stamp = self.store(raw, cdr.JointStateView, convert.pressures, self.pressures)
+        stamp = self.store(raw, cdr.JointStateView, convert.pressures, self.pressures, measured=True)
         if stamp is not None:
             p_a, p_b, p_s = self.pressures[stamp]
             values = np.concatenate([p_a, p_b, [p_s]])

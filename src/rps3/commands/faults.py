@@ -4,6 +4,9 @@
   on the ARCPI closed loop with the safety layer, the bad-input campaign and the recorder-kill
   stand-in, and prints the summary (exit 1 if any expectation failed);
 * ``rps3 faults list`` names the scenarios and what each expects;
+* ``rps3 faults attacks`` starts a real-time graph and attacks it from a process of the host,
+  class by class, and prints what was tried, refused, reached a valve and how soon it was
+  detected (rps3_plant.attacks; exit 1 if anything reached a valve or went undetected);
 * ``rps3 faults repair BAG`` rebuilds a bag whose writer died (index, summary, metadata.yaml), and
   every later segment of the recording (``BAG.1``, ``BAG.2``... of a restarted recorder) that
   needs it;
@@ -25,6 +28,10 @@ def register(subparsers) -> None:
     suite.set_defaults(func=_suite)
     listing = verbs.add_parser("list", help="list the fault scenarios and their expectations")
     listing.set_defaults(func=_list)
+    attacks = verbs.add_parser("attacks", help="attack a live real-time graph and summarise, by class")
+    attacks.add_argument("--duration", type=float, default=40.0, help="s of tracking (default 40)")
+    attacks.add_argument("--out", default="", help="run directory (default: a temporary one)")
+    attacks.set_defaults(func=_attacks)
     repair = verbs.add_parser("repair", help="repair a bag whose writer died")
     repair.add_argument("bag", help="bag directory (its later segments too) or one .mcap file")
     repair.set_defaults(func=_repair)
@@ -46,6 +53,19 @@ def _suite(args) -> int:
         return 2
     print(report.summary())
     return 0 if report.passed else 1
+
+
+def _attacks(args) -> int:
+    import tempfile
+    from pathlib import Path
+    from rps3_plant.attacks import format_summary, run_attacks
+
+    run_dir = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="rps3-attacks-")) / "run"
+    results = run_attacks(run_dir, duration=args.duration, progress=lambda text: print(text, file=sys.stderr))
+    print(format_summary(results))
+    print(f"run: {run_dir}")
+    failed = [r.name for r in results if (r.reached or 0) > 0 or r.refused == 0 or r.notes[:1] not in ([], ["reached: the run's total"])]
+    return 1 if failed else 0
 
 
 def _list(args) -> int:

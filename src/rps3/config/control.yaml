@@ -61,9 +61,10 @@ arc:
   gamma2: [50.0, 50.0, 50.0]           # d_c2 rate, (bar/s) per bar per s; not in the paper
   dc1_max: "150 N"                     # d_c1M, not in the paper
   dc2_max: 5.0                         # d_c2M in bar/s, not in the paper
-  dc1_release_time: "0.3 s"            # after a bumpless re-initialisation beyond d_c1M (rods
-                                       # held at rest by stiction after an e-stop), the excess
-                                       # returns to the bound this fast; not in the paper
+  dc1_release_time: "0.3 s"            # a bumpless re-initialisation at rest (after an e-stop)
+                                       # starts from the stiction that holds the rods, which the
+                                       # model cannot explain, and releases it this fast; not in
+                                       # the paper
   friction_velocity: "5 mm/s"          # S_f = tanh(v / 5 mm/s)
   initial_theta: [100.0, 20.0, 10.0]   # theta_hat_i(0) without initialisation (Sec. 3.4)
   jerk_feedforward: true               # x_d''' in the computable part of dp_Ld/dt

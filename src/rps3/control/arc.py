@@ -83,24 +83,18 @@ def _project(value, rate, bound):
 
 
 @numba.njit(cache=True)
-def _release(value, bound, decay):
-    """Within [-bound, bound]: the value clipped; beyond it only after a bumpless start: the
-    excess shrinks by ``decay`` per step (ARC.reset)."""
-    if abs(value) <= bound:
-        return value
-    excess = (abs(value) - bound) * decay
-    return bound + excess if value > 0.0 else -bound - excess
-
-
-@numba.njit(cache=True)
 def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
                theta, theta_b, dt, u_out, terms, bumpless):
-    """One ARC step for three axes; state = [d_c1_hat (3), d_c2_hat (3)] is updated in place.
+    """One ARC step for three axes; state = [d_c1_hat, d_c2_hat, stiction, its rate] (3 each) is
+    updated in place.
 
     ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
-    (the model acceleration); see the module doc, "Feedback mass". ``bumpless``: d_c1_hat first
-    takes the value that makes the desired load pressure p_Ld the measured one (ARC.reset,
-    re-initialised mid-episode); beyond d_c1M it returns to the bound over dc1_release_time.
+    (the model acceleration); see the module doc, "Feedback mass". ``bumpless`` (ARC.reset,
+    re-initialised mid-episode): the desired load pressure p_Ld starts at the measured one. A rod
+    in motion gives the difference to d_c1_hat, within d_c1M; a rod at rest (|v| below
+    friction_velocity) is held by stiction, which the model cannot explain (its Coulomb term
+    vanishes at v = 0): the difference is a stiction force, counted in the model acceleration
+    (the rod does not accelerate) and released over dc1_release_time.
 
     Parameters
     ----------
@@ -109,7 +103,8 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
     gains : ndarray
         The packed gains.
     state : ndarray
-        [d_c1_hat (3) N, d_c2_hat (3) bar/s], updated in place.
+        [d_c1_hat (3) N, d_c2_hat (3) bar/s, stiction force (3) N and its rate (3) N/s],
+        updated in place.
     x : ndarray, shape (3,)
         Measured rod positions (m).
     pa, pb : ndarray, shape (3,)
@@ -154,13 +149,16 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         for j in range(3):
             acc += mass[i, j] * gains[G_KX + j] * ed[j]
         mkx_edv[i] = acc
-        if bumpless:       # unbounded: beyond d_c1M the excess is released over dc1_release_time
-            state[i] = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
-        # the force the model does not explain: the cylinder's, less the model's, plus the
-        # unmodelled force d_c1_hat stands for (at rest on stiction after a hold, zero: no
-        # acceleration the controller would chase)
-        force_err[i] = abar * terms[6, i] - model_force[i] + state[i]
-    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + d_c1_hat)
+        if bumpless:
+            need = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
+            if abs(v[i]) < veps:     # at rest: stiction holds what the model cannot explain
+                state[i], state[6 + i] = 0.0, need
+            else:                    # moving: d_c1_hat takes it, within its bound
+                state[i], state[6 + i] = min(max(need, -gains[G_DC1M]), gains[G_DC1M]), 0.0
+            state[9 + i] = 0.0
+        # the force the model does not explain, less the stiction held at a start from rest
+        force_err[i] = abar * terms[6, i] - model_force[i] + state[6 + i]
+    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + F_stiction)
     for i in range(3):
         acc = 0.0
         for j in range(3):
@@ -173,18 +171,18 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         for j in range(3):
             mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
         ks, kx = gains[G_KS + i], gains[G_KX + i]
-        d1 = state[i]
-        fd = model_force[i] - mkx_ed - ks * es[i] - d1
+        d1, stiction = state[i], state[6 + i]
+        fd = model_force[i] - mkx_ed - ks * es[i] - d1 - stiction
         p_ld = fd / abar
         bound1 = gains[G_DC1M]
-        if abs(d1) > bound1:       # only after a bumpless start: released, no adaptation until within
-            d1_next = _release(d1, bound1, math.exp(-dt / gains[G_RELEASE]))
-            d1_rate = (d1_next - d1) / dt
-        else:
-            d1_rate = _project(d1, gains[G_G1 + i] * es[i], bound1)
-            d1_next = min(max(d1 + dt * d1_rate, -bound1), bound1)
+        d1_rate = _project(d1, gains[G_G1 + i] * es[i], bound1)
+        # released critically damped from rest, (1 + t/T) exp(-t/T): no step in its rate, so
+        # the release asks for no flow at its start
+        stiction_rate = state[9 + i]
+        release = gains[G_RELEASE]
+        stiction_accel = -(2.0 * stiction_rate + stiction / release) / release
         fd_dot = (theta[i, 0] * (xd2[i] + acc_err) + gains[G_JERK] * ff_dot[i] - mkx_acc
-                  - ks * (acc_err + kx * ed[i]) - d1_rate)
+                  - ks * (acc_err + kx * ed[i]) - d1_rate - stiction_rate)
         p_ld_dot = fd_dot / abar
         e_p = terms[6, i] - p_ld
         d2 = state[3 + i]
@@ -194,7 +192,9 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
                 - gains[G_KQ + i] * e_p - d2)
         u_out[i] = invert_flow(m, q_ld, x[i], pa[i], pb[i])
         bound2 = gains[G_DC2M]
-        state[i] = d1_next
+        state[i] = min(max(d1 + dt * d1_rate, -bound1), bound1)
+        state[9 + i] = stiction_rate + dt * stiction_accel
+        state[6 + i] = stiction + dt * state[9 + i]
         state[3 + i] = min(max(d2 + dt * d2_rate, -bound2), bound2)
         terms[0, i] = p_ld
         terms[1, i] = q_ld
@@ -432,7 +432,7 @@ class ArcController:
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
         self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
                                                    feedback_body_for(control_cfg, platform_cfg))
-        self.state = np.zeros(6)
+        self.state = np.zeros(12)
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
         self._bumpless = False
@@ -444,17 +444,19 @@ class ArcController:
 
     def reset(self, measurement=None, bumpless: bool = False) -> None:
         """Start afresh: the fast dynamic compensators at 0 (k = 0, as in the paper) or, with
-        ``bumpless`` (re-initialised mid-episode: after a hold or a restart), d_c1_hat where the
-        next step's desired load pressure is the measured one, so the force loop takes over from
-        the pressures that hold the load now instead of from no compensation (bumpless transfer):
-        the load's unmodelled force is not lost for the time Eq. (38) takes to learn it again.
+        ``bumpless`` (re-initialised mid-episode: after a hold or a restart), the next step's
+        desired load pressure at the measured one, so the force loop takes over from the pressures
+        that hold the load now instead of from no compensation (bumpless transfer): in motion
+        d_c1_hat takes the difference (the load's unmodelled force is not lost for the time Eq.
+        (38) takes to learn it again); at rest it is stiction, released over dc1_release_time
+        (arc_kernel).
 
         Parameters
         ----------
         measurement : Measurement, optional
             Not used (the controllers share this signature).
         bumpless : bool
-            Start d_c1_hat where the measured pressures hold the load.
+            Start where the measured pressures hold the load.
         """
         self.state[:] = 0.0
         self.terms[:] = 0.0
