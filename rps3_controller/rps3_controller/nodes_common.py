@@ -377,7 +377,8 @@ class EpisodeNode(ros.GraphNode):
         stamp = self.store(raw, cdr.JointStateView, convert.rod_positions, self.rods, measured=True)
         if stamp is not None:
             rods = self.rods[stamp]
-            if not np.all(np.abs(rods) <= self.rod_reading_limit):
+            limit = self.rod_reading_limit
+            if not (-limit <= rods[0] <= limit and -limit <= rods[1] <= limit and -limit <= rods[2] <= limit):
                 del self.rods[stamp]
                 self.reject(ValueError(f"joint_states.position = {np.round(rods, 4).tolist()} m: no sensor "
                                        f"reads beyond |l| = {self.rod_reading_limit:g} m"))
@@ -390,8 +391,8 @@ class EpisodeNode(ros.GraphNode):
         stamp = self.store(raw, cdr.JointStateView, convert.pressures, self.pressures, measured=True)
         if stamp is not None:
             p_a, p_b, p_s = self.pressures[stamp]
-            values = np.concatenate([p_a, p_b, [p_s]])
-            if not np.all((values >= 0.0) & (values <= self.pressure_full_scale)):
+            if not (0.0 <= min(min(p_a), min(p_b), p_s) and max(max(p_a), max(p_b), p_s) <= self.pressure_full_scale):
+                values = np.concatenate([p_a, p_b, [p_s]])
                 del self.pressures[stamp]
                 self.reject(ValueError(f"pressures.effort = {np.round(values / 1e5, 3).tolist()} bar: beyond "
                                        f"the sensors' 0-{self.pressure_full_scale / 1e5:g} bar"))

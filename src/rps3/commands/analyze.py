@@ -152,10 +152,11 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     if not isinstance(ns, str):
         raise BagError(f"bag {path}: run configuration rps3_run.namespace = {ns!r}: must be a string")
     episodes = _episodes(path, config)
-    readers = {c.JOINT_STATES: convert.rod_positions, c.PRESSURES: convert.pressures,
+    readers = {c.JOINT_STATES: _physical(convert.rod_positions, "joint_states.position", ROD_LIMIT),
+               c.PRESSURES: _physical(convert.pressures, "pressures.effort", PRESSURE_LIMIT),
                c.DESIRED: convert.desired, c.ESTIMATES: convert.estimates,
                c.VALVE_VOLTAGES: _valve_command,
-               c.GROUND_TRUTH: convert.ground_truth}
+               c.GROUND_TRUTH: _ground_truth}
     by_name = {c.full_name(t, ns): t for t in readers}
     latched = {c.full_name(t, ns): t for t in (c.IDENTIFICATION_REPORT, c.TRUE_PARAMETERS, c.INITIAL_PARAMETERS)}
     candidates = {t.name: {} for t in readers}      # stream -> stamp -> {digest: (values, frame_id, log_time)}
@@ -235,6 +236,37 @@ def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
                 return f"stamp off the 1 ms grid of episode {episode.index}"
             return ""
     return "stamp outside every episode of the run"
+
+
+# What no sensor or simulator of a pneumatic seat gives, whatever its configuration: a rod 1 m
+# from mid-stroke, a pressure outside 0-100 bar absolute. A message beyond them is a foreign
+# writer's garbage, left out as malformed.
+ROD_LIMIT = (-1.0, 1.0)
+PRESSURE_LIMIT = (0.0, 1e7)
+
+
+def _within(values, limits, field: str) -> None:
+    from rps3_msgs_py import convert
+    flat = np.concatenate([np.ravel(v) for v in values]) if isinstance(values, tuple) else np.ravel(values)
+    low, high = limits
+    if flat.size and not (low <= flat.min() and flat.max() <= high):
+        raise convert.MessageLayoutError(f"{field}: a value outside {low:g} to {high:g} (SI)")
+
+
+def _physical(read, field: str, limits):
+    def checked(msg):
+        values = read(msg)
+        _within(values, limits, field)
+        return values
+    return checked
+
+
+def _ground_truth(msg) -> dict:
+    from rps3_msgs_py import convert
+    truth = convert.ground_truth(msg)
+    _within(truth["rod_position"], ROD_LIMIT, "ground_truth.rod_position")
+    _within((truth["pressure_a"], truth["pressure_b"]), PRESSURE_LIMIT, "ground_truth.pressure")
+    return truth
 
 
 def _valve_command(msg) -> np.ndarray:

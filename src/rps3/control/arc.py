@@ -85,16 +85,16 @@ def _project(value, rate, bound):
 @numba.njit(cache=True)
 def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, mass_inv,
                theta, theta_b, dt, u_out, terms, bumpless):
-    """One ARC step for three axes; state = [d_c1_hat, d_c2_hat, stiction, its rate] (3 each) is
-    updated in place.
+    """One ARC step for three axes; ``state`` (15,) is updated in place.
 
     ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
     (the model acceleration); see the module doc, "Feedback mass". ``bumpless`` (ARC.reset,
-    re-initialised mid-episode): the desired load pressure p_Ld starts at the measured one. A rod
-    in motion gives the difference to d_c1_hat, within d_c1M; a rod at rest (|v| below
-    friction_velocity) is held by stiction, which the model cannot explain (its Coulomb term
-    vanishes at v = 0): the difference is a stiction force, counted in the model acceleration
-    (the rod does not accelerate) and released over dc1_release_time.
+    re-initialised mid-episode): the desired load pressure p_Ld starts at the measured one,
+    d_c1_hat taking the difference within d_c1M and a stiction force the rest. A rod at rest
+    (|v| below friction_velocity) is held still by both, which the model cannot explain (its
+    Coulomb term vanishes at v = 0): they count in its model acceleration (the rod does not
+    accelerate), a share that fades out over dc1_release_time, the stiction with it. In motion
+    the share is 0 from the start: the paper's form.
 
     Parameters
     ----------
@@ -103,8 +103,8 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
     gains : ndarray
         The packed gains.
     state : ndarray
-        [d_c1_hat (3) N, d_c2_hat (3) bar/s, stiction force (3) N and its rate (3) N/s],
-        updated in place.
+        [d_c1_hat (3) N, d_c2_hat (3) bar/s, stiction beyond d_c1M (3) N, the share held at
+        rest (3) and its rate (3) 1/s], updated in place.
     x : ndarray, shape (3,)
         Measured rod positions (m).
     pa, pb : ndarray, shape (3,)
@@ -151,14 +151,15 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         mkx_edv[i] = acc
         if bumpless:
             need = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
-            if abs(v[i]) < veps:     # at rest: stiction holds what the model cannot explain
-                state[i], state[6 + i] = 0.0, need
-            else:                    # moving: d_c1_hat takes it, within its bound
-                state[i], state[6 + i] = min(max(need, -gains[G_DC1M]), gains[G_DC1M]), 0.0
-            state[9 + i] = 0.0
-        # the force the model does not explain, less the stiction held at a start from rest
-        force_err[i] = abar * terms[6, i] - model_force[i] + state[6 + i]
-    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + F_stiction)
+            state[i] = min(max(need, -gains[G_DC1M]), gains[G_DC1M])     # d_c1_hat, within its bound
+            state[6 + i] = need - state[i]                               # the rest: stiction
+            state[9 + i] = 1.0 if abs(v[i]) < veps else 0.0              # at rest: held by stiction
+            state[12 + i] = 0.0
+        # the force the model does not explain; at a start from rest all of it (the unmodelled
+        # force and the stiction beyond d_c1M) holds the rod still, and that share fades out
+        rest = state[9 + i]
+        force_err[i] = abar * terms[6, i] - model_force[i] + rest * (state[i] + state[6 + i])
+    acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + share (d_c1 + F_s))
     for i in range(3):
         acc = 0.0
         for j in range(3):
@@ -171,16 +172,16 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         for j in range(3):
             mkx_acc += mass[i, j] * gains[G_KX + j] * acc_errv[j]
         ks, kx = gains[G_KS + i], gains[G_KX + i]
-        d1, stiction = state[i], state[6 + i]
-        fd = model_force[i] - mkx_ed - ks * es[i] - d1 - stiction
+        d1, excess, rest, rest_rate = state[i], state[6 + i], state[9 + i], state[12 + i]
+        fd = model_force[i] - mkx_ed - ks * es[i] - d1 - rest * excess
         p_ld = fd / abar
         bound1 = gains[G_DC1M]
         d1_rate = _project(d1, gains[G_G1 + i] * es[i], bound1)
-        # released critically damped from rest, (1 + t/T) exp(-t/T): no step in its rate, so
-        # the release asks for no flow at its start
-        stiction_rate = state[9 + i]
+        # the rest share fades critically damped, (1 + t/T) exp(-t/T): no step in its rate, so the
+        # release asks for no flow at its start (a start in motion has none: the paper's form)
         release = gains[G_RELEASE]
-        stiction_accel = -(2.0 * stiction_rate + stiction / release) / release
+        rest_accel = -(2.0 * rest_rate + rest / release) / release
+        stiction_rate = rest_rate * excess
         fd_dot = (theta[i, 0] * (xd2[i] + acc_err) + gains[G_JERK] * ff_dot[i] - mkx_acc
                   - ks * (acc_err + kx * ed[i]) - d1_rate - stiction_rate)
         p_ld_dot = fd_dot / abar
@@ -193,8 +194,8 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         u_out[i] = invert_flow(m, q_ld, x[i], pa[i], pb[i])
         bound2 = gains[G_DC2M]
         state[i] = min(max(d1 + dt * d1_rate, -bound1), bound1)
-        state[9 + i] = stiction_rate + dt * stiction_accel
-        state[6 + i] = stiction + dt * state[9 + i]
+        state[12 + i] = rest_rate + dt * rest_accel
+        state[9 + i] = rest + dt * state[12 + i]
         state[3 + i] = min(max(d2 + dt * d2_rate, -bound2), bound2)
         terms[0, i] = p_ld
         terms[1, i] = q_ld
@@ -432,7 +433,7 @@ class ArcController:
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
         self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
                                                    feedback_body_for(control_cfg, platform_cfg))
-        self.state = np.zeros(12)
+        self.state = np.zeros(15)
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
         self._bumpless = False
@@ -446,10 +447,9 @@ class ArcController:
         """Start afresh: the fast dynamic compensators at 0 (k = 0, as in the paper) or, with
         ``bumpless`` (re-initialised mid-episode: after a hold or a restart), the next step's
         desired load pressure at the measured one, so the force loop takes over from the pressures
-        that hold the load now instead of from no compensation (bumpless transfer): in motion
-        d_c1_hat takes the difference (the load's unmodelled force is not lost for the time Eq.
-        (38) takes to learn it again); at rest it is stiction, released over dc1_release_time
-        (arc_kernel).
+        that hold the load now instead of from no compensation (bumpless transfer): takes the difference within its bound (the load's unmodelled force is not lost
+        for the time Eq. (38) takes to learn it again); at rest stiction holds the rest, released
+        over dc1_release_time (arc_kernel).
 
         Parameters
         ----------
