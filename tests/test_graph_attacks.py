@@ -13,7 +13,7 @@ pytest.importorskip("rclpy")
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     from rps3_plant.attacks import format_summary, run_attacks
-    out = run_attacks(tmp_path_factory.mktemp("attacks") / "run", duration=40.0, progress=lambda _: None)
+    out = run_attacks(tmp_path_factory.mktemp("attacks") / "run", duration=60.0, progress=lambda _: None)
     print("\n" + format_summary(out))
     return {r.name: r for r in out}
 

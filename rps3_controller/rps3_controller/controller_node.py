@@ -149,8 +149,8 @@ class ControllerNode(EpisodeNode):
     def on_desired(self, raw: bytes) -> None:
         stamp = self.store(raw, cdr.JointTrajectoryView, convert.desired, self.desired)
         if stamp is not None:
-            rods = self.desired[stamp]["position"]
-            if not np.all(np.abs(rods) <= self.rod_reading_limit):      # finite but beyond the strokes
+            rods, limit = self.desired[stamp]["position"], self.rod_reading_limit
+            if not (-limit <= rods[0] <= limit and -limit <= rods[1] <= limit and -limit <= rods[2] <= limit):
                 del self.desired[stamp]
                 self.reject(ValueError(f"desired.points[0].positions = {np.round(rods, 3).tolist()} m: "
                                        f"beyond the strokes (|l| <= {self.rod_reading_limit:g} m)"))

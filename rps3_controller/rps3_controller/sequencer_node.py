@@ -157,6 +157,8 @@ class SequencerNode(ros.GraphNode):
                     print(f"{c.Status.LAGGING} {node} {self.current}", flush=True)
 
     def on_diagnostics(self, msg) -> None:
+        if self.done.done():       # closing: its handle may be gone (seen: InvalidHandle in a container)
+            return
         namespace = self.get_namespace().rstrip("/")
         for status in msg.status:
             where, _, node = status.name.rpartition("/")

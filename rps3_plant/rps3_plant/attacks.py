@@ -33,6 +33,8 @@ from pathlib import Path
 
 from rps3_msgs_py import contract as c
 
+from .estop import Client
+
 NAMES = {c.JOINT_STATES: c.ROD_NAMES, c.PRESSURES: c.PRESSURE_NAMES, c.ESTIMATES: c.ESTIMATE_NAMES,
          c.VALVE_VOLTAGES: c.VALVE_NAMES, c.GROUND_TRUTH: c.GROUND_TRUTH_NAMES,
          c.INITIAL_PARAMETERS: c.INITIAL_PARAMETER_NAMES}
@@ -163,19 +165,15 @@ class AttackResult:
     notes: list = field(default_factory=list)
 
 
-class _Client:
-    """The attacking node, in a context of its own, spun in a background thread; it keeps the
-    newest /diagnostics values of every node and the controller's sealed commands."""
+class _Client(Client):
+    """The attacking node (rps3_plant.estop.Client); it keeps the newest /diagnostics values of
+    every node and the controller's sealed commands."""
 
     def __init__(self, namespace: str = ""):
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
         from rps3_msgs_py import ros
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(HOSTILE, namespace="/" + namespace.strip("/"), context=self.context)
+        super().__init__(namespace, HOSTILE)
         self.lock = threading.Lock()
         self.diagnostics: dict[str, dict] = {}
         self.levels: dict[str, int] = {}
@@ -184,17 +182,6 @@ class _Client:
                                       ros.topic_qos(c.DIAGNOSTICS_TOPIC, "real_time", recorder=True))
         self.node.create_subscription(JointState, c.VALVE_VOLTAGES.name, self.on_command,
                                       ros.topic_qos(c.VALVE_VOLTAGES, "real_time", recorder=True))
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.spinner = threading.Thread(target=self._spin, daemon=True)
-        self.spinner.start()
-
-    def _spin(self):
-        from rclpy.executors import ExternalShutdownException
-        try:
-            self.executor.spin()
-        except ExternalShutdownException:
-            pass
 
     def on_diagnostics(self, msg) -> None:
         with self.lock:
@@ -223,10 +210,7 @@ class _Client:
         return sum(int(v) for k, v in values.items() if k.startswith("valves.rejected." + prefix))
 
     def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.context.try_shutdown()
-        self.spinner.join(timeout=2.0)
+        self.__exit__(None, None, None)
 
 
 def _wait(condition, timeout: float) -> bool:
@@ -402,7 +386,7 @@ def format_summary(results: list[AttackResult]) -> str:
 COMMAND_CLASSES = ("valve commands without the key", "replayed sealed commands (50 ms late)")
 
 
-def run_attacks(run_dir: Path, duration: float = 40.0, progress=print) -> list[AttackResult]:
+def run_attacks(run_dir: Path, duration: float = 60.0, progress=print) -> list[AttackResult]:
     """Start a real-time PID graph in ``run_dir``, attack it once it tracks, let the run end, and
     return the results (the command classes' ``reached`` from the bag, for the whole run)."""
     from rps3.authentication import CommandKey

@@ -29,7 +29,7 @@ class EstopError(RuntimeError):
 def engage(namespace: str = "", timeout: float = 10.0) -> str:
     """Latch the e-stop of the plant under ``namespace``; the plant's reply."""
     from std_srvs.srv import SetBool
-    with _Client(namespace) as client:
+    with Client(namespace) as client:
         service = client.node.create_client(SetBool, c.ESTOP_SERVICE)
         if not service.wait_for_service(timeout_sec=timeout):
             raise EstopError(f"no plant serves {client.name(c.ESTOP_SERVICE)} within {timeout:g} s")
@@ -49,7 +49,7 @@ def reset(key_file: Path, namespace: str = "", timeout: float = 10.0):
     from rps3.supervisor import GATE_ESTOP, GateStatus
     from rps3_msgs_py import ros
     key = CommandKey.load(key_file)
-    with _Client(namespace) as client:
+    with Client(namespace) as client:
         reports = []
         lock = threading.Lock()
 
@@ -80,15 +80,16 @@ def reset(key_file: Path, namespace: str = "", timeout: float = 10.0):
             return next(r for r in reports[count:] if r.reason != GATE_ESTOP)
 
 
-class _Client:
-    """A node of its own context and a spinning thread, for one request."""
+class Client:
+    """A node of its own context, spun in a background thread: an operator's tool beside the
+    graph (this module's requests, rps3_plant.attacks)."""
 
-    def __init__(self, namespace: str):
+    def __init__(self, namespace: str, name: str = "rps3_estop"):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node("rps3_estop", namespace="/" + namespace.strip("/"), context=self.context)
+        self.node = rclpy.create_node(name, namespace="/" + namespace.strip("/"), context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.spinner = threading.Thread(target=self._spin, daemon=True)

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     listing = verbs.add_parser("list", help="list the fault scenarios and their expectations")
     listing.set_defaults(func=_list)
     attacks = verbs.add_parser("attacks", help="attack a live real-time graph and summarise, by class")
-    attacks.add_argument("--duration", type=float, default=40.0, help="s of tracking (default 40)")
+    attacks.add_argument("--duration", type=float, default=60.0, help="s of tracking (default 60)")
     attacks.add_argument("--out", default="", help="run directory (default: a temporary one)")
     attacks.set_defaults(func=_attacks)
     repair = verbs.add_parser("repair", help="repair a bag whose writer died")

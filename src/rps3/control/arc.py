@@ -70,6 +70,10 @@ G_KX, G_KS, G_KQ, G_G1, G_G2 = 0, 3, 6, 9, 12
 G_DC1M, G_DC2M, G_VEPS, G_WES, G_JERK, G_RELEASE = 15, 16, 17, 18, 19, 20
 N_GAINS = 21
 
+# A rod slower than this share of friction_velocity at a bumpless start is at rest (held by
+# stiction); one passing through a velocity reversal is not.
+REST = 0.2
+
 # Rows of the terms matrix (analysis output).
 TERM_NAMES = ("p_Ld", "q_Ld", "e_s", "e_p", "d_c1", "d_c2", "p_L", "dp_Ld_dt")
 
@@ -91,7 +95,7 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
     (the model acceleration); see the module doc, "Feedback mass". ``bumpless`` (ARC.reset,
     re-initialised mid-episode): the desired load pressure p_Ld starts at the measured one,
     d_c1_hat taking the difference within d_c1M and a stiction force the rest. A rod at rest
-    (|v| below friction_velocity) is held still by both, which the model cannot explain (its
+    (|v| below REST x friction_velocity) is held still by both, which the model cannot explain (its
     Coulomb term vanishes at v = 0): they count in its model acceleration (the rod does not
     accelerate), a share that fades out over dc1_release_time, the stiction with it. In motion
     the share is 0 from the start: the paper's form.
@@ -153,7 +157,7 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
             need = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
             state[i] = min(max(need, -gains[G_DC1M]), gains[G_DC1M])     # d_c1_hat, within its bound
             state[6 + i] = need - state[i]                               # the rest: stiction
-            state[9 + i] = 1.0 if abs(v[i]) < veps else 0.0              # at rest: held by stiction
+            state[9 + i] = 1.0 if abs(v[i]) < REST * veps else 0.0       # at rest: held by stiction
             state[12 + i] = 0.0
         # the force the model does not explain; at a start from rest all of it (the unmodelled
         # force and the stiction beyond d_c1M) holds the rod still, and that share fades out
