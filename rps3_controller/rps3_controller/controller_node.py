@@ -234,6 +234,8 @@ class ControllerNode(EpisodeNode):
                 if sample is None:
                     return
                 self.k, stamp = sample
+                if self.too_old_to_answer(stamp):
+                    return
                 self.received_since_last_step(stamp)
             if stamp not in self.rods or stamp not in self.pressures:
                 return
@@ -360,6 +362,17 @@ class ControllerNode(EpisodeNode):
             self.prune(buffer, newest)
         self.prune(self.estimates, newest - c.CONTROL_PERIOD_NS)
         return newest
+
+    def too_old_to_answer(self, stamp: int) -> bool:
+        """Real time: the plant refuses a command for a sample older than its ``command_timeout``,
+        so such a sample is dropped unanswered. A controller that was busy (setting up an episode
+        takes about a second, a host stall tens of ms) then acts on the next fresh sample, and a
+        rejoin starts from where the rods are, not from where they were."""
+        if time.time_ns() - stamp <= self.safety.watchdog.command_timeout * 1e9:
+            return False
+        for buffer in (self.rods, self.pressures):
+            self.prune(buffer, stamp + 1)
+        return True
 
     def received_since_last_step(self, stamp: int) -> None:
         """Real time: the samples this controller skipped to act on the newest (it was late) came,
