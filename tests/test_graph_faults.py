@@ -316,7 +316,7 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
         finally:
             client.close()
 
-    run = _graph_run(tmp_path, namespace, duration=6.0, during=estop_and_reset, controller=controller)
+    run = _graph_run(tmp_path, namespace, duration=8.0, during=estop_and_reset, controller=controller)
     assert run.finite, "a non-finite value in the bag"
     # the gate's story, as the plant told it: latched (reliable, keep last 1), so a reader as busy
     # as the recorder may miss a state that lasted a millisecond; the bag and this test's own

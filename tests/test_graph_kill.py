@@ -142,33 +142,33 @@ MIDDLEWARE_DEAF = ("connected (every input has its publisher) yet nothing of {wh
 
 
 def _kill_and_restart(launcher, logs: Path, node: str, up_text: str, boot_timeout: float = 120.0,
-                      deaf_if_connected: str = "") -> Kill:
+                      deaf_if_connected: str = "", ns: str = NS) -> Kill:
     """``deaf_if_connected``: what the restarted node waits for (``up_text`` says it came); a node
     up and connected that never gets it is recorded as deaf (Kill.deaf) instead of failing."""
     killed = time.time_ns()
-    code = launcher.kill(node, NS)
+    code = launcher.kill(node, ns)
     time.sleep(DEAD_FOR)
     restarted = time.time_ns()
-    launcher.restart(node, NS)
+    launcher.restart(node, ns)
 
     def up():
         # supervised meanwhile, as launcher.wait() would: a restarted node that connects but does
         # not take the episode up is restarted again (seen in CI: its middleware mute after the kill)
         launcher.supervise()
-        proc = launcher.process(node, NS)
+        proc = launcher.process(node, ns)
         # (connected too: a restarted estimator took the episode up 2.5 s before its inputs matched)
         return (_log_has(proc.log, up_text) and _log_has(proc.log, f"{c.Status.CONNECTED} {node}")) \
             or proc.popen.poll() is not None
     try:
         _wait(up, boot_timeout, f"restarted {node} up")
     except AssertionError:
-        proc = launcher.process(node, NS)
+        proc = launcher.process(node, ns)
         connected = f"{c.Status.CONNECTED} {node}"
         if not (deaf_if_connected and proc.popen.poll() is None and _log_has(proc.log, connected)):
             raise
         return Kill(node, killed, restarted, code, time.time_ns(),
                     MIDDLEWARE_DEAF.format(what=deaf_if_connected, timeout=boot_timeout))
-    proc = launcher.process(node, NS)
+    proc = launcher.process(node, ns)
     assert proc.popen.poll() is None, f"restarted {node} died:\n{proc.log.read_text()[-3000:]}"
     return Kill(node, killed, restarted, code, _logged_ns(proc.log, up_text) or time.time_ns())
 
@@ -184,11 +184,11 @@ def _logged_ns(log: Path, text: str) -> int | None:
     return None
 
 
-def _read_streams(bag: Path) -> dict:
+def _read_streams(bag: Path, ns: str = NS) -> dict:
     """Every 1 kHz stream of the platform from the (repaired) bag, decoded from raw CDR: the
     field the contract puts its values in, and a count of non-finite numbers in any field."""
     from rps3.bag_repair import read_tolerant
-    wanted = {c.full_name(t, NS): t for t in (c.JOINT_STATES, c.PRESSURES, c.DESIRED, c.ESTIMATES,
+    wanted = {c.full_name(t, ns): t for t in (c.JOINT_STATES, c.PRESSURES, c.DESIRED, c.ESTIMATES,
                                               c.VALVE_VOLTAGES, c.GROUND_TRUTH)}
     rows = {t.name: [] for t in wanted.values()}
     epochs, non_finite = [], {t.name: 0 for t in wanted.values()}
@@ -222,9 +222,29 @@ def _read_streams(bag: Path) -> dict:
     return out
 
 
+def _without_the_tracking_latch(folder: Path) -> Path:
+    """safety.yaml with the tracking-error latch (10 mm, held until an operator's reset) at its
+    upper bound: it is not what these tests are about. On this VM a stall of a few hundred ms under
+    ARC, or PID's rejoin, can exceed it and would end tracking for the rest of the run, hiding
+    whether the restarts recover; recovery is judged on the rods' error against the plan instead."""
+    import yaml
+    from rps3.config.safety import DEFAULT_SAFETY_YAML
+    doc = yaml.safe_load(DEFAULT_SAFETY_YAML.read_text())
+    doc["monitor"]["tracking_error_limit"] = "100 mm"
+    safety = folder / "safety.yaml"
+    safety.write_text(yaml.safe_dump(doc))
+    return safety
+
+
+def _parameters(safety: Path) -> dict:
+    parameters = {node: {"safety_config": str(safety)}
+                  for node in (c.CONTROLLER_NODE.node_name, c.ESTIMATOR_NODE.node_name)}
+    parameters[c.SEQUENCER_NODE.node_name] = {"progress_every": PROGRESS_EVERY}
+    return parameters
+
+
 @pytest.fixture(scope="module")
 def kill_run(tmp_path_factory) -> KillRun:
-    import yaml
     from rps3.bag import custom_data
     from rps3.bag_repair import repair_recording
     from rps3.config.platform import load_platform_config
@@ -232,21 +252,11 @@ def kill_run(tmp_path_factory) -> KillRun:
     from rps3.launcher import GraphLauncher, Platform
     from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
 
-    from rps3.config.safety import DEFAULT_SAFETY_YAML
     base = tmp_path_factory.mktemp("kill")
     run = base / "run"
     bag = run / "bag"
-    # The tracking-error latch (10 mm, held until an operator's reset) is not what this test is
-    # about: on this VM a stall of a few hundred ms under ARC can exceed it and would end tracking
-    # for the rest of the run, hiding whether the restarts recover. It gets the limit's upper bound;
-    # recovery is judged below on the rods' error against the plan instead.
-    doc = yaml.safe_load(DEFAULT_SAFETY_YAML.read_text())
-    doc["monitor"]["tracking_error_limit"] = "100 mm"
-    safety = base / "safety.yaml"
-    safety.write_text(yaml.safe_dump(doc))
-    parameters = {node: {"safety_config": str(safety)}
-                  for node in (c.CONTROLLER_NODE.node_name, c.ESTIMATOR_NODE.node_name)}
-    parameters[c.SEQUENCER_NODE.node_name] = {"progress_every": PROGRESS_EVERY}
+    safety = _without_the_tracking_latch(base)
+    parameters = _parameters(safety)
     launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=RUN_SECONDS), ["ARC"], run,
                              [Platform(NS, bag)], node_parameters=parameters, progress=lambda _: None)
     logs = run / "logs" / NS
@@ -625,3 +635,89 @@ def test_recorder_killed_its_bag_repairs_to_within_a_flush_and_the_restart_recor
     boundary = counts[0]
     assert max(log_times[:boundary]) < kill.restarted_ns <= min(log_times[boundary:])
     assert min(log_times[boundary:]) - kill.restarted_ns < 30e9
+
+
+# ---- ten controller deaths ---------------------------------------------------------------------
+DEATHS = 10
+DEATHS_NS = "deaths"
+
+
+@dataclass
+class DeathsRun:
+    kills: list
+    streams: dict
+    null: float
+    command_timeout: float
+    stalls: str
+
+
+@pytest.fixture(scope="module")
+def deaths_run(tmp_path_factory) -> DeathsRun:
+    """A real-time PID graph whose controller is SIGKILLed DEATHS times, each time after its
+    restarted successor has acted for 2 s of samples."""
+    from rps3.bag_repair import repair_recording
+    from rps3.config.platform import load_platform_config
+    from rps3.config.safety import load_safety_config
+    from rps3.launcher import GraphLauncher, Platform
+    from rps3_msgs_py.run import RunOptions
+
+    base = tmp_path_factory.mktemp("deaths")
+    run = base / "run"
+    bag = run / "bag"
+    parameters = _parameters(_without_the_tracking_latch(base))
+    launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=RUN_SECONDS), ["PID"], run,
+                             [Platform(DEATHS_NS, bag)], node_parameters=parameters, progress=lambda _: None)
+    logs = run / "logs" / DEATHS_NS
+    kills = []
+    try:
+        launcher.start()
+        _wait(lambda: launcher.supervise() or _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120,
+              "run started")
+        _let_the_plant_publish(logs, 3.0)
+        for _ in range(DEATHS):
+            kills.append(_kill_and_restart(launcher, logs, "controller", "episode 0", ns=DEATHS_NS))
+            _let_the_plant_publish(logs, 2.0)
+    finally:
+        launcher.shutdown()
+    repair_recording(bag)
+    plant_log = (logs / "plant.log").read_text()
+    stalls = next((line for line in plant_log.splitlines() if "host stalls" in line), "")
+    return DeathsRun(kills, _read_streams(bag, DEATHS_NS), load_platform_config().valve.null_voltage,
+                     load_safety_config().watchdog.command_timeout, stalls)
+
+
+def test_after_each_of_ten_controller_deaths_the_valves_are_at_null_within_the_watchdog(deaths_run):
+    """Issue 13, stop paths: the controller SIGKILLed DEATHS times while it acts. Each time, every
+    spool position the plant recorded later than command_timeout + spool settling + one freeze
+    after the dead controller's last command, until its successor's first acting command, is at
+    the null voltage; and each death is judged (the controller acted in the 0.5 s before it, and
+    at least 100 samples of the outage after the bound were recorded). The run's stop (SIGINT to
+    every process) leaves the spools at null too: the plant's last recorded sample."""
+    r = deaths_run
+    commands, truth = r.streams[c.VALVE_VOLTAGES.name], r.streams[c.GROUND_TRUTH.name]
+    acting = _acting(commands, r.null)
+    bound = r.command_timeout + SPOOL_SETTLING + FREEZE
+    times = []
+    for i, kill in enumerate(r.kills):
+        old = commands.log_ns < kill.restarted_ns
+        last = int(commands.stamps[old].max())
+        recent = old & (commands.stamps > last - 500_000_000)
+        assert acting[recent].any(), f"death {i + 1}: the controller was not acting before it"
+        after = (commands.log_ns >= kill.restarted_ns) & acting
+        assert after.any(), f"death {i + 1}: the restarted controller never acted"
+        resumed = int(commands.stamps[after].min())
+        pick = (truth.stamps > last) & (truth.stamps < resumed) & (truth.log_ns < kill.up_ns)
+        stamps, spools = truth.stamps[pick], truth.values[pick][:, SPOOL]
+        off = np.any(np.abs(spools - r.null) > SPOOL_TOLERANCE, axis=1)
+        judged = stamps > last + int(bound * 1e9)
+        assert np.count_nonzero(judged) >= 100, (f"death {i + 1}: only {np.count_nonzero(judged)} spool "
+                                                 f"samples recorded after the bound")
+        assert not off[judged].any(), (f"death {i + 1}: {np.count_nonzero(off[judged])} recorded samples with "
+                                       f"a spool off null later than {bound * 1e3:.0f} ms after the last command")
+        times.append(((stamps[off].max() - last) if off.any() else 0) * 1e-6)
+    stopped = truth.values[np.argmax(truth.stamps)][SPOOL]
+    assert np.all(np.abs(stopped - r.null) <= SPOOL_TOLERANCE), \
+        f"the run stopped with the spools at {stopped} V: the plant did not put the valves at null"
+    print(f"\n{len(times)} of {DEATHS} controller deaths: the valves at null within {max(times):.0f} ms of the "
+          f"last command (median {np.median(times):.0f} ms; bound {bound * 1e3:.0f} ms). {r.stalls}")
+    assert len(times) == DEATHS

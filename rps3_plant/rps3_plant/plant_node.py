@@ -59,6 +59,7 @@ from rps3_msgs_py.run import settings_of
 
 
 REAL_TIME_SUMMARY = "plant: real time:"      # the launcher repeats this line of the log
+STOP_SETTLING = 0.06          # s: a 100 Hz second-order spool from a rail to within 0.05 V of null
 # Below the trajectory node's leads (lockstep 1000, real time 300 samples): see status_every.
 STATUS_EVERY_MAX = 250
 UNSIGNED_RESET = ("an e-stop is reset only by a reset sealed with the run's key: ./rps3 estop reset "
@@ -456,6 +457,19 @@ class PlantNode(ros.GraphNode):
         self.log_throttled("error", error, 5.0)
         return [error]
 
+    def stop_valves(self) -> None:
+        """Every stop this process catches (SIGINT, SIGTERM, the run's end) first holds the valves
+        at null, as a driver must before it lets go of them: real time, the loop runs on under null
+        until the spools have settled (STOP_SETTLING) and publishes it."""
+        with self.lock:
+            self.gate.guard.trigger_estop("the plant is stopping")
+            stop_at = self.k
+        thread = self.realtime_thread
+        settle = int(STOP_SETTLING / self.settings.platform.simulation.control_period)
+        deadline = time.monotonic() + 4 * STOP_SETTLING
+        while thread is not None and thread.is_alive() and self.k < stop_at + settle and time.monotonic() < deadline:
+            time.sleep(0.005)
+
     def publish_status(self, done: bool) -> None:
         e = self.episode
         self.pub_status.publish(String(data=json.dumps(
@@ -505,6 +519,7 @@ class PlantNode(ros.GraphNode):
         self.publish_status(done=True)
 
     def close(self) -> None:
+        self.stop_valves()
         self.stop_event.set()
         if self.realtime_thread is not None:
             self.realtime_thread.join(timeout=2.0)
