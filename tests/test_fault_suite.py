@@ -88,6 +88,25 @@ def test_a_monitor_blind_to_the_supply_drop_fails_the_scenario(context):
     assert any("from its reference" in r for r in outcome.reasons)
 
 
+def test_a_spool_stuck_open_is_brought_to_rest_by_the_supply_shut_off(report, context):
+    """Issue 13, supply shut-off: no voltage closes valve 2's spool stuck at 5.9 V. The tracking
+    latch holds every valve at null, the shut-off closes once a rod still moves at null, and the
+    platform comes to rest within the stated bound without a rod faster than the end stops take.
+    Without the shut-off (a motion_at_null no rod reaches) the stuck rod is driven into its end stop
+    at the valve's flow, several times faster, and the scenario fails."""
+    outcome = next(s for s in report.scenarios if s.name == "stuck_open_valve")
+    safety = load_safety_config()
+    assert outcome.survived, outcome.failures
+    assert outcome.safe_time < outcome.shutoff_time <= outcome.safe_time + safety.shutoff.settle_time + 0.1
+    assert outcome.rest_time <= outcome.rest_bound
+    assert outcome.speed_after_shutoff <= load_suite_config().end_stop_speed
+    blind = load_safety_config(overrides={"shutoff": {"motion_at_null": "10 m/s"}})
+    without = run_fault_scenario(load_fault_file("stuck_open_valve"), dataclasses.replace(context, safety=blind))
+    assert any("never closed" in f for f in without.failures)
+    assert without.max_end_stop_speed > 3 * outcome.max_end_stop_speed, (without.max_end_stop_speed,
+                                                                          outcome.max_end_stop_speed)
+
+
 def test_a_longer_watchdog_moves_the_bound_with_it(context):
     """Bounds come from the configuration: with 30 ms timeouts on the state and on the estimates
     (the estimator starves with the sensor) the hold comes at 30-31 ms, not 11."""

@@ -346,11 +346,12 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     # (a PID re-initialised at rest where the rods stand may answer its first sample with exactly
     # the null voltage: no error, no integral yet; it acts from the samples after)
     assert not run.at_null[k_resume:k_resume + 20].all() and not run.at_null[-100:].all()
-    # the first command opens no valve: within the nominal dead zone of null (the model-based
-    # controllers' inversion spans the dead band with a thin linear branch, control.yaml valve_map)
-    from rps3.config.platform import load_platform_config
-    dead_zone = load_platform_config().valve.dead_zone
-    assert np.abs(run.u[k_resume] - run.null).max() < dead_zone, "the first command after the reset jumped off null"
+    # the first command is no jump: within the band of the commands that tracked in the second
+    # before the e-stop (the e-stop shut the supply, so the chambers lost some air the controller
+    # must put back; rps3.safety.SupplyShutoff)
+    tracking = (run.time > run.time[k_estop] - 1.0) & (run.time < run.time[k_estop])
+    band = np.abs(run.u[tracking] - run.null).max()
+    assert np.abs(run.u[k_resume] - run.null).max() <= band, "the first command after the reset jumped off null"
     # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
     # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag's
     # rods (at rest after the e-stop) and the plan, the rods must follow that blend within the
@@ -379,7 +380,9 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
           f"(limit {limit * 1e3:.0f}), peak rod speed in it {np.round(speed * 1e3)} mm/s; rod error "
           f"before the e-stop {before_error * 1e3:.2f} mm, after the blend {after_error * 1e3:.2f} mm")
     assert lag <= 20, "the controller saw the plant's hold late"
-    assert k_resume - k_reset <= 20, "the controller re-initialised late"
+    # the reset opened the supply again: the controller's monitor sees it back (the supply sensor
+    # read the atmosphere while it was shut) and acts after monitor.recovery_time
+    assert k_resume - k_reset <= (safety.monitor.recovery_time + 0.02) * 1000, "the controller re-initialised late"
     assert np.max(offset) > limit, "the e-stop left no offset worth a blend: the rejoin was not exercised"
     assert off_blend < limit, "the rods left the blended reference (a jump towards the trajectory)"
     assert after_error < safety.monitor.tracking_error_limit

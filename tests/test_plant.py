@@ -290,3 +290,36 @@ def test_fault_seam_stuck_valve_and_chamber_leak_act_on_the_physics():
     assert truth.mass_b[1] < mass_b[1] and truth.mass_b[2] == mass_b[2]
     with pytest.raises(ValueError, match="cylinder"):
         plant.set_chamber_leak(3, "a", 1e-7)
+
+
+def _stuck_open_rod(shut: bool, steps: int = 400):
+    """Rod 1's spool stuck at 6.5 V (P->A, B->R open: the rod extends) from rest at home, the other
+    valves at null, the supply shut-off open or closed: rod 1's path and its chambers' air mass."""
+    plant = Plant(CFG, "50kg", seed=0)
+    plant.set_valve_stuck(0, True, position=6.5)
+    plant.set_supply_shutoff(shut)
+    rods, air = [], []
+    for _ in range(steps):
+        m = plant.step(NULL_TRUE)
+        truth = plant.ground_truth()
+        rods.append(truth.rod_position[0])
+        air.append(truth.mass_a[0] + truth.mass_b[0])
+    return np.array(rods), np.array(air), m
+
+
+def test_supply_shut_off_stops_driving_a_rod_whose_spool_is_stuck_open():
+    """Supply open, a spool stuck open drives its rod at the valve's flow (here into its end stop
+    within 0.4 s). Supply shut, no air comes in (the chambers only lose mass) and the exhaust runs
+    through the shut-off block's throttle: the rod drifts far slower, below the end stops' 0.1 m/s,
+    and the supply sensor, downstream of the block, reads the atmosphere."""
+    driven, driven_air, open_m = _stuck_open_rod(False)
+    drifting, shut_air, shut_m = _stuck_open_rod(True)
+    driven_speed = np.max(np.abs(np.diff(driven))) / CFG.simulation.control_period
+    drift_speed = np.max(np.abs(np.diff(drifting))) / CFG.simulation.control_period
+    assert driven_speed > 0.3 and driven[-1] > HALF - 0.005
+    assert drift_speed < 0.1 and drift_speed < driven_speed / 5
+    assert np.all(np.diff(shut_air) <= 0.0) and np.any(np.diff(driven_air) > 0.0)
+    assert open_m.supply_pressure > 6e5 and shut_m.supply_pressure == pytest.approx(AIR.atmospheric_pressure,
+                                                                                     abs=0.01e5)
+    with pytest.raises(ValueError, match="position"):
+        Plant(CFG, "50kg").set_valve_stuck(0, True, position=11.0)

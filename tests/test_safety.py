@@ -84,3 +84,56 @@ def test_estop_latches_until_reset():
     guard.reset_estop()
     guard.accept(0.004, 1)
     assert guard.output(0.004, [9.0, 9.0, 9.0]) == [9.0, 9.0, 9.0]
+
+
+def _shutoff():
+    from rps3.config.safety import load_safety_config
+    from rps3.safety import SupplyShutoff
+    return SupplyShutoff(load_safety_config().shutoff, NULL_V, 0.001), load_safety_config().shutoff
+
+
+NULL_V = 5.02
+
+
+def _drive(shutoff, rod_speed, seconds, start=0.0, output=(NULL_V,) * 3, x0=0.0):
+    """Feed ``seconds`` of 1 kHz samples with rod 1 moving at ``rod_speed(t)`` m/s; the first time
+    the shut-off says closed (None: never)."""
+    x = x0
+    for k in range(int(round(seconds * 1000))):
+        t = start + k * 0.001
+        x += rod_speed(t) * 0.001
+        if shutoff.update(t, output, (x, 0.0, 0.0), estop=False):
+            return t
+    return None
+
+
+def test_supply_shut_off_closes_on_an_estop_and_stays_closed_until_reset():
+    shutoff, _ = _shutoff()
+    assert not shutoff.update(0.0, (NULL_V,) * 3, (0.0,) * 3, estop=False)
+    assert shutoff.update(0.001, (NULL_V,) * 3, (0.0,) * 3, estop=True) and shutoff.reason == "e-stop"
+    assert shutoff.update(0.002, (NULL_V,) * 3, (0.0,) * 3, estop=False)      # latched
+    shutoff.reset()
+    assert not shutoff.update(0.003, (NULL_V,) * 3, (0.0,) * 3, estop=False)
+    assert shutoff.closures == 1
+
+
+def test_supply_shut_off_closes_on_a_rod_that_drifts_at_null_and_only_then():
+    """A steady 60 mm/s drift with every valve at null closes it after settle_time (the drift
+    lasted drift_time by then); the same drift under a controller's commands, a 1 mm/s leakage
+    creep, and a 60 mm/s bounce turning every 0.1 s (a pneumatic rebound) never do."""
+    shutoff, cfg = _shutoff()
+    closed = _drive(shutoff, lambda t: 0.06, 2.0)
+    assert closed == pytest.approx(cfg.settle_time, abs=0.002)
+    assert "rod 1 drifts" in shutoff.reason and "a valve does not close" in shutoff.reason
+    shutoff, _ = _shutoff()
+    assert _drive(shutoff, lambda t: 0.06, 2.0, output=(6.0, NULL_V, NULL_V)) is None
+    shutoff, _ = _shutoff()
+    assert _drive(shutoff, lambda t: 0.001, 5.0) is None
+    shutoff, _ = _shutoff()
+    assert _drive(shutoff, lambda t: 0.06 * (1 if int(t / 0.1) % 2 == 0 else -1), 5.0) is None
+    # a drift that starts late in the hold counts from when its speed over speed_window passes
+    # motion_at_null (a third of the window into a 30 mm/s drift), then drift_time
+    shutoff, cfg = _shutoff()
+    closed = _drive(shutoff, lambda t: 0.0 if t < 1.0 else -0.03, 3.0)
+    passes = cfg.motion_at_null / 0.03 * cfg.speed_window
+    assert closed == pytest.approx(1.0 + passes + cfg.drift_time, abs=0.002)

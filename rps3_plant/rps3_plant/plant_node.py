@@ -13,6 +13,9 @@ What a driver for the real platform must do (the same topics and rules as this n
 * real time (hardware): sample at 1 kHz on its own clock and hold the last valid command;
   lockstep (simulation only): advance one period only when the command for t_k has arrived,
   and publish ``/clock``;
+* close the supply shut-off valve when :class:`rps3.safety.SupplyShutoff` says so (an e-stop, or
+  a valve that does not close: rods moving with every valve held at null), and open it again
+  only on a signed e-stop reset;
 * not publish ``ground_truth`` or ``true_parameters`` (the simulator's truth, analysis only).
 
 Issue 5's safe state lives on this side of the seam: every ``valve_voltages`` message goes through
@@ -110,6 +113,9 @@ class PlantNode(ros.GraphNode):
         from rps3.supervisor import LoopTiming, ValveCommandGate
         safety = self.configuration["safety"]         # the watchdog: read at start-up
         self.gate = ValveCommandGate(self.settings.platform, safety.watchdog.command_timeout, c.VALVE_NAMES)
+        from rps3.safety import SupplyShutoff
+        self.shutoff = SupplyShutoff(safety.shutoff, self.null_voltage,
+                                     self.settings.platform.simulation.control_period)
         self.key = ros.declare_command_key(self)          # a command is applied only sealed with it
         from rps3.supervisor import load_plant_faults
         fault_scenario = self.get_parameter("fault_scenario").value
@@ -265,6 +271,7 @@ class PlantNode(ros.GraphNode):
                 self.gate.guard.trigger_estop(reason)
             else:
                 self.gate.guard.reset_estop()
+                self.shutoff.reset()
             stamp = -1 if self.episode is None else self.episode.stamp_ns(max(self.k, 0))
             self.report_gate(0.0 if self.episode is None else self.sample_time(), max(stamp, 0))
         self.get_logger().warning(f"e-stop {'engaged' if engaged else 'reset'}: {reason} "
@@ -386,6 +393,11 @@ class PlantNode(ros.GraphNode):
         now = self.sample_time()
         output = np.asarray(self.gate.output(now))
         self.report_gate(now, self.episode.stamp_ns(self.k))
+        if self.shutoff.update(now, output, self.measurement.rod_position, self.gate.guard.estop) \
+                != self.plant.supply_shut:
+            self.plant.set_supply_shutoff(self.shutoff.closed)
+            self.log_throttled("warning", f"supply shut-off {'closed' if self.shutoff.closed else 'open'}"
+                               + (f": {self.shutoff.reason}" if self.shutoff.closed else ""), 0.0)
         if self.injector is not None:
             self.injector.before_step(self.plant.time)
             self.log_faults()
@@ -439,6 +451,7 @@ class PlantNode(ros.GraphNode):
         if self.injector is not None:
             out["faults"] = "; ".join(f"{what} at {when:.3f} s" for when, what in self.injector.log) or "none yet"
         out.update({f"valves.{k}": v for k, v in gate.items()})
+        out.update(self.shutoff.health())
         out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
         if m is not None:
             p = np.concatenate([m.pressure_a, m.pressure_b])
@@ -448,14 +461,19 @@ class PlantNode(ros.GraphNode):
         return out
 
     def diagnostic_errors(self) -> list[str]:
-        """More than one writer on valve_voltages: only the controller may command the valves, and
-        any process of the host can publish well-formed commands (docs/design.md, threat model)."""
+        """The supply shut by a valve that does not close; more than one writer on valve_voltages:
+        only the controller may command the valves, and any process of the host can publish
+        well-formed commands (docs/design.md, threat model)."""
+        errors = []
+        if self.shutoff.closed and self.shutoff.reason != "e-stop":
+            errors.append(f"supply shut: {self.shutoff.reason}")
         writers = self.count_publishers(self.resolve_topic_name(c.VALVE_VOLTAGES.name))
-        if writers <= 1:
-            return []
-        error = f"{writers} writers on valve_voltages (one controller expected): another process may be commanding the valves"
-        self.log_throttled("error", error, 5.0)
-        return [error]
+        if writers > 1:
+            error = (f"{writers} writers on valve_voltages (one controller expected): another process "
+                     f"may be commanding the valves")
+            self.log_throttled("error", error, 5.0)
+            errors.append(error)
+        return errors
 
     def stop_valves(self) -> None:
         """Every stop this process catches (SIGINT, SIGTERM, the run's end) first holds the valves

@@ -6,8 +6,9 @@ Layout of the three arrays the kernel works on (all float64, built once by ``pla
   per cylinder [p_a, m_a, p_b, m_b] (12), per valve [spool position V, spool rate V/s] (6),
   per cylinder LuGre bristle deflection z (3);
 * constants ``k`` (N_CONST): the model, offsets ``K_*`` below;
-* environment ``env`` (N_ENV): what a fault layer may change while running (supply pressure,
-  per-chamber leak area to atmosphere, per-valve stuck flag): the seam for issue 5.
+* environment ``env`` (N_ENV): what a fault layer or the safety layer may change while running
+  (supply pressure, per-chamber leak area to atmosphere, per-valve stuck flag, the supply shut-off
+  valve): the seam for issue 5.
 
 Diagnostics of each derivative evaluation (rod positions, forces, temperatures, constraint residual)
 land in ``legs`` (N_LEG_FIELDS, 3) so that ground truth reads exactly what the integrator used.
@@ -25,8 +26,8 @@ from .dynamics import (add_leg, add_plane_constraint, add_point_force, angle_rat
                        rigid_body_block, rotation_into, solve_kkt)
 from .friction import end_stop_force, lugre_bristle_rate, lugre_force, stribeck_force
 from .pneumatics import (chamber_pressure_rate, chamber_volumes, closing_leakage,
-                         heat_exchange_areas, metering_area, orifice_mass_flow, spool_acceleration,
-                         spool_opening)
+                         heat_exchange_areas, metering_area, orifice_mass_flow, series_area,
+                         spool_acceleration, spool_opening)
 
 # --- state -------------------------------------------------------------------------------------
 X_POS = 0
@@ -84,14 +85,16 @@ K_INERTIA = 79           # 9, board frame, about O_B
 K_GRAV = 88
 K_BAUM = 89
 K_DT = 90
-N_CONST = 91
+K_SHUTOFF_AREA = 91       # the shut-off block's throttle, per valve path
+N_CONST = 92
 
 # --- environment (fault seam) ------------------------------------------------------------------
 E_SUPPLY = 0
 E_LEAK_A = 1             # 3: leak area chamber a -> atmosphere
 E_LEAK_B = 4             # 3
 E_STUCK = 7              # 3: 1.0 = spool frozen where it is
-N_ENV = 10
+E_SHUTOFF = 10           # 1.0 = the supply shut-off valve closed
+N_ENV = 11
 
 # --- per-leg diagnostics ------------------------------------------------------------------------
 L_LENGTH = 0
@@ -146,9 +149,13 @@ def derivative(x, u, k, env, dx, rot, arm, direction, legs, kkt):
     rigid_body_block(kkt, rot, k[K_MASS], k[K_FIRST:K_FIRST + 3],
                      k[K_INERTIA:K_INERTIA + 9].reshape((3, 3)), omega, k[K_GRAV])
 
-    supply = env[E_SUPPLY]
-    t_s = k[K_TS]
     p_atm = k[K_PATM]
+    # the supply shut-off closed: no air from the supply (the gallery's own volume neglected), and
+    # the exhaust runs through the block's throttle
+    shut = env[E_SHUTOFF] != 0.0
+    supply = env[E_SUPPLY]
+    throttle = k[K_SHUTOFF_AREA]
+    t_s = k[K_TS]
     area_a, area_b = k[K_AA], k[K_AB]
     p_r, lam, cd0, cd1, c_a = k[K_PR], k[K_LAMBDA], k[K_CD0], k[K_CD1], k[K_CA]
     baum = k[K_BAUM]
@@ -199,11 +206,16 @@ def derivative(x, u, k, env, dx, rot, arm, direction, legs, kkt):
             area_extend, area_retract = extend_leak + meter, retract_leak
         else:
             area_extend, area_retract = extend_leak, retract_leak + meter
-        q_pa = orifice_mass_flow(supply, t_s, p_a, temp_a, area_extend, p_r, lam, cd0, cd1, c_a)
-        q_ar = orifice_mass_flow(p_atm, t_s, p_a, temp_a, area_retract, p_r, lam, cd0, cd1, c_a)
+        if shut:
+            q_pa = q_pb = 0.0
+            exhaust_a, exhaust_b = series_area(area_retract, throttle), series_area(area_extend, throttle)
+        else:
+            q_pa = orifice_mass_flow(supply, t_s, p_a, temp_a, area_extend, p_r, lam, cd0, cd1, c_a)
+            q_pb = orifice_mass_flow(supply, t_s, p_b, temp_b, area_retract, p_r, lam, cd0, cd1, c_a)
+            exhaust_a, exhaust_b = area_retract, area_extend
+        q_ar = orifice_mass_flow(p_atm, t_s, p_a, temp_a, exhaust_a, p_r, lam, cd0, cd1, c_a)
         q_al = orifice_mass_flow(p_atm, t_s, p_a, temp_a, env[E_LEAK_A + i], p_r, lam, cd0, cd1, c_a)
-        q_pb = orifice_mass_flow(supply, t_s, p_b, temp_b, area_retract, p_r, lam, cd0, cd1, c_a)
-        q_br = orifice_mass_flow(p_atm, t_s, p_b, temp_b, area_extend, p_r, lam, cd0, cd1, c_a)
+        q_br = orifice_mass_flow(p_atm, t_s, p_b, temp_b, exhaust_b, p_r, lam, cd0, cd1, c_a)
         q_bl = orifice_mass_flow(p_atm, t_s, p_b, temp_b, env[E_LEAK_B + i], p_r, lam, cd0, cd1, c_a)
         dp_a, dm_a = _chamber(p_a, m_a, vol_a, area_a * rod_rate, temp_a, q_pa, q_ar, q_al, heat_a,
                               k, t_s)

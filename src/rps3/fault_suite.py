@@ -43,6 +43,7 @@ from .config.schema import ConfigError, _to_si, quantity, load_section, read_yam
 from .faults import FaultInjector, GRAPH_ONLY_NODES, load_fault_scenario
 from .plant import Measurement, Plant, PlantDivergedError
 from .safety import InputRejected
+from .safety import SupplyShutoff
 from .supervisor import ControllerGuard, MeasurementMonitor, RejoinReference, ValveCommandGate
 
 FAULT_DIR = Path(__file__).parent / "config" / "faults"
@@ -83,6 +84,10 @@ class Expectation:
     safe_within: tuple = ()
     resumes: bool = False
     resume_within: tuple = ()
+    # the supply shut-off closes after the safe state and the platform comes to rest: every rod
+    # at most shutoff.motion_at_null (the creep healthy valves allow at null) from then on, within
+    # rest_within of the fault's start
+    rest_within: tuple = ()
     derivation: str = ""
 
 
@@ -118,6 +123,10 @@ class ScenarioOutcome:
     final_rod_error: float           # m, |x - x_d| worst rod (truth) at the end of the run
     reasons: list                    # what the safety layer said, in order (first occurrence)
     failures: list = field(default_factory=list)
+    shutoff_time: float | None = None    # s after the first fault's start when the supply shut
+    rest_time: float | None = None       # s after the first fault's start from which every rod rests
+    rest_bound: float | None = None
+    speed_after_shutoff: float = 0.0     # m/s, the fastest rod once the supply was shut
 
     @property
     def survived(self) -> bool:
@@ -183,6 +192,11 @@ class FaultSuiteReport:
             lines.append(f"  {'ok  ' if s.survived else 'FAIL'} {s.name:20s} safe {safe}{bound:10s} "
                          f"resumed {resumed}{rbound}  end-stop {s.max_end_stop_speed * 1e3:5.1f} mm/s  "
                          f"final error {s.final_rod_error * 1e3:5.2f} mm")
+            if s.shutoff_time is not None:
+                rest = "-" if s.rest_time is None else f"{s.rest_time:.2f} s"
+                rbound = "" if s.rest_bound is None else f" (<= {s.rest_bound:g})"
+                lines.append(f"       supply shut {s.shutoff_time:.2f} s after the fault, at rest {rest}{rbound}, "
+                             f"fastest rod meanwhile {s.speed_after_shutoff * 1e3:.0f} mm/s")
             for failure in s.failures:
                 lines.append(f"       ! {failure}")
         bad = self.bad_inputs
@@ -242,7 +256,8 @@ def load_fault_file(name_or_path: str | Path) -> FaultScenario:
     raw = data.get("expect")
     if not isinstance(raw, dict):
         raise ConfigError(f"{name}.expect: required mapping (safe_state, safe_within, resumes, resume_within)")
-    unknown = sorted(set(raw) - {"safe_state", "safe_within", "resumes", "resume_within", "derivation"})
+    unknown = sorted(set(raw) - {"safe_state", "safe_within", "resumes", "resume_within", "rest_within",
+                                 "derivation"})
     if unknown:
         raise ConfigError(f"{name}.expect.{unknown[0]}: unknown key")
     for key in ("safe_state", "resumes"):
@@ -250,7 +265,7 @@ def load_fault_file(name_or_path: str | Path) -> FaultScenario:
             raise ConfigError(f"{name}.expect.{key}: expected true or false")
     expect = Expectation(bool(raw["safe_state"]), tuple(raw.get("safe_within", ())),
                          bool(raw.get("resumes", False)), tuple(raw.get("resume_within", ())),
-                         str(raw.get("derivation", "")))
+                         tuple(raw.get("rest_within", ())), str(raw.get("derivation", "")))
     if expect.safe_state and not expect.safe_within:
         raise ConfigError(f"{name}.expect.safe_within: required when safe_state is true")
     if expect.safe_state and expect.resumes and not expect.resume_within:
@@ -260,8 +275,8 @@ def load_fault_file(name_or_path: str | Path) -> FaultScenario:
 
 def resolve_bound(terms, safety: SafetyConfig, period: float, where: str = "bound",
                   computed: dict | None = None) -> float:
-    """Sum of ``terms``: ``period``, ``watchdog.<field>``, ``monitor.<field>``, ``resume.<field>``
-    (seconds from safety.yaml), a name in ``computed`` (``reference_lag``) or a duration such as
+    """Sum of ``terms``: ``period``, ``watchdog.<field>``, ``monitor.<field>``, ``resume.<field>``,
+    ``shutoff.<field>`` (seconds from safety.yaml), a name in ``computed`` (``reference_lag``) or a duration such as
     ``"50 ms"``."""
     total = 0.0
     for i, term in enumerate(terms):
@@ -274,11 +289,11 @@ def resolve_bound(terms, safety: SafetyConfig, period: float, where: str = "boun
             total += computed[term]
             continue
         section, _, name = str(term).partition(".")
-        if name and section in ("watchdog", "monitor", "resume"):
+        if name and section in ("watchdog", "monitor", "resume", "shutoff"):
             value = getattr(getattr(safety, section), name, None)
             if not isinstance(value, float) or name in ("pressure_min", "pressure_max", "supply_min",
                                                         "rod_tolerance", "tracking_error_limit",
-                                                        "frozen_false_alarm"):
+                                                        "frozen_false_alarm", "motion_at_null"):
                 raise ConfigError(f"{where}[{i}] = {term!r}: not a time in safety.yaml")
             total += value
         else:
@@ -348,6 +363,7 @@ class _Loop:
         self.monitor = MeasurementMonitor(ctx.safety, platform)
         self.guard = ControllerGuard(ctx.safety.watchdog, self.null)
         self.gate = ValveCommandGate(platform, ctx.safety.watchdog.command_timeout)
+        self.shutoff = SupplyShutoff(ctx.safety.shutoff, platform.valve.null_voltage, self.dt)
         self.rejoin = RejoinReference(ctx.safety.resume.rejoin_time, ctx.safety.resume.motion_time)
         self.applied = self.null.copy()
         self.good = None                       # last accepted measurement
@@ -425,6 +441,10 @@ class _Loop:
             before_gate(self, now)
         output = np.asarray(self.gate.output(now), dtype=float)
         self._note(self.gate.guard.reason if self.gate.guard.safe else "")
+        if self.shutoff.update(now, output, self.measurement.rod_position, self.gate.guard.estop) \
+                and not self.plant.supply_shut:
+            self.plant.set_supply_shutoff(True)
+            self._note(f"supply shut: {self.shutoff.reason}")
 
         # 4. estimator (unless killed): sample k with the voltage applied over the last period
         if restarted["estimator"]:
@@ -492,6 +512,8 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
         if expect.safe_state else None
     resume_bound = resolve_bound(expect.resume_within, ctx.safety, period,
                                  f"{scenario.name}.expect.resume_within") if expect.resume_within else None
+    rest_bound = resolve_bound(expect.rest_within, ctx.safety, period,
+                               f"{scenario.name}.expect.rest_within", computed) if expect.rest_within else None
     loop = _Loop(ctx, scenario.faults)
     half = loop.plant.model.geometry.half_stroke
     steps = int(round(scenario.duration / period))
@@ -502,10 +524,21 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
     max_contact = 0.0
     failures = []
     last_hold = None
+    shutoff_time = rest_time = None
+    speed_after_shutoff = 0.0
     try:
         for _ in range(steps):
             info = loop.step()
             t, out = info["time"], info["output"]
+            if loop.plant.supply_shut:
+                if shutoff_time is None:
+                    shutoff_time = t - start
+                speed = float(np.max(np.abs(loop.plant.ground_truth().rod_velocity)))
+                speed_after_shutoff = max(speed_after_shutoff, speed)
+                if speed > ctx.safety.shutoff.motion_at_null:
+                    rest_time = None
+                elif rest_time is None:
+                    rest_time = t - start
             if not np.isfinite(out).all() or not np.isfinite(loop.estimator.theta).all():
                 finite = False
             at_null = bool(np.array_equal(out, loop.null))
@@ -546,13 +579,24 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
             failures.append(f"final tracking error {final_error * 1e3:.1f} mm > {limit * 1e3:.0f} mm")
     elif expect.safe_state and last_hold is not None and loop.guard.acting and not at_null:
         failures.append("resumed where the scenario expects the safe state to hold")
+    if expect.rest_within:
+        if shutoff_time is None:
+            failures.append("the supply shut-off never closed")
+        elif rest_time is None or rest_time > rest_bound + 1e-9:
+            failures.append(f"the platform did not come to rest (every rod at most "
+                            f"{ctx.safety.shutoff.motion_at_null * 1e3:.0f} mm/s) "
+                            f"within {rest_bound:.1f} s of the fault")
+        if speed_after_shutoff > ctx.suite.end_stop_speed:
+            failures.append(f"a rod dropped at {speed_after_shutoff * 1e3:.0f} mm/s with the supply shut "
+                            f"(limit {ctx.suite.end_stop_speed * 1e3:.0f} mm/s)")
     if max_contact > ctx.suite.end_stop_speed:
         failures.append(f"hit an end stop at {max_contact * 1e3:.0f} mm/s "
                         f"(limit {ctx.suite.end_stop_speed * 1e3:.0f} mm/s)")
     return ScenarioOutcome(scenario.name, scenario.description,
                            [f"{f.kind}@{f.start:g}s" for f in scenario.faults], safe_time, safe_bound,
                            resume_time, resume_bound, finite, max_contact, final_error,
-                           list(loop.reasons), failures)
+                           list(loop.reasons), failures, shutoff_time, rest_time, rest_bound,
+                           speed_after_shutoff)
 
 
 # ---- the bad-input campaign ---------------------------------------------------------------------

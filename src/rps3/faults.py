@@ -6,6 +6,7 @@ A fault scenario is a YAML list of timed faults::
       - {kind: supply_drop, start: 5.0, pressure: "3 bar"}
       - {kind: chamber_leak, start: 8.0, cylinder: 1, chamber: a, area: "0.5 mm^2"}
       - {kind: stuck_valve, start: 10.0, end: 12.0, valve: 2}
+      - {kind: stuck_valve, start: 11.0, valve: 1, position: "7 V"}
       - {kind: position_freeze, start: 14.0, end: 15.0, leg: 0}
       - {kind: position_dropout, start: 16.0, end: 16.5}
       - {kind: pressure_saturation, start: 18.0, cylinder: 0, chamber: b}
@@ -50,6 +51,8 @@ class FaultSpec:
     chamber: str = choice("a", ("a", "b"))
     area: float = quantity(0.0, unit="m^2", lo=0.0, hi=1e-4, doc="chamber_leak: to atmosphere")
     valve: int = quantity(0, lo=0, hi=2)
+    position: float = quantity(-1.0, unit="V", lo=-1.0, hi=10.0,
+                               doc="stuck_valve: the spool sticks at this voltage's position (-1: where it is)")
     leg: int = quantity(-1, lo=-1, hi=2, doc="sensor faults: -1 = all legs")
     load: str = ""
     node: str = choice("controller", NODES, doc="node_kill: the node that dies")
@@ -112,7 +115,7 @@ class FaultInjector:
         elif fault.kind == "chamber_leak":
             plant.set_chamber_leak(fault.cylinder, fault.chamber, fault.area if on else 0.0)
         elif fault.kind == "stuck_valve":
-            plant.set_valve_stuck(fault.valve, on)
+            plant.set_valve_stuck(fault.valve, on, fault.position if fault.position >= 0.0 else None)
         elif fault.kind == "load_added":
             plant.add_load(self.platform_cfg.load(fault.load))
 

@@ -156,6 +156,7 @@ class PlantModel:
         k[kern.K_GRAV] = sim.gravity
         k[kern.K_BAUM] = sim.constraint_stabilisation
         k[kern.K_DT] = sim.control_period / sim.substeps
+        k[kern.K_SHUTOFF_AREA] = platform.shutoff.exhaust_area
         k.flags.writeable = False
         self.constants = k
         for i, (null, dead) in enumerate(zip(vp.null_voltage, vp.dead_zone)):
@@ -193,7 +194,8 @@ class PlantState:
 
     ``environment`` holds what a later fault layer may change while running (issue 5):
     ``supply_pressure`` (Pa), ``leak_area_a``/``leak_area_b`` (3,) m^2 from each chamber to the
-    atmosphere, ``valve_stuck`` (3,) 1.0 = the spool stays where it is.
+    atmosphere, ``valve_stuck`` (3,) 1.0 = the spool stays where it is, ``shutoff`` (1,) 1.0 = the
+    supply shut-off valve closed.
     """
 
     def __init__(self):
@@ -214,6 +216,7 @@ class PlantState:
         self.leak_area_a = env[kern.E_LEAK_A:kern.E_LEAK_A + 3]
         self.leak_area_b = env[kern.E_LEAK_B:kern.E_LEAK_B + 3]
         self.valve_stuck = env[kern.E_STUCK:kern.E_STUCK + 3]
+        self.shutoff = env[kern.E_SHUTOFF:kern.E_SHUTOFF + 1]
 
     @property
     def supply_pressure(self) -> float:
@@ -396,13 +399,29 @@ class Plant:
         target = self.state.leak_area_a if chamber == "a" else self.state.leak_area_b
         target[cylinder] = area
 
-    def set_valve_stuck(self, valve: int, stuck: bool) -> None:
-        """Freeze (or release) the spool of ``valve`` (0-2) where it is."""
+    def set_valve_stuck(self, valve: int, stuck: bool, position: float | None = None) -> None:
+        """Freeze (or release) the spool of ``valve`` (0-2) where it is, or at ``position`` (the
+        voltage whose spool position it sticks at)."""
         if valve not in (0, 1, 2):
             raise ValueError(f"valve = {valve!r}: must be 0, 1 or 2")
+        vmin, vmax = self.model.platform.valve.voltage_min, self.model.platform.valve.voltage_max
+        if position is not None and not vmin <= position <= vmax:
+            raise ValueError(f"position = {position!r} V: must be within {vmin:g}-{vmax:g} V")
         self.state.valve_stuck[valve] = 1.0 if stuck else 0.0
         if stuck:
             self.state.spool_rate[valve] = 0.0
+            if position is not None:
+                self.state.spool_position[valve] = position
+
+    def set_supply_shutoff(self, closed: bool) -> None:
+        """Close (or open) the supply shut-off valve (platform.yaml ``shutoff``): closed, the valves
+        get no supply and their exhaust runs through the shut-off block's throttle; the supply
+        sensor, downstream of it, reads the atmosphere."""
+        self.state.shutoff[0] = 1.0 if closed else 0.0
+
+    @property
+    def supply_shut(self) -> bool:
+        return bool(self.state.shutoff[0])
 
     def _step_load(self) -> None:
         """plant_truth's load step: the carried load's mass changes (the state carries on)."""
@@ -424,8 +443,9 @@ class Plant:
 
     def _read(self) -> Measurement:
         st = self.state
+        supply = self.model.platform.air.atmospheric_pressure if self.supply_shut else st.supply_pressure
         rods, p_a, p_b, p_s = self._sensors.read(self._work.legs[kern.L_ROD], st.pressure_a,
-                                                 st.pressure_b, st.supply_pressure)
+                                                 st.pressure_b, supply)
         return Measurement(st.time, rods, p_a, p_b, p_s)
 
     def ground_truth(self) -> GroundTruth:

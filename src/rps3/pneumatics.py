@@ -95,6 +95,26 @@ def flow_factor(ratio: float, critical_ratio: float, laminar_ratio: float) -> fl
 
 
 @njit(cache=True, error_model="numpy")
+def series_area(area_1: float, area_2: float) -> float:
+    """Effective area of two orifices in series: A_1 A_2 / sqrt(A_1^2 + A_2^2), exact for
+    incompressible flow and the usual lumping for air (the smaller orifice dominates).
+
+    Parameters
+    ----------
+    area_1, area_2 : float
+        The two effective areas (m^2); either at most zero closes the path.
+
+    Returns
+    -------
+    float
+        The effective area of the pair (m^2).
+    """
+    if area_1 <= 0.0 or area_2 <= 0.0:
+        return 0.0
+    return area_1 * area_2 / math.sqrt(area_1 * area_1 + area_2 * area_2)
+
+
+@njit(cache=True, error_model="numpy")
 def orifice_mass_flow(p_1: float, temperature_1: float, p_2: float, temperature_2: float,
                       area: float, critical_ratio: float, laminar_ratio: float,
                       cd_offset: float, cd_slope: float, sonic_constant: float) -> float:

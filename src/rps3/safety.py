@@ -168,3 +168,78 @@ class ValveGuard:
             self.safe_since = now
             self.epoch_at_trip = self.epoch
         self.reason = reason
+
+
+class SupplyShutoff:
+    """When the supply shut-off valve closes (issue 13; the valve itself: rps3.plant, platform.yaml
+    ``shutoff``). A spool stuck open cannot be closed by any voltage: with the supply shut, no air
+    drives its rod and its exhaust runs through the shut-off block's throttle, so the rod drifts to
+    rest at the rate the throttle sets instead of being driven.
+
+    It closes on an e-stop, and when a valve does not close: every valve held at exactly the null
+    voltage (the gate holding, or a controller holding null) for ``settle_time``, and a rod drifting
+    one way faster than ``motion_at_null`` (its speed over ``speed_window``) for the last
+    ``drift_time``. Healthy valves at null stop the rods within about 0.3 s, or leave them bouncing
+    on the air in the chambers (a few Hz, each way in turn) after a violent stop, then let them creep
+    at about 1 mm/s (leakage). Latched: it opens again only on :meth:`reset` (the e-stop's signed
+    reset; a valve still stuck trips it again).
+    """
+
+    def __init__(self, config, null_voltage: float, period: float):
+        self.config = config
+        self.null = float(null_voltage)
+        self.window = max(1, int(round(config.speed_window / period)))
+        self.closed = False
+        self.reason = ""
+        self.closures = 0
+        self._at_null()
+
+    def _at_null(self) -> None:
+        self.rods: list = []                 # (t, rods) of the last window + 1 samples at null
+        self.null_since: float | None = None
+        self.drift: dict[int, tuple[int, float]] = {}     # rod -> (direction, since)
+
+    def update(self, now: float, output: Sequence[float], rods: Sequence[float], estop: bool) -> bool:
+        """Whether the supply is shut for the step from ``now`` under ``output`` (V), given the
+        rods' measured positions (m) at ``now``."""
+        if self.closed:
+            return True
+        if estop:
+            return self._close("e-stop")
+        if any(u != self.null for u in output):
+            self._at_null()
+            return False
+        if self.null_since is None:
+            self.null_since = now
+        self.rods.append((now, tuple(rods)))
+        if len(self.rods) <= self.window:
+            return False
+        (t0, old), (t1, new) = self.rods.pop(0), self.rods[-1]
+        limit = self.config.motion_at_null
+        for rod, (a, b) in enumerate(zip(old, new)):
+            speed = float(b - a) / (t1 - t0)
+            direction = int(speed > limit) - int(speed < -limit)
+            if not direction:
+                self.drift.pop(rod, None)
+            elif self.drift.get(rod, (0, 0.0))[0] != direction:
+                self.drift[rod] = (direction, now)
+            elif now - self.null_since >= self.config.settle_time \
+                    and now - self.drift[rod][1] >= self.config.drift_time:
+                return self._close(f"rod {rod + 1} drifts at {abs(speed) * 1e3:.0f} mm/s with every valve at "
+                                   f"null for {(now - self.null_since) * 1e3:.0f} ms (limit {limit * 1e3:.0f} "
+                                   f"mm/s): a valve does not close")
+        return False
+
+    def _close(self, reason: str) -> bool:
+        self.closed, self.reason = True, reason
+        self.closures += 1
+        return True
+
+    def reset(self) -> None:
+        """Open the supply again (an operator's signed e-stop reset)."""
+        self.closed, self.reason = False, ""
+        self._at_null()
+
+    def health(self) -> dict:
+        return {"supply_shutoff": f"closed: {self.reason}" if self.closed else "open",
+                "supply_shutoff.closures": self.closures}

@@ -495,6 +495,23 @@ class SimulationConfig:
 
 
 @dataclass(frozen=True)
+class ShutoffValveConfig:
+    """The supply shut-off valve block in front of the valve manifold (issue 13): a spool stuck
+    open cannot be closed by any voltage, so the block cuts the supply instead. Closed, no air
+    reaches the valves (the supply gallery's own volume neglected) and their exhaust runs through
+    the block's throttle: a rod whose valve stays open drifts at the rate the throttle sets instead
+    of being driven (rps3.safety.SupplyShutoff says when it closes).
+
+    Attributes
+    ----------
+    exhaust_area : float
+        the throttle's effective area, in series with each valve path (m^2; > 0).
+    """
+    exhaust_area: float = quantity(0.3e-6, unit="m^2", lo=0.0, lo_open=True,
+                                   doc="the throttle's effective area, in series with each valve path")
+
+
+@dataclass(frozen=True)
 class PlantTruthConfig:
     """The simulated plant's own copies of constants that a controller is also told (cylinder, air,
     sensors sections): factors on the told values. All 1.0 = the plant has exactly what the
@@ -567,6 +584,8 @@ class PlatformConfig:
         platform.yaml ``simulation``.
     plant_truth : PlantTruthConfig
         platform.yaml ``plant_truth``: the plant's own copies of told constants, as factors.
+    shutoff : ShutoffValveConfig
+        platform.yaml ``shutoff``: the supply shut-off valve block.
     """
     geometry: GeometryConfig
     cylinder: CylinderConfig
@@ -581,6 +600,7 @@ class PlatformConfig:
     sensors: SensorConfig
     simulation: SimulationConfig
     plant_truth: PlantTruthConfig = field(default_factory=PlantTruthConfig)
+    shutoff: ShutoffValveConfig = field(default_factory=ShutoffValveConfig)
 
     def load(self, name: str) -> LoadConfig:
         """The named seat load (``loads`` in platform.yaml).
@@ -618,7 +638,8 @@ def _load_platform(data: dict, where: str = "") -> PlatformConfig:
              "orifice": OrificeConfig, "valve": ValveNominalConfig, "valve_plant": ValvePlantConfig,
              "friction_plant": FrictionPlantConfig, "end_stop": EndStopConfig,
              "board": RigidBodyConfig, "sensors": SensorConfig, "simulation": SimulationConfig}
-    optional = {"plant_truth": PlantTruthConfig}      # absent: the plant has the told constants
+    # absent: the plant has the told constants; the shut-off block has its default throttle
+    optional = {"plant_truth": PlantTruthConfig, "shutoff": ShutoffValveConfig}
     unknown = sorted(set(data) - set(hints) - set(optional))
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown section (known: {', '.join(hints)}, "

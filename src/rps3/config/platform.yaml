@@ -60,6 +60,12 @@ valve_plant:
   natural_frequency: 100.0     # spool, second order
   damping_ratio: 0.7           # continuous limit 2 zeta omega_v = 880 1/s (docs/equations.md)
 
+shutoff:
+  # The supply shut-off valve block: closed, no air reaches the valves and their exhaust runs
+  # through its throttle. 0.3 mm^2 lets a rod whose spool is stuck open drift at about 15 mm/s to its
+  # end stop under the 50 kg seat (the fault suite's stuck_open_valve), well below the stops' 0.1 m/s.
+  exhaust_area: "0.3 mm^2"
+
 friction_plant:
   # LuGre; steady state F = (F_c + (F_s - F_c) exp(-(v/v_s)^2)) sign(v) + sigma_2 v.
   # Coulomb about 20 N and viscous 327-412 N s/m from Table 2.

@@ -8,7 +8,7 @@ too short to be told apart from a live sensor at rest is refused, naming the fie
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .schema import ConfigError, load_config, quantity
@@ -124,6 +124,34 @@ class ResumeConfig:
 
 
 @dataclass(frozen=True)
+class ShutoffConfig:
+    """When the supply shut-off valve closes besides an e-stop (rps3.safety.SupplyShutoff): a valve
+    that does not close.
+
+    Attributes
+    ----------
+    settle_time : float
+        every valve at null this long before a moving rod counts (s; [0.05, 10]).
+    motion_at_null : float
+        a rod faster than this after settle_time: a valve does not close (m/s; > 0).
+    speed_window : float
+        the rods' speed is measured over this (s; [0.005, 1]).
+    drift_time : float
+        a rod faster than motion_at_null one way for this long drifts (a bounce turns sooner) (s;
+        [0.01, 10]).
+    """
+    settle_time: float = quantity(0.5, unit="s", lo=0.05, hi=10.0,
+                                  doc="every valve at null this long before a moving rod counts")
+    motion_at_null: float = quantity(0.01, unit="m/s", lo=0.0, lo_open=True,
+                                     doc="a rod faster than this after settle_time: a valve does not close")
+    speed_window: float = quantity(0.05, unit="s", lo=0.005, hi=1.0,
+                                   doc="the rods' speed is measured over this")
+    drift_time: float = quantity(0.2, unit="s", lo=0.01, hi=10.0,
+                                 doc="a rod faster than motion_at_null one way for this long drifts "
+                                     "(a bounce turns sooner)")
+
+
+@dataclass(frozen=True)
 class SafetyConfig:
     """SafetyConfig
 
@@ -135,10 +163,13 @@ class SafetyConfig:
         safety.yaml ``monitor``.
     resume : ResumeConfig
         safety.yaml ``resume``.
+    shutoff : ShutoffConfig
+        safety.yaml ``shutoff``.
     """
     watchdog: WatchdogConfig
     monitor: MonitorConfig
     resume: ResumeConfig
+    shutoff: ShutoffConfig = field(default_factory=ShutoffConfig)
 
 
 def load_safety_config(path: str | Path | None = None, overrides: dict | None = None) -> SafetyConfig:

@@ -55,3 +55,15 @@ resume:
   # 0.1 m/s and 5 m/s^2: 12 mm at 20 ms), where carried on for the whole blend a sag became a
   # reference that fell on (supervisor.RejoinReference).
   motion_time: "20 ms"
+
+shutoff:
+  # Besides an e-stop, the supply shut-off closes when a valve does not close
+  # (rps3.safety.SupplyShutoff). Healthy valves at null stop the rods within about 0.3 s (ARC at
+  # 6 s of the compound sine: 22 mm/s at 0.2 s, 4 mm/s at 0.3 s), or after a violent stop leave
+  # them bouncing on the chambers' air at 40-100 mm/s for another 0.5 s, each way in turn about
+  # every 0.1 s (the fault suite's position_freeze), then let them creep at about 1 mm/s (leakage);
+  # a spool stuck open keeps its rod going one way.
+  settle_time: "0.5 s"
+  motion_at_null: "10 mm/s"
+  speed_window: "50 ms"         # the sensor's 4 um give 0.1 mm/s of speed noise over it
+  drift_time: "0.2 s"
