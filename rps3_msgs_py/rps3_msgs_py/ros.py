@@ -300,9 +300,12 @@ def declare_common(node) -> dict:
     node.declare_parameter("rigid_body", True, describe("controllers' posture-dependent rigid-body model (False: the paper's)"))
     node.declare_parameter("load", "", describe("plant load name override ('' = the scenario's)"))
     node.declare_parameter("seed", -1, describe("sensor-noise seed override (-1 = the scenario's)", -1, 2**31 - 1, integer=True))
+    node.declare_parameter("cueing", "", describe(
+        "telemetry file (.csv, or a bag of sensor_msgs/Imu) whose motion cueing the tracking follows "
+        "('' = the scenario's trajectory)"))
     values = {name: node.get_parameter(name).value for name in
               ("scenario", "platform_config", "clock_mode", "duration", "identification_duration",
-               "rigid_body", "load", "seed")}
+               "rigid_body", "load", "seed", "cueing")}
     if values["clock_mode"] not in c.CLOCK_MODES:
         raise ValueError(f"parameter clock_mode = {values['clock_mode']!r}: must be one of "
                          f"{', '.join(c.CLOCK_MODES)}")

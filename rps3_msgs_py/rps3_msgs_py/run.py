@@ -25,6 +25,8 @@ class RunOptions:
     rigid_body: bool = True
     load: str = ""                      # "": the scenario's
     seed: int = -1                      # -1: the scenario's
+    cueing: str = ""                    # a telemetry file (.csv, or a bag of sensor_msgs/Imu) whose
+                                        # motion cueing the tracking episodes follow ("": the scenario's)
 
     @classmethod
     def from_parameters(cls, values: dict) -> "RunOptions":
@@ -47,6 +49,11 @@ def scenario_of(options: RunOptions):
         changes["load"] = options.load
     if options.seed >= 0:
         changes["seed"] = int(options.seed)
+    if options.cueing:
+        from rps3.cueing_input import telemetry_duration
+        changes["cueing"] = options.cueing
+        if options.duration <= 0.0:
+            changes["duration"] = telemetry_duration(options.cueing)
     if options.identification_duration > 0.0:
         ident = scenario.identification
         changes["identification"] = replace(ident, duration=float(options.identification_duration),
@@ -112,13 +119,16 @@ def _next_start(episode: c.Episode) -> int:
 
 
 def trajectory_of(episode: c.Episode, scenario, settings):
-    """The episode's checked joint trajectory (cached per process by rps3.experiment)."""
+    """The episode's checked joint trajectory (cached per process): identification's excitation,
+    the scenario's trajectory, or the motion cueing of its telemetry file."""
     from rps3.experiment import trajectory_for
     if episode.phase == "identification":
-        spec, duration = scenario.identification.trajectory, scenario.identification.duration
+        trajectory = trajectory_for(settings, scenario.identification.trajectory, scenario.identification.duration)
+    elif scenario.cueing:
+        from rps3.cueing_input import cued_trajectory
+        trajectory = cued_trajectory(scenario.cueing, settings, episode.samples)
     else:
-        spec, duration = scenario.trajectory, scenario.duration
-    trajectory = trajectory_for(settings, spec, duration)
+        trajectory = trajectory_for(settings, scenario.trajectory, scenario.duration)
     if len(trajectory) != episode.samples:
         raise ValueError(f"episode {episode.index}: {episode.samples} samples announced, the "
                          f"trajectory has {len(trajectory)} (different configuration?)")

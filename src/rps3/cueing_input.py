@@ -63,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config.cueing import CueingConfig, InputConfig
+from .config.cueing import CueingConfig, InputConfig, check_against_platform, load_cueing_config
 
 
 class TelemetryError(ValueError):
@@ -513,6 +513,38 @@ def load_telemetry(source: str, gravity: float) -> tuple[list, dict]:
     if kind == "bag":
         return read_imu_bag(where), {"malformed": 0}
     raise TelemetryError(f"source {source!r}: a live source has no file to load")
+
+
+def telemetry_duration(source: str, cfg: CueingConfig | None = None) -> float:
+    """Seconds a file source's cueing runs (s): its samples' span, then the input guard's hold and
+    decay back to neutral (as :func:`run_telemetry` runs it by default)."""
+    cfg = cfg or load_cueing_config()
+    times = [s.time for s in load_telemetry(source, cfg.gravity)[0] if math.isfinite(s.time)]
+    if len(times) < 2:
+        raise TelemetryError(f"source {source!r}: fewer than two timed samples")
+    return max(times) - min(times) + cfg.input.hold_time + cfg.input.decay_time
+
+
+_CUED: dict = {}
+
+
+def cued_trajectory(source: str, settings, samples: int):
+    """The joint trajectory a tracking episode of ``samples`` follows when it is cued from the
+    telemetry file ``source`` with the packaged cueing.yaml: what every node of a graph computes
+    alike, as it computes a scenario's trajectory (cached per process, by file and length)."""
+    from .kinematics import PlatformGeometry
+    path = Path(source).resolve()
+    key = (str(path), path.stat().st_mtime_ns if path.exists() else 0, samples)
+    if key not in _CUED:
+        cfg = load_cueing_config()
+        platform = settings.platform
+        geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
+        check_against_platform(cfg, geom)
+        telemetry, counts = load_telemetry(source, cfg.gravity)
+        _CUED.clear()
+        _CUED[key] = CueingPlan(telemetry, cfg, geom, platform.simulation.control_period, samples,
+                                counts).trajectory
+    return _CUED[key]
 
 
 class CueingPlan:

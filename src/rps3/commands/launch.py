@@ -16,6 +16,11 @@ lockstep about 3x faster on a 2-core VM, docs/benchmarks.md; a crash takes the w
 container), or ``--layout plant-apart``: the plant alone, the rest in one container. In real
 time a process per node does best here (docs/real-time.md). Any other grouping: ``containers`` in ``--graph-config``.
 
+``--cueing FILE`` (issue 16): the tracking episodes follow the motion cueing of a telemetry file
+(``rps3 cueing`` runs the same cueing offline, with its quality figures) instead of the scenario's
+trajectory; every node computes the cued trajectory from the file as it computes a scenario's, so
+lockstep, real time and every controller run as with a scenario.
+
 ``--fault-scenario NAME|YAML`` (issue 5) has the plant node apply a fault scenario of
 ``rps3 faults`` (src/rps3/config/faults/) in every tracking episode, times from the episode's
 start; it is checked before any process starts (lockstep refuses a position dropout, and node
@@ -64,6 +69,10 @@ def register(subparsers) -> None:
                               description=__doc__,
                               formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     add_run_arguments(p)
+    p.add_argument("--cueing", default="", metavar="FILE",
+                   help="tracking follows the motion cueing of this telemetry file (.csv, or a bag "
+                        "of sensor_msgs/Imu; rps3 cueing --help) instead of the scenario's "
+                        "trajectory; --duration defaults to the file's")
     p.add_argument("--fault-scenario", default="", metavar="NAME|YAML",
                    help="fault scenario the plant applies in each tracking episode (packaged name "
                         "from src/rps3/config/faults/ or a YAML path; default: none)")
@@ -94,7 +103,8 @@ def main(args) -> int:
         return 2
     options = RunOptions(scenario=args.scenario, clock_mode=args.clock, duration=args.duration,
                          identification_duration=args.identification_duration,
-                         rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed)
+                         rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed,
+                         cueing=str(Path(args.cueing).resolve()) if args.cueing else "")
     fault_scenario = getattr(args, "fault_scenario", "")
     try:
         graph_config = load_graph_config(args.graph_config)

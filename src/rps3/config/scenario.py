@@ -151,6 +151,9 @@ class Scenario:
         The identification run before ARCPI.
     description : str
         One line on what the scenario tests.
+    cueing : str
+        A telemetry file (rps3.cueing_input) whose motion cueing the tracking follows instead of
+        ``trajectory`` ("": ``trajectory``).
     """
     name: str
     trajectory: TrajectoryConfig
@@ -162,6 +165,7 @@ class Scenario:
     seed: int = 0
     identification: IdentificationConfig = field(default_factory=IdentificationConfig)
     description: str = ""
+    cueing: str = ""
 
     @property
     def told_load(self) -> str:

@@ -1,0 +1,72 @@
+"""Issue 16 on the graph: ``rps3 launch --cueing FILE`` runs the tracking from a vehicle's telemetry.
+
+Every node computes the motion cueing of the file as it computes a scenario's trajectory
+(rps3.cueing_input.cued_trajectory), so the lockstep graph follows the cued reference and equals
+the in-process runner on it. Starts ROS 2 processes in the test session's own DDS domain
+(tests/conftest.py), loopback only.
+"""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+pytest.importorskip("rclpy")
+from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
+
+DURATION = 6.0           # s of the sample drive: its braking and first corner
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    from rps3.config.cueing import load_cueing_config
+    from rps3.cueing_input import write_csv
+    from rps3.cueing_quality import sample_drive
+    path = tmp_path_factory.mktemp("cueing") / "drive.csv"
+    d = sample_drive(gravity=load_cueing_config().gravity)
+    write_csv(path, d.time, d.acceleration, d.angular_rate, d.attitude)
+    return path
+
+
+def test_the_graph_follows_the_cueing_of_a_telemetry_file_as_the_in_process_runner(drive, tmp_path):
+    """ARC on the cued sample drive, lockstep: the plan every node follows is the drive's motion
+    cueing, not the scenario's sines; the bag equals the in-process runner on that trajectory, to
+    the bit; and the platform tracks it (rms error on every axis a small fraction of the largest
+    motion, and of its own on the axis that moves most)."""
+    from rps3.commands.analyze import ShortRun, analyze_bag
+    from rps3.cueing_input import cued_trajectory
+    from rps3.experiment import run_tracking, trajectory_for
+    from rps3.launcher import Platform, run_graph
+    run = tmp_path / "run"
+    options = RunOptions(duration=DURATION, cueing=str(drive))
+    run_graph(options, ["ARC"], run, [Platform("", run / "bag")], timeout=300, progress=lambda _: None)
+    with pytest.raises(ShortRun) as short:          # 6 s < Eq. 52's 10 s window: records only
+        analyze_bag(run / "bag")
+    graph = short.value.records["ARC"]
+    settings, scenario = settings_of(options), scenario_of(options)
+    cued = cued_trajectory(str(drive), settings, len(graph.time))
+    sines = trajectory_for(settings, scenario.trajectory, scenario.duration)
+    assert np.array_equal(graph.posture_desired, cued.posture)
+    assert np.ptp(cued.posture, axis=0).max() > 0.01 and not np.allclose(cued.posture, sines.posture)
+    ref = run_tracking("ARC", settings, cued, scenario.load, scenario.seed)
+    for field in ("posture", "rod_measured", "voltage", "posture_desired"):
+        assert np.array_equal(getattr(graph, field), getattr(ref, field)), field
+    # (braking: tilt coordination pitches the board; roll and heave stay at neutral)
+    rms = np.sqrt(np.mean(graph.error ** 2, axis=0))
+    span = np.ptp(graph.posture_desired, axis=0)
+    assert np.all(rms < 0.2 * span.max()) and rms[span.argmax()] < 0.1 * span.max(), (rms, span)
+
+
+def test_a_telemetry_file_that_cannot_be_read_is_refused_before_any_node_starts(tmp_path):
+    missing = tmp_path / "nowhere.csv"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,ax\n0.0,1.0\n")
+    for path in (missing, bad):
+        out = subprocess.run([sys.executable, "-m", "rps3.cli", "launch", "--cueing", str(path), "--bags",
+                              str(tmp_path / "bags")], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 2, out.stderr
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rps3 launch:") and path.name in lines[0], out.stderr
+        assert not (tmp_path / "bags").exists()
