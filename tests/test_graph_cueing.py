@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 pytest.importorskip("rclpy")
 from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
 
-DURATION = 6.0           # s of the sample drive: its braking and first corner
+DURATION = 12.0          # s of the sample drive (its braking); Eq. 52's window is the last 10 s
 
 
 @pytest.fixture(scope="module")
@@ -33,18 +33,19 @@ def drive(tmp_path_factory):
 def test_the_graph_follows_the_cueing_of_a_telemetry_file_as_the_in_process_runner(drive, tmp_path):
     """ARC on the cued sample drive, lockstep: the plan every node follows is the drive's motion
     cueing, not the scenario's sines; the bag equals the in-process runner on that trajectory, to
-    the bit; and the platform tracks it (rms error on every axis a small fraction of the largest
-    motion, and of its own on the axis that moves most)."""
-    from rps3.commands.analyze import ShortRun, analyze_bag
+    the bit; the platform tracks it (rms error on every axis a small fraction of the largest
+    motion, and of its own on the axis that moves most); and the analysis reports the cueing
+    against the vehicle for the cued reference and for the posture reached, which give the
+    occupant about the same longitudinal cue (the drive brakes: f_x)."""
+    from rps3.commands.analyze import analyze_bag
     from rps3.cueing_input import cued_trajectory
     from rps3.experiment import run_tracking, trajectory_for
     from rps3.launcher import Platform, run_graph
     run = tmp_path / "run"
     options = RunOptions(duration=DURATION, cueing=str(drive))
     run_graph(options, ["ARC"], run, [Platform("", run / "bag")], timeout=300, progress=lambda _: None)
-    with pytest.raises(ShortRun) as short:          # 6 s < Eq. 52's 10 s window: records only
-        analyze_bag(run / "bag")
-    graph = short.value.records["ARC"]
+    result, stats = analyze_bag(run / "bag")
+    graph = result.records["ARC"]
     settings, scenario = settings_of(options), scenario_of(options)
     cued = cued_trajectory(str(drive), settings, len(graph.time))
     sines = trajectory_for(settings, scenario.trajectory, scenario.duration)
@@ -57,6 +58,11 @@ def test_the_graph_follows_the_cueing_of_a_telemetry_file_as_the_in_process_runn
     rms = np.sqrt(np.mean(graph.error ** 2, axis=0))
     span = np.ptp(graph.posture_desired, axis=0)
     assert np.all(rms < 0.2 * span.max()) and rms[span.argmax()] < 0.1 * span.max(), (rms, span)
+    cueing = stats["cueing"]["ARC"]
+    assert set(cueing["cued"]["channels"]) == set(cueing["reached"]) == {"f_x", "f_y", "f_z", "w_x", "w_y", "w_z"}
+    cued, reached = cueing["cued"]["channels"]["f_x"], cueing["reached"]["f_x"]
+    assert cued["perceived_correlation"] > 0.3
+    assert abs(reached["perceived_correlation"] - cued["perceived_correlation"]) < 0.1, (cued, reached)
 
 
 def test_a_telemetry_file_that_cannot_be_read_is_refused_before_any_node_starts(tmp_path):

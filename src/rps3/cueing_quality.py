@@ -113,13 +113,13 @@ def _correlation(a, b) -> float:
     return float(np.sum(a * b) / den) if den > 0 else float("nan")
 
 
-def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_rate, series) -> dict:
-    """The figures (module doc) for a cueing ``series`` (rps3.cueing.CueingSeries) driven by the
-    vehicle's specific force and rate on the same grid (N, 3 each)."""
-    from .trajectory import batch_rod_positions
+def perceived_channels(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_rate, posture,
+                       posture_dot) -> dict:
+    """Per channel, vehicle against platform, raw and through the vestibular model (module doc),
+    for the platform's ``posture`` and its rate (N, 3 each, on the vehicle's grid): the cued
+    reference's, or the posture the platform reached (rps3 analyze)."""
     from .vestibular import THRESHOLDS, cue_errors, perceive
-    f_p, w_p = platform_motion(geom, series.posture, series.posture_dot, dt, cfg.gravity,
-                               cfg.occupant.head_height)
+    f_p, w_p = platform_motion(geom, posture, posture_dot, dt, cfg.gravity, cfg.occupant.head_height)
     pv_f, pv_w = perceive(vehicle_force, vehicle_rate, dt)
     pp_f, pp_w = perceive(f_p, w_p, dt)
     vehicle = np.hstack([pv_f, pv_w])
@@ -138,6 +138,15 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
         # rest (0.4 g on z) against the threshold
         rest = 0.4 * cfg.gravity if name == "f_z" else 0.0
         channels[name].update(cue_errors(vehicle[:, i] - rest, platform[:, i] - rest, THRESHOLDS[i]))
+    return channels
+
+
+def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_rate, series) -> dict:
+    """The figures (module doc) for a cueing ``series`` (rps3.cueing.CueingSeries) driven by the
+    vehicle's specific force and rate on the same grid (N, 3 each)."""
+    from .trajectory import batch_rod_positions
+    channels = perceived_channels(geom, cfg, dt, vehicle_force, vehicle_rate, series.posture,
+                                  series.posture_dot)
     rods = batch_rod_positions(geom, series.posture)
     limit = geom.rod_limit
     lim = cfg.limits

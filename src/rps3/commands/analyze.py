@@ -65,9 +65,20 @@ def write_outputs(result, stats: dict, out: Path, figures: bool = True) -> None:
           + ("" if stats["complete"] else f" (missing: {stats['missing']})"))
     if stats.get("left_out"):
         print(f"tables computed from what is left: {len(stats['left_out'])} kinds of message left out (above)")
+    for name, report in getattr(result, "cueing", {}).items():
+        print(f"cueing, {name}: vehicle against the cued reference, then against the posture reached "
+              f"(perceived correlation / rms error per channel)")
+        for channel, cued in report["cued"]["channels"].items():
+            reached = report["reached"][channel]
+            print(f"  {channel:4s}  cued {cued['perceived_correlation']:6.3f} / {cued['perceived_rms_error']:.4f}"
+                  f"   reached {reached['perceived_correlation']:6.3f} / {reached['perceived_rms_error']:.4f}")
     if figures:
         from ..figures import write_figures
-        for path in write_figures(result, out):
+        from .cueing import plot
+        paths = write_figures(result, out)
+        for name, r in getattr(result, "cueing", {}).items():
+            paths.append(plot(out / f"cueing_{name}.png", r["geom"], r["cfg"], r["dt"], r["run"], r["posture"]))
+        for path in paths:
             print(f"rps3 analyze: wrote {path}", file=sys.stderr)
     print(f"rps3 analyze: wrote {out / 'tables.json'}", file=sys.stderr)
 
@@ -409,12 +420,42 @@ def analyze_bag(path: Path, namespace: str | None = None):
     tracking = [e for e in episodes if e.phase == "tracking"][0]
     result = ExperimentResult(scenario, tracking.load, float(platform.load(tracking.load).mass),
                               tracking.seed, results, identification, ptp)
+    cueing = _cueing(options, settings, records, left_out) if options.cueing else {}
     stats = {"messages": data["messages"], "complete": not missing, "missing": missing,
              "left_out": left_out.lines(), "damage_notes": left_out.notes,
              "episodes": [json.loads(e.to_json()) for e in episodes],
              "real_time_factor": real_time_factor}
-    result.records = records
+    result.records, result.cueing = records, cueing
+    stats["cueing"] = {name: {"cued": report["cued"], "reached": report["reached"]}
+                       for name, report in result.cueing.items()}
     return result, stats
+
+
+def _cueing(options, settings, records: dict, left_out) -> dict:
+    """Per controller, the cueing figures (rps3.cueing_quality) of the telemetry the run was cued
+    from: the cued reference's, and the posture the platform reached (its ground truth) against the
+    same vehicle; with the telemetry run, for the figures. A file no longer there is left out."""
+    from ..config.cueing import load_cueing_config
+    from ..cueing_input import TelemetryError, load_telemetry, run_telemetry
+    from ..cueing_quality import cueing_quality, perceived_channels
+    from ..kinematics import PlatformGeometry
+    cfg = load_cueing_config()
+    try:
+        telemetry, _ = load_telemetry(options.cueing, cfg.gravity)
+    except (TelemetryError, OSError) as exc:
+        left_out.add("cueing", "the telemetry file is not readable here: no cueing figures", _one_line(exc), None)
+        return {}
+    platform = settings.platform
+    geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
+    dt = platform.simulation.control_period
+    out = {}
+    for name, record in records.items():
+        run = run_telemetry(telemetry, cfg, dt, duration=(len(record.time) - 1) * dt)
+        out[name] = {"cued": cueing_quality(geom, cfg, dt, run.specific_force, run.angular_rate, run.series),
+                     "reached": perceived_channels(geom, cfg, dt, run.specific_force, run.angular_rate,
+                                                   record.posture, np.gradient(record.posture, dt, axis=0)),
+                     "run": run, "posture": record.posture, "geom": geom, "cfg": cfg, "dt": dt}
+    return out
 
 
 class ShortRun(BagError):

@@ -15,6 +15,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("cueing", help="motion cueing of a telemetry file and its quality figures",
@@ -100,15 +102,18 @@ def main(args) -> int:
     return 0
 
 
-def plot(path: Path, geom, cfg, dt: float, run) -> Path:
-    """Vehicle against platform per channel (raw and perceived), and the posture in its box."""
+def plot(path: Path, geom, cfg, dt: float, run, posture=None) -> Path:
+    """Vehicle against platform per channel (raw and perceived), and the posture in its box: the
+    cued reference's, or ``posture`` (N, 3), the posture the platform reached."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from ..cueing_quality import platform_motion
     from ..vestibular import perceive
     s = run.series
-    f_p, w_p = platform_motion(geom, s.posture, s.posture_dot, dt, cfg.gravity, cfg.occupant.head_height)
+    shown = s.posture if posture is None else posture
+    rate = s.posture_dot if posture is None else np.gradient(posture, dt, axis=0)
+    f_p, w_p = platform_motion(geom, shown, rate, dt, cfg.gravity, cfg.occupant.head_height)
     pv_f, pv_w = perceive(run.specific_force, run.angular_rate, dt)
     pp_f, pp_w = perceive(f_p, w_p, dt)
     t = s.time
@@ -129,7 +134,7 @@ def plot(path: Path, geom, cfg, dt: float, run) -> Path:
     ax = axes[-1]
     box = cfg.limits.box()
     for j, name in enumerate(("roll", "pitch", "heave")):
-        ax.plot(t, s.posture[:, j] / box[j], lw=1.0, label=f"{name} / box")
+        ax.plot(t, shown[:, j] / box[j], lw=1.0, label=f"{name} / box")
     ax.axhline(1.0, color="k", lw=0.6)
     ax.axhline(-1.0, color="k", lw=0.6)
     ax.set_ylabel("posture / soft box")
