@@ -76,3 +76,64 @@ def test_a_telemetry_file_that_cannot_be_read_is_refused_before_any_node_starts(
         lines = out.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("rps3 launch:") and path.name in lines[0], out.stderr
         assert not (tmp_path / "bags").exists()
+
+
+def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
+    """``--cueing udp:PORT`` on the wall clock: the cueing node stands in for the trajectory node and
+    cues the packets as they come (the sample drive, sent as a sim-rig tool sends it); the
+    controller follows desired(k) as it arrives, with no plan. The run completes, the reference
+    moves as the drive's braking pitches the board, and the platform follows it within a generous
+    bound (the real-time graph's holds are issue 12's; the tracking latch is set out of the way as
+    in the kill tests). The cueing node reports its telemetry-to-reference latency on
+    /diagnostics."""
+    import socket
+    import threading
+
+    from rps3.bag import read_messages
+    from rps3.commands.analyze import analyze_bag
+    from rps3.config.cueing import load_cueing_config
+    from rps3.cueing_input import VehicleSample, send_telemetry
+    from rps3.cueing_quality import sample_drive
+    from rps3.launcher import Platform, run_graph
+    from test_graph_kill import _parameters, _without_the_tracking_latch
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    d = sample_drive(gravity=load_cueing_config().gravity)
+    samples = [VehicleSample(float(t), tuple(f), tuple(w), tuple(a), k) for k, (t, f, w, a) in
+               enumerate(zip(d.time, d.specific_force, d.angular_rate, d.attitude))]
+    stop = threading.Event()
+
+    def paced(seconds):
+        if stop.wait(seconds):
+            raise InterruptedError
+
+    def sender():
+        try:
+            while not stop.is_set():
+                send_telemetry(samples, "127.0.0.1", port, sleep=paced)
+        except InterruptedError:
+            pass
+
+    thread = threading.Thread(target=sender, daemon=True)
+    thread.start()
+    run = tmp_path / "run"
+    try:
+        run_graph(RunOptions(clock_mode="real_time", duration=12.0, cueing=f"udp:{port}"), ["ARC"], run,
+                  [Platform("", run / "bag")], timeout=300, progress=lambda _: None,
+                  node_parameters=_parameters(_without_the_tracking_latch(tmp_path)))
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+    result, _ = analyze_bag(run / "bag")
+    graph = result.records["ARC"]
+    span = np.ptp(graph.posture_desired, axis=0)
+    assert span[1] > 0.02, f"the cued reference hardly moved: {span}"
+    error = np.abs(graph.error)
+    assert np.median(error[:, 1]) < 0.2 * span[1], (np.median(error, axis=0), span)
+    latencies = [kv.value for _, _, msg in read_messages(run / "bag", {"/diagnostics"}) for status in msg.status
+                 if status.name.endswith("trajectory") for kv in status.values if kv.key.startswith("latency")]
+    assert latencies, "the cueing node reported no latency"
+    print(f"\nlive cueing: reference span {np.round(span, 4)} (rad, rad, m), median |error| "
+          f"{np.round(np.median(error, axis=0), 5)}; the cueing node's last latency report: {latencies[-3:]}")

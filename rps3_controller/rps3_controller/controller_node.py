@@ -60,6 +60,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
+from rps3_msgs_py.run import live_cueing
 
 from rps3.loop import ControllerStep, Estimate, Identified
 from .nodes_common import EpisodeNode
@@ -118,6 +119,9 @@ class ControllerNode(EpisodeNode):
     def configure(self, episode: c.Episode) -> None:
         self.core = ControllerStep(episode.controller, self.settings, self.trajectory,
                                    Identified.from_parameters(self.identified))
+        # live telemetry: desired(k) is the reference, checked against the strokes only (no plan)
+        self.live = episode.phase == "tracking" and live_cueing(self.scenario)
+        self.last_want = None
         self.start_over()
         self.newest_desired = None
         self.k = 0
@@ -242,6 +246,10 @@ class ControllerNode(EpisodeNode):
             want = self.desired.get(stamp)
             if want is None and lockstep:
                 return
+            if self.live:
+                want = want or self.newest_want(stamp)
+                if want is None:
+                    return
             estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS) if core.adaptive else None
             if core.adaptive:
                 if estimate is None and not lockstep:        # real time: the newest estimate held
@@ -264,13 +272,17 @@ class ControllerNode(EpisodeNode):
         episode, core = self.episode, self.core
         if estimate is not None:
             self.last_estimate = estimate
-        if want is not None and not self.matches_plan(want):
+        if want is not None and not self.live and not self.matches_plan(want):
             self.desired.pop(stamp)
             return None
         measurement = self.measurement(stamp, self.k)
         theta, theta_b = estimate if estimate is not None else (None, None)
         now = stamp * 1e-9
-        reference = self.rejoin.apply(self.trajectory.reference(self.k), now) if self.rejoin.active else None
+        plan = self.live_reference(want) if self.live else None        # None: the plan's desired(k)
+        if self.rejoin.active:
+            reference = self.rejoin.apply(plan if plan is not None else self.trajectory.reference(self.k), now)
+        else:
+            reference = plan
         plant_hold = self.plant_hold_reason()
         desired_rod = None       # unobservable while held (the valves, not the controller, decide)
         if episode.phase == "tracking" and judge and self.guard.acting and not plant_hold:
@@ -280,7 +292,7 @@ class ControllerNode(EpisodeNode):
                 else verdict.reason if verdict.safe else "")
         if plant_hold:
             hold = f"{hold}; {plant_hold}" if hold else plant_hold
-        decision = self.guarded(stamp, want is not None, hold)
+        decision = self.guarded(stamp, stamp in self.desired if self.live else want is not None, hold)
         if not decision.act and self.guard.holds != self.holds_logged:     # it began holding null
             self.holds_logged = self.guard.holds
             self.log_throttled("warning", f"holding null from sample {self.k}: {self.guard.reason}", 1.0)
@@ -290,9 +302,9 @@ class ControllerNode(EpisodeNode):
             if decision.reinitialise and self.k > 0:
                 # after a hold (or joining mid-episode): start where the rods are, as they move
                 from rps3.velocity import rod_motion_along
-                plan = self.trajectory.reference(self.k)
                 motion = rod_motion_along(self.rod_history, stamp, episode.index_of, self.trajectory)
                 velocity, acceleration = motion if motion is not None else (None, None)
+                plan = plan if plan is not None else self.trajectory.reference(self.k)
                 self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
                 reference = self.rejoin.apply(plan, now)
             first = self.first or decision.reinitialise
@@ -303,9 +315,23 @@ class ControllerNode(EpisodeNode):
         self.next_epoch = decision.epoch + 1
         self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, self.guard.command(decision, u),
                                                      decision.epoch, self.key))
+        self.last_want = want if self.live else None
         self.desired.pop(stamp, None)
         self.estimates.pop(stamp - c.CONTROL_PERIOD_NS, None)
         return decision
+
+    def newest_want(self, stamp: int):
+        """Live telemetry, desired(k) not in yet: the newest reference received before it, held."""
+        older = [s for s in self.desired if s < stamp]
+        return self.desired[max(older)] if older else self.last_want
+
+    def live_reference(self, want: dict):
+        """desired(k) of live telemetry as the controller's reference (off any plan: the model is
+        evaluated for it, as for a rejoin blend)."""
+        from rps3.trajectory import JointReference
+        return JointReference(self.k, self.k * self.dt, want["posture"], want["posture_dot"],
+                              want["posture_ddot"], want["position"], want["velocity"],
+                              want["acceleration"], want["jerk"])
 
     def join(self, episode: c.Episode) -> bool:
         """Lockstep: True once the plant has accepted this controller's first answer of the episode

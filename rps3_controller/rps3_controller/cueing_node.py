@@ -42,7 +42,8 @@ class CueingNode(ros.GraphNode):
         self.settings = settings_of(self.options)
         self.scenario = scenario_of(self.options)
         self.declare_parameter("source", "", ros.describe(
-            "telemetry: a .csv file, a bag directory with sensor_msgs/Imu, or udp:PORT (real time)"))
+            "telemetry: a .csv file, a bag directory with sensor_msgs/Imu, or udp:PORT (real time); "
+            "'' = the run's cueing parameter"))
         self.declare_parameter("cueing_config", "", ros.describe("cueing.yaml ('' = the packaged one)"))
         self.declare_parameter("lead", 1000, ros.describe(
             "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
@@ -53,7 +54,7 @@ class CueingNode(ros.GraphNode):
         self.geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
         self.workspace = check_against_platform(self.cfg, self.geom)
         self.dt = platform.simulation.control_period
-        source = self.get_parameter("source").value
+        source = self.get_parameter("source").value or self.options.cueing
         if not source:
             raise ValueError("parameter source: required (a .csv file, a bag directory or udp:PORT)")
         kind, where = parse_source(source)

@@ -462,6 +462,8 @@ IDENTIFICATION_NODE = NodeSpec("rps3_identification", "identification",
                                "rps3_identification.identification_node", "identification",
                                "IdentificationNode")
 RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder", "RecorderNode")
+# the trajectory node's stand-in for live telemetry (rps3_controller.cueing_node): same name, same stream
+CUEING_NODE = NodeSpec("rps3_controller", "cueing", "rps3_controller.cueing_node", "trajectory", "CueingNode")
 # several graph nodes in one process (ROS 2 composition): ``container --nodes plant,controller ...``
 CONTAINER = ExecutableSpec("rps3_msgs_py", "container", "rps3_msgs_py.container")
 

@@ -50,8 +50,11 @@ def scenario_of(options: RunOptions):
     if options.seed >= 0:
         changes["seed"] = int(options.seed)
     if options.cueing:
-        from rps3.cueing_input import telemetry_duration
+        from rps3.cueing_input import parse_source, telemetry_duration
         changes["cueing"] = options.cueing
+        live = parse_source(options.cueing)[0] == "udp"
+        if live and options.duration <= 0.0:
+            raise ValueError(f"cueing = {options.cueing!r}: live telemetry needs a duration (> 0 s)")
         if options.duration <= 0.0:
             changes["duration"] = telemetry_duration(options.cueing)
     if options.identification_duration > 0.0:
@@ -118,12 +121,22 @@ def _next_start(episode: c.Episode) -> int:
     return -(-end // 1_000_000_000) * 1_000_000_000      # next whole second
 
 
+def live_cueing(scenario) -> bool:
+    """The tracking follows live telemetry (``udp:PORT``): desired(k) is known only as it comes."""
+    return scenario.cueing.startswith("udp:")
+
+
 def trajectory_of(episode: c.Episode, scenario, settings):
     """The episode's checked joint trajectory (cached per process): identification's excitation,
     the scenario's trajectory, or the motion cueing of its telemetry file."""
     from rps3.experiment import trajectory_for
     if episode.phase == "identification":
         trajectory = trajectory_for(settings, scenario.identification.trajectory, scenario.identification.duration)
+    elif live_cueing(scenario):
+        # the reference arrives as the telemetry does (the cueing node): the plan is rest at the
+        # neutral posture, where the cueing starts (the estimator's static load is taken there)
+        from rps3.config.scenario import TrajectoryConfig
+        trajectory = trajectory_for(settings, TrajectoryConfig(), scenario.duration)
     elif scenario.cueing:
         from rps3.cueing_input import cued_trajectory
         trajectory = cued_trajectory(scenario.cueing, settings, episode.samples)

@@ -47,7 +47,7 @@ from pathlib import Path
 import yaml
 
 from rps3_msgs_py import contract as c
-from rps3_msgs_py.run import RunOptions
+from rps3_msgs_py.run import RunOptions, live_cueing, scenario_of
 
 GRACE_SIGINT = 5.0
 GRACE_SIGTERM = 3.0
@@ -217,7 +217,7 @@ class GraphLauncher:
             from .authentication import CommandKey
             key = CommandKey.create(self.command_key_file(platform)).path
             for members in self.graph_config.processes():
-                name, args = process_command(members)
+                name, args = process_command(members, live_cueing(scenario_of(self.options)))
                 args += ["--ros-args", "--params-file", str(params)]
                 if platform.namespace:
                     args += ["-r", f"__ns:=/{platform.namespace}"]
@@ -496,13 +496,19 @@ class GraphLauncher:
         return _stop_all(self.processes)
 
 
-def process_command(members: tuple[str, ...]) -> tuple[str, list[str]]:
+def process_command(members: tuple[str, ...], live_cueing: bool = False) -> tuple[str, list[str]]:
     """(process name, command) of a process running ``members``: a lone node's own executable, or
     the container executable with its node list (the container is named by its nodes, or
-    "container" when it holds the whole graph)."""
+    "container" when it holds the whole graph). ``live_cueing``: the trajectory node's place is the
+    cueing node's (live telemetry)."""
     if len(members) == 1:
         spec = c.node_spec(members[0])
+        if live_cueing and spec is c.TRAJECTORY_NODE:
+            spec = c.CUEING_NODE
         return spec.node_name, find_executable(spec)
+    if live_cueing and c.TRAJECTORY_NODE.node_name in members:
+        raise LaunchError("live telemetry (cueing udp:PORT) runs the cueing node in the trajectory "
+                          "node's place, in a process of its own: --layout separate")
     whole = set(members) == {spec.node_name for spec in c.GRAPH_NODES}
     name = "container" if whole else "+".join(members)
     return name, find_executable(c.CONTAINER) + ["--nodes", ",".join(members)]

@@ -19,7 +19,9 @@ time a process per node does best here (docs/real-time.md). Any other grouping: 
 ``--cueing FILE`` (issue 16): the tracking episodes follow the motion cueing of a telemetry file
 (``rps3 cueing`` runs the same cueing offline, with its quality figures) instead of the scenario's
 trajectory; every node computes the cued trajectory from the file as it computes a scenario's, so
-lockstep, real time and every controller run as with a scenario.
+lockstep, real time and every controller run as with a scenario. ``--cueing udp:PORT`` (real time,
+with ``--duration``): live telemetry; the cueing node (rps3_controller.cueing_node) takes the
+trajectory node's place and the controller follows each reference as it arrives.
 
 ``--fault-scenario NAME|YAML`` (issue 5) has the plant node apply a fault scenario of
 ``rps3 faults`` (src/rps3/config/faults/) in every tracking episode, times from the episode's
@@ -69,10 +71,11 @@ def register(subparsers) -> None:
                               description=__doc__,
                               formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     add_run_arguments(p)
-    p.add_argument("--cueing", default="", metavar="FILE",
+    p.add_argument("--cueing", default="", metavar="FILE|udp:PORT",
                    help="tracking follows the motion cueing of this telemetry file (.csv, or a bag "
                         "of sensor_msgs/Imu; rps3 cueing --help) instead of the scenario's "
-                        "trajectory; --duration defaults to the file's")
+                        "trajectory, --duration defaulting to the file's; or of live UDP telemetry "
+                        "(real time, --duration required)")
     p.add_argument("--fault-scenario", default="", metavar="NAME|YAML",
                    help="fault scenario the plant applies in each tracking episode (packaged name "
                         "from src/rps3/config/faults/ or a YAML path; default: none)")
@@ -104,7 +107,8 @@ def main(args) -> int:
     options = RunOptions(scenario=args.scenario, clock_mode=args.clock, duration=args.duration,
                          identification_duration=args.identification_duration,
                          rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed,
-                         cueing=str(Path(args.cueing).resolve()) if args.cueing else "")
+                         cueing=(str(Path(args.cueing).resolve()) if args.cueing and
+                                 not args.cueing.startswith("udp:") else args.cueing))
     fault_scenario = getattr(args, "fault_scenario", "")
     try:
         graph_config = load_graph_config(args.graph_config)
