@@ -346,12 +346,12 @@ def test_estop_reset_the_controller_reinitialises_by_itself_and_rejoins(tmp_path
     # (a PID re-initialised at rest where the rods stand may answer its first sample with exactly
     # the null voltage: no error, no integral yet; it acts from the samples after)
     assert not run.at_null[k_resume:k_resume + 20].all() and not run.at_null[-100:].all()
-    # the first command is no jump: within the band of the commands that tracked in the second
-    # before the e-stop (the e-stop shut the supply, so the chambers lost some air the controller
-    # must put back; rps3.safety.SupplyShutoff)
+    # the first command is no jump: within twice the band of the commands that tracked in the
+    # second before the e-stop, as after any hold (tests/test_rejoin.py); the e-stop shut the
+    # supply, so the chambers lost air the controller must put back (rps3.safety.SupplyShutoff)
     tracking = (run.time > run.time[k_estop] - 1.0) & (run.time < run.time[k_estop])
     band = np.abs(run.u[tracking] - run.null).max()
-    assert np.abs(run.u[k_resume] - run.null).max() <= band, "the first command after the reset jumped off null"
+    assert np.abs(run.u[k_resume] - run.null).max() <= 2 * band, "the first command after the reset jumped off null"
     # no jump: the reference restarts at rest where the rods stand and blends onto the trajectory
     # over rejoin_time (supervisor.RejoinReference, safety.yaml resume). Rebuilt here from the bag's
     # rods (at rest after the e-stop) and the plan, the rods must follow that blend within the

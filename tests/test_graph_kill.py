@@ -55,8 +55,6 @@ FREEZE = 0.2                   # s: the VM stalls up to ~195 ms, once per bound
 SPOOL_SETTLING = 0.05          # s: a 100 Hz second-order spool from anywhere to within 0.05 V
 DEAD_FOR = 1.0                 # s between a kill and its restart
 TRACK_AFTER = 5.0              # s of samples the plant publishes after a restarted node is up, before the next kill
-CONVERGE_FOR = 15.0            # s of samples before the first kill: ARC's estimate still moves the rods
-                               # 5 mm off the plan 5 s into the run (past the 3 s start ramp)
 REJOIN_MARGIN = 0.5            # s after the rejoin blend before tracking is judged
 JUDGED_FOR = 1.5               # s of tracking judged after a restart
 # s before a kill over which the graph must have tracked steadily (every JUDGED_FOR stretch of it
@@ -265,7 +263,7 @@ def kill_run(tmp_path_factory) -> KillRun:
         launcher.start()
         _wait(lambda: launcher.supervise() or _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120,
               "run started")                # (supervised, as launcher.wait() would: start-up, connection)
-        _let_the_plant_publish(logs, CONVERGE_FOR)
+        _let_the_plant_publish(logs, TRACK_AFTER)
         for node in KILL_ORDER[:-1]:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")
             _let_the_plant_publish(logs, TRACK_AFTER)

@@ -450,9 +450,10 @@ class ArcController:
     def reset(self, measurement=None, bumpless: bool = False) -> None:
         """Start afresh: the fast dynamic compensators at 0 (k = 0, as in the paper) or, with
         ``bumpless`` (re-initialised mid-episode: after a hold or a restart), the next step's
-        desired load pressure at the measured one, so the force loop takes over from the pressures
-        that hold the load now instead of from no compensation (bumpless transfer): takes the difference within its bound (the load's unmodelled force is not lost
-        for the time Eq. (38) takes to learn it again); at rest stiction holds the rest, released
+        desired load pressure at the measured one, so that the force loop takes over from the
+        pressures that hold the load now instead of from no compensation (bumpless transfer).
+        d_c1_hat takes the difference within its bound, so the load's unmodelled force is not lost
+        for the time Eq. (38) takes to learn it again; at rest, stiction holds the rest, released
         over dc1_release_time (arc_kernel).
 
         Parameters
