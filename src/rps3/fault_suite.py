@@ -530,10 +530,11 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
         for _ in range(steps):
             info = loop.step()
             t, out = info["time"], info["output"]
+            truth = loop.plant.ground_truth()
             if loop.plant.supply_shut:
                 if shutoff_time is None:
                     shutoff_time = t - start
-                speed = float(np.max(np.abs(loop.plant.ground_truth().rod_velocity)))
+                speed = float(np.max(np.abs(truth.rod_velocity)))
                 speed_after_shutoff = max(speed_after_shutoff, speed)
                 if speed > ctx.safety.shutoff.motion_at_null:
                     rest_time = None
@@ -550,7 +551,7 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
             if (t >= end - 1e-9 and resume_time is None and not at_null and loop.guard.acting
                     and held_after_start):
                 resume_time = t - end
-            max_contact = max(max_contact, _contact_speed(loop.plant.ground_truth(), half))
+            max_contact = max(max_contact, _contact_speed(truth, half))
     except PlantDivergedError as error:
         finite = False
         failures.append(f"plant diverged: {error}")

@@ -11,8 +11,9 @@ expect:
   # tracking_error_limit once no straight line stays within limit + margin of the reference:
   # reference_lag, computed from the trajectory (fault_suite.reference_lag); the null goes out in
   # that period. The tracking-error fault latches: nothing resumes without an operator's reset.
-  # (A spool stuck open cannot be closed by any voltage: only a supply shut-off valve, which this
-  # platform does not model, would stop that rod; the end-stop check still applies to it.)
+  # (A spool stuck open cannot be closed by any voltage: the supply shut-off stops that rod once it
+  # drifts at null, rps3.safety.SupplyShutoff; stuck_open_valve judges that; the end-stop check
+  # still applies here.)
   safe_state: true
   safe_within: [reference_lag, period]
   resumes: false
