@@ -19,27 +19,66 @@ TRACKING = 12.0              # s: Eq. 52's last-10-s window fits
 IDENTIFICATION = 14.0
 
 
-def _run(tmp_path_factory, controllers, **options):
+def _run(run, controllers, **options) -> dict:
     from rps3.launcher import Platform, run_graph
-    run = tmp_path_factory.mktemp("graph-real-time") / "run"
-    outcome = run_graph(RunOptions(clock_mode="real_time", **options), controllers, run,
-                        [Platform("", run / "bag")], timeout=400)
-    return run, outcome
+    return run_graph(RunOptions(clock_mode="real_time", **options), controllers, run,
+                     [Platform("", run / "bag")], timeout=400)
+
+
+STALLS = (3.0, 6.0, 9.0)         # s into tracking: when the controller's host stops
+STALL = 0.15                     # s: a VM stall seen here (45-195 ms), well over command_timeout
+
+
+def _stall_the_controller(run, started: list, resumed: list) -> None:
+    """SIGSTOP the controller process for STALL at each of STALLS after its episode began (its
+    own log line's wall time), as a host stall stops it; ``resumed`` gets the wall time (ns) of
+    each SIGCONT. ``started`` gets the episode's start."""
+    import os
+    import re
+    import signal
+    import time
+    processes, log = run / "processes.json", run / "logs" / "root" / "controller.log"
+    deadline = time.monotonic() + 300.0
+    begun = None
+    while begun is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+        if log.exists():
+            match = re.search(r"\[(\d+\.\d+)\] \[controller\]: episode 1: ARCPI on tracking", log.read_text())
+            begun = float(match.group(1)) if match else None
+    if begun is None:
+        return
+    started.append(int(begun * 1e9))
+    pid = json.loads(processes.read_text())["controller"]
+    for at in STALLS:
+        time.sleep(max(0.0, begun + at - time.time()))
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(STALL)
+        resumed.append(time.time_ns())
+        os.kill(pid, signal.SIGCONT)
 
 
 @pytest.fixture(scope="module")
 def real_time_run(tmp_path_factory):
-    return _run(tmp_path_factory, ["ARCPI"], duration=TRACKING, identification_duration=IDENTIFICATION)
+    """The protocol, its controller stopped for STALL at each of STALLS into ARCPI's tracking."""
+    import threading
+    run = tmp_path_factory.mktemp("graph-real-time") / "run"
+    started, resumed = [], []
+    stopper = threading.Thread(target=_stall_the_controller, args=(run, started, resumed), daemon=True)
+    stopper.start()
+    outcome = _run(run, ["ARCPI"], duration=TRACKING, identification_duration=IDENTIFICATION)
+    stopper.join(timeout=5.0)
+    return run, outcome, started, resumed
 
 
 @pytest.fixture(scope="module")
 def pid_run(tmp_path_factory):
-    return _run(tmp_path_factory, ["PID"], duration=8.0)
+    run = tmp_path_factory.mktemp("graph-real-time") / "run"
+    return run, _run(run, ["PID"], duration=8.0)
 
 
 def test_the_protocol_completes_and_arcpi_tracks_on_the_wall_clock(real_time_run):
     from rps3.commands.analyze import analyze_bag
-    run, outcome = real_time_run
+    run, outcome, _, _ = real_time_run
     assert not outcome["failed"], outcome["failed"]
     result, stats = analyze_bag(run / "bag")
     identification = result.identification
@@ -48,10 +87,11 @@ def test_the_protocol_completes_and_arcpi_tracks_on_the_wall_clock(real_time_run
     errors = result.controllers["ARCPI"].errors
     # generous (issue 12: the timing targets are the benchmark's): lockstep gives 0.2-0.3 % of the
     # amplitude (Eq. 52, the paper's basis), a run with a few holds on a loaded machine (each a
-    # 1 s rejoin) up to 3.5 % (seen in a full suite); a platform that does not track (valves held
-    # at null, a limit cycle) is at tens of %
+    # 1 s rejoin) up to 3.5 % (seen in a full suite); each of STALLS leaves the rods 10-25 mm off
+    # the plan for about a second (7-9 % with all three, measured); a platform that does not
+    # track (valves held at null, a limit cycle, the tracking latch) is at 50-110 %
     for axis in ("roll", "pitch", "heave"):
-        assert errors[axis]["e_rms_rel"] < 0.10, (axis, errors[axis])
+        assert errors[axis]["e_rms_rel"] < 0.20, (axis, errors[axis])
 
 
 def _gate_reports(bag):
@@ -81,3 +121,36 @@ def test_the_plant_accounts_for_every_watchdog_trip_and_the_controller_is_back_w
         if before.reason == GATE_AWAITING_EPOCH:       # left within 100 ms: passing, or a new hold
             assert after.state == GATE_PASSING or after.reason == GATE_WATCHDOG, (before, after)
             assert after.stamp_ns - before.stamp_ns <= 100_000_000, (before, after)
+
+
+def _last_status(bag, node: str) -> dict:
+    from rps3.bag import read_recording
+    last = None
+    for _, _, msg in read_recording(bag, {"/diagnostics"}):
+        for status in msg.status:
+            if status.name.split("/")[-1].endswith(node):
+                last = {kv.key: kv.value for kv in status.values}
+    return last
+
+
+def test_a_stalled_controller_holds_then_rejoins_within_100_ms_and_tracks_on(real_time_run):
+    """Issue 12: the controller's host stops for 150 ms, three times during ARCPI's tracking. Each
+    time the plant's watchdog holds null; once the controller runs again it is back under a new
+    epoch within 100 ms, the rods' distance from the plan after the stall (the stall's, not the
+    controller's) does not trip the tracking latch (the protocol test judges the tracking)."""
+    from rps3.commands.analyze import analyze_bag
+    from rps3.supervisor import GATE_PASSING, GATE_WATCHDOG
+    run, outcome, started, resumed = real_time_run
+    assert not outcome["failed"], outcome["failed"]
+    assert started and len(resumed) == len(STALLS), "the controller was stalled at every time planned"
+    reports = _gate_reports(run / "bag")
+    for cont in resumed:
+        holds = [r for r in reports if r.holding and r.reason == GATE_WATCHDOG
+                 and cont - int(STALL * 1e9) <= r.stamp_ns <= cont]
+        assert holds, f"the plant held null during the stall ending at {cont}"
+        back = [r for r in reports if r.state == GATE_PASSING and r.stamp_ns > holds[0].stamp_ns]
+        assert back and back[0].stamp_ns - cont <= 100_000_000, \
+            (f"passing again {(back[0].stamp_ns - cont) / 1e6:.0f} ms after the controller resumed"
+             if back else "never passing again")
+    controller = _last_status(run / "bag", "controller")
+    assert controller["monitor.trips.tracking_error"] == "0", controller["monitor.message"]

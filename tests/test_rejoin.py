@@ -377,6 +377,34 @@ def test_rod_motion_recovers_velocity_and_acceleration_from_noisy_samples():
         RodHistory(2, period)
 
 
+def test_rod_motion_from_the_few_samples_after_a_stall_claims_no_more_than_they_tell():
+    """A host stall lost the window's older samples (best effort): only the newest few remain.
+    With the sensor's noise a quadratic through 3 of them 1 ms apart gave accelerations of
+    10-20 m/s^2 (the graph's rejoin then railed two valves). Under 5 ms the rods count as at rest
+    (None); under 25 ms a line gives the velocity to a few mm/s and no acceleration of their own
+    (the plan's); from 25 ms on the quadratic is back."""
+    from rps3.velocity import rod_motion
+    rng = np.random.default_rng(5)
+    v, a = np.array([0.08, -0.04, 0.0]), np.array([0.3, 0.0, -0.2])
+    plan_v, plan_a = np.array([0.05, 0.0, 0.01]), np.array([0.1, -0.1, 0.0])
+
+    def fit(samples):
+        times = -np.arange(samples)[::-1] * 1e-3
+        truth = v * times[:, None] + 0.5 * a * (times ** 2)[:, None]
+        plan = plan_v * times[:, None] + 0.5 * plan_a * (times ** 2)[:, None]
+        noisy = truth + np.round(rng.normal(0.0, 3e-6, truth.shape) / 1e-5) * 1e-5
+        return rod_motion(times, noisy, plan, plan_v, plan_a)
+
+    for samples in (3, 5):
+        assert fit(samples) is None, samples
+    for samples in (6, 12, 25):
+        velocity, acceleration = fit(samples)
+        assert np.abs(velocity - v).max() < 5e-3, (samples, velocity)
+        np.testing.assert_array_equal(acceleration, plan_a)
+    velocity, acceleration = fit(40)
+    assert np.abs(velocity - v).max() < 2e-3 and np.abs(acceleration - a).max() < 0.5
+
+
 def test_a_rejoin_from_sagging_rods_turns_to_the_plan_within_the_motion_time(model):
     """Rods sagging at null after a hold (0.1 m/s and 5 m/s^2 downwards, the plan at rest): the
     reference starts at their motion, then departs from it by no more than 3 T |e_1| + 3 T^2 |e_2|

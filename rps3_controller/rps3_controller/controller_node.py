@@ -63,6 +63,7 @@ from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import live_cueing
 
 from rps3.loop import ControllerStep, Estimate, Identified
+from rps3.supervisor import LATCHING
 from .nodes_common import EpisodeNode
 
 
@@ -143,7 +144,7 @@ class ControllerNode(EpisodeNode):
         inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
         self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
                                      initial_epoch=self.next_epoch)
-        self.holds_logged = 0
+        self.holds_logged = self.latches_logged = 0
         self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
         self.rejoin = RejoinReference(self.safety.resume.rejoin_time, self.safety.resume.motion_time)
         self.first = True
@@ -285,9 +286,13 @@ class ControllerNode(EpisodeNode):
             reference = plan
         plant_hold = self.plant_hold_reason()
         desired_rod = None       # unobservable while held (the valves, not the controller, decide)
-        if episode.phase == "tracking" and judge and self.guard.acting and not plant_hold:
+        if episode.phase == "tracking" and judge and self.guard.answering(now) and not plant_hold:
             desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
         verdict = self.monitor.check(measurement, desired_rod)
+        latches = sum(self.monitor.trips[cause] for cause in LATCHING)
+        if latches != self.latches_logged:      # latched until an operator's reset: always said
+            self.latches_logged = latches
+            self.get_logger().error(f"latched at sample {self.k}: {self.monitor.reason_text()}")
         hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
                 else verdict.reason if verdict.safe else "")
         if plant_hold:

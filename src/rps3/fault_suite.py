@@ -425,7 +425,7 @@ class _Loop:
             computed = None
             if decision.act:
                 if decision.reinitialise:
-                    self.controller.reset(self.good, bumpless=self.guard.holds or self.controller_restarts)
+                    self.controller.reset(self.good, bumpless=True)
                     self.observer.reset(self.good)
                     self.velocity = self.observer.velocity
                     if self.guard.holds or self.controller_restarts:

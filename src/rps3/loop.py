@@ -155,7 +155,7 @@ class ControllerStep:
         first : bool
             The first sample this controller acts on (k = 0, or after a hold or a restart): the
             observer starts there, at rest or at ``velocity`` (3,) m/s, and the controller state
-            re-initialises (bumpless after k = 0).
+            re-initialises, bumpless (ARC.reset).
         reference : rps3.trajectory.JointReference or None
             None follows the plan's desired(k); otherwise the reference to follow instead (the
             rejoin blend of rps3.supervisor.RejoinReference).
@@ -165,7 +165,7 @@ class ControllerStep:
         restart = k == 0 or first
         if restart and self.observer is not None:
             self.observer.reset(measurement, velocity)
-            self.controller.reset(measurement, bumpless=k > 0)
+            self.controller.reset(measurement, bumpless=True)
         if restart and self.pid is not None:
             self.pid.reset()       # an integral from before a hold would jump the valves off null
         # samples skipped (real time): integrate over the time that really passed

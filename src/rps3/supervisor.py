@@ -375,6 +375,14 @@ class ControllerGuard:
         self.acting = False
         self.reason = reason
 
+    def answering(self, now: float) -> bool:
+        """True when the rods at ``now`` answer to this guard's commands: it is acting and its state
+        came within ``state_timeout``. After a longer gap (the controller's host stalled) the plant
+        held null or the rods moved on the last command: their distance from the reference is the
+        stall's, and this step holds and re-initialises anyway."""
+        state = self.dogs["state"]
+        return self.acting and state.age(now) <= state.timeout
+
     def update(self, now: float, hold_reason: str = "") -> GuardDecision:
         reasons = [f"{name}: no fresh sample for {dog.age(now) * 1e3:.0f} ms "
                    f"(limit {dog.timeout * 1e3:.0f} ms)" if dog.last_feed is not None

@@ -305,6 +305,10 @@ class RodHistory:
         return self._stamps[inside][order], self._positions[inside][order]
 
 
+QUADRATIC_SPAN = 0.025     # s: samples spanning less give no acceleration worth the name
+LINE_SPAN = 0.005          # s: ... and less than this no velocity either
+
+
 def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
     """The rods' velocity and acceleration at time 0 from samples at ``times``.
 
@@ -314,6 +318,13 @@ def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
     and rods at rest give the plan's derivatives back as the error's. With the sensor's 4 um
     (quantisation and noise), 50 samples give the velocity to ~0.1 mm/s and the acceleration to
     ~6 mm/s^2.
+
+    The noise grows as the span shrinks (the acceleration's as 1/span^2): in real time a host
+    stall loses best-effort samples, and the window can hold only the few that came after it.
+    Three samples 1 ms apart gave accelerations of 10-20 m/s^2, and the rejoin that started from
+    them put two valves on their rails (the real-time graph, measured). Samples spanning less than
+    QUADRATIC_SPAN give the velocity of a straight line through the error and the plan's
+    acceleration (the error's curvature taken as 0); less than LINE_SPAN, None.
 
     Why (RejoinReference): a lockstep controller restarted while simulated time stood still finds
     the rods moving with the plan, and a rejoin that assumed them at rest brakes them: 26 mm behind
@@ -333,17 +344,19 @@ def rod_motion(times, rods, plan_positions, plan_velocity, plan_acceleration):
     Returns
     -------
     tuple of ndarray or None
-        (velocity (3,) m/s, acceleration (3,) m/s^2); None with fewer than 3 samples (a start, a gap
-        in real time): take the rods at rest.
+        (velocity (3,) m/s, acceleration (3,) m/s^2); None with fewer than 3 samples or a span
+        below LINE_SPAN (a start, a gap in real time): take the rods at rest.
     """
     times = np.asarray(times, float)
-    if times.size < 3:
+    span = float(times.max() - times.min()) if times.size else 0.0
+    if times.size < 3 or span < LINE_SPAN:
         return None
     error = np.asarray(plan_positions, float) - np.asarray(rods, float)
-    basis = np.stack([np.ones_like(times), times, 0.5 * times * times], axis=1)
-    coefficients, *_ = np.linalg.lstsq(basis, error, rcond=None)
+    columns = [np.ones_like(times), times] + ([0.5 * times * times] if span >= QUADRATIC_SPAN else [])
+    coefficients, *_ = np.linalg.lstsq(np.stack(columns, axis=1), error, rcond=None)
+    curvature = coefficients[2] if len(columns) == 3 else 0.0
     return (np.asarray(plan_velocity, float) - coefficients[1],
-            np.asarray(plan_acceleration, float) - coefficients[2])
+            np.asarray(plan_acceleration, float) - curvature)
 
 
 def rod_motion_along(history: RodHistory, stamp_ns: int, index_of, plan):

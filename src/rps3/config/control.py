@@ -112,9 +112,8 @@ class ArcConfig:
     dc2_max : float
         d_c2M, bound of the flow-level compensator (bar/s) (>= 0).
     dc1_release_time : float
-        time constant of the release of the stiction force a bumpless re-initialisation at rest
-        starts with (the pressures that hold the load there, which the model cannot explain) (s;
-        > 0).
+        time constant of the release of the force a bumpless start holds (the pressures that
+        hold the load there, which the model and the bounded d_c1 cannot explain) (s; > 0).
     friction_velocity : float
         S_f(v) = tanh(v / friction_velocity) (docs/equations.md, Eqs. 8-12) (m/s; > 0).
     initial_theta : tuple of float
@@ -136,8 +135,8 @@ class ArcConfig:
     dc1_max: float = quantity(unit="N", lo=0.0, doc="d_c1M, bound of the force-level compensator")
     dc2_max: float = quantity(unit="1", lo=0.0, doc="d_c2M, bound of the flow-level compensator (bar/s)")
     dc1_release_time: float = quantity(unit="s", lo=0.0, lo_open=True, hi=10.0,
-                                       doc="time constant of the release of the stiction force a "
-                                           "bumpless start at rest holds")
+                                       doc="time constant of the release of the force a "
+                                           "bumpless start holds")
     friction_velocity: float = quantity(unit="m/s", lo=0.0, lo_open=True,
                                         doc="S_f(v) = tanh(v / friction_velocity) "
                                             "(docs/equations.md, Eqs. 8-12)")

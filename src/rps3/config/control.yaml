@@ -61,7 +61,7 @@ arc:
   gamma2: [50.0, 50.0, 50.0]           # d_c2 rate, (bar/s) per bar per s; not in the paper
   dc1_max: "150 N"                     # d_c1M, not in the paper
   dc2_max: 5.0                         # d_c2M in bar/s, not in the paper
-  dc1_release_time: "0.3 s"            # a bumpless re-initialisation at rest (after an e-stop)
+  dc1_release_time: "0.3 s"            # the force a bumpless start holds (ARC.reset) fades over this
                                        # starts from the stiction that holds the rods, which the
                                        # model cannot explain, and releases it this fast; not in
                                        # the paper

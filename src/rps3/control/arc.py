@@ -70,10 +70,6 @@ G_KX, G_KS, G_KQ, G_G1, G_G2 = 0, 3, 6, 9, 12
 G_DC1M, G_DC2M, G_VEPS, G_WES, G_JERK, G_RELEASE = 15, 16, 17, 18, 19, 20
 N_GAINS = 21
 
-# A rod slower than this share of friction_velocity at a bumpless start is at rest (held by
-# stiction); one passing through a velocity reversal is not.
-REST = 0.2
-
 # Rows of the terms matrix (analysis output).
 TERM_NAMES = ("p_Ld", "q_Ld", "e_s", "e_p", "d_c1", "d_c2", "p_L", "dp_Ld_dt")
 
@@ -92,13 +88,15 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
     """One ARC step for three axes; ``state`` (15,) is updated in place.
 
     ``mass`` is the feedback mass (the gain of M_e K_x e_dot), ``mass_inv`` the model's M_e^-1
-    (the model acceleration); see the module doc, "Feedback mass". ``bumpless`` (ARC.reset,
-    re-initialised mid-episode): the desired load pressure p_Ld starts at the measured one,
-    d_c1_hat taking the difference within d_c1M and a stiction force the rest. A rod at rest
-    (|v| below REST x friction_velocity) is held still by both, which the model cannot explain (its
-    Coulomb term vanishes at v = 0): they count in its model acceleration (the rod does not
-    accelerate), a share that fades out over dc1_release_time, the stiction with it. In motion
-    the share is 0 from the start: the paper's form.
+    (the model acceleration); see the module doc, "Feedback mass". ``bumpless`` (ARC.reset): the
+    desired load pressure p_Ld starts at the measured one, d_c1_hat taking the difference within
+    d_c1M and a held force the rest. Both count in the model acceleration at the start (the rod
+    does not accelerate by what the model cannot explain: stiction at rest, in motion the load the
+    bounded d_c1_hat cannot carry), a share that fades out over dc1_release_time, the held force
+    with it. Without that share a start in motion lost at once the force that ARC's steady
+    tracking error e_s had carried (the rejoin blend starts the error at 0): the model
+    acceleration jumped, and the first command after a 30 ms hold exhausted every chamber
+    (2.4 V for 5.0 V null) and the rods fell 5 mm below the blend within 0.1 s.
 
     Parameters
     ----------
@@ -157,10 +155,10 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
             need = model_force[i] - acc - gains[G_KS + i] * es[i] - abar * terms[6, i]
             state[i] = min(max(need, -gains[G_DC1M]), gains[G_DC1M])     # d_c1_hat, within its bound
             state[6 + i] = need - state[i]                               # the rest: stiction
-            state[9 + i] = 1.0 if abs(v[i]) < REST * veps else 0.0       # at rest: held by stiction
+            state[9 + i] = 1.0                                           # the share held
             state[12 + i] = 0.0
-        # the force the model does not explain; at a start from rest all of it (the unmodelled
-        # force and the stiction beyond d_c1M) holds the rod still, and that share fades out
+        # the force the model does not explain; at a bumpless start all of it (the unmodelled
+        # force and the held force beyond d_c1M) counts as explained, and that share fades out
         rest = state[9 + i]
         force_err[i] = abar * terms[6, i] - model_force[i] + rest * (state[i] + state[6 + i])
     acc_errv = np.empty(3)       # x_ddot_c - x_d'' = M_e^-1 (A_a_bar p_L - F_model + share (d_c1 + F_s))
@@ -182,7 +180,7 @@ def arc_kernel(m, gains, state, x, pa, pb, v, xd, xd1, xd2, ff, ff_dot, mass, ma
         bound1 = gains[G_DC1M]
         d1_rate = _project(d1, gains[G_G1 + i] * es[i], bound1)
         # the rest share fades critically damped, (1 + t/T) exp(-t/T): no step in its rate, so the
-        # release asks for no flow at its start (a start in motion has none: the paper's form)
+        # release asks for no flow at its start (without bumpless the share is 0: the paper's form)
         release = gains[G_RELEASE]
         rest_accel = -(2.0 * rest_rate + rest / release) / release
         stiction_rate = rest_rate * excess
@@ -448,13 +446,15 @@ class ArcController:
         return np.tile(np.asarray(self.cfg.initial_theta, float), (3, 1))
 
     def reset(self, measurement=None, bumpless: bool = False) -> None:
-        """Start afresh: the fast dynamic compensators at 0 (k = 0, as in the paper) or, with
-        ``bumpless`` (re-initialised mid-episode: after a hold or a restart), the next step's
-        desired load pressure at the measured one, so that the force loop takes over from the
-        pressures that hold the load now instead of from no compensation (bumpless transfer).
+        """Start afresh: the fast dynamic compensators at 0 (the paper's start) or, with
+        ``bumpless`` (the loop's every start: k = 0, after a hold, after a restart), the next
+        step's desired load pressure at the measured one, so that the force loop takes over from
+        the pressures that hold the load now instead of from no compensation (bumpless transfer).
         d_c1_hat takes the difference within its bound, so the load's unmodelled force is not lost
-        for the time Eq. (38) takes to learn it again; at rest, stiction holds the rest, released
-        over dc1_release_time (arc_kernel).
+        for the time Eq. (38) takes to learn it again; a held force takes the rest, released over
+        dc1_release_time (arc_kernel). The paper's start asks at k = 0 for the load pressure of
+        the model alone: on the simulated platform every valve at 0 V for the first 4 ms and the
+        rods 7.6 mm off the plan at 50 ms, against 0.1 mm bumpless.
 
         Parameters
         ----------
