@@ -1,6 +1,7 @@
 """Controller side: nominal valve map and its inverse, Eq. 7 physics, rigid-body model against the
 plant's statics, the velocity observer, and closed-loop figures on the plant with its non-idealities."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -279,7 +280,6 @@ def test_a_lighter_load_than_identified_does_not_chatter():
 def test_exact_mass_cancellation_with_a_lighter_load_limit_cycles():
     """The cause, shown: with Eq. 36's M_e K_x e_dot cancelled with the identified (too heavy)
     M_e, the loop gain against the true 20 kg is ~3x the nominal and the pressure loop chatters."""
-    from dataclasses import replace
     from rps3.experiment import Settings
     base = Settings.default()
     settings = replace(base, control=load_control_config(overrides={"feedback_mass": "model"}))
@@ -301,13 +301,28 @@ def test_pid_baseline_holds_the_heaviest_load():
         assert result.errors[axis]["e_rms_rel_peak_to_peak"] < 0.05, axis
 
 
+def test_arc_told_only_the_board_keeps_off_the_rails_with_the_real_time_graphs_command_delay():
+    """On the real-time graph a command reaches the valves 1-2 ms after its sample (the plant
+    applies what came within the period). ARC is told only the empty board, a fraction of the
+    platform's mass: a velocity observer driven by the pressures' force per that mass put it on
+    the rails half of the time at 2 ms; the observer reads positions only (rps3.velocity)."""
+    controller = "ARC"
+    from rps3.config.scenario import load_scenario
+    from rps3.experiment import Settings, analyse, run_tracking, trajectory_for
+    base = Settings.default()
+    settings = replace(base, platform=load_platform_config(overrides={"simulation": {"command_delay": "2 ms"}}))
+    traj = trajectory_for(settings, load_scenario("compound").trajectory, 12.0)
+    result = analyse(run_tracking(controller, settings, traj, "50kg", 0), traj.peak_to_peak, settings.platform)
+    assert max(result.rail_share) < 0.01 and max(result.ripple) < CHATTER_RIPPLE, \
+        (result.rail_share, result.ripple)
+
+
 @pytest.mark.slow
 def test_table1_h2_limit_cycles_against_the_valve():
     """The notes' finding on the single-cylinder prototype, on the 3-RPS plant: Table 1's H_2 = 200
     (second-step gain 1060 1/s) drives the pressure loop into a limit cycle with a 100 Hz valve."""
     from rps3.config.scenario import load_scenario
     from rps3.experiment import Settings, analyse, run_tracking, trajectory_for
-    from dataclasses import replace
     base = Settings.default()
     settings = replace(base, control=load_control_config(overrides={"arc": {"robust_h2": 200.0}}))
     traj = trajectory_for(settings, load_scenario("compound").trajectory, 12.0)

@@ -355,7 +355,7 @@ class _Loop:
         self.injector = FaultInjector(self.plant, tuple(faults), platform)
         self.controller = build_controller("ARCPI", s, ctx.body)
         self.dynamics = self.controller.reference_model.prepare(ctx.trajectory)
-        self.observer = RodVelocityObserver(platform, s.control.velocity, self.dynamics.home_mass)
+        self.observer = RodVelocityObserver(platform, s.control.velocity)
         self.theta0 = residual_theta0(ctx.theta0, self.dynamics)
         self.estimator = OnlineEstimator(s.estimation, self.dynamics.equivalent_mass,
                                          H_P * platform.cylinder.bore_area, self.theta0, np.zeros(3),

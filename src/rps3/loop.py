@@ -136,8 +136,7 @@ class ControllerStep:
         else:
             self.controller = build_controller(name, settings, _known_body(name, settings, identified))
             self.dynamics = self.controller.reference_model.prepare(trajectory)
-            self.observer = RodVelocityObserver(platform, settings.control.velocity,
-                                                self.dynamics.home_mass)
+            self.observer = RodVelocityObserver(platform, settings.control.velocity)
         self.last_k: int | None = None
 
     def update(self, k: int, measurement: Measurement, estimate: Estimate | None = None,
@@ -214,7 +213,7 @@ class EstimatorStep:
         self.dt = platform.simulation.control_period
         controller = build_controller(name, settings, _known_body(name, settings, identified))
         dynamics = controller.reference_model.prepare(trajectory)
-        self.observer = RodVelocityObserver(platform, settings.control.velocity, dynamics.home_mass)
+        self.observer = RodVelocityObserver(platform, settings.control.velocity)
         if name == "ARCPI":
             theta0 = identified.theta0
             if settings.rigid_body:

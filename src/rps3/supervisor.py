@@ -652,53 +652,72 @@ class RejoinReference:
         self.motion_time = float(motion_time)
         if not self.motion_time > 0.0:
             raise ValueError(f"motion_time = {motion_time}: must be > 0 s")
-        self.error = np.zeros((3, 3))          # rows e_0, e_1, e_2 (m, m/s, m/s^2) per rod
+        self.coefficients = np.zeros((4, 3))   # rows e_0, A, B, C of E(tau) per rod
         self.since: float | None = None
 
     def start(self, time: float, reference, rod_position, rod_velocity=None, rod_acceleration=None) -> None:
         """Begin at ``time`` from the rods' state (velocity and acceleration None: at rest),
         ``reference`` the trajectory's at that time."""
         rest = np.zeros(3)
-        self.error = np.array([reference.position - np.asarray(rod_position, float),
-                               reference.velocity - (rest if rod_velocity is None else rod_velocity),
-                               reference.acceleration - (rest if rod_acceleration is None else rod_acceleration)])
+        e0 = reference.position - np.asarray(rod_position, float)
+        e1 = reference.velocity - (rest if rod_velocity is None else np.asarray(rod_velocity, float))
+        e2 = reference.acceleration - (rest if rod_acceleration is None else np.asarray(rod_acceleration, float))
+        T = self.motion_time
+        self.coefficients = np.array([e0, 3.0 * T * (e1 + T * e2), -2.0 * e1 - 3.0 * T * e2,
+                                      -e1 / (2.0 * T) - e2])
         self.since = float(time)
 
     @property
     def active(self) -> bool:
         return self.since is not None
 
-    def inherited_error(self, tau: float):
-        """E(tau) and its first three derivatives (each a 3-vector per rod)."""
-        e0, e1, e2 = self.error
+    def inherited_error(self, tau: float) -> np.ndarray:
+        """E(tau) and its first three derivatives, rows (4, 3) per rod: W(tau) times the rows
+        e_0, A, B, C (E is linear in them; scalar weights, one matrix product)."""
         T = self.motion_time
-        a, b, c = 3.0 * T * (e1 + T * e2), -2.0 * e1 - 3.0 * T * e2, -e1 / (2.0 * T) - e2
         q = math.exp(-tau / T)
-        poly, d_poly, dd_poly = b * tau + c * tau * tau, b + 2.0 * c * tau, 2.0 * c
-        return (e0 + a * (1.0 - q) + poly * q,
-                a * q / T + (d_poly - poly / T) * q,
-                -a * q / T ** 2 + (dd_poly - 2.0 * d_poly / T + poly / T ** 2) * q,
-                a * q / T ** 3 + (-3.0 * dd_poly / T + 3.0 * d_poly / T ** 2 - poly / T ** 3) * q)
+        # (poly, poly', poly'') of B's tau and C's tau^2
+        pb, db, ddb = tau, 1.0, 0.0
+        pc, dc, ddc = tau * tau, 2.0 * tau, 2.0
+        weights = np.array([
+            [1.0, 1.0 - q, q * pb, q * pc],
+            [0.0, q / T, q * (db - pb / T), q * (dc - pc / T)],
+            [0.0, -q / T ** 2, q * (ddb - 2.0 * db / T + pb / T ** 2), q * (ddc - 2.0 * dc / T + pc / T ** 2)],
+            [0.0, q / T ** 3, q * (-3.0 * ddb / T + 3.0 * db / T ** 2 - pb / T ** 3),
+             q * (-3.0 * ddc / T + 3.0 * dc / T ** 2 - pc / T ** 3)]])
+        return weights @ self.coefficients
 
     def apply(self, reference, time: float):
-        """The blended reference (the input itself once the blend is over)."""
+        """The blended reference (the input itself once the blend is over). About 20 us a sample:
+        the controller computes it for each sample of the blend, on top of the model evaluated
+        off the plan."""
         if self.since is None:
             return reference
         from dataclasses import replace
-
-        from .trajectory import smooth_ramp
 
         tau = time - self.since
         if tau >= self.rejoin_time:
             self.since = None
             return reference
-        r0, r1, r2, r3 = (float(v[0]) for v in smooth_ramp(np.array([tau]), self.rejoin_time))
-        error, rate, curvature, jerk = self.inherited_error(tau)
+        r0, r1, r2, r3 = _ramp(tau, self.rejoin_time)
         s = 1.0 - r0
-        return replace(reference, position=reference.position - s * error,
-                       velocity=reference.velocity + r1 * error - s * rate,
-                       acceleration=reference.acceleration + r2 * error + 2.0 * r1 * rate - s * curvature,
-                       jerk=reference.jerk + r3 * error + 3.0 * r2 * rate + 3.0 * r1 * curvature - s * jerk)
+        mix = np.array([[-s, 0.0, 0.0, 0.0], [r1, -s, 0.0, 0.0], [r2, 2.0 * r1, -s, 0.0],
+                        [r3, 3.0 * r2, 3.0 * r1, -s]])
+        delta = mix @ self.inherited_error(tau)
+        return replace(reference, position=reference.position + delta[0],
+                       velocity=reference.velocity + delta[1],
+                       acceleration=reference.acceleration + delta[2], jerk=reference.jerk + delta[3])
+
+
+def _ramp(t: float, ramp_time: float) -> tuple[float, float, float, float]:
+    """:func:`rps3.trajectory.smooth_ramp` for one time 0 <= t < ramp_time, in floats (the array
+    version costs 60 us for one value)."""
+    s = t / ramp_time
+    u = 1.0 - s
+    return (s ** 4 * (35.0 - 84.0 * s + 70.0 * s * s - 20.0 * s ** 3),
+            140.0 * s ** 3 * u ** 3 / ramp_time,
+            420.0 * s * s * u * u * (1.0 - 2.0 * s) / ramp_time ** 2,
+            840.0 * s * u * (1.0 - 5.0 * s + 5.0 * s * s) / ramp_time ** 3)
 
 
 def estimator_health(health: dict) -> dict:

@@ -7,13 +7,16 @@ with one design number, its bandwidth. A Levant differentiator would need its Li
 of the acceleration and chatters on quantised input unless filtered again; a plain low-pass plus
 difference lags more for the same noise.
 
-Model per rod, states [x, v, a_d]: x' = v, v' = a_force + a_d, a_d' = white jerk. With
-``force_input`` the acceleration the measured chamber pressures cause, a_force = M^-1 (A_a p_a -
-A_b p_b), enters as a known input (M = the controller's nominal joint-space mass matrix), so a
-change of pressure moves the velocity estimate at once instead of after the filter's lag; a_d
-absorbs gravity, friction and the mass error. The jerk density follows from the bandwidth,
-q = (2 pi f)^6 R dt (the classic tracking-filter rule), and the gain is the solution of the
-discrete Riccati equation, computed once.
+Model per rod, states [x, v, a]: x' = v, v' = a, a' = white jerk. The jerk density follows from
+the bandwidth, q = (2 pi f)^6 R dt (the classic tracking-filter rule), and the gain is the
+solution of the discrete Riccati equation, computed once.
+
+Why positions only: the pressures' force per nominal mass as a known input moved the estimate
+with every change of pressure, but through the controller's mass: ARC's, the empty board's, is a
+fraction of the platform's, so the input was several times too strong, and a command delay of
+1-2 ms (the real-time graph's) put ARC in a rail-to-rail limit cycle (50 % of the time on a rail
+at 2 ms, none without it). With the identified mass it changed no tracking figure (ARCPI at 0 and
+3 ms of delay, measured).
 """
 from __future__ import annotations
 
@@ -93,24 +96,13 @@ def gap_gain(dt: float, measurement_variance: float, bandwidth_hz: float, missed
 
 
 @numba.njit(cache=True)
-def _force_acceleration_kernel(mass_inverse, area_a, area_b, pa, pb, out):
-    """out = M^-1 (A_a p_a - A_b p_b) for three rods (in place)."""
-    for i in range(3):
-        acc = 0.0
-        for j in range(3):
-            acc += mass_inverse[i, j] * (area_a * pa[j] - area_b * pb[j])
-        out[i] = acc
-
-
-@numba.njit(cache=True)
-def _observer_step(state, gain, dt, z, a_force):
-    """One predict/correct step for three rods; state rows [x, v, a_d] are updated in place."""
+def _observer_step(state, gain, dt, z):
+    """One predict/correct step for three rods; state rows [x, v, a] are updated in place."""
     half_dt2 = 0.5 * dt * dt
     for i in range(3):
         x, v, a = state[i, 0], state[i, 1], state[i, 2]
-        acc = a + a_force[i]
-        x_p = x + dt * v + half_dt2 * acc
-        v_p = v + dt * acc
+        x_p = x + dt * v + half_dt2 * a
+        v_p = v + dt * a
         innovation = z[i] - x_p
         state[i, 0] = x_p + gain[0] * innovation
         state[i, 1] = v_p + gain[1] * innovation
@@ -118,41 +110,28 @@ def _observer_step(state, gain, dt, z, a_force):
 
 
 @numba.njit(cache=True)
-def _observer_predict(state, dt, steps, a_force):
+def _observer_predict(state, dt, steps):
     """``steps`` prediction-only steps (no measurement) for three rods, in place."""
     half_dt2 = 0.5 * dt * dt
     for _ in range(steps):
         for i in range(3):
-            acc = state[i, 2] + a_force[i]
+            acc = state[i, 2]
             state[i, 0] += dt * state[i, 1] + half_dt2 * acc
             state[i, 1] += dt * acc
 
 
-@numba.njit(cache=True)
-def _observer_update(state, gain, dt, z, a_prev, use_force, mass_inverse, area_a, area_b, pa, pb,
-                     a_force_out):
-    """:meth:`RodVelocityObserver.update`'s correction and, with the force input, the force
-    acceleration of the new pressures (held over the next period), in one call."""
-    _observer_step(state, gain, dt, z, a_prev)
-    if use_force:
-        _force_acceleration_kernel(mass_inverse, area_a, area_b, pa, pb, a_force_out)
-
-
 class RodVelocityObserver:
-    """Velocity of the three rods from measured positions (and pressures with force_input).
+    """Velocity of the three rods from their measured positions.
 
     Parameters
     ----------
     platform : PlatformConfig
-        The control period and the sensors' resolution and noise (the measurement variance), the
-        cylinder areas for the force input.
+        The control period and the sensors' resolution and noise (the measurement variance).
     cfg : VelocityConfig
-        control.yaml ``velocity``: bandwidth and whether the pressure force is an input.
-    mass_matrix : array_like, shape (3, 3), optional
-        The controller's joint-space mass matrix (kg); without it there is no force input.
+        control.yaml ``velocity``: the bandwidth.
     """
 
-    def __init__(self, platform: PlatformConfig, cfg: VelocityConfig, mass_matrix=None):
+    def __init__(self, platform: PlatformConfig, cfg: VelocityConfig):
         self.dt = platform.simulation.control_period
         sensors = platform.sensors
         variance = sensors.position_resolution ** 2 / 12.0 + sensors.position_noise ** 2
@@ -161,24 +140,15 @@ class RodVelocityObserver:
         self.gain = kalman_gain(self.dt, variance, cfg.bandwidth)
         self._variance, self._bandwidth = variance, cfg.bandwidth
         self._gap_gains: dict[int, np.ndarray] = {0: self.gain}
-        self.use_force = bool(cfg.force_input) and mass_matrix is not None
-        self.area_a = platform.cylinder.bore_area
-        self.area_b = platform.cylinder.annulus_area
-        self.mass_inverse = (np.linalg.inv(np.asarray(mass_matrix, float)) if mass_matrix is not None
-                             else np.zeros((3, 3)))
         self.state = np.zeros((3, 3))
-        self._a_force = np.zeros(3)
-        self._a_force_prev = np.zeros(3)
 
     def reset(self, measurement, velocity=None) -> None:
-        """Start at the measured positions, at rest or moving at ``velocity``.
-
-        The disturbance state starts at -a_force (balance).
+        """Start at the measured positions, at rest or moving at ``velocity``, not accelerating.
 
         Parameters
         ----------
         measurement : Measurement
-            The sample to start from (rod positions in m, pressures in Pa).
+            The sample to start from (rod positions in m).
         velocity : array_like, shape (3,), optional
             Rod velocities (m/s): what a rejoin knows of the rods' motion (:func:`rod_motion`).
         """
@@ -186,16 +156,6 @@ class RodVelocityObserver:
         self.state[:, 0] = measurement.rod_position
         if velocity is not None:
             self.state[:, 1] = velocity
-        if self.use_force:
-            self._a_force_prev = self._force_acceleration(measurement)
-            self.state[:, 2] = -self._a_force_prev
-
-    def _force_acceleration(self, measurement) -> np.ndarray:
-        out = np.empty(3)
-        _force_acceleration_kernel(self.mass_inverse, self.area_a, self.area_b,
-                                   np.asarray(measurement.pressure_a, float),
-                                   np.asarray(measurement.pressure_b, float), out)
-        return out
 
     def update(self, measurement, missed: int = 0) -> np.ndarray:
         """Fold in measurement k; returns the velocity estimate at its time (a view).
@@ -209,7 +169,7 @@ class RodVelocityObserver:
         Parameters
         ----------
         measurement : Measurement
-            Sample k (rod positions in m; pressures in Pa when the force input is on).
+            Sample k (rod positions in m).
         missed : int
             Samples since the last update that never arrived.
 
@@ -218,23 +178,14 @@ class RodVelocityObserver:
         ndarray, shape (3,)
             Rod velocity estimate (m/s).
         """
-        # The prediction from k-1 to k uses the force acting over that interval, i.e. the
-        # pressures measured at k-1 (held).
-        a_prev = self._a_force_prev if self.use_force else self._a_force
         gain = self.gain
         if missed > 0:
             missed = int(missed)
             gain = self._gap_gains.get(missed)
             if gain is None:
                 gain = self._gap_gains[missed] = gap_gain(self.dt, self._variance, self._bandwidth, missed)
-            _observer_predict(self.state, self.dt, missed, a_prev)
-        if self.use_force:
-            pa = np.asarray(measurement.pressure_a, float)
-            pb = np.asarray(measurement.pressure_b, float)
-        else:
-            pa = pb = self._a_force          # unused
-        _observer_update(self.state, gain, self.dt, measurement.rod_position, a_prev, self.use_force,
-                         self.mass_inverse, self.area_a, self.area_b, pa, pb, self._a_force_prev)
+            _observer_predict(self.state, self.dt, missed)
+        _observer_step(self.state, gain, self.dt, np.asarray(measurement.rod_position, float))
         return self.state[:, 1]
 
     @property

@@ -72,7 +72,7 @@ def _parts(settings, trajectory, load, body) -> None:
     dyn = controller.reference_model.prepare(trajectory)
     plant = Plant(platform, load)
     m = plant.reset()
-    observer = RodVelocityObserver(platform, settings.control.velocity, dyn.home_mass)
+    observer = RodVelocityObserver(platform, settings.control.velocity)
     observer.reset(m)
     estimator = OnlineEstimator(settings.estimation, dyn.equivalent_mass,
                                 H_P * platform.cylinder.bore_area, controller.initial_theta,

@@ -53,12 +53,9 @@ class VelocityConfig:
     ----------
     bandwidth : float
         sets the jerk process noise: q = (2 pi f)^6 R dt (Hz; [0.5, 400]).
-    force_input : bool
-        The measured chambers' force per nominal mass enters the observer as a known input.
     """
     bandwidth: float = quantity(unit="Hz", lo=0.5, hi=400.0,
                                 doc="sets the jerk process noise: q = (2 pi f)^6 R dt")
-    force_input: bool = True
 
 
 @dataclass(frozen=True)

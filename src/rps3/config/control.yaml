@@ -22,12 +22,11 @@ trajectory:
   check_interval: "10 ms"   # conditioning varies slowly; strokes are checked at every sample
 
 velocity:
-  # Steady-state Kalman filter [x, v, a_d] per rod: x from the sensor (variance = q^2/12 + sigma^2
-  # from platform.yaml sensors), v_dot = a_force + a_d with a_force the nominal pressure force per
-  # equivalent mass when force_input is on, a_d a random walk (white jerk). The bandwidth sets the
-  # jerk density q = (2 pi f)^6 R dt, the classic tracking-filter rule.
+  # Steady-state Kalman filter [x, v, a] per rod from the position sensor alone (variance =
+  # q^2/12 + sigma^2 from platform.yaml sensors), a a random walk (white jerk). The bandwidth sets
+  # the jerk density q = (2 pi f)^6 R dt, the classic tracking-filter rule (velocity.py says why
+  # the pressures do not enter).
   bandwidth: "30 Hz"
-  force_input: true
 
 valve_map:
   # Eq. (48), sign-symmetric: outside the dead zone A = K_A d^2 + K_B d + K_C (d = |u - u_m|/10),

@@ -664,7 +664,7 @@ class OnlineReferenceDynamics:
             M_e, F_ff, dF_ff/dt, F_static and the feedback mass at the reference.
         """
         from ..kinematics import KinematicsError
-        from ._reference_kernel import reference_sample
+        from ._reference_kernel import _inv3, reference_sample
 
         x, v, a, j = (np.asarray(getattr(ref, name), float)
                       for name in ("position", "velocity", "acceleration", "jerk"))
@@ -682,4 +682,4 @@ class OnlineReferenceDynamics:
             raise KinematicsError(f"reference: forward kinematics did not converge for rod "
                                   f"positions {np.array2string(x * 1e3, precision=3)} mm")
         self._posture, self._index = posture, ref.index
-        return ReferenceSample(mass, np.linalg.inv(mass), force, rate, static, feedback)
+        return ReferenceSample(mass, _inv3(mass), force, rate, static, feedback)
