@@ -11,9 +11,11 @@ watchdog:
   state_timeout: "10 ms"
   # theta changes slowly (its rate is bounded, Eq. 17): a stale estimate is harmless for far longer
   # than a stale measurement. In real time the estimator sends the newest estimate once per batch
-  # (10 ms) and lags by as much as the machine makes it (on 2 busy cores, stretches of a few hundred
-  # ms were seen); at 20 ms the controller held the valves at null for each of them.
-  estimate_timeout: "200 ms"
+  # (10 ms) and lags by as much as the machine makes it: on 2 busy cores 220 ms behind during a
+  # rejoin, 125 ms gaps while a restarted estimator caught up. At 200 ms each such lag held the
+  # valves at null in fast motion and the rods fell 50 mm; the controller now runs on the newest
+  # estimate it holds for up to 1 s (the schema's limit), and a dead estimator still stops it.
+  estimate_timeout: "1 s"
   trajectory_timeout: "20 ms"
 
 monitor:
