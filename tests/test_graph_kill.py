@@ -503,7 +503,7 @@ def test_trajectory_killed_the_controller_holds_null_until_it_is_back(kill_run):
 
 def test_estimator_killed_the_controller_holds_null_until_it_is_back(kill_run):
     """Estimator SIGKILLed (ARC needs its estimates): the controller's estimate watchdog
-    (estimate_timeout, 20 ms) holds null: no recorded spool off null later than estimate_timeout +
+    (estimate_timeout, safety.yaml) holds null: no recorded spool off null later than estimate_timeout +
     spool settling + one freeze after the last estimate, only null sent while it is dead. Restarted,
     it resumes from the estimate its predecessor kept (the checkpoint, at most checkpoint_every
     samples old), not from ARC's theta_hat(0), publishes finite estimates, and the controller's

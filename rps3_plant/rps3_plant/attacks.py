@@ -341,7 +341,8 @@ def attack(client: _Client, key, diagnostics_period: float, seconds: float = 1.5
     # a second writer on valve_voltages: from a plant that says OK (or WARN) until it says ERROR
     node.destroy_publisher(writer)
     node.destroy_publisher(gate_writer)
-    calm = _wait(lambda: client.counter(plant, "valves.writers") == 1 and client.levels.get(plant, 2) < 2, 30)
+    # the graph forgets a destroyed writer late on a loaded machine (seen: 16 s)
+    calm = _wait(lambda: client.counter(plant, "valves.writers") == 1 and client.levels.get(plant, 2) < 2, 60)
     second = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, ros.topic_qos(c.VALVE_VOLTAGES, "real_time"))
     appeared = time.monotonic()
     found = calm and _wait(lambda: client.levels.get(plant, 0) >= 2, 10 * diagnostics_period)
