@@ -494,8 +494,10 @@ class PlantNode(ros.GraphNode):
             {"episode": e.index, "k": min(self.k, e.samples - 1), "samples": e.samples, "done": done})))
 
     def real_time_loop(self) -> None:
-        """1 kHz on the wall clock with absolute deadlines; a missed deadline steps the physics
-        under the held command without publishing the sample (a late sample is worthless)."""
+        """1 kHz on the wall clock with absolute deadlines: sample k is published at its stamp,
+        start + k ms on the system clock (its ROS time). A missed deadline, a late start included,
+        steps the physics under the held command without publishing the sample (a late sample is
+        worthless, and a controller answers only samples younger than the command timeout)."""
         period = c.CONTROL_PERIOD_NS
         episode = self.episode
         if self.loop_priority:
@@ -504,16 +506,18 @@ class PlantNode(ros.GraphNode):
             if refused:
                 self.get_logger().warning(f"loop_priority {self.loop_priority}: {refused}; the loop "
                                           f"stays time-shared")
-        # sample k is stamped start + k ms on the system clock: its ROS time (contract)
-        early = (episode.start_ns - time.time_ns()) * 1e-9
-        if early > 0:
-            self.stop_event.wait(early)
-        elif early < -1e-3:
-            self.get_logger().warning(f"episode {episode.index} started {-early * 1e3:.0f} ms after its "
-                                      f"announced start: its stamps run that much behind the clock")
+        deadline = time.monotonic_ns() + episode.start_ns - time.time_ns()      # sample 0's
+        late = time.monotonic_ns() - deadline
+        if late < 0:
+            self.stop_event.wait(-late * 1e-9)
+        elif late >= period:
+            self.get_logger().warning(f"episode {episode.index} started {late * 1e-6:.0f} ms after its "
+                                      f"announced start: its first {late // period} samples are "
+                                      f"stepped unpublished, valves at null")
         with self.lock:
+            deadline = self.step_missed_samples(deadline, episode)
             self.publish_sample()
-        deadline = time.monotonic_ns() + period
+        deadline += period
         while not self.stop_event.is_set() and self.k < episode.samples - 1:
             now = time.monotonic_ns()
             if now < deadline:
@@ -523,11 +527,7 @@ class PlantNode(ros.GraphNode):
             for raw, received in self.commands.take():
                 self.on_command(raw, received)
             with self.lock:
-                while time.monotonic_ns() - deadline >= period and self.k < episode.samples - 2:
-                    self.step_plant()
-                    self.k += 1
-                    self.timing["missed"] += 1
-                    deadline += period
+                deadline = self.step_missed_samples(deadline, episode)
                 self.step_plant()
                 self.loop_timing.tick(time.monotonic())
                 self.k += 1
@@ -535,6 +535,16 @@ class PlantNode(ros.GraphNode):
             deadline += period
         time.sleep(0.05)             # the last command (real time: nothing waits for it)
         self.publish_status(done=True)
+
+    def step_missed_samples(self, deadline: int, episode: c.Episode) -> int:
+        """Step every sample whose deadline passed a period ago or more, unpublished (caller holds
+        the lock); the deadline of the sample to publish now."""
+        while time.monotonic_ns() - deadline >= c.CONTROL_PERIOD_NS and self.k < episode.samples - 2:
+            self.step_plant()
+            self.k += 1
+            self.timing["missed"] += 1
+            deadline += c.CONTROL_PERIOD_NS
+        return deadline
 
     def close(self) -> None:
         self.stop_valves()

@@ -1,0 +1,49 @@
+"""The real-time plant node's loop on the wall clock, in process (no graph): each sample is
+published at its stamp, so that a controller, which answers only samples younger than the command
+timeout, can answer it."""
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from std_msgs.msg import String  # noqa: E402
+
+from rps3_msgs_py import cdr, contract as c  # noqa: E402
+from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
+
+SECONDS = 1.0
+LATE_MS = 200
+
+
+def test_an_episode_that_starts_late_publishes_each_sample_at_its_stamp():
+    """The plant took the episode 200 ms after its announced start (a loaded machine: building
+    the plant, the graph still matching): the samples it missed are stepped unpublished, valves at
+    null, and every sample it publishes leaves within a few ms of its stamp, not 200 ms behind it
+    for the whole episode (the controller then answered none of them: seen on a loaded machine)."""
+    rclpy.init(args=["--ros-args", "-p", "clock_mode:=real_time", "-p", f"duration:={SECONDS}"])
+    try:
+        from rps3_plant.plant_node import PlantNode
+        node = PlantNode()
+        options = RunOptions(duration=SECONDS, clock_mode="real_time")
+        planned = episodes(scenario_of(options), settings_of(options), ["PID"])[-1]
+        start = (time.time_ns() // c.CONTROL_PERIOD_NS - LATE_MS) * c.CONTROL_PERIOD_NS
+        episode = replace(planned, start_ns=start)
+        sent = []
+        node.pub_rods = type("Capture", (), {"publish": lambda _, raw: sent.append(
+            (time.time_ns(), cdr.stamp_ns(raw)))})()
+        deliver = next(s for s in node.subscriptions
+                       if s.topic_name == node.resolve_topic_name(c.EPISODE.name)).callback
+        deliver(String(data=episode.to_json()))
+        node.real_time_loop()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    published, stamps = np.array(sent, dtype=np.int64).T
+    first = episode.index_of(int(stamps[0]))
+    assert first >= LATE_MS, f"the first sample published is {first}, before the plant took the episode"
+    assert stamps[-1] == episode.stamp_ns(episode.samples - 1)
+    lag_ms = (published - stamps) * 1e-6
+    assert np.median(lag_ms) < 10.0, f"samples leave {np.median(lag_ms):.1f} ms after their stamps (median)"
+    assert np.all(lag_ms > -1.0), "a sample left before its stamp"
