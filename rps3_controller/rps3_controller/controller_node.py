@@ -67,6 +67,10 @@ from rps3.supervisor import LATCHING
 from .nodes_common import EpisodeNode
 
 
+# Real time: desired samples taken per control step, at most (they arrive at one per step on average)
+DESIRED_PER_STEP = 5
+
+
 class ControllerNode(EpisodeNode):
     def __init__(self):
         super().__init__(c.CONTROLLER_NODE.node_name, callback_priority=40)
@@ -76,6 +80,7 @@ class ControllerNode(EpisodeNode):
         self.k = 0
         self.first = True
         self.last_estimate = None
+        self.too_old = 0                          # real time: samples that came too late to answer
 
         from rps3.velocity import RodHistory
         # from the first sample on: a restart's replay can come before its episode is configured
@@ -91,14 +96,19 @@ class ControllerNode(EpisodeNode):
         self.key = ros.declare_command_key(self)          # every command sealed with it
         self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
         # Real time: only the measurement wakes the controller; desired (published ahead) and
-        # the estimates are taken when it acts, the newest of each held (one wake-up per sample)
+        # the estimates are taken when it acts, the newest of each held (one wake-up per sample).
+        # desired comes in bursts (the trajectory node tops up 100 samples at a time, and a
+        # stalled controller finds its backlog): taken all at once, a burst held the step for
+        # 5-15 ms, long enough for the plant's watchdog; a few per step drain it long before
+        # the samples are due (they are published hundreds of ms ahead)
         self.polled = []
         if self.clock_mode == "lockstep":
             self.subscription(c.DESIRED, JointTrajectory, self.on_desired, raw=True)
             self.subscription(c.ESTIMATES, JointState, self.on_estimates, raw=True)
         else:
-            self.polled = [(self.batch_subscription(c.DESIRED, JointTrajectory), self.on_desired),
-                           (self.batch_subscription(c.ESTIMATES, JointState), self.on_estimates)]
+            self.polled = [(self.batch_subscription(c.DESIRED, JointTrajectory), self.on_desired,
+                            DESIRED_PER_STEP),
+                           (self.batch_subscription(c.ESTIMATES, JointState), self.on_estimates, None)]
         self.plant_gate = None                    # the plant/driver's latest GateStatus
         self.subscription(c.VALVE_GATE, String, self.on_valve_gate)
         self.joined = False                       # lockstep: the plant took this episode's first answer
@@ -224,8 +234,8 @@ class ControllerNode(EpisodeNode):
         if self.polled and not self.deferring:
             self.deferring = True
             try:
-                for reader, handler in self.polled:
-                    for raw, _ in reader.take():
+                for reader, handler, limit in self.polled:
+                    for raw, _ in reader.take(limit):
                         handler(raw)
             finally:
                 self.deferring = False
@@ -399,8 +409,13 @@ class ControllerNode(EpisodeNode):
         so such a sample is dropped unanswered. A controller that was busy (setting up an episode
         takes about a second, a host stall tens of ms) then acts on the next fresh sample, and a
         rejoin starts from where the rods are, not from where they were."""
-        if time.time_ns() - stamp <= self.safety.watchdog.command_timeout * 1e9:
+        age, limit = time.time_ns() - stamp, self.safety.watchdog.command_timeout * 1e9
+        if age <= limit:
             return False
+        self.too_old += 1
+        self.log_throttled("warning", f"sample {self.k} came {age * 1e-6:.0f} ms after its stamp (limit "
+                                      f"{limit * 1e-6:.0f} ms, command_timeout): not answered; "
+                                      f"{self.too_old} so far", 1.0)
         for buffer in (self.rods, self.pressures):
             self.prune(buffer, stamp + 1)
         return True
@@ -436,6 +451,8 @@ class ControllerNode(EpisodeNode):
 
     def diagnostic_values(self) -> dict:
         out = {"sample": self.k}
+        if self.clock_mode != "lockstep":
+            out["samples_too_old"] = self.too_old
         if self.clock_mode == "lockstep":
             out["joined"] = ("yes" if self.joined else "no" if self.join_stamp is None
                              else f"awaiting the plant's acknowledgement of sample {self.k - 1}")

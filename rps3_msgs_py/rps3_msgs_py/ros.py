@@ -601,19 +601,20 @@ class BatchSubscription:
         self.sub, self.node, self.stream = sub, node, stream
         self.topic_name = sub.topic_name
 
-    def take(self) -> list[tuple[bytes, int]]:
-        """Every message queued since the last take, oldest first, as (CDR bytes, the middleware's
-        receive time in ns, system clock)."""
+    def take(self, limit: int | None = None) -> list[tuple[bytes, int]]:
+        """The messages queued since the last take (at most ``limit``), oldest first, as (CDR
+        bytes, the middleware's receive time in ns, system clock)."""
         sub, out = self.sub, []
         received = self.node._received
         with sub.handle:
             take = sub.handle.take_message
-            while True:
+            while limit is None or len(out) < limit:
                 got = take(sub.msg_type, True)
                 if got is None:
                     return out
                 if self.stream is None or received(self.stream, got[0]):
                     out.append((got[0], got[1]["received_timestamp"]))
+        return out
 
     def get_publisher_count(self) -> int:
         return self.sub.get_publisher_count()
