@@ -6,9 +6,12 @@ watchdog:
   # a few times a minute, but lockstep stalls the plant with it) is not a fault, short enough that a
   # valve held open at full flow cannot move a rod more than ~20 mm (about 1 m/s unloaded) before null.
   command_timeout: "20 ms"
-  # The controller acts on measurements(k) at step k: 10 periods of staleness is already 10 periods
-  # of open-loop flow.
-  state_timeout: "10 ms"
+  # The controller acts on measurement(k) at step k. A gap in its measurements shorter than the
+  # command timeout left the valves on its last command, so it acts at once on the next fresh one,
+  # integrating over the gap; longer, the plant holds null and the controller re-initialises.
+  # At 10 ms a 12 ms hiccup of the controller's own process re-initialised it while the rods moved
+  # (50 ms after a 100 ms stall, on the real-time graph), and ARCPI put two valves on their rails.
+  state_timeout: "20 ms"
   # theta changes slowly (its rate is bounded, Eq. 17): a stale estimate is harmless for far longer
   # than a stale measurement. In real time the estimator sends the newest estimate once per batch
   # (10 ms) and lags by as much as the machine makes it: on 2 busy cores 220 ms behind during a
