@@ -120,7 +120,8 @@ def test_a_longer_watchdog_moves_the_bound_with_it(context):
 
 def test_bounds_and_scenario_files_are_validated(tmp_path):
     safety = load_safety_config()
-    assert resolve_bound(["watchdog.state_timeout", "period", "5 ms"], safety, 0.001) == pytest.approx(0.016)
+    assert resolve_bound(["watchdog.state_timeout", "period", "5 ms"], safety, 0.001) == \
+        pytest.approx(safety.watchdog.state_timeout + 0.006)
     with pytest.raises(ConfigError, match=r"not a time in safety.yaml"):
         resolve_bound(["monitor.supply_min"], safety, 0.001)
     with pytest.raises(ConfigError, match=r"unit 'm'"):

@@ -194,7 +194,7 @@ def test_plant_gate_watchdog_epoch_and_estop(plant):
     timeout = load_safety_config().watchdog.command_timeout
     freeze = 0.2                                 # the VM stalls up to ~195 ms
     episode = c.Episode(index=0, phase="tracking", controller="PID", load="50kg", seed=0,
-                        samples=SAMPLES, start_ns=0)
+                        samples=SAMPLES, start_ns=(time.time_ns() // 10**6 + 500) * 10**6)   # real time: on the system clock
     fake.pub_episode.publish(String(data=episode.to_json()))
     _wait(lambda: fake.now_stamp() is not None, 30, "plant publishes samples")
 

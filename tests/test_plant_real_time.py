@@ -17,29 +17,37 @@ SECONDS = 1.0
 LATE_MS = 200
 
 
-def test_an_episode_that_starts_late_publishes_each_sample_at_its_stamp():
-    """The plant took the episode 200 ms after its announced start (a loaded machine: building
-    the plant, the graph still matching): the samples it missed are stepped unpublished, valves at
-    null, and every sample it publishes leaves within a few ms of its stamp, not 200 ms behind it
-    for the whole episode (the controller then answered none of them: seen on a loaded machine)."""
+def _run_plant(late_ms: int):
+    """The plant node's real-time loop over one PID episode it takes ``late_ms`` after the
+    episode's start: the episode and the (wall ns, stamp ns) of every joint_states sample it
+    published."""
     rclpy.init(args=["--ros-args", "-p", "clock_mode:=real_time", "-p", f"duration:={SECONDS}"])
     try:
         from rps3_plant.plant_node import PlantNode
         node = PlantNode()
         options = RunOptions(duration=SECONDS, clock_mode="real_time")
         planned = episodes(scenario_of(options), settings_of(options), ["PID"])[-1]
-        start = (time.time_ns() // c.CONTROL_PERIOD_NS - LATE_MS) * c.CONTROL_PERIOD_NS
-        episode = replace(planned, start_ns=start)
         sent = []
         node.pub_rods = type("Capture", (), {"publish": lambda _, raw: sent.append(
             (time.time_ns(), cdr.stamp_ns(raw)))})()
         deliver = next(s for s in node.subscriptions
                        if s.topic_name == node.resolve_topic_name(c.EPISODE.name)).callback
-        deliver(String(data=episode.to_json()))
+        deliver(String(data=planned.to_json()))       # the plant built and warmed up, then:
+        start_ns = (time.time_ns() // c.CONTROL_PERIOD_NS - late_ms) * c.CONTROL_PERIOD_NS
+        node.episode = episode = replace(planned, start_ns=start_ns)
         node.real_time_loop()
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
+    return episode, sent
+
+
+def test_an_episode_that_starts_late_publishes_each_sample_at_its_stamp():
+    """The plant took the episode 200 ms after its announced start (a loaded machine: building
+    the plant, the graph still matching): the samples it missed are stepped unpublished, valves at
+    null, and every sample it publishes leaves within a few ms of its stamp, not 200 ms behind it
+    for the whole episode (the controller then answered none of them: seen on a loaded machine)."""
+    episode, sent = _run_plant(LATE_MS)
     published, stamps = np.array(sent, dtype=np.int64).T
     first = episode.index_of(int(stamps[0]))
     assert first >= LATE_MS, f"the first sample published is {first}, before the plant took the episode"
@@ -47,3 +55,11 @@ def test_an_episode_that_starts_late_publishes_each_sample_at_its_stamp():
     lag_ms = (published - stamps) * 1e-6
     assert np.median(lag_ms) < 10.0, f"samples leave {np.median(lag_ms):.1f} ms after their stamps (median)"
     assert np.all(lag_ms > -1.0), "a sample left before its stamp"
+
+
+def test_an_episode_over_before_the_plant_took_it_is_not_run():
+    """An episode whose start lies further back than its length (a clock that is not the system
+    clock, an old latched episode) is refused at once, not stepped through unpublished."""
+    began = time.monotonic()
+    _, sent = _run_plant(round(SECONDS * 1e3) + 100)
+    assert sent == [] and time.monotonic() - began < 30.0

@@ -168,7 +168,8 @@ def test_controller_guard_holds_on_stale_inputs_and_reinitialises_once_on_return
         if not decision.act:
             break
     assert w.state_timeout < now <= w.state_timeout + DT + 1e-12
-    assert "state: no fresh sample for 11 ms (limit 10 ms)" in decision.reason
+    limit_ms = round(w.state_timeout * 1e3)
+    assert f"state: no fresh sample for {limit_ms + 1} ms (limit {limit_ms} ms)" in decision.reason
     assert guard.command(decision, [9.0, 9.0, 9.0]) == NULL
     for name in ControllerGuard.INPUTS:
         guard.feed(name, now + DT)

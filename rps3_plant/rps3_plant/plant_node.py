@@ -510,6 +510,12 @@ class PlantNode(ros.GraphNode):
         late = time.monotonic_ns() - deadline
         if late < 0:
             self.stop_event.wait(-late * 1e-9)
+        elif late >= (episode.samples - 1) * period:
+            self.get_logger().error(f"episode {episode.index} ended {(late - (episode.samples - 1) * period) * 1e-6:.0f} "
+                                    f"ms before the plant took it: not run (start_ns = {episode.start_ns}; "
+                                    f"in real time on the system clock)")
+            self.publish_status(done=True)
+            return
         elif late >= period:
             self.get_logger().warning(f"episode {episode.index} started {late * 1e-6:.0f} ms after its "
                                       f"announced start: its first {late // period} samples are "
