@@ -451,11 +451,11 @@ class ControllerNode(EpisodeNode):
 
     def diagnostic_values(self) -> dict:
         out = {"sample": self.k}
-        if self.clock_mode != "lockstep":
-            out["samples_too_old"] = self.too_old
         if self.clock_mode == "lockstep":
             out["joined"] = ("yes" if self.joined else "no" if self.join_stamp is None
                              else f"awaiting the plant's acknowledgement of sample {self.k - 1}")
+        else:
+            out["samples_too_old"] = self.too_old
         if self.guard is not None:
             episode = self.episode
             now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0
