@@ -384,3 +384,15 @@ def test_two_platforms_run_side_by_side_each_on_its_own_clock_and_bag(tmp_path):
         assert len(mine) == 1001, (ns, len(mine))
         rods[ns] = mine
     assert rods["p1"] == rods["p2"]
+
+
+def test_demo_refuses_a_bad_scenario_in_one_line_before_any_node_starts(tmp_path):
+    """``rps3 demo`` is ``rps3 launch`` with its defaults and fewer options (no --cueing, no
+    --fault-scenario): it gets as far as the configuration check, which refuses an unknown
+    scenario in one line (it crashed on the options it lacks before)."""
+    out = subprocess.run([sys.executable, "-m", "rps3.cli", "demo", "--scenario", "no_such_scenario",
+                          "--bags", str(tmp_path / "bags")], capture_output=True, text=True, timeout=120)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith("rps3 launch:"), out.stderr
+    assert "no_such_scenario" in lines[0]
+    assert not (tmp_path / "bags").exists()

@@ -104,12 +104,13 @@ def main(args) -> int:
     if args.platforms < 1:
         print("rps3 launch: --platforms must be >= 1", file=sys.stderr)
         return 2
+    cueing = getattr(args, "cueing", "")            # launch's options, not demo's
+    fault_scenario = getattr(args, "fault_scenario", "")
     options = RunOptions(scenario=args.scenario, clock_mode=args.clock, duration=args.duration,
                          identification_duration=args.identification_duration,
                          rigid_body=args.model == "rigid-body", load=args.load, seed=args.seed,
-                         cueing=(str(Path(args.cueing).resolve()) if args.cueing and
-                                 not args.cueing.startswith("udp:") else args.cueing))
-    fault_scenario = getattr(args, "fault_scenario", "")
+                         cueing=(str(Path(cueing).resolve()) if cueing and
+                                 not cueing.startswith("udp:") else cueing))
     try:
         graph_config = load_graph_config(args.graph_config)
         if args.layout:
