@@ -40,7 +40,7 @@ Health summaries (``health()``) are plain ``{key: str}`` dicts for diagnostic_ms
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -48,6 +48,7 @@ import numpy as np
 from .config.safety import SafetyConfig, WatchdogConfig, check_against_platform, frozen_false_alarm_bound
 from .safety import (InputRejected, RejectionLog, StampGuard, ValveGuard, Watchdog, check_names,
                      check_vector)
+from .trajectory import smooth_ramp_at
 
 OK, WARN, ERROR = "OK", "WARN", "ERROR"
 
@@ -693,13 +694,11 @@ class RejoinReference:
         off the plan."""
         if self.since is None:
             return reference
-        from dataclasses import replace
-
         tau = time - self.since
         if tau >= self.rejoin_time:
             self.since = None
             return reference
-        r0, r1, r2, r3 = _ramp(tau, self.rejoin_time)
+        r0, r1, r2, r3 = smooth_ramp_at(tau, self.rejoin_time)
         s = 1.0 - r0
         mix = np.array([[-s, 0.0, 0.0, 0.0], [r1, -s, 0.0, 0.0], [r2, 2.0 * r1, -s, 0.0],
                         [r3, 3.0 * r2, 3.0 * r1, -s]])
@@ -707,17 +706,6 @@ class RejoinReference:
         return replace(reference, position=reference.position + delta[0],
                        velocity=reference.velocity + delta[1],
                        acceleration=reference.acceleration + delta[2], jerk=reference.jerk + delta[3])
-
-
-def _ramp(t: float, ramp_time: float) -> tuple[float, float, float, float]:
-    """:func:`rps3.trajectory.smooth_ramp` for one time 0 <= t < ramp_time, in floats (the array
-    version costs 60 us for one value)."""
-    s = t / ramp_time
-    u = 1.0 - s
-    return (s ** 4 * (35.0 - 84.0 * s + 70.0 * s * s - 20.0 * s ** 3),
-            140.0 * s ** 3 * u ** 3 / ramp_time,
-            420.0 * s * s * u * u * (1.0 - 2.0 * s) / ramp_time ** 2,
-            840.0 * s * u * (1.0 - 5.0 * s + 5.0 * s * s) / ramp_time ** 3)
 
 
 def estimator_health(health: dict) -> dict:

@@ -57,13 +57,32 @@ def smooth_ramp(t, ramp_time: float):
         one = np.where(t >= 0.0, 1.0, 0.0)
         zero = np.zeros_like(t)
         return one, zero, zero, zero
-    s = np.clip(t / ramp_time, 0.0, 1.0)
     inside = (t > 0.0) & (t < ramp_time)
-    r0 = s ** 4 * (35.0 - 84.0 * s + 70.0 * s ** 2 - 20.0 * s ** 3)
-    r1 = np.where(inside, 140.0 * s ** 3 * (1.0 - s) ** 3, 0.0) / ramp_time
-    r2 = np.where(inside, 420.0 * s ** 2 * (1.0 - s) ** 2 * (1.0 - 2.0 * s), 0.0) / ramp_time ** 2
-    r3 = np.where(inside, 840.0 * s * (1.0 - s) * (1.0 - 5.0 * s + 5.0 * s ** 2), 0.0) / ramp_time ** 3
-    return r0, r1, r2, r3
+    r0, r1, r2, r3 = smooth_ramp_at(np.clip(t, 0.0, ramp_time), ramp_time)
+    return r0, np.where(inside, r1, 0.0), np.where(inside, r2, 0.0), np.where(inside, r3, 0.0)
+
+
+def smooth_ramp_at(t, ramp_time: float):
+    """:func:`smooth_ramp` inside the ramp in plain arithmetic: for one float it costs a
+    microsecond where the array version costs 60 (the rejoin blend evaluates it every sample).
+
+    Parameters
+    ----------
+    t : float or ndarray
+        Time (s), 0 <= t <= ramp_time.
+    ramp_time : float
+        Ramp duration (s), > 0.
+
+    Returns
+    -------
+    tuple
+        (r, r', r'', r''') at ``t`` (1, 1/s, 1/s^2, 1/s^3).
+    """
+    s = t / ramp_time
+    return (s ** 4 * (35.0 - 84.0 * s + 70.0 * s ** 2 - 20.0 * s ** 3),
+            140.0 * s ** 3 * (1.0 - s) ** 3 / ramp_time,
+            420.0 * s ** 2 * (1.0 - s) ** 2 * (1.0 - 2.0 * s) / ramp_time ** 2,
+            840.0 * s * (1.0 - s) * (1.0 - 5.0 * s + 5.0 * s ** 2) / ramp_time ** 3)
 
 
 def workspace_posture(spec: TrajectoryConfig, t, ramp_time: float):
