@@ -515,6 +515,58 @@ def test_udp_receiver_counts_what_it_cannot_decode():
         rx.close()
 
 
+def test_a_packet_s_arrival_is_when_it_reached_the_socket_not_when_it_was_polled():
+    rx = UdpReceiver(0)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sent = time.monotonic()
+        tx.sendto(encode_packet(0, 0.0, (0, 0, G), (0, 0, 0)), ("127.0.0.1", rx.port))
+        time.sleep(0.05)                                 # it waits in the socket for the loop
+        polled = time.monotonic()
+        [(_, arrival)] = rx.poll()
+        assert rx.kernel_stamps and sent - 0.002 <= arrival <= polled - 0.045, (sent, arrival, polled)
+    finally:
+        tx.close()
+        rx.close()
+
+
+def test_live_cueing_latency_runs_from_the_socket_to_the_command_that_carried_it(cfg, geom):
+    """A packet shapes the reference stamped t_1; it reached the valves with the first command
+    stamped t_1 or later whose sample came after that reference was ready (the controller then
+    held it). A command stamped beyond every reference sent answers nothing."""
+    from rps3.cueing_input import LiveCueing
+    live = LiveCueing(cfg, geom, 0.001, "127.0.0.1", 0)
+    margin = live.TRANSPORT_MARGIN
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        tx.sendto(encode_packet(0, 0.0, (0, 0, G), (0, 0, 0)), ("127.0.0.1", live.receiver.port))
+        time.sleep(0.02)
+        live.step(stamp_ns=1_000_000)
+        [(_, ready)] = live.pending.values()
+        live.step(stamp_ns=2_000_000)                     # no packet: nothing pending for t_2
+        now = time.monotonic()
+        live.command_arrived(5_000_000, ready + 1.0, now)        # from the future: ignored
+        live.command_arrived(0, ready + 1.0, now)                 # older than the reference
+        live.command_arrived(1_000_000, ready, now)               # its sample before the reference
+        assert not live.end_to_end and list(live.pending) == [1_000_000]
+        time.sleep(0.01)
+        arrival = time.monotonic()
+        live.command_arrived(2_000_000, ready + margin, arrival)
+        [reference] = live.latency
+        [end_to_end] = live.end_to_end
+        assert 0.02 <= reference < end_to_end and end_to_end >= 0.03 and not live.pending
+        figures = live.latency_figures()
+        assert figures["latency.end_to_end_samples"] == 1 and figures["latency.without_command"] == 0
+        tx.sendto(encode_packet(1, 0.01, (0, 0, G), (0, 0, 0)), ("127.0.0.1", live.receiver.port))
+        time.sleep(0.01)
+        live.reset(start=time.monotonic())       # a packet waiting before the episode: not latency
+        live.step(stamp_ns=3_000_000)
+        assert len(live.latency) == 1 and not live.pending
+    finally:
+        tx.close()
+        live.close()
+
+
 def test_telemetry_sent_over_udp_is_cued_as_the_file_is(cfg, geom):
     """The sample drive played as packets (10x real time) and received: the same samples, in order."""
     from rps3.cueing_input import send_telemetry
@@ -712,31 +764,65 @@ def test_cueing_node_refuses_udp_in_lockstep_and_a_missing_source(tmp_path):
 def test_cueing_node_live_udp_steps_once_per_measurement():
     from std_msgs.msg import String
     from rps3_msgs_py import ros
+    from dataclasses import replace
+    from rps3_controller.cueing_node import LIVE_LEAD
     h = _CueingNodeHarness("udp:0", clock_mode="real_time")
     try:
         port = h.node.live.receiver.port
-        episode = h.schedule[0]
+        episode = replace(h.schedule[0], start_ns=time.time_ns() // 1_000_000 * 1_000_000)
         h.deliver(h.c.EPISODE, String(data=episode.to_json()))
-        assert [m.stamp for m in h.sent] == [episode.stamp_ns(0)]         # desired(0) at once
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k) for k in range(LIVE_LEAD)]   # at once
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         encoder = ros.state_encoder(h.c.ROD_NAMES)
+        commands = []                  # the valve commands "arriving" at the node: u(k) after desired(k)
+        h.node.commands = type("Commands", (), {"take": lambda _: [commands.pop(0) for _ in list(commands)]})()
+        u_encoder = ros.state_encoder(h.c.VALVE_NAMES)
         for k in range(400):
             tx.sendto(encode_packet(k, 0.001 * k, (-6.0, 0.0, G), (0.0, 0.0, 0.0)), ("127.0.0.1", port))
             if k == 200:
                 tx.sendto(b"junk", ("127.0.0.1", port))
             time.sleep(0.0005)
+            commands.append((u_encoder.encode(episode.stamp_ns(k), effort=[5.0] * 3, frame_id="epoch:1"),
+                             time.time_ns()))
             h.deliver(h.c.JOINT_STATES, encoder.encode(episode.stamp_ns(k), position=np.zeros(3)))
         tx.close()
-        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k) for k in range(401)]
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k) for k in range(400 + LIVE_LEAD)]
         first = h.sent[0].points[0]
         assert list(first.positions[3:]) == [0.0, 0.0, 0.0] and list(first.velocities[3:]) == [0.0] * 3
         values = h.node.diagnostic_values()
         assert values["udp.size"] == 1 and values["input.accepted"] >= 390
         assert h.node.rejected == 1                      # the junk datagram
         # socket -> reference: the packets waited at most one measurement period (~0.5 ms here)
-        assert values["latency.samples"] >= 390 and float(values["latency.p99_ms"]) < 20.0
+        assert values["latency.reference_samples"] >= 390
+        assert float(values["latency.reference_p99_ms"]) < 20.0
+        # socket -> valve command: each packet's command arrived after its reference was computed
+        assert values["latency.end_to_end_samples"] >= 380
+        assert float(values["latency.end_to_end_p50_ms"]) > float(values["latency.reference_p50_ms"])
         pitch = [m.points[0].positions[list(h.c.DESIRED_NAMES).index("pitch")] for m in h.sent]
         assert pitch[-1] > 0.0
+    finally:
+        h.close()
+
+
+def test_cueing_node_live_steps_every_sample_when_it_wakes_late():
+    """Measurement 10 arrives with 1-9 never seen (the node's process was off the CPU): the cueing
+    still steps once per sample (its filters keep the sample clock, or the cued motion would run
+    slow on a busy host), and only the samples still ahead of the plant are published."""
+    from std_msgs.msg import String
+    from rps3_controller.cueing_node import LIVE_LEAD
+    from rps3_msgs_py import ros
+    h = _CueingNodeHarness("udp:0", clock_mode="real_time")
+    try:
+        episode = h.schedule[0]
+        h.deliver(h.c.EPISODE, String(data=episode.to_json()))
+        h.node.commands = type("Commands", (), {"take": lambda _: []})()
+        encoder = ros.state_encoder(h.c.ROD_NAMES)
+        for k in (0, 10):
+            h.deliver(h.c.JOINT_STATES, encoder.encode(episode.stamp_ns(k), position=np.zeros(3)))
+        expected = list(range(LIVE_LEAD + 1)) + list(range(10, 11 + LIVE_LEAD))
+        assert [m.stamp for m in h.sent] == [episode.stamp_ns(k) for k in expected]
+        assert h.node.live.samples == 11 + LIVE_LEAD      # one cueing step per sample, 0-(10 + lead)
+        assert h.node.diagnostic_values()["samples_stepped_late"] == 9     # samples lead + 1 .. lead + 9
     finally:
         h.close()
 

@@ -92,6 +92,7 @@ class ControllerNode(EpisodeNode):
         self.monitor = None
         self.newest_desired = None
         self.newest_estimate = None
+        self.references_held = 0                  # live telemetry: commands on an older reference
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
         self.key = ros.declare_command_key(self)          # every command sealed with it
         self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
@@ -257,10 +258,11 @@ class ControllerNode(EpisodeNode):
             want = self.desired.get(stamp)
             if want is None and lockstep:
                 return
-            if self.live:
-                want = want or self.newest_want(stamp)
+            if self.live and want is None:
+                want = self.newest_want(stamp)
                 if want is None:
                     return
+                self.references_held += 1
             estimate = self.estimates.get(stamp - c.CONTROL_PERIOD_NS) if core.adaptive else None
             if core.adaptive:
                 if estimate is None and not lockstep:        # real time: the newest estimate held
@@ -456,6 +458,7 @@ class ControllerNode(EpisodeNode):
                              else f"awaiting the plant's acknowledgement of sample {self.k - 1}")
         else:
             out["samples_too_old"] = self.too_old
+            out["live_references_held"] = self.references_held
         if self.guard is not None:
             episode = self.episode
             now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0

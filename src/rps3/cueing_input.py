@@ -436,9 +436,22 @@ def send_telemetry(samples, host: str, port: int, speed: float = 1.0, sleep=_tim
     return sent
 
 
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)      # Linux's value; Python does not name it
+_TIMESTAMP_SPACE = socket.CMSG_SPACE(16)                    # struct timespec: two 64-bit fields
+
+
+def _timespec_ns(payload: bytes) -> int:
+    seconds, nanoseconds = struct.unpack("qq", payload[:16])
+    return seconds * 1_000_000_000 + nanoseconds
+
+
 class UdpReceiver:
     """Non-blocking UDP socket; :meth:`poll` returns the packets waiting, decoded, with their arrival
-    time (time.monotonic()); malformed datagrams are counted in ``counts`` by reason.
+    time on time.monotonic()'s clock; malformed datagrams are counted in ``counts`` by reason.
+
+    The arrival time is the kernel's receive timestamp of the datagram (SO_TIMESTAMPNS, Linux),
+    not the time the loop polled it: a packet that waited in the socket for the next control step
+    has waited, and the latency figures count it. Where the kernel gives none, the poll time.
 
     A backlog (a burst, or a sender faster than the loop) is drained at once and only its newest
     ``keep`` datagrams are decoded: the older ones would only be superseded, and decoding them all
@@ -448,6 +461,11 @@ class UdpReceiver:
     def __init__(self, port: int, host: str = "127.0.0.1"):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.kernel_stamps = True
+        except OSError:
+            self.kernel_stamps = False
         self.sock.bind((host, port))
         self.port = self.sock.getsockname()[1]
         self.counts: Counter = Counter({"received": 0, "size": 0, "checksum": 0, "magic": 0, "version": 0,
@@ -455,12 +473,16 @@ class UdpReceiver:
 
     def poll(self, limit: int = 1000, keep: int = 20) -> list:
         raw = []
+        monotonic_minus_system = _time.monotonic_ns() - _time.time_ns()
         for _ in range(limit):
             try:
-                data = self.sock.recv(2048)
+                data, ancillary, _, _ = self.sock.recvmsg(2048, _TIMESTAMP_SPACE)
             except (BlockingIOError, InterruptedError):
                 break
-            raw.append((data, _time.monotonic()))
+            arrival_ns = next((_timespec_ns(payload) for level, kind, payload in ancillary
+                               if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS), None)
+            raw.append((data, _time.monotonic() if arrival_ns is None
+                        else (arrival_ns + monotonic_minus_system) * 1e-9))
         self.counts["received"] += len(raw)
         if len(raw) > keep:
             self.counts["backlog_skipped"] += len(raw) - keep
@@ -578,12 +600,26 @@ class LiveCueing:
     """UDP packets -> guard -> cueing, one reference per :meth:`step` on the caller's 1 kHz clock
     (time.monotonic(), the receiver's arrival clock).
 
-    Latency (``latency.*`` in :meth:`diagnostics`): for each step that took a new sample, the time
-    from that sample's arrival at the socket to the reference computed from it (the node publishes
-    it at once), over the last ``LATENCY_WINDOW`` such steps. The filters' own phase lag is not
-    latency and is not in it (rps3.cueing: about 80 ms at low frequency with the packaged config)."""
+    Latency, over the last ``LATENCY_WINDOW`` packets the cueing used (the newest the guard accepted
+    before each step; ``latency.*`` in :meth:`diagnostics`), from the packet's arrival at the socket
+    (the kernel's timestamp):
+
+    * ``latency.reference_*``: to the reference computed from it (the node publishes it at once);
+    * ``latency.end_to_end_*``: to the arrival of the valve command that carried it
+      (:meth:`command_arrived`, fed by the node's own reader of the valve commands, beside the
+      plant's): the first command stamped at or after the reference it shaped whose sample time
+      came at least ``TRANSPORT_MARGIN`` after that reference was ready. The controller takes the
+      references waiting when it acts on a measurement, which the plant publishes at its sample
+      time or later, so that command had the reference (or a newer one): the figure is an upper
+      bound by at most the margin, never an undercount when a reference reaches the controller
+      after its own sample (it then answers on the newest one it holds).
+
+    The filters' own phase lag is not latency and is not in it (rps3.cueing: about 80 ms at low
+    frequency with the packaged config)."""
 
     LATENCY_WINDOW = 10000
+    TRANSPORT_MARGIN = 1e-3        # s, publish to a reader's history on this host: 0.1-0.3 ms measured
+    PENDING_LIMIT = 2000           # references awaiting their command (2 s at 1 kHz), oldest dropped
 
     def __init__(self, cfg: CueingConfig, geom, dt: float, host: str, port: int):
         from collections import deque
@@ -592,32 +628,71 @@ class LiveCueing:
         self.runner = CueingRunner(cfg, dt)
         self.samples = 0
         self.latency = deque(maxlen=self.LATENCY_WINDOW)
+        self.end_to_end = deque(maxlen=self.LATENCY_WINDOW)
+        # reference stamp (ns) -> (arrival of the packet it carries, when the reference was ready)
+        self.pending: dict[int, tuple[float, float]] = {}
+        self.counted_from = -math.inf
+        self.without_command = 0
+        self.newest_stamp = -1
 
-    def step(self, now: float | None = None):
+    def step(self, now: float | None = None, stamp_ns: int | None = None, poll: bool = True):
+        """The reference for the next sample (stamped ``stamp_ns``, if given, for the end-to-end
+        latency) from the packets waiting; ``poll`` False: on the input the cueing already has (a
+        sample the caller woke too late for, stepped so that the filters keep the sample clock)."""
         from .cueing import reference_of
         now = _time.monotonic() if now is None else now
-        newest = None
-        for sample, arrival in self.receiver.poll():
+        newest = None                  # the packet the tick uses (older ones in the poll: superseded)
+        for sample, arrival in self.receiver.poll() if poll else ():
             if self.runner.offer(sample, arrival) is None:
                 newest = arrival
         self.samples += 1
         ref = reference_of(self.geom, now, self.runner.tick(now))
-        if newest is not None:
-            self.latency.append(_time.monotonic() - newest)
+        if stamp_ns is not None:
+            self.newest_stamp = max(self.newest_stamp, stamp_ns)
+        if newest is None or newest < self.counted_from:
+            return ref
+        ready = _time.monotonic()
+        self.latency.append(ready - newest)
+        if stamp_ns is not None:
+            self.pending[stamp_ns] = (newest, ready)
+            if len(self.pending) > self.PENDING_LIMIT:
+                del self.pending[min(self.pending)]
+                self.without_command += 1
         return ref
 
-    def reset(self, now: float | None = None) -> None:
+    def command_arrived(self, stamp_ns: int, sample_time: float, arrival: float) -> None:
+        """A valve command stamped ``stamp_ns`` (its sample time ``sample_time`` and its arrival,
+        both on time.monotonic()'s clock) arrived: the packets of the references it carried
+        reached the valves. A command stamped after the newest reference answers nothing this
+        cueing sent (forged, or of another run)."""
+        if stamp_ns > self.newest_stamp:
+            return
+        carried = [s for s, (_, ready) in self.pending.items()
+                   if s <= stamp_ns and ready + self.TRANSPORT_MARGIN <= sample_time]
+        for stamp in carried:
+            self.end_to_end.append(arrival - self.pending.pop(stamp)[0])
+
+    def reset(self, now: float | None = None, start: float | None = None) -> None:
         """A new episode starts from rest at the neutral posture (the plant's initial state): the
-        cueing's filters from rest, the input blended in again from neutral."""
+        cueing's filters from rest, the input blended in again from neutral. Packets that arrived
+        before ``start`` (the episode's first sample, time.monotonic()) waited for the platform,
+        not in the loop: their latency is not counted."""
         self.runner.cueing.reset()
         self.runner.guard.restart(_time.monotonic() if now is None else now)
+        self.counted_from = -math.inf if start is None else start
+        self.pending.clear()
+        self.newest_stamp = -1
 
     def latency_figures(self) -> dict:
-        if not self.latency:
-            return {"latency.samples": 0}
-        ms = np.asarray(self.latency) * 1e3
-        return {"latency.samples": int(ms.size), "latency.p50_ms": f"{np.percentile(ms, 50):.3f}",
-                "latency.p99_ms": f"{np.percentile(ms, 99):.3f}", "latency.max_ms": f"{ms.max():.3f}"}
+        out = {"latency.without_command": self.without_command}
+        for name, window in (("reference", self.latency), ("end_to_end", self.end_to_end)):
+            out[f"latency.{name}_samples"] = len(window)
+            if window:
+                ms = np.asarray(window) * 1e3
+                out.update({f"latency.{name}_p50_ms": f"{np.percentile(ms, 50):.3f}",
+                            f"latency.{name}_p99_ms": f"{np.percentile(ms, 99):.3f}",
+                            f"latency.{name}_max_ms": f"{ms.max():.3f}"})
+        return out
 
     @property
     def refused(self) -> int:

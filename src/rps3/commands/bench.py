@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import importlib
 
-BENCH_MODULES = ("plant", "loop", "graph")
+BENCH_MODULES = ("plant", "loop", "graph", "cueing")
 
 
 def register(subparsers) -> None:

@@ -153,7 +153,7 @@ def main(args) -> int:
         _log(f"nodes that did not stop cleanly: {outcome['failed']}")
     if options.clock_mode == "real_time":
         for platform in platforms:
-            for line in _real_time_summary(run_dir / "logs" / (platform.namespace or "root")):
+            for line in real_time_summary(run_dir / "logs" / (platform.namespace or "root")):
                 _log(line.replace("plant:", f"/{platform.namespace}" if platform.namespace else "", 1).strip())
     if args.no_analysis:
         return 0 if not outcome["failed"] else 1
@@ -176,7 +176,7 @@ def main(args) -> int:
     return 0 if not outcome["failed"] else 1
 
 
-def _real_time_summary(log_dir: Path) -> list[str]:
+def real_time_summary(log_dir: Path) -> list[str]:
     """The plant's (or driver's) closing account of its real-time loop: host stalls and the
     watchdog trips they explain (rps3_plant.plant_node.REAL_TIME_SUMMARY), from every log of it
     (a container's log holds it too)."""
