@@ -84,8 +84,9 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     controller follows desired(k) as it arrives, with no plan. The run completes, the reference
     moves as the drive's braking pitches the board, and the platform follows it within a generous
     bound (the real-time graph's holds are issue 12's; the tracking latch is set out of the way as
-    in the kill tests). The cueing node reports its telemetry-to-reference latency on
-    /diagnostics."""
+    in the kill tests). The cueing node reports on /diagnostics each packet's latency to its
+    reference and to the valve command that carried it; the bag holds the telemetry it took
+    (vehicle_motion), and the analysis judges the platform against that vehicle."""
     import socket
     import threading
 
@@ -132,8 +133,23 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     assert span[1] > 0.02, f"the cued reference hardly moved: {span}"
     error = np.abs(graph.error)
     assert np.median(error[:, 1]) < 0.2 * span[1], (np.median(error, axis=0), span)
-    latencies = [kv.value for _, _, msg in read_messages(run / "bag", {"/diagnostics"}) for status in msg.status
-                 if status.name.endswith("trajectory") for kv in status.values if kv.key.startswith("latency")]
-    assert latencies, "the cueing node reported no latency"
+    reports = [{kv.key: kv.value for kv in status.values}
+               for _, _, msg in read_messages(run / "bag", {"/diagnostics"}) for status in msg.status
+               if status.name.endswith("trajectory")]
+    latency = {k: v for k, v in reports[-1].items() if k.startswith("latency.")}
+    assert int(latency["latency.end_to_end_samples"]) > 100, latency
+    assert float(latency["latency.end_to_end_p50_ms"]) > float(latency["latency.reference_p50_ms"]), latency
+    # the bag holds the telemetry the cueing took, as the vehicle sent it, and the analysis judges
+    # the platform against it: the drive accelerates (2-8 s), the cue follows on f_x
+    vehicle = [msg for _, _, msg in read_messages(run / "bag", {"/vehicle_motion"})]
+    sent = {round(s.time, 6): s for s in samples}
+    assert len(vehicle) > 100 and all(m.header.frame_id == "vehicle" for m in vehicle)
+    forces = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in vehicle])
+    assert np.isin(np.round(forces[:, 0], 9), np.round([s.specific_force[0] for s in sent.values()], 9)).all()
+    cueing = result.cueing["ARC"]
+    assert cueing["cued"]["channels"]["f_x"]["perceived_correlation"] > 0.3, cueing["cued"]["channels"]["f_x"]
+    assert "max_tilt_rate_deg_s" not in cueing["cued"]["workspace"]      # not on the wire
     print(f"\nlive cueing: reference span {np.round(span, 4)} (rad, rad, m), median |error| "
-          f"{np.round(np.median(error, axis=0), 5)}; the cueing node's last latency report: {latencies[-3:]}")
+          f"{np.round(np.median(error, axis=0), 5)}; the cueing node's last latency report: {latency}; "
+          f"f_x perceived correlation cued {cueing['cued']['channels']['f_x']['perceived_correlation']:.3f}, "
+          f"reached {cueing['reached']['f_x']['perceived_correlation']:.3f}")

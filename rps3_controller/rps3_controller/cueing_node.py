@@ -26,10 +26,11 @@ import json
 import sys
 import time
 
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
+from rps3.cueing_input import euler_to_quaternion
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
@@ -86,8 +87,12 @@ class CueingNode(ros.GraphNode):
             self.subscription(c.EPISODE_STATUS, String, self.on_status)
         else:
             self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
-        # live: the valve commands, taken once a sample, for the end-to-end latency (LiveCueing)
+        # live: the valve commands, taken once a sample, for the end-to-end latency (LiveCueing);
+        # the telemetry taken, on vehicle_motion
         self.commands = self.batch_subscription(c.VALVE_VOLTAGES, JointState) if self.live else None
+        self.pub_vehicle = self.publisher(c.VEHICLE_MOTION, Imu) if self.live else None
+        self.vehicle_msg = Imu()
+        self.vehicle_msg.header.frame_id = "vehicle"
 
     def on_episode(self, msg: String) -> None:
         from rps3.cueing_input import CueingPlan
@@ -116,7 +121,7 @@ class CueingNode(ros.GraphNode):
             start = episode.start_ns * 1e-9 + time.monotonic() - time.time()
             self.live.reset(start=start)
             for k in range(LIVE_LEAD):
-                self.publish(k, self.live.step(stamp_ns=episode.stamp_ns(k)))
+                self.live_step(k)
             self.next_k = LIVE_LEAD
 
     def on_status(self, msg: String) -> None:
@@ -146,10 +151,25 @@ class CueingNode(ros.GraphNode):
                 self.stepped_late += 1
                 if late >= k:
                     self.publish(late, ref)
-            self.publish(ahead, self.live.step(stamp_ns=self.episode.stamp_ns(ahead)))
+            self.live_step(ahead)
             self.next_k = ahead + 1
             self.rejected = self.live.refused
             self.commands_arrived()
+
+    def live_step(self, k: int) -> None:
+        """desired(k) from the packets waiting, and the sample it took on vehicle_motion."""
+        stamp = self.episode.stamp_ns(k)
+        self.publish(k, self.live.step(stamp_ns=stamp))
+        sample = self.live.taken
+        if sample is not None:
+            msg = self.vehicle_msg
+            ros.set_stamp(msg.header, stamp)
+            a, w = msg.linear_acceleration, msg.angular_velocity
+            a.x, a.y, a.z = (float(v) for v in sample.specific_force)
+            w.x, w.y, w.z = (float(v) for v in sample.angular_rate)
+            q = msg.orientation
+            q.x, q.y, q.z, q.w = euler_to_quaternion(*sample.attitude)
+            self.pub_vehicle.publish(msg)
 
     def commands_arrived(self) -> None:
         monotonic_minus_system = time.monotonic_ns() - time.time_ns()

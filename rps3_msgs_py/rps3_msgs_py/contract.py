@@ -47,6 +47,13 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
   itself from it and the scenario.
 * ``identification_report``, ``true_parameters``, ``run_config`` (std_msgs/String, latched): JSON
   documents for the analysis (the report of the solve, the plant's truth, the run's configuration).
+* ``vehicle_motion`` (sensor_msgs/Imu, live telemetry only, at the packet rate): each telemetry
+  sample the cueing took (rps3.cueing_input.LiveCueing), stamped t_k, the sample whose reference
+  it first shaped; ``frame_id`` "vehicle" (body frame, x forward, y left, z up: REP 103 and ISO
+  8855 agree), ``linear_acceleration`` the specific force (m/s^2, what an accelerometer reads:
+  +g on z at rest), ``angular_velocity`` (rad/s), ``orientation`` the attitude the packet gave
+  (identity when it gave none). With it the bag holds what the vehicle did, for ``rps3 analyze``,
+  and is itself a telemetry source (an Imu bag) for ``--cueing``.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): health at about 1 Hz.
 * ``estop`` (std_msgs/Bool, any QoS a writer picks): ``True`` latches the plant/driver's e-stop,
   every valve at its null voltage; so does the ``estop`` service (std_srvs/SetBool, ``data``
@@ -160,6 +167,11 @@ GATE_LOG = QosSpec("reliable", "transient_local", 100)
 # plant's reader before its callback takes it.
 RESETS = QosSpec("reliable", "transient_local", 100)
 
+# Live telemetry (at most one message a sample, ~100 Hz from a sim-rig tool): every one matters to
+# the analysis and none is on a deadline; a reliable keep-last writer never blocks.
+TELEMETRY = QosSpec("reliable", "volatile", 100)
+RECORDER_TELEMETRY = QosSpec("reliable", "volatile", 1000)
+
 CLOCK_MODES = ("lockstep", "real_time")
 
 
@@ -167,7 +179,7 @@ CLOCK_MODES = ("lockstep", "real_time")
 class Topic:
     name: str             # relative unless it starts with "/"
     type: str             # ROS 2 type name "pkg/msg/Type"
-    kind: str             # "stream" (1 kHz, QoS by clock mode) | "latched" | "status" | "diagnostics" | "clock"
+    kind: str             # "stream" (1 kHz, QoS by clock mode) | "telemetry" | "latched" | "status" | "diagnostics" | "clock"
     doc: str
 
     @property
@@ -198,20 +210,24 @@ ESTOP_RESET = Topic("estop_reset", "std_msgs/msg/String", "latched",
 VALVE_GATE = Topic("valve_gate", "std_msgs/msg/String", "latched", "JSON plant/driver command gate state on change")
 NODE_STATUS = Topic("node_status", "std_msgs/msg/String", "status",
                     "JSON state of one node: its inputs without a publisher yet, the episode it took up")
+VEHICLE_MOTION = Topic("vehicle_motion", "sensor_msgs/msg/Imu", "telemetry",
+                       "live telemetry the cueing took, stamped with the sample it first shaped")
 DIAGNOSTICS_TOPIC = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", "diagnostics", "health, about 1 Hz")
 
 TOPICS = (CLOCK, JOINT_STATES, PRESSURES, DESIRED, ESTIMATES, VALVE_VOLTAGES, GROUND_TRUTH,
           INITIAL_PARAMETERS, EPISODE, EPISODE_STATUS, IDENTIFICATION_REPORT, TRUE_PARAMETERS, RUN_CONFIG,
-          ESTOP, ESTOP_RESET, VALVE_GATE, NODE_STATUS, DIAGNOSTICS_TOPIC)
+          ESTOP, ESTOP_RESET, VALVE_GATE, NODE_STATUS, VEHICLE_MOTION, DIAGNOSTICS_TOPIC)
 STREAMS = tuple(t for t in TOPICS if t.kind == "stream")
 # Published by an operator or a tool, by no node of the graph: a node does not wait for them.
 OPERATOR_TOPICS = (ESTOP, ESTOP_RESET)
+# Published only in some runs (live telemetry): a reader does not wait for them either.
+OPTIONAL_TOPICS = (VEHICLE_MOTION,)
 
 
 def published_in_graph(topic: Topic, clock_mode: str) -> bool:
     """Whether a node of the graph publishes ``topic`` under ``clock_mode`` (the plant's /clock
     exists in lockstep only): a node is connected once each such input of it has a publisher."""
-    if topic in OPERATOR_TOPICS:
+    if topic in OPERATOR_TOPICS or topic in OPTIONAL_TOPICS:
         return False
     return topic is not CLOCK or clock_mode == "lockstep"
 
@@ -292,6 +308,8 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
         return RECORDER_LATCHED if recorder else LATCHED
     if topic.kind == "status":
         return NODE_STATUSES
+    if topic.kind == "telemetry":
+        return RECORDER_TELEMETRY if recorder else TELEMETRY
     if topic.kind == "diagnostics":
         return RECORDER_DIAGNOSTICS if recorder else DIAGNOSTICS
     if topic.kind == "clock":

@@ -76,6 +76,13 @@ def desired(msg) -> dict:
             "posture": q[3:], "posture_dot": v[3:], "posture_ddot": a[3:], "posture_dddot": j[3:]}
 
 
+def vehicle_motion(msg) -> tuple[np.ndarray, np.ndarray]:
+    """vehicle_motion (sensor_msgs/Imu) -> (specific force (3,) m/s^2, angular rate (3,) rad/s)."""
+    a, w = msg.linear_acceleration, msg.angular_velocity
+    return (_vector([a.x, a.y, a.z], 3, "vehicle_motion.linear_acceleration"),
+            _vector([w.x, w.y, w.z], 3, "vehicle_motion.angular_velocity"))
+
+
 def estimates(msg) -> tuple[np.ndarray, np.ndarray]:
     """estimates -> (theta (3,3) rows [b, A_f, theta3], theta_b (3,))."""
     _names(msg.name, c.ESTIMATE_NAMES, "estimates.name")

@@ -333,6 +333,16 @@ def write_csv(path, time, acceleration, angular_rate, attitude) -> Path:
 
 
 # ---- sensor_msgs/Imu from a bag -------------------------------------------------------------------
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of roll, pitch, yaw (ZYX): :func:`quaternion_to_euler`'s
+    inverse."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
+
+
 def quaternion_to_euler(x: float, y: float, z: float, w: float) -> tuple[float, float, float]:
     """Roll, pitch, yaw (ZYX) of a unit quaternion."""
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
@@ -632,6 +642,7 @@ class LiveCueing:
         # reference stamp (ns) -> (arrival of the packet it carries, when the reference was ready)
         self.pending: dict[int, tuple[float, float]] = {}
         self.counted_from = -math.inf
+        self.taken: VehicleSample | None = None     # the sample the last step took, if any
         self.without_command = 0
         self.newest_stamp = -1
 
@@ -642,9 +653,10 @@ class LiveCueing:
         from .cueing import reference_of
         now = _time.monotonic() if now is None else now
         newest = None                  # the packet the tick uses (older ones in the poll: superseded)
+        self.taken = None
         for sample, arrival in self.receiver.poll() if poll else ():
             if self.runner.offer(sample, arrival) is None:
-                newest = arrival
+                newest, self.taken = arrival, sample
         self.samples += 1
         ref = reference_of(self.geom, now, self.runner.tick(now))
         if stamp_ns is not None:

@@ -160,8 +160,9 @@ def cueing_quality(geom, cfg: CueingConfig, dt: float, vehicle_force, vehicle_ra
         "velocity_use": (np.max(np.abs(series.posture_dot), axis=0) / lim.velocity()).tolist(),
         "acceleration_use": (np.max(np.abs(series.posture_ddot), axis=0) / lim.acceleration()).tolist(),
         "max_jerk": np.max(np.abs(series.posture_dddot), axis=0).tolist(),
-        "max_tilt_rate_deg_s": float(np.degrees(np.max(np.abs(series.tilt_rate)))),
     }
+    if series.tilt_rate is not None:        # None: a recorded reference, the tilt channel not in it
+        workspace["max_tilt_rate_deg_s"] = float(np.degrees(np.max(np.abs(series.tilt_rate))))
     return {"channels": channels, "workspace": workspace}
 
 
@@ -179,7 +180,8 @@ def format_quality(report: dict) -> str:
     lines.append("box use roll/pitch/heave: " + " / ".join(f"{100 * v:.0f} %" for v in w["box_use"]))
     lines.append("velocity use: " + " / ".join(f"{100 * v:.0f} %" for v in w["velocity_use"])
                  + "; acceleration use: " + " / ".join(f"{100 * v:.0f} %" for v in w["acceleration_use"]))
-    lines.append(f"largest tilt-coordination rate: {w['max_tilt_rate_deg_s']:.2f} deg/s")
+    if "max_tilt_rate_deg_s" in w:
+        lines.append(f"largest tilt-coordination rate: {w['max_tilt_rate_deg_s']:.2f} deg/s")
     return "\n".join(lines)
 
 

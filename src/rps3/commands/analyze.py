@@ -167,7 +167,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
                c.PRESSURES: _physical(convert.pressures, "pressures.effort", PRESSURE_LIMIT),
                c.DESIRED: convert.desired, c.ESTIMATES: convert.estimates,
                c.VALVE_VOLTAGES: _valve_command,
-               c.GROUND_TRUTH: _ground_truth}
+               c.GROUND_TRUTH: _ground_truth, c.VEHICLE_MOTION: convert.vehicle_motion}
     by_name = {c.full_name(t, ns): t for t in readers}
     latched = {c.full_name(t, ns): t for t in (c.IDENTIFICATION_REPORT, c.TRUE_PARAMETERS, c.INITIAL_PARAMETERS)}
     candidates = {t.name: {} for t in readers}      # stream -> stamp -> {digest: (values, frame_id, log_time)}
@@ -420,7 +420,7 @@ def analyze_bag(path: Path, namespace: str | None = None):
     tracking = [e for e in episodes if e.phase == "tracking"][0]
     result = ExperimentResult(scenario, tracking.load, float(platform.load(tracking.load).mass),
                               tracking.seed, results, identification, ptp)
-    cueing = _cueing(options, settings, records, left_out) if options.cueing else {}
+    cueing = _cueing(options, settings, records, episodes, streams, left_out) if options.cueing else {}
     stats = {"messages": data["messages"], "complete": not missing, "missing": missing,
              "left_out": left_out.lines(), "damage_notes": left_out.notes,
              "episodes": [json.loads(e.to_json()) for e in episodes],
@@ -431,31 +431,75 @@ def analyze_bag(path: Path, namespace: str | None = None):
     return result, stats
 
 
-def _cueing(options, settings, records: dict, left_out) -> dict:
+def _cueing(options, settings, records: dict, episodes, streams: dict, left_out) -> dict:
     """Per controller, the cueing figures (rps3.cueing_quality) of the telemetry the run was cued
     from: the cued reference's, and the posture the platform reached (its ground truth) against the
-    same vehicle; with the telemetry run, for the figures. A file no longer there is left out."""
+    same vehicle; with the telemetry run, for the figures. A file: its telemetry cued again as the
+    nodes cued it (a file no longer there is left out). Live telemetry: the samples the cueing took
+    (vehicle_motion), each held from the sample it first shaped, against the reference it cued
+    (desired). Samples the bag lacks (real time) are interpolated on the 1 kHz grid."""
+    from rps3_msgs_py import contract as c
     from ..config.cueing import load_cueing_config
     from ..cueing_input import TelemetryError, load_telemetry, run_telemetry
     from ..cueing_quality import cueing_quality, perceived_channels
     from ..kinematics import PlatformGeometry
     cfg = load_cueing_config()
-    try:
-        telemetry, _ = load_telemetry(options.cueing, cfg.gravity)
-    except (TelemetryError, OSError) as exc:
-        left_out.add("cueing", "the telemetry file is not readable here: no cueing figures", _one_line(exc), None)
-        return {}
+    live = options.cueing.startswith("udp:")        # rps3_msgs_py.run.live_cueing
+    if not live:
+        try:
+            telemetry, _ = load_telemetry(options.cueing, cfg.gravity)
+        except (TelemetryError, OSError) as exc:
+            left_out.add("cueing", "the telemetry file is not readable here: no cueing figures", _one_line(exc), None)
+            return {}
     platform = settings.platform
     geom = PlatformGeometry.from_config(platform.geometry, platform.cylinder)
     dt = platform.simulation.control_period
     out = {}
     for name, record in records.items():
-        run = run_telemetry(telemetry, cfg, dt, duration=(len(record.time) - 1) * dt)
+        n = int(round(record.time[-1] / dt)) + 1
+        posture = _on_grid(record.time / dt, record.posture, n)
+        if live:
+            episode = next(e for e in episodes if e.phase == "tracking" and e.controller == name)
+            run = _live_run(episode, streams[c.VEHICLE_MOTION.name], streams[c.DESIRED.name], n, dt, cfg.gravity)
+            if run is None:
+                left_out.add(c.VEHICLE_MOTION.name, f"none in the {name} episode: no cueing figures for it", "", None)
+                continue
+        else:
+            run = run_telemetry(telemetry, cfg, dt, duration=(n - 1) * dt)
         out[name] = {"cued": cueing_quality(geom, cfg, dt, run.specific_force, run.angular_rate, run.series),
                      "reached": perceived_channels(geom, cfg, dt, run.specific_force, run.angular_rate,
-                                                   record.posture, np.gradient(record.posture, dt, axis=0)),
-                     "run": run, "posture": record.posture, "geom": geom, "cfg": cfg, "dt": dt}
+                                                   posture, np.gradient(posture, dt, axis=0)),
+                     "run": run, "posture": posture, "geom": geom, "cfg": cfg, "dt": dt}
     return out
+
+
+def _on_grid(index, values, n: int) -> np.ndarray:
+    """(N, m) values at sample indices ``index`` (increasing) interpolated on samples 0..n-1."""
+    grid = np.arange(n)
+    return np.column_stack([np.interp(grid, index, values[:, j]) for j in range(values.shape[1])])
+
+
+def _live_run(episode, vehicle: dict, desired: dict, n: int, dt: float, gravity: float):
+    """A TelemetryRun of live telemetry from the bag: the vehicle's specific force and rate, each
+    sample held from the sample it first shaped (at rest before the first), and the cued series
+    from the desired stream (without the tilt channel, which is not on the wire). None without a
+    vehicle sample in the episode."""
+    from ..cueing import CueingSeries
+    from ..cueing_input import TelemetryRun
+    taken = sorted((episode.index_of(s), v) for s, v in vehicle.items() if episode.index_of(s) is not None)
+    taken = [(k, v) for k, v in taken if k < n]
+    if not taken:
+        return None
+    force = np.tile([0.0, 0.0, gravity], (n, 1))
+    rate = np.zeros((n, 3))
+    for (k, (f, w)), nxt in zip(taken, [k for k, _ in taken[1:]] + [n]):
+        force[k:nxt], rate[k:nxt] = f, w
+    have = sorted((episode.index_of(s), d) for s, d in desired.items() if episode.index_of(s) is not None)
+    index = np.array([k for k, _ in have], float)
+    series = {f: _on_grid(index, np.array([d[f] for _, d in have]), n)
+              for f in ("posture", "posture_dot", "posture_ddot", "posture_dddot")}
+    return TelemetryRun(CueingSeries(time=np.arange(n) * dt, demand=None, tilt=None, tilt_rate=None, **series),
+                        force, rate, {})
 
 
 class ShortRun(BagError):
