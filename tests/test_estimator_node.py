@@ -185,9 +185,10 @@ def test_a_restart_with_a_bad_checkpoint_starts_afresh_and_runs_on(tmp_path):
 
 # ---- fault injection: a lost input (rps3_msgs_py.ros.GraphNode, fault_lost_input) ----------------
 def test_a_lost_input_drops_its_messages_once_per_run_and_a_bad_one_is_refused(tmp_path, monkeypatch):
-    """fault_lost_input = 'joint_states@0': from time 0 on the node gets no rod sample (no estimate
-    of a sample, only the initial one), and leaves its mark in ROS_LOG_DIR, so the next incarnation
-    (a restart) receives again. A malformed value stops the node, naming the parameter."""
+    """fault_lost_input = 'joint_states@0': from sample time 0 of its episode on the node gets no
+    rod sample (no estimate of a sample, only the initial one), and leaves its mark in ROS_LOG_DIR,
+    so the next incarnation (a restart) receives again. A malformed value stops the node, naming
+    the parameter."""
     monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path))
     lost = _Estimator(["PID", "ARC"], fault_lost_input=f"{c.JOINT_STATES.name}@0.0")
     try:
@@ -204,7 +205,7 @@ def test_a_lost_input_drops_its_messages_once_per_run_and_a_bad_one_is_refused(t
         assert again.estimates == [arc.stamp_ns(k) for k in range(-1, 5)]
     finally:
         again.close()
-    for bad in ("joint_states", "no_such_stream@1", "joint_states@soon"):
+    for bad in ("joint_states", "no_such_stream@1", "joint_states@soon", "joint_states@1+0", "joint_states@1+x"):
         with pytest.raises(ValueError, match="fault_lost_input"):
             _Estimator(["PID", "ARC"], fault_lost_input=bad)
         rclpy.shutdown()

@@ -93,7 +93,7 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     from rps3.bag import read_messages
     from rps3.commands.analyze import analyze_bag
     from rps3.config.cueing import load_cueing_config
-    from rps3.cueing_input import VehicleSample, send_telemetry
+    from rps3.cueing_input import VehicleSample, read_imu_bag, send_telemetry
     from rps3.cueing_quality import sample_drive
     from rps3.launcher import Platform, run_graph
     from test_graph_kill import _parameters, _without_the_tracking_latch
@@ -146,6 +146,7 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     assert len(vehicle) > 100 and all(m.header.frame_id == "vehicle" for m in vehicle)
     forces = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in vehicle])
     assert np.isin(np.round(forces[:, 0], 9), np.round([s.specific_force[0] for s in sent.values()], 9)).all()
+    assert len(read_imu_bag(run / "bag", "/vehicle_motion")) == len(vehicle)     # a telemetry source itself
     cueing = result.cueing["ARC"]
     assert cueing["cued"]["channels"]["f_x"]["perceived_correlation"] > 0.3, cueing["cued"]["channels"]["f_x"]
     assert "max_tilt_rate_deg_s" not in cueing["cued"]["workspace"]      # not on the wire

@@ -19,10 +19,10 @@ TRACKING = 12.0              # s: Eq. 52's last-10-s window fits
 IDENTIFICATION = 14.0
 
 
-def _run(run, controllers, **options) -> dict:
+def _run(run, controllers, node_parameters=None, **options) -> dict:
     from rps3.launcher import Platform, run_graph
     return run_graph(RunOptions(clock_mode="real_time", **options), controllers, run,
-                     [Platform("", run / "bag")], timeout=400)
+                     [Platform("", run / "bag")], timeout=400, node_parameters=node_parameters)
 
 
 STALLS = (3.0, 6.0, 9.0)         # s into tracking: when the controller's host stops
@@ -70,10 +70,15 @@ def real_time_run(tmp_path_factory):
     return run, outcome, started, resumed
 
 
+COMMANDS_LOST = (4.0, 0.06)     # s into the episode, for s: the plant receives no valve command
+
+
 @pytest.fixture(scope="module")
 def pid_run(tmp_path_factory):
+    """PID on the wall clock, the plant's commands lost for 60 ms at 4 s (fault_lost_input)."""
     run = tmp_path_factory.mktemp("graph-real-time") / "run"
-    return run, _run(run, ["PID"], duration=8.0)
+    lost = {"plant": {"fault_lost_input": "valve_voltages@{:g}+{:g}".format(*COMMANDS_LOST)}}
+    return run, _run(run, ["PID"], node_parameters=lost, duration=8.0)
 
 
 def test_the_protocol_completes_and_arcpi_tracks_on_the_wall_clock(real_time_run):
@@ -154,3 +159,32 @@ def test_a_stalled_controller_holds_then_rejoins_within_100_ms_and_tracks_on(rea
              if back else "never passing again")
     controller = _last_status(run / "bag", "controller")
     assert controller["monitor.trips.tracking_error"] == "0", controller["monitor.message"]
+
+
+def test_lost_commands_hold_null_and_the_controller_is_back_within_100_ms_of_them_flowing(pid_run):
+    """Issue 12: 60 ms of commands lost on the way to the plant (the controller runs on). The
+    watchdog holds null within its timeout of the loss; the controller, told by valve_gate,
+    re-initialises, and its new epoch passes within 100 ms of the first sample whose command was
+    not lost (a command of the old epoch would be held: awaiting_epoch)."""
+    from rps3.supervisor import GATE_PASSING, GATE_WATCHDOG
+    run, outcome = pid_run
+    assert not outcome["failed"], outcome["failed"]
+    assert "fault injection" in (run / "logs" / "root" / "plant.log").read_text()
+    from rps3.bag import read_recording
+    from rps3_msgs_py import contract as c
+    episodes = {e.index: e for e in (c.Episode.from_json(msg.data)
+                                     for _, _, msg in read_recording(run / "bag", {"/episode"}))}
+    [episode] = episodes.values()
+    start = episode.start_ns
+    loss_from, loss_to = (start + int(s * 1e9) for s in (COMMANDS_LOST[0], sum(COMMANDS_LOST)))
+    reports = _gate_reports(run / "bag")
+    holds = [r for r in reports if r.holding and r.reason == GATE_WATCHDOG and loss_from <= r.stamp_ns <= loss_to]
+    assert holds, [(r.state, r.reason, (r.stamp_ns - start) / 1e9) for r in reports]
+    assert holds[0].stamp_ns - loss_from <= 40_000_000, "the watchdog (20 ms) held within twice its timeout"
+    back = [r for r in reports if r.state == GATE_PASSING and r.stamp_ns > holds[0].stamp_ns]
+    assert back and back[0].stamp_ns - loss_to <= 100_000_000, \
+        (f"passing {(back[0].stamp_ns - loss_to) / 1e6:.0f} ms after commands flowed again" if back
+         else "never passing again")
+    assert back[0].epoch > holds[0].epoch, "back under a new epoch"
+    print(f"\nlost commands: held {(holds[0].stamp_ns - loss_from) / 1e6:.0f} ms after the loss began, passing "
+          f"{(back[0].stamp_ns - loss_to) / 1e6:.0f} ms after it ended, epoch {holds[0].epoch} -> {back[0].epoch}")

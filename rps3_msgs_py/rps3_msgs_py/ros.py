@@ -669,9 +669,11 @@ class GraphNode(rclpy.node.Node):
         self._batch_node = None                          # the companion node of batch_subscription
         self._batch_subscriptions: list[BatchSubscription] = []
         self.declare_parameter("fault_lost_input", "", describe(
-            "fault injection: '<stream>@<s>' drops every message of that 1 kHz input from the node's "
-            "time s on, as a data path lost mid-run would; once per run (a restarted node finds the "
-            "mark in ROS_LOG_DIR and receives again); '' = none"))
+            "fault injection: '<stream>@<s>' drops every message of that 1 kHz input stamped s or "
+            "more into the episode the node follows, as a data path lost mid-run would; "
+            "'<stream>@<s>+<d>' only for d seconds of samples (lost messages, then the path is back); "
+            "once per run (a restarted node finds the mark in ROS_LOG_DIR and receives again); "
+            "'' = none"))
         self._lost_input = self._lost_input_fault(self.get_parameter("fault_lost_input").value)
         self.connected = rclpy.task.Future()
         self.missing_inputs: list[str] | None = None      # None: not checked yet
@@ -802,35 +804,42 @@ class GraphNode(rclpy.node.Node):
         return sub
 
     def _lost_input_fault(self, text: str):
-        """[absolute topic, its mark file, from s, lost yet] of fault_lost_input, or None (none, or
-        done in this run)."""
+        """fault_lost_input as [absolute topic, its mark file, from s, for s, the episode it began
+        in or None], or None (none, or done in this run)."""
         if not text:
             return None
-        topic, _, at = text.partition("@")
+        topic, _, when = text.partition("@")
+        at, plus, length = when.partition("+")
         names = {t.name for t in c.TOPICS if t.kind == "stream"}
         try:
-            seconds = float(at)
+            seconds, duration = float(at), float(length) if plus else math.inf
         except ValueError:
-            seconds = math.nan
-        if topic not in names or not math.isfinite(seconds):
-            raise ValueError(f"parameter fault_lost_input = {text!r}: '<stream>@<s>' expected, "
-                             f"<stream> one of {', '.join(sorted(names))}")
+            seconds = duration = math.nan
+        if topic not in names or not (math.isfinite(seconds) and duration > 0.0):
+            raise ValueError(f"parameter fault_lost_input = {text!r}: '<stream>@<s>' or '<stream>@<s>+<d>' "
+                             f"(d > 0) expected, <stream> one of {', '.join(sorted(names))}")
         name = self.resolve_topic_name(topic)
         mark = Path(os.environ.get("ROS_LOG_DIR", ".")) / f"{self.get_name()}.lost_input.{topic}"
-        return None if mark.exists() else [name, mark, seconds, False]
+        return None if mark.exists() else [name, mark, seconds, duration, None]
 
-    def _input_lost(self, topic_name: str) -> bool:
-        """fault_lost_input: this message of ``topic_name`` is dropped."""
+    def _input_lost(self, topic_name: str, stamp_ns: int) -> bool:
+        """fault_lost_input: this message of ``topic_name``, stamped ``stamp_ns``, is dropped."""
         lost = self._lost_input
-        if lost[0] != topic_name:
+        episode = getattr(self, "episode", None)
+        if lost[0] != topic_name or episode is None:
             return False
-        if not lost[3]:
-            if self.get_clock().now().nanoseconds < lost[2] * 1e9:
+        into = (stamp_ns - episode.start_ns) * 1e-9
+        if lost[4] is None:
+            if into < lost[2]:
                 return False
             lost[1].touch()
-            lost[3] = True
-            self.get_logger().warning(f"fault injection: {topic_name} is lost from now on (fault_lost_input)")
-        return True
+            lost[4] = episode.index
+            self.get_logger().warning(f"fault injection: {topic_name} is lost from {lost[2]:g} s into episode "
+                                      f"{episode.index}" + ("" if math.isinf(lost[3]) else f" for {lost[3]:g} s")
+                                      + " (fault_lost_input)")
+        if math.isinf(lost[3]):
+            return True
+        return episode.index == lost[4] and lost[2] <= into < lost[2] + lost[3]
 
     def _refusing(self, topic: c.Topic, callback):
         """A latched or status message that does not parse (malformed JSON, a wrong schema or
@@ -872,10 +881,10 @@ class GraphNode(rclpy.node.Node):
     def _received(self, topic_name: str, raw: bytes) -> bool:
         """A 1 kHz stream message arrived: keep its stamp (contract.NEWEST_IN); False when the
         fault_lost_input drops it."""
-        if self._lost_input is not None and self._input_lost(topic_name):
-            return False
         if len(raw) >= 12:              # a shorter one is the reader's to refuse
             stamp = cdr.stamp_ns(raw)
+            if self._lost_input is not None and self._input_lost(topic_name, stamp):
+                return False
             if stamp > self._newest_in.get(topic_name, -1):
                 self._newest_in[topic_name] = stamp
         return True
