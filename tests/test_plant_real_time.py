@@ -19,12 +19,14 @@ LATE_MS = 200
 
 def _run_plant(late_ms: int):
     """The plant node's real-time loop over one PID episode it takes ``late_ms`` after the
-    episode's start: the episode and the (wall ns, stamp ns) of every joint_states sample it
-    published."""
+    episode's start: the episode and the (wall ns, stamp ns) of every joint_states sample of it
+    the plant published."""
     rclpy.init(args=["--ros-args", "-p", "clock_mode:=real_time", "-p", f"duration:={SECONDS}"])
     try:
         from rps3_plant.plant_node import PlantNode
         node = PlantNode()
+        node.idle_until = 0                           # the idle stream (another test's) ends at once
+        node.idle_thread.join()
         options = RunOptions(duration=SECONDS, clock_mode="real_time")
         planned = episodes(scenario_of(options), settings_of(options), ["PID"])[-1]
         sent = []
@@ -36,10 +38,11 @@ def _run_plant(late_ms: int):
         start_ns = (time.time_ns() // c.CONTROL_PERIOD_NS - late_ms) * c.CONTROL_PERIOD_NS
         node.episode = episode = replace(planned, start_ns=start_ns)
         node.real_time_loop()
+        node.close()                                  # the idle stream it went back to, stopped
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
-    return episode, sent
+    return episode, [(wall, stamp) for wall, stamp in sent if episode.index_of(stamp) is not None]
 
 
 def test_an_episode_that_starts_late_publishes_each_sample_at_its_stamp():
@@ -63,3 +66,44 @@ def test_an_episode_over_before_the_plant_took_it_is_not_run():
     began = time.monotonic()
     _, sent = _run_plant(round(SECONDS * 1e3) + 100)
     assert sent == [] and time.monotonic() - began < 30.0
+
+
+def test_the_plant_publishes_from_start_up_and_hands_over_to_each_episode():
+    """As a hardware driver does: from start-up, joint_states at 1 kHz of the system clock, the
+    valves at null (the platform stands still at home); an episode takes over at its start (no
+    stamp twice, none of the idle stream at or after it), and after the episode's last sample the
+    stream goes on from where the episode left the platform."""
+    rclpy.init(args=["--ros-args", "-p", "clock_mode:=real_time", "-p", f"duration:={SECONDS}",
+                     "-p", "loop_priority:=0"])
+    try:
+        from rps3_plant.plant_node import PlantNode
+        sent = []
+        node = PlantNode()
+        node.pub_rods = type("Capture", (), {"publish": lambda _, raw: sent.append(
+            (time.time_ns(), cdr.stamp_ns(raw), cdr.JointStateView(raw).position))})()
+        time.sleep(1.0)
+        idle = list(sent)
+        options = RunOptions(duration=SECONDS, clock_mode="real_time")
+        planned = episodes(scenario_of(options), settings_of(options), ["PID"])[-1]
+        start_ns = (time.time_ns() // c.CONTROL_PERIOD_NS + 300) * c.CONTROL_PERIOD_NS
+        episode = replace(planned, start_ns=start_ns)
+        deliver = next(s for s in node.subscriptions
+                       if s.topic_name == node.resolve_topic_name(c.EPISODE.name)).callback
+        deliver(String(data=episode.to_json()))
+        node.real_time_loop()                        # the episode, then the idle stream again
+        time.sleep(0.3)
+        after = [s for s in sent if s[1] > episode.end_ns]
+        node.close()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    stamps = np.array([s[1] for s in idle])
+    assert len(idle) > 800, f"{len(idle)} idle samples in 1 s"
+    assert np.all(stamps % c.CONTROL_PERIOD_NS == 0) and np.all(np.diff(stamps) > 0)
+    rods = np.array([s[2] for s in idle])
+    assert np.ptp(rods, axis=0).max() < 1e-3, "the valves at null: the rods stand still"
+    everything = [s[1] for s in sent]
+    assert len(everything) == len(set(everything)), "a stamp published twice"
+    inside = [s for s in everything if episode.start_ns <= s <= episode.end_ns]
+    assert len(inside) >= 0.9 * episode.samples, f"{len(inside)} of the episode's {episode.samples} samples"
+    assert len(after) > 100, "the idle stream resumed after the episode"

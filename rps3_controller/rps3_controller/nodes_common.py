@@ -341,7 +341,8 @@ class EpisodeNode(ros.GraphNode):
         malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
         reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
         recognise goes through ``view`` and ``decode``. ``measured``: a measurement, or a command
-        computed from one, which cannot be published before its sample time."""
+        computed from one, which cannot be published before its sample time; in real time one
+        outside the episode in force (the driver publishes from start-up) is not kept."""
         try:
             if fast is None:
                 fast = FAST_READERS.get((view, decode))
@@ -356,6 +357,9 @@ class EpisodeNode(ros.GraphNode):
         if refusal:
             self.reject(ValueError(f"header.stamp: {refusal}"))
             return None
+        episode = self.episode
+        if measured and self.clock_mode == "real_time" and (episode is None or episode.index_of(got[0]) is None):
+            return None        # the driver's stream outside the episode in force (its idle samples)
         buffer[got[0]] = got[1]
         return got[0]
 

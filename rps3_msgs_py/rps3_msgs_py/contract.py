@@ -10,7 +10,10 @@ remaps its ``/clock`` into its namespace, see :func:`clock_remap`).
 Every 1 kHz stream carries the sample time t_k in ``header.stamp``, the sample's ROS time: sim
 time (/clock) under lockstep, system time in real time (the sequencer starts a real-time episode
 on the system clock, :class:`Episode`). t_k = episode start + k * control period, and consumers
-match messages by this stamp, never by arrival order.
+match messages by this stamp, never by arrival order. In real time the plant (or driver)
+publishes ``joint_states`` and ``pressures`` from start-up, on every millisecond of the system
+clock, between episodes too (valves at null), as a hardware driver publishes its sensors; a node
+takes only the samples of the episode it follows.
 
 Layouts (all standard common_interfaces types, so every ROS tool reads the streams):
 

@@ -96,6 +96,20 @@ def _desired(stamp_ns: int) -> list:
     return out
 
 
+def _vehicle_motion(stamp_ns: int) -> list:
+    """Imu messages no telemetry gives: NaN, absurd, off the 1 ms grid."""
+    from sensor_msgs.msg import Imu
+    from rps3_msgs_py import ros
+    on_grid = stamp_ns - stamp_ns % c.CONTROL_PERIOD_NS
+    out = []
+    for stamp, value in ((on_grid, math.nan), (on_grid, 1e12), (on_grid + 123_457, 1.0)):
+        msg = Imu()
+        ros.set_stamp(msg.header, stamp)
+        msg.linear_acceleration.x = msg.angular_velocity.z = value
+        out.append(msg)
+    return out
+
+
 class Garbage:
     """Publishers of every topic of the contract, with each topic's type and QoS (so that every
     reader matches them); :meth:`round` sends one round of garbage on all of them."""
@@ -104,16 +118,16 @@ class Garbage:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
+        from sensor_msgs.msg import Imu, JointState
         from std_msgs.msg import Bool, String
         from trajectory_msgs.msg import JointTrajectory
         from rps3_msgs_py import ros
-        types = {"sensor_msgs/msg/JointState": JointState, "std_msgs/msg/String": String,
+        types = {"sensor_msgs/msg/JointState": JointState, "sensor_msgs/msg/Imu": Imu, "std_msgs/msg/String": String,
                  "std_msgs/msg/Bool": Bool, "trajectory_msgs/msg/JointTrajectory": JointTrajectory,
                  "rosgraph_msgs/msg/Clock": Clock, "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}
         self.publishers = {}
         for topic in c.TOPICS:
-            if topic.kind in ("stream", "latched", "status"):
+            if topic.kind in ("stream", "telemetry", "latched", "status"):
                 qos = ros.topic_qos(topic, "real_time")
             else:                           # reliable volatile: matches every reader of the rest
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -138,6 +152,8 @@ class Garbage:
                 messages = _joint_states(topic, now)
             elif topic is c.DESIRED:
                 messages = _desired(now)
+            elif topic is c.VEHICLE_MOTION:
+                messages = _vehicle_motion(now)
             elif topic.type == "std_msgs/msg/String":
                 messages = [String(data=text) for text in JSON_GARBAGE]
             elif topic is c.ESTOP:

@@ -11,6 +11,10 @@ What a driver for the real platform must do (the same topics and rules as this n
   computed from sample k, and apply it until the next one; refuse (drop and count) a command
   that is malformed, non-finite, out of range or stamped for another sample;
 * real time (hardware): sample at 1 kHz on its own clock and hold the last valid command;
+  outside the episodes, from start-up on, publish ``joint_states`` and ``pressures`` every
+  millisecond of the system clock with the valves at null, as a driver publishes its sensors
+  (the episodes' nodes take only their episode's samples; the simulated platform is set up anew
+  for each episode, with the episode's load and seed, where a real one carries on);
   lockstep (simulation only): advance one period only when the command for t_k has arrived,
   and publish ``/clock``;
 * close the supply shut-off valve when :class:`rps3.safety.SupplyShutoff` says so (an e-stop, or
@@ -176,6 +180,17 @@ class PlantNode(ros.GraphNode):
         self.stop_event = threading.Event()
         self.timing = {"k": [], "publish_ns": [], "command_ns": {}, "missed": 0}
         self.report_gate(0.0, 0)                 # holding: no command yet (latched for late joiners)
+        self.idle_thread = None
+        self.idle_until = None                   # stamp (ns) the idle stream stops before: an episode's start
+        self.idle_samples = 0
+        self.idle_last_stamp = -1
+        if self.clock_mode != "lockstep":
+            from rps3.plant import Plant
+            from rps3_msgs_py.run import scenario_of
+            scenario = scenario_of(self.options)
+            self.standing = Plant(self.settings.platform, scenario.load, seed=scenario.seed)
+            self.standing.reset(np.zeros(3))     # before the first episode: at home, at rest
+            self.start_idle(0)
         if self.faults:
             self.get_logger().info(f"fault scenario {fault_scenario!r}: "
                                    + ", ".join(f"{f.kind} {f.start:g}-{f.end:g} s" for f in self.faults))
@@ -193,6 +208,7 @@ class PlantNode(ros.GraphNode):
             ros.freeze_objects()
         with self.lock:
             self.episode = episode
+            self.idle_until = episode.start_ns          # real time: the idle stream ends before sample 0
             self.plant, self.measurement = plant, measurement
             self.injector = None
             self.fault_events = 0
@@ -448,6 +464,7 @@ class PlantNode(ros.GraphNode):
                "watchdog_trips_after_a_host_stall": self.trips_after_stall}
         if self.clock_mode != "lockstep":
             out.update({f"loop.{k}": v for k, v in self.host_stalls.health().items()})
+            out["idle_samples_published"] = self.idle_samples
         if self.injector is not None:
             out["faults"] = "; ".join(f"{what} at {when:.3f} s" for when, what in self.injector.log) or "none yet"
         out.update({f"valves.{k}": v for k, v in gate.items()})
@@ -500,12 +517,10 @@ class PlantNode(ros.GraphNode):
         worthless, and a controller answers only samples younger than the command timeout)."""
         period = c.CONTROL_PERIOD_NS
         episode = self.episode
-        if self.loop_priority:
-            from rps3.scheduling import real_time_thread
-            refused = real_time_thread(self.loop_priority)
-            if refused:
-                self.get_logger().warning(f"loop_priority {self.loop_priority}: {refused}; the loop "
-                                          f"stays time-shared")
+        self.real_time_priority()
+        if self.idle_thread is not None:
+            self.idle_until = episode.start_ns
+            self.idle_thread.join()                      # it stops before sample 0's stamp
         deadline = time.monotonic_ns() + episode.start_ns - time.time_ns()      # sample 0's
         late = time.monotonic_ns() - deadline
         if late < 0:
@@ -519,7 +534,9 @@ class PlantNode(ros.GraphNode):
         elif late >= period:
             self.get_logger().warning(f"episode {episode.index} started {late * 1e-6:.0f} ms after its "
                                       f"announced start: its first {late // period} samples are "
-                                      f"stepped unpublished, valves at null")
+                                      f"stepped unpublished, valves at null (those the idle stream "
+                                      f"published before the plant took the episode are the standing "
+                                      f"platform's)")
         with self.lock:
             deadline = self.step_missed_samples(deadline, episode)
             self.publish_sample()
@@ -541,11 +558,61 @@ class PlantNode(ros.GraphNode):
             deadline += period
         time.sleep(0.05)             # the last command (real time: nothing waits for it)
         self.publish_status(done=True)
+        if not self.stop_event.is_set():
+            self.standing = self.plant                   # the platform carries on from the episode
+            self.start_idle(episode.end_ns + period)
+
+    def real_time_priority(self) -> None:
+        if self.loop_priority:
+            from rps3.scheduling import real_time_thread
+            refused = real_time_thread(self.loop_priority)
+            if refused:
+                self.log_throttled("warning", f"loop_priority {self.loop_priority}: {refused}; the "
+                                   f"loop stays time-shared", 60.0)
+
+    def start_idle(self, from_ns: int) -> None:
+        self.idle_until = None
+        self.idle_thread = threading.Thread(target=self.idle_loop, args=(from_ns,), daemon=True)
+        self.idle_thread.start()
+
+    def idle_loop(self, from_ns: int) -> None:
+        """Real time, outside the episodes: the standing platform under null valves, its
+        joint_states and pressures on every millisecond of the system clock from ``from_ns`` (and
+        not before now), until the next episode's start (``idle_until``) or the node's stop."""
+        period = c.CONTROL_PERIOD_NS
+        self.real_time_priority()
+        null = np.full(3, self.null_voltage)
+        stamp = max(from_ns, -(-time.time_ns() // period) * period)
+        offset = time.monotonic_ns() - time.time_ns()
+        while not self.stop_event.is_set():
+            until = self.idle_until
+            if until is not None and stamp >= until:
+                return
+            wait = stamp + offset - time.monotonic_ns()
+            if wait > 0:
+                time.sleep(wait * 1e-9)
+            woke = time.monotonic_ns()
+            self.host_stalls.note((woke - stamp - offset) * 1e-9, woke * 1e-9)
+            self.commands.take()                 # commands answer episodes' samples only
+            with self.lock:
+                m = self.standing.step(null)
+                self.pub_rods.publish(ros.encode_joint_states(self.rods_encoder, stamp, m.rod_position))
+                self.pub_pressures.publish(ros.encode_pressures(self.pressures_encoder, stamp, m.pressure_a,
+                                                                m.pressure_b, m.supply_pressure))
+                self.idle_samples += 1
+                self.idle_last_stamp = stamp
+            stamp += period
+            while time.monotonic_ns() - (stamp + offset) >= period:      # missed: stepped, unpublished
+                with self.lock:
+                    self.standing.step(null)
+                stamp += period
 
     def step_missed_samples(self, deadline: int, episode: c.Episode) -> int:
-        """Step every sample whose deadline passed a period ago or more, unpublished (caller holds
-        the lock); the deadline of the sample to publish now."""
-        while time.monotonic_ns() - deadline >= c.CONTROL_PERIOD_NS and self.k < episode.samples - 2:
+        """Step every sample whose deadline passed a period ago or more, or whose stamp the idle
+        stream already published (a late take), unpublished (caller holds the lock); the deadline
+        of the sample to publish now."""
+        while ((time.monotonic_ns() - deadline >= c.CONTROL_PERIOD_NS
+                or episode.stamp_ns(self.k) <= self.idle_last_stamp) and self.k < episode.samples - 2):
             self.step_plant()
             self.k += 1
             self.timing["missed"] += 1
@@ -555,8 +622,9 @@ class PlantNode(ros.GraphNode):
     def close(self) -> None:
         self.stop_valves()
         self.stop_event.set()
-        if self.realtime_thread is not None:
-            self.realtime_thread.join(timeout=2.0)
+        for thread in (self.realtime_thread, self.idle_thread):
+            if thread is not None:
+                thread.join(timeout=2.0)
         # what a bag of the run should hold up to (the interruption test reads this line)
         print(f"plant: last joint_states sample published: {self.last_published}", file=sys.stderr, flush=True)
         if self.clock_mode != "lockstep":

@@ -63,6 +63,9 @@ def write_outputs(result, stats: dict, out: Path, figures: bool = True) -> None:
     print(format_tables(result))
     print(f"bag: {stats['messages']} messages; every 1 kHz stream complete: {stats['complete']}"
           + ("" if stats["complete"] else f" (missing: {stats['missing']})"))
+    if stats.get("idle"):
+        print("bag: the plant's stream outside the episodes (real time: from start-up and between "
+              "episodes, not analysed): " + ", ".join(f"{n} {topic}" for topic, n in stats["idle"].items()))
     if stats.get("left_out"):
         print(f"tables computed from what is left: {len(stats['left_out'])} kinds of message left out (above)")
     for name, report in getattr(result, "cueing", {}).items():
@@ -173,6 +176,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
     candidates = {t.name: {} for t in readers}      # stream -> stamp -> {digest: (values, frame_id, log_time)}
     documents = {t.name: [] for t in latched.values()}
     left_out = LeftOut()
+    idle = {}
     store = get_typestore(Stores.ROS2_JAZZY)
     checks = []
     count = 0
@@ -207,6 +211,9 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
             left_out.add(topic, "malformed (contract layout or a value not finite)", f"e.g. {_one_line(exc)}")
             continue
         reason = _stamp_problem(stamp, episodes, t is c.ESTIMATES)
+        if reason == OUTSIDE and t in (c.JOINT_STATES, c.PRESSURES) and stamp % c.CONTROL_PERIOD_NS == 0:
+            idle[t.name] = idle.get(t.name, 0) + 1      # a real-time driver's samples between episodes
+            continue
         if reason:
             left_out.add(topic, reason, f"e.g. stamp {stamp} ns")
             continue
@@ -221,7 +228,7 @@ def load_streams(path: Path, namespace: str | None = None) -> tuple[dict, dict]:
         if t is c.VALVE_VOLTAGES:
             receive = {stamp: log_time for stamp, (_, _, log_time) in kept.items()}
     return {"streams": streams, "documents": documents, "messages": count, "receive": receive,
-            "left_out": left_out, "episodes": episodes}, config
+            "left_out": left_out, "episodes": episodes, "idle": idle}, config
 
 
 def _episodes(path: Path, config: dict) -> list:
@@ -237,6 +244,9 @@ def _one_line(exc: Exception) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
+OUTSIDE = "stamp outside every episode of the run"
+
+
 def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
     """Why a 1 kHz message's stamp is no sample of the run ("" when it is one)."""
     from rps3_msgs_py import contract as c
@@ -246,7 +256,7 @@ def _stamp_problem(stamp: int, episodes, initial_allowed: bool) -> str:
             if (stamp - episode.start_ns) % c.CONTROL_PERIOD_NS:
                 return f"stamp off the 1 ms grid of episode {episode.index}"
             return ""
-    return "stamp outside every episode of the run"
+    return OUTSIDE
 
 
 # What no sensor or simulator of a pneumatic seat gives, whatever its configuration: a rod 1 m
@@ -421,7 +431,7 @@ def analyze_bag(path: Path, namespace: str | None = None):
     result = ExperimentResult(scenario, tracking.load, float(platform.load(tracking.load).mass),
                               tracking.seed, results, identification, ptp)
     cueing = _cueing(options, settings, records, episodes, streams, left_out) if options.cueing else {}
-    stats = {"messages": data["messages"], "complete": not missing, "missing": missing,
+    stats = {"messages": data["messages"], "complete": not missing, "missing": missing, "idle": data["idle"],
              "left_out": left_out.lines(), "damage_notes": left_out.notes,
              "episodes": [json.loads(e.to_json()) for e in episodes],
              "real_time_factor": real_time_factor}
