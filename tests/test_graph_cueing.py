@@ -93,7 +93,7 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     from rps3.bag import read_messages
     from rps3.commands.analyze import analyze_bag
     from rps3.config.cueing import load_cueing_config
-    from rps3.cueing_input import VehicleSample, read_imu_bag, send_telemetry
+    from rps3.cueing_input import play_telemetry, read_imu_bag
     from rps3.cueing_quality import sample_drive
     from rps3.launcher import Platform, run_graph
     from test_graph_kill import _parameters, _without_the_tracking_latch
@@ -101,24 +101,9 @@ def test_live_telemetry_over_udp_drives_the_real_time_graph(tmp_path):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    d = sample_drive(gravity=load_cueing_config().gravity)
-    samples = [VehicleSample(float(t), tuple(f), tuple(w), tuple(a), k) for k, (t, f, w, a) in
-               enumerate(zip(d.time, d.specific_force, d.angular_rate, d.attitude))]
+    samples = sample_drive(gravity=load_cueing_config().gravity).samples()
     stop = threading.Event()
-
-    def paced(seconds):
-        if stop.wait(seconds):
-            raise InterruptedError
-
-    def sender():
-        try:
-            while not stop.is_set():
-                send_telemetry(samples, "127.0.0.1", port, sleep=paced)
-        except InterruptedError:
-            pass
-
-    thread = threading.Thread(target=sender, daemon=True)
-    thread.start()
+    thread = play_telemetry(samples, "127.0.0.1", port, stop)
     run = tmp_path / "run"
     try:
         run_graph(RunOptions(clock_mode="real_time", duration=12.0, cueing=f"udp:{port}"), ["ARC"], run,

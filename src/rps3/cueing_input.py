@@ -455,6 +455,28 @@ def _timespec_ns(payload: bytes) -> int:
     return seconds * 1_000_000_000 + nanoseconds
 
 
+def play_telemetry(samples, host: str, port: int, stop):
+    """Play ``samples`` as UDP packets (:func:`send_telemetry`), pass after pass, until the
+    threading.Event ``stop`` is set: a sim-rig tool feeding a run. Returns the sender's thread,
+    started (a daemon)."""
+    import threading
+
+    def paced(wait: float) -> None:
+        if stop.wait(wait):
+            raise InterruptedError
+
+    def sender() -> None:
+        try:
+            while not stop.is_set():
+                send_telemetry(samples, host, port, sleep=paced)
+        except InterruptedError:
+            pass
+
+    thread = threading.Thread(target=sender, daemon=True)
+    thread.start()
+    return thread
+
+
 class UdpReceiver:
     """Non-blocking UDP socket; :meth:`poll` returns the packets waiting, decoded, with their arrival
     time on time.monotonic()'s clock; malformed datagrams are counted in ``counts`` by reason.

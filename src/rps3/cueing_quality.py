@@ -37,6 +37,12 @@ class Drive:
     attitude: np.ndarray        # (N, 3) rad
     specific_force: np.ndarray  # (N, 3) m/s^2: acceleration + R^T g
 
+    def samples(self) -> list:
+        """The drive as telemetry samples (rps3.cueing_input.VehicleSample), numbered from 0."""
+        from .cueing_input import VehicleSample
+        return [VehicleSample(float(t), tuple(f), tuple(w), tuple(a), k) for k, (t, f, w, a) in
+                enumerate(zip(self.time, self.specific_force, self.angular_rate, self.attitude))]
+
 
 def _pulse(t, start, rise, hold, fall):
     """0 -> 1 -> 0 with cosine edges (C1)."""

@@ -46,15 +46,6 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
-def _drive_samples():
-    from ..config.cueing import load_cueing_config
-    from ..cueing_input import VehicleSample
-    from ..cueing_quality import sample_drive
-    d = sample_drive(gravity=load_cueing_config().gravity)
-    return [VehicleSample(float(t), tuple(f), tuple(w), tuple(a), k) for k, (t, f, w, a) in
-            enumerate(zip(d.time, d.specific_force, d.angular_rate, d.attitude))]
-
-
 def last_report(bag: Path, node: str) -> dict[str, str]:
     """The values of the last /diagnostics status of ``node`` in the bag ({} if none)."""
     from ..bag import read_messages
@@ -71,23 +62,12 @@ def run_once(seconds: float, controller: str, run_dir: Path) -> dict:
     from rps3_msgs_py.run import RunOptions
 
     from ..commands.launch import real_time_summary
-    from ..cueing_input import send_telemetry
+    from ..config.cueing import load_cueing_config
+    from ..cueing_input import play_telemetry
+    from ..cueing_quality import sample_drive
     from ..launcher import Platform, run_graph
-    port, samples, stop = _free_port(), _drive_samples(), threading.Event()
-
-    def paced(wait):
-        if stop.wait(wait):
-            raise InterruptedError
-
-    def sender():
-        try:
-            while not stop.is_set():
-                send_telemetry(samples, "127.0.0.1", port, sleep=paced)
-        except InterruptedError:
-            pass
-
-    thread = threading.Thread(target=sender, daemon=True)
-    thread.start()
+    port, stop = _free_port(), threading.Event()
+    thread = play_telemetry(sample_drive(gravity=load_cueing_config().gravity).samples(), "127.0.0.1", port, stop)
     try:
         outcome = run_graph(RunOptions(clock_mode="real_time", duration=seconds, cueing=f"udp:{port}"),
                             [controller], run_dir, [Platform("", run_dir / "bag")],

@@ -41,7 +41,7 @@ def _arguments(p) -> None:
 def main(args) -> int:
     from ..config import ConfigError, load_platform_config
     from ..config.cueing import check_against_platform, load_cueing_config
-    from ..cueing_input import TelemetryError, VehicleSample, load_telemetry, run_telemetry, write_csv
+    from ..cueing_input import TelemetryError, load_telemetry, run_telemetry, write_csv
     from ..cueing_quality import cueing_quality, format_quality, sample_drive
     from ..kinematics import PlatformGeometry
     try:
@@ -61,8 +61,7 @@ def main(args) -> int:
     reader_counts = {}
     if args.source is None:
         drive = sample_drive(gravity=cfg.gravity)
-        samples = [VehicleSample(float(t), tuple(f), tuple(w), tuple(a), k) for k, (t, f, w, a) in
-                   enumerate(zip(drive.time, drive.specific_force, drive.angular_rate, drive.attitude))]
+        samples = drive.samples()
         name = "sample drive"
     else:
         try:
