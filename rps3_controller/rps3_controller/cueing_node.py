@@ -7,7 +7,8 @@ episodes get the motion cueing of parameter ``source``:
 * a telemetry file (a ``.csv``, or a bag directory holding sensor_msgs/Imu), cued once per episode
   (rps3.cueing_input.CueingPlan: the same causal chain the live path runs); lockstep or real time;
 * ``udp:PORT`` / ``udp:HOST:PORT``, real time only (rps3.cueing_input.LiveCueing): the packets
-  waiting are taken and the cueing steps once per measurement(k), which publishes desired(k+2).
+  waiting are taken and the cueing steps once per sample: measurement(k) publishes
+  desired(k + LIVE_LEAD).
 
 Lockstep publishes a window of ``lead`` samples ahead and tops it up on episode_status, as the
 trajectory node does. All the maths is in rps3.cueing / rps3.cueing_input; this node moves messages.
@@ -36,10 +37,10 @@ from rps3_msgs_py import ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
 
-# Live: measurement(k) makes desired(k + LIVE_LEAD). The step (wake-up, poll, cueing) takes about
-# a period here, so desired(k+1) would reach the controller after it answered measurement(k+1)
-# about half the time (measured: 7793 of 14584 commands on the reference before their own); two
-# samples ahead it is in time, and a packet reaches the valves no later than it did.
+# Live: measurement(k) makes desired(k + LIVE_LEAD). This node's wake-ups on a busy 2-core host
+# come more than a period late about half the time: one sample ahead, 53 % of the commands ran on
+# an older reference than their own; three ahead, 34-52 % (rps3 bench cueing, docs/benchmarks.md),
+# and a packet reaches the valves no later.
 LIVE_LEAD = 3
 
 
@@ -117,7 +118,7 @@ class CueingNode(ros.GraphNode):
         self.took_episode(episode.index)
         if self.plan is not None:
             self.publish_up_to(start + self.lead if self.clock_mode == "lockstep" else 0)
-        else:                                   # live: from rest, desired(0) and (1) at once
+        else:                                   # live: from rest, the first LIVE_LEAD at once
             start = episode.start_ns * 1e-9 + time.monotonic() - time.time()
             self.live.reset(start=start)
             for k in range(LIVE_LEAD):
