@@ -125,7 +125,7 @@ def test_a_restarted_estimator_resumes_from_its_predecessors_last_checkpoint(tmp
                                  checkpoint_every=100)
     kept = EstimateCheckpoint.from_json(checkpoint.read_text())
     assert (kept.episode, kept.start_ns, kept.controller, kept.k) == (arc.index, arc.start_ns, "ARC", 200)
-    theta_kept = np.concatenate([np.ravel(kept.theta), kept.theta_b])
+    theta_kept = np.concatenate([np.ravel(kept.theta), kept.theta_b, kept.load])
     np.testing.assert_array_equal(theta_kept, before[arc.stamp_ns(200)])
     theta_0 = before[arc.stamp_ns(-1)]
     assert np.linalg.norm(theta_kept - theta_0) > 1.0          # it did learn: a checkpoint that tells

@@ -31,7 +31,7 @@ STATE_STREAMS = {
     "pressures": (nc.FAST_READERS[(cdr.JointStateView, convert.pressures)], convert.pressures,
                   c.PRESSURE_NAMES, "effort", 7),
     "estimates": (nc.FAST_READERS[(cdr.JointStateView, convert.estimates)], convert.estimates,
-                  c.ESTIMATE_NAMES, "position", 12),
+                  c.ESTIMATE_NAMES, "position", len(c.ESTIMATE_NAMES)),
     "commands": (nc.command_reader(LOW, HIGH), command_decode, c.VALVE_NAMES, "effort", 3),
 }
 

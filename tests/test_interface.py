@@ -78,8 +78,10 @@ def test_state_and_command_round_trip_exactly():
     u = np.array([4.2, 5.02, 9.99])
     assert np.array_equal(convert.valve_voltages(ros.fill_valve_voltages(ros.named_state(c.VALVE_NAMES), stamp, u)), u)
     theta = rng.normal(size=(3, 3)) * 100
-    th, tb = convert.estimates(ros.fill_estimates(ros.named_state(c.ESTIMATE_NAMES), stamp, theta, [1.0, 2, 3]))
-    assert np.array_equal(th, theta) and np.array_equal(tb, [1, 2, 3])
+    load = np.array([-12.5, 0.3, -0.2, 4.0])
+    th, tb, ld = convert.estimates(ros.fill_estimates(ros.named_state(c.ESTIMATE_NAMES), stamp,
+                                                      theta, [1.0, 2, 3], load))
+    assert np.array_equal(th, theta) and np.array_equal(tb, [1, 2, 3]) and np.array_equal(ld, load)
 
 
 def test_desired_carries_rods_posture_and_three_derivatives():

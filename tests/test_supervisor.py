@@ -308,12 +308,21 @@ def test_host_stalls_explain_a_watchdog_trip_only_when_long_and_recent():
 def test_an_estimate_outside_b_theta_is_named_with_its_bounds():
     from rps3.config.estimation import load_estimation_config
     from rps3.supervisor import outside_bounds
-    bounds = load_estimation_config().bounds
+    estimation = load_estimation_config()
+    bounds, box = estimation.bounds, estimation.load_adaptation
     inside = np.array([[0.5 * (bounds.viscous_min + bounds.viscous_max),
                         0.5 * (bounds.coulomb_min + bounds.coulomb_max),
                         0.5 * (bounds.load_min + bounds.load_max)]] * 3)
-    assert outside_bounds(inside, np.zeros(3), bounds) == ""
+    no_load = np.zeros(4)
+    assert outside_bounds(inside, np.zeros(3), no_load, estimation) == ""
     absurd = inside.copy()
     absurd[1, 2] = 1e12                       # finite: a finiteness check lets it through
-    assert outside_bounds(absurd, np.zeros(3), bounds).startswith("estimates: theta3_2 = 1e+12 outside B_theta")
-    assert "theta_b_3" in outside_bounds(inside, np.array([0.0, 0.0, bounds.pressure_max + 1.0]), bounds)
+    assert outside_bounds(absurd, np.zeros(3), no_load, estimation).startswith(
+        "estimates: theta3_2 = 1e+12 outside B_theta")
+    assert "theta_b_3" in outside_bounds(inside, np.array([0.0, 0.0, bounds.pressure_max + 1.0]),
+                                         no_load, estimation)
+    # a load deviation no model in the box can have: more than the heaviest load the board carries
+    heavy = np.array([box.mass_max + 1.0, 0.0, 0.0, 0.0])
+    assert outside_bounds(inside, np.zeros(3), heavy, estimation).startswith("estimates: load_mass = ")
+    assert outside_bounds(inside, np.zeros(3), np.array([-box.mass_max, 0.0, 0.0, 0.0]),
+                          estimation) == ""

@@ -178,7 +178,7 @@ class ControllerNode(EpisodeNode):
         from rps3.supervisor import outside_bounds
         stamp = self.store(raw, cdr.JointStateView, convert.estimates, self.estimates)
         if stamp is not None:
-            why = outside_bounds(*self.estimates[stamp], self.settings.estimation.bounds)
+            why = outside_bounds(*self.estimates[stamp], self.settings.estimation)
             if why:                        # finite but absurd (1e12): never acted on
                 del self.estimates[stamp]
                 self.reject(ValueError(why))
@@ -289,7 +289,7 @@ class ControllerNode(EpisodeNode):
             self.desired.pop(stamp)
             return None
         measurement = self.measurement(stamp, self.k)
-        theta, theta_b = estimate if estimate is not None else (None, None)
+        theta, theta_b, load = estimate if estimate is not None else (None, None, None)
         now = stamp * 1e-9
         plan = self.live_reference(want) if self.live else None        # None: the plan's desired(k)
         if self.rejoin.active:
@@ -325,7 +325,7 @@ class ControllerNode(EpisodeNode):
                 self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
                 reference = self.rejoin.apply(plan, now)
             first = self.first or decision.reinitialise
-            u = core.update(self.k, measurement, None if theta is None else Estimate(theta, theta_b),
+            u = core.update(self.k, measurement, None if theta is None else Estimate(theta, theta_b, load),
                             first=first, reference=reference,
                           velocity=velocity)
             self.first = False

@@ -37,9 +37,7 @@ from sensor_msgs.msg import JointState
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
-from rps3.loop import ADAPTIVE
-
-from rps3.loop import EstimatorStep, Identified
+from rps3.loop import ADAPTIVE, EstimatorStep, Identified
 from .nodes_common import EpisodeNode, command_reader
 
 
@@ -47,13 +45,14 @@ from .nodes_common import EpisodeNode, command_reader
 class EstimateCheckpoint:
     """The estimate in force after sample ``k`` of one episode (``episode`` index, its
     ``start_ns``, its ``controller``): theta_hat rows [b, A_f, theta3] per axis (SI, as on
-    ``estimates``) and theta_b (bar/s)."""
+    ``estimates``), theta_b (bar/s) and the load deviation (kg, kg m; zeros when not adapted)."""
     episode: int
     start_ns: int
     controller: str
     k: int
     theta: tuple[tuple[float, float, float], ...]
     theta_b: tuple[float, float, float]
+    load: tuple[float, float, float, float]
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -72,8 +71,9 @@ class EstimateCheckpoint:
                 raise ValueError(f"{name}: {data.get(name)!r} is not a {kind.__name__}")
         theta = _finite_array(data, "theta", (3, 3))
         theta_b = _finite_array(data, "theta_b", (3,))
+        load = _finite_array(data, "load", (len(c.LOAD_NAMES),))
         return cls(data["episode"], data["start_ns"], data["controller"], data["k"],
-                   tuple(map(tuple, theta.tolist())), tuple(theta_b.tolist()))
+                   tuple(map(tuple, theta.tolist())), tuple(theta_b.tolist()), tuple(load.tolist()))
 
     def is_for(self, episode: c.Episode) -> bool:
         return (self.episode, self.start_ns, self.controller) == (episode.index, episode.start_ns,
@@ -147,7 +147,7 @@ class EstimatorNode(EpisodeNode):
                                   Identified.from_parameters(self.identified))
         initial = self.core.estimate
         self.pub.publish(ros.encode_estimates(self.encoder, episode.stamp_ns(-1), initial.theta,
-                                              initial.theta_b))
+                                              initial.theta_b, initial.load))
 
     def resume(self, episode: c.Episode) -> None:
         """Start from the checkpoint of this episode, if a predecessor left one."""
@@ -158,17 +158,21 @@ class EstimatorNode(EpisodeNode):
             if not checkpoint.is_for(episode):
                 return                           # a previous episode's or run's: not this estimate
             self.core.estimator.reset(np.array(checkpoint.theta), np.array(checkpoint.theta_b))
+            if self.core.load is not None:
+                self.core.load.reset(np.array(checkpoint.load))
         except (OSError, ValueError) as exc:
             self.get_logger().warning(f"checkpoint {self.checkpoint_file} ignored: {exc}")
             return
         self.get_logger().info(f"episode {episode.index}: resumed from the estimate after sample "
                                f"{checkpoint.k} ({self.checkpoint_file})")
 
-    def keep_checkpoint(self, episode: c.Episode, theta, theta_b) -> None:
+    def keep_checkpoint(self, episode: c.Episode, estimate) -> None:
+        load = np.zeros(len(c.LOAD_NAMES)) if estimate.load is None else estimate.load
         try:
             EstimateCheckpoint(episode.index, episode.start_ns, episode.controller, self.k,
-                               tuple(map(tuple, np.asarray(theta).tolist())),
-                               tuple(np.asarray(theta_b).tolist())).write(self.checkpoint_file)
+                               tuple(map(tuple, np.asarray(estimate.theta).tolist())),
+                               tuple(np.asarray(estimate.theta_b).tolist()),
+                               tuple(load.tolist())).write(self.checkpoint_file)
         except OSError as exc:            # a full disk must not stop the estimates
             self.log_throttled("warning", f"checkpoint {self.checkpoint_file} not written: {exc}", 10.0)
 
@@ -262,14 +266,14 @@ class EstimatorNode(EpisodeNode):
         if self.first and self.k > 0:
             self.resume(episode)          # joining an episode under way: a restart
         estimate = core.update(self.k, measurement, u_previous, first=self.first)
-        theta, theta_b = estimate.theta, estimate.theta_b
         self.first = False
         if self.deferring:
-            self.unpublished = (stamp, theta, theta_b)
+            self.unpublished = (stamp, estimate)
         else:
-            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            self.pub.publish(ros.encode_estimates(self.encoder, stamp, estimate.theta,
+                                                  estimate.theta_b, estimate.load))
         if self.checkpoint_file is not None and self.k % self.checkpoint_every == 0:
-            self.keep_checkpoint(episode, theta, theta_b)
+            self.keep_checkpoint(episode, estimate)
         self.loop_timing.tick(time.monotonic())
         self.k += 1
         return True
@@ -279,8 +283,9 @@ class EstimatorNode(EpisodeNode):
         """Real time: one estimate per batch, the newest (the controller acts on the newest it
         holds; the estimate moves slowly)."""
         if self.unpublished is not None:
-            stamp, theta, theta_b = self.unpublished
-            self.pub.publish(ros.encode_estimates(self.encoder, stamp, theta, theta_b))
+            stamp, estimate = self.unpublished
+            self.pub.publish(ros.encode_estimates(self.encoder, stamp, estimate.theta,
+                                                  estimate.theta_b, estimate.load))
             self.unpublished = None
 
     def diagnostic_values(self) -> dict:
@@ -289,6 +294,8 @@ class EstimatorNode(EpisodeNode):
         out.update({f"loop.{k}": v for k, v in self.loop_timing.health().items()})
         if self.core is not None:
             out.update({f"estimator.{k}": v for k, v in estimator_health(self.core.estimator.health()).items()})
+            if self.core.load is not None:
+                out.update({f"estimator.{k}": v for k, v in self.core.load.health().items()})
         return out
 
 

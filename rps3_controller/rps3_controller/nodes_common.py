@@ -144,7 +144,7 @@ def _pressures(values):
 
 def _estimates(values):
     array = np.array(values)
-    return array[:9].reshape(3, 3), array[9:]
+    return array[:9].reshape(3, 3), array[9:12], array[12:]
 
 
 def command_reader(low: float, high: float) -> StateReader:
@@ -204,7 +204,7 @@ class DesiredReader:
 FAST_READERS = {
     (cdr.JointStateView, convert.rod_positions): StateReader(c.ROD_NAMES, POSITION, 3, _rods),
     (cdr.JointStateView, convert.pressures): StateReader(c.PRESSURE_NAMES, EFFORT, 7, _pressures),
-    (cdr.JointStateView, convert.estimates): StateReader(c.ESTIMATE_NAMES, POSITION, 12, _estimates),
+    (cdr.JointStateView, convert.estimates): StateReader(c.ESTIMATE_NAMES, POSITION, len(c.ESTIMATE_NAMES), _estimates),
     (cdr.JointTrajectoryView, convert.desired): DesiredReader(),
 }
 

@@ -31,7 +31,9 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
   JointTrajectoryPoint has no jerk field and the ARC's second step needs x_d'''.
   ``time_from_start`` = k * period (time within the episode), so index k = time_from_start / period.
 * ``estimates`` (sensor_msgs/JointState): ``name`` = ESTIMATE_NAMES, ``position`` = theta_hat after
-  folding in sample k (rows per axis: b_i N s/m, A_f,i N, theta_i3 N; then theta_b,i bar/s).
+  folding in sample k (rows per axis: b_i N s/m, A_f,i N, theta_i3 N; then theta_b,i bar/s; then
+  the carried load's deviation from the controller's model, mass kg and first moment kg m in the
+  board frame, all 0 for a controller estimation.yaml ``load_adaptation`` leaves out).
   Stamped t_k; the controller at step k+1 uses it (one sample behind, as on hardware). At the start
   of an episode the estimator publishes its initial estimate stamped t_{-1}.
 * ``valve_voltages`` (sensor_msgs/JointState): ``name`` = VALVE_NAMES, ``effort`` = voltage (V,
@@ -106,7 +108,8 @@ PRESSURE_NAMES = ("chamber_a_1", "chamber_a_2", "chamber_a_3",
 DESIRED_NAMES = ROD_NAMES + AXIS_NAMES
 THETA_COLUMNS = ("b", "A_f", "theta3")
 THETA_NAMES = tuple(f"{col}_{i + 1}" for i in range(3) for col in THETA_COLUMNS)   # row-major (3,3)
-ESTIMATE_NAMES = THETA_NAMES + ("theta_b_1", "theta_b_2", "theta_b_3")
+LOAD_NAMES = ("load_mass", "load_first_moment_x", "load_first_moment_y", "load_first_moment_z")
+ESTIMATE_NAMES = THETA_NAMES + ("theta_b_1", "theta_b_2", "theta_b_3") + LOAD_NAMES
 BODY_NAMES = ("mass", "first_moment_x", "first_moment_y", "first_moment_z",
               "inertia_11", "inertia_12", "inertia_13", "inertia_22", "inertia_23", "inertia_33")
 INITIAL_PARAMETER_NAMES = tuple("theta0_" + n for n in THETA_NAMES) + BODY_NAMES + ("condition_number",)

@@ -83,11 +83,11 @@ def vehicle_motion(msg) -> tuple[np.ndarray, np.ndarray]:
             _vector([w.x, w.y, w.z], 3, "vehicle_motion.angular_velocity"))
 
 
-def estimates(msg) -> tuple[np.ndarray, np.ndarray]:
-    """estimates -> (theta (3,3) rows [b, A_f, theta3], theta_b (3,))."""
+def estimates(msg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """estimates -> (theta (3,3) rows [b, A_f, theta3], theta_b (3,), load deviation (4,))."""
     _names(msg.name, c.ESTIMATE_NAMES, "estimates.name")
-    values = _vector(msg.position, 12, "estimates.position")
-    return values[:9].reshape(3, 3), values[9:]
+    values = _vector(msg.position, len(c.ESTIMATE_NAMES), "estimates.position")
+    return values[:9].reshape(3, 3), values[9:12], values[12:]
 
 
 def initial_parameters(msg) -> dict:

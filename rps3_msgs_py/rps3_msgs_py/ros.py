@@ -69,9 +69,11 @@ def pressure_payload(p_a, p_b, p_s: float) -> np.ndarray:
     return np.concatenate([p_a, p_b, [p_s]])
 
 
-def estimate_payload(theta, theta_b) -> np.ndarray:
-    """The estimate stream's position: theta row by row, then theta_b (contract.ESTIMATE_NAMES)."""
-    return np.concatenate([np.ravel(theta), np.ravel(theta_b)])
+def estimate_payload(theta, theta_b, load=None) -> np.ndarray:
+    """The estimate stream's position: theta row by row, theta_b, then the load deviation (zeros
+    for None) (contract.ESTIMATE_NAMES)."""
+    return np.concatenate([np.ravel(theta), np.ravel(theta_b),
+                           np.zeros(len(c.LOAD_NAMES)) if load is None else np.ravel(load)])
 
 
 def desired_payload(ref) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -113,9 +115,9 @@ def fill_valve_voltages(msg: JointState, stamp_ns: int, u, epoch: int | None = N
     return msg
 
 
-def fill_estimates(msg: JointState, stamp_ns: int, theta, theta_b) -> JointState:
+def fill_estimates(msg: JointState, stamp_ns: int, theta, theta_b, load=None) -> JointState:
     set_stamp(msg.header, stamp_ns)
-    msg.position = doubles(estimate_payload(theta, theta_b))
+    msg.position = doubles(estimate_payload(theta, theta_b, load))
     return msg
 
 
@@ -175,8 +177,9 @@ def declare_command_key(node):
         raise ValueError(f"parameter command_key_file: {exc}") from None
 
 
-def encode_estimates(encoder: cdr.JointStateEncoder, stamp_ns: int, theta, theta_b) -> bytes:
-    return encoder.encode(stamp_ns, position=estimate_payload(theta, theta_b))
+def encode_estimates(encoder: cdr.JointStateEncoder, stamp_ns: int, theta, theta_b,
+                     load=None) -> bytes:
+    return encoder.encode(stamp_ns, position=estimate_payload(theta, theta_b, load))
 
 
 def encode_vector(encoder: cdr.JointStateEncoder, stamp_ns: int, values) -> bytes:

@@ -484,14 +484,15 @@ def rls_step(theta, psi, phi, y, dt, fading, normalisation, sign, inv_sqrt_bound
 
 
 @njit(cache=True)
-def _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation, sign, weight,
-                    theta, psi, inv_sqrt_bound, rate_bound, theta_min, theta_max,
+def _estimator_step(state, a_d, b_d, gain, u, offset, mass, abar, dt, fading, normalisation, sign,
+                    weight, theta, psi, inv_sqrt_bound, rate_bound, theta_min, theta_max,
                     theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min, b_max,
                     eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information):
     """One period of :class:`OnlineEstimator`: G_f step, then Eq. (13)'s regressions per axis.
 
-    y_af = M_e s^2 G_f x - Abar_a G_f p_L and phi_af = [-s G_f x, -G_f S_f(x_dot_hat), G_f 1]
-    (G_f x_dot = s G_f x; G_f 1 = 1 because the filter starts at steady state);
+    y_af = M_e s^2 G_f x - Abar_a G_f p_L - offset and phi_af = [-s G_f x, -G_f S_f(x_dot_hat),
+    G_f 1] (G_f x_dot = s G_f x; G_f 1 = 1 because the filter starts at steady state); ``offset``
+    (3,) N is the part of y_af another estimate explains (the load's, :class:`LoadEstimator`);
     y_bf = s G_f p_L - G_f (q_L + F_p) and phi_bf = 1. Returns the number of axes whose step was
     skipped because the data made it non-finite.
     """
@@ -500,7 +501,7 @@ def _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisat
     phi_b = np.ones(1)
     rejected = 0
     for i in range(theta.shape[0]):
-        y = mass[i] * gain * state[2, i] - abar * gain * state[0, 3 + i]
+        y = mass[i] * gain * state[2, i] - abar * gain * state[0, 3 + i] - offset[i]
         phi[0] = -gain * state[1, i]
         phi[1] = -gain * state[0, 6 + i]
         phi[2] = 1.0
@@ -533,7 +534,7 @@ def _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisat
 
 @njit(cache=True)
 def _validated_step(x, xdot_hat, p_L, coulomb, q_L, F_p,
-                    state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation, sign, weight,
+                    state, a_d, b_d, gain, u, offset, mass, abar, dt, fading, normalisation, sign, weight,
                     theta, psi, inv_sqrt_bound, rate_bound, theta_min, theta_max,
                     theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min, b_max,
                     eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information):
@@ -555,7 +556,7 @@ def _validated_step(x, xdot_hat, p_L, coulomb, q_L, F_p,
         u[3 + i] = p_L[i]
         u[6 + i] = coulomb[i]
         u[9 + i] = q_L[i] + F_p[i]
-    rejected = _estimator_step(state, a_d, b_d, gain, u, mass, abar, dt, fading, normalisation,
+    rejected = _estimator_step(state, a_d, b_d, gain, u, offset, mass, abar, dt, fading, normalisation,
                                sign, weight, theta, psi, inv_sqrt_bound, rate_bound, theta_min,
                                theta_max, theta_b, psi_b, b_inv_sqrt_bound, b_rate_bound, b_min,
                                b_max, eps_out, eps_b_out, flags, mean_sq, mean_sq_b, information)
@@ -628,6 +629,7 @@ class OnlineEstimator:
         self.theta_b_state = np.empty((AXES, 1))
         self.psi_b = np.empty((AXES, 1, 1))
         self._u = np.empty(12)
+        self._no_offset = np.zeros(AXES)
         self._eps = np.zeros(AXES)
         self._eps_b = np.zeros(AXES)
         self._mean_sq_eps = np.zeros(AXES)
@@ -689,7 +691,7 @@ class OnlineEstimator:
         self.mass[:] = mass
 
     # ---- the 1 kHz path ------------------------------------------------------------------------
-    def update(self, x, xdot_hat, p_L, q_L, F_p, dt: float) -> None:
+    def update(self, x, xdot_hat, p_L, q_L, F_p, dt: float, y_offset=None) -> None:
         """One control period: filter the new samples (Eq. 13) and adapt (Eqs. 15-21).
 
         Parameters
@@ -704,6 +706,9 @@ class OnlineEstimator:
             Nominal flow term and pressure-rate term of Eq. 7 (bar/s).
         dt : float
             The period (s).
+        y_offset : array_like, shape (3,), optional
+            The part of the filtered force y_af that another estimate explains (N): the load's,
+            :meth:`LoadEstimator.explained` (None: none).
 
         Raises
         ------
@@ -724,8 +729,9 @@ class OnlineEstimator:
             gf.reset(u)     # start as if at rest with the first sample: no artificial transient
             self._filter_started = True
         rls = self.cfg.rls
+        offset = self._no_offset if y_offset is None else self._checked(y_offset, (AXES,), "y_offset")
         self._rejected += _estimator_step(
-            gf.state, gf.a_d, gf.b_d, gf.gain, u, self.mass, self.bore_area_bar, dt,
+            gf.state, gf.a_d, gf.b_d, gf.gain, u, offset, self.mass, self.bore_area_bar, dt,
             rls.fading_factor, rls.normalisation, self._sign, min(1.0, dt / rls.health_time_constant),
             self.theta, self.psi, self._inv_sqrt_bound, self._rate_bound, self._theta_min,
             self._theta_max, self.theta_b_state, self.psi_b, self._b_inv_sqrt_bound,
@@ -735,7 +741,7 @@ class OnlineEstimator:
             self._filter_started = False   # absurd input overflowed G_f: restart it at the next sample
         self.updates += 1
 
-    def update_validated(self, x, xdot_hat, p_L, q_L, F_p, dt: float) -> None:
+    def update_validated(self, x, xdot_hat, p_L, q_L, F_p, dt: float, y_offset=None) -> None:
         """:meth:`update` for a caller that validated its inputs at its own boundary (a graph
         node: every message is checked once, where it arrives), the 1 kHz fast path.
 
@@ -757,21 +763,24 @@ class OnlineEstimator:
             Nominal flow term and pressure-rate term of Eq. 7 (bar/s).
         dt : float
             The period (s).
+        y_offset : ndarray, shape (3,), optional
+            As :meth:`update` (finite, from :class:`LoadEstimator`).
         """
         gf = self._filter
         if gf is None or not self._filter_started or dt != gf.dt:
-            self.update(x, xdot_hat, p_L, q_L, F_p, dt)
+            self.update(x, xdot_hat, p_L, q_L, F_p, dt, y_offset)
             return
         rejected, finite = _validated_step(
             x, xdot_hat, p_L, np.tanh(xdot_hat / self._coulomb_velocity), q_L, F_p,
-            gf.state, gf.a_d, gf.b_d, gf.gain, self._u, self.mass, self.bore_area_bar, dt,
+            gf.state, gf.a_d, gf.b_d, gf.gain, self._u,
+            self._no_offset if y_offset is None else y_offset, self.mass, self.bore_area_bar, dt,
             *self._kernel_constants, min(1.0, dt / self.cfg.rls.health_time_constant),
             self.theta, self.psi, self._inv_sqrt_bound, self._rate_bound,
             self._theta_min, self._theta_max, self.theta_b_state, self.psi_b,
             self._b_inv_sqrt_bound, self._b_rate_bound, self._b_min, self._b_max, self._eps,
             self._eps_b, self._flags, self._mean_sq_eps, self._mean_sq_eps_b, self._information)
         if rejected < 0:
-            self.update(x, xdot_hat, p_L, q_L, F_p, dt)      # raises, naming the field
+            self.update(x, xdot_hat, p_L, q_L, F_p, dt, y_offset)     # raises, naming the field
             return
         self._rejected += rejected
         if not finite:
@@ -793,6 +802,12 @@ class OnlineEstimator:
     def prediction_error(self) -> np.ndarray:
         """Latest eps_i of Eq. (15) (N)."""
         return self._eps.copy()
+
+    @property
+    def prediction_error_view(self) -> np.ndarray:
+        """eps_i of the last update (N), the estimator's own buffer: for :class:`LoadEstimator`,
+        which adapts on the same error within the same period."""
+        return self._eps
 
     def health(self) -> dict:
         """Diagnostics (not on the 1 kHz path).
@@ -851,3 +866,222 @@ class OnlineEstimator:
             index = "][".join(str(int(k)) for k in bad)
             raise EstimatorInputError(f"{name}[{index}] = {array[tuple(bad)]}: must be finite")
         return array
+
+
+# --------------------------------------------------------------------------------------------
+# The carried load, adapted online beside theta
+# --------------------------------------------------------------------------------------------
+
+LOAD_PARAMETERS = ("mass", "first_moment_x", "first_moment_y", "first_moment_z")
+
+
+@njit(cache=True)
+def load_rls_step(pi, psi, phi, eps, dt, fading, normalisation, sign, inv_sqrt_bound, rate_bound,
+                  pi_min, pi_max):
+    """Eqs. (16)-(21) for a parameter shared by the three axes, one period, in place.
+
+    The three axes' filtered regressors phi (3, n) and prediction errors eps (3,) (N) act
+    together: tau = -sum_i phi_i eps_i / (1 + nu sum_i phi_i^T Psi phi_i), the rate Psi tau
+    projected on the box (Eq. 17) and saturated (Eq. 18), Psi's information grows by
+    dt sum_i phi_i phi_i^T / (1 + nu s) (one Sherman-Morrison step per axis) and fades by alpha
+    unless that would leave Psi <= diag(rho_M) (Eq. 20). Returns (rate bound active, projection
+    active); nothing changes when the data make the step non-finite.
+
+    Parameters
+    ----------
+    pi : ndarray, shape (n,)
+        The estimate, updated in place.
+    psi : ndarray, shape (n, n)
+        Psi_pi, updated in place.
+    phi : ndarray, shape (3, n)
+        Filtered regressor per axis.
+    eps : ndarray, shape (3,)
+        Prediction error y_hat - y per axis (N).
+    dt : float
+        Step (s).
+    fading : float
+        alpha (1/s).
+    normalisation : float
+        nu (1).
+    sign : float
+        +1 (corrected Eq. 21) or -1 (printed).
+    inv_sqrt_bound : ndarray, shape (n,)
+        1 / sqrt(rho_M) per parameter.
+    rate_bound : ndarray, shape (n,)
+        The largest rate per parameter (units of pi per s).
+    pi_min, pi_max : ndarray, shape (n,)
+        The box (units of pi).
+    """
+    n = pi.shape[0]
+    s = 0.0
+    for i in range(phi.shape[0]):
+        for a in range(n):
+            for b in range(n):
+                s += phi[i, a] * psi[a, b] * phi[i, b]
+    norm = 1.0 + normalisation * s
+    tau = np.zeros(n)
+    for i in range(phi.shape[0]):
+        for a in range(n):
+            tau[a] -= sign * phi[i, a] * eps[i] / norm
+    raw = psi @ tau
+    for a in range(n):
+        if not math.isfinite(raw[a]) or not math.isfinite(norm):
+            return False, False
+    rate, projecting = projected_rate(raw, pi, psi, pi_min, pi_max)
+    rate, saturating = saturated_rate(rate, rate_bound)
+    for a in range(n):
+        pi[a] = min(max(pi[a] + dt * rate[a], pi_min[a]), pi_max[a])
+    if not saturating:
+        g = dt / norm
+        for i in range(phi.shape[0]):
+            psi_phi = psi @ phi[i]
+            q = 0.0
+            for a in range(n):
+                q += phi[i, a] * psi_phi[a]
+            shrink = g / (1.0 + g * q)
+            for a in range(n):
+                for b in range(n):
+                    psi[a, b] -= shrink * psi_phi[a] * psi_phi[b]
+        for a in range(n):
+            for b in range(a + 1, n):
+                mean = 0.5 * (psi[a, b] + psi[b, a])
+                psi[a, b] = mean
+                psi[b, a] = mean
+        grown = psi * (1.0 + fading * dt)
+        if scaled_max_eigenvalue(grown, inv_sqrt_bound) <= 1.0:
+            psi[:, :] = grown
+    return saturating, projecting
+
+
+@njit(cache=True)
+def _load_regression(state, a_d, b_d, gain, load_force, pi, phi, explained):
+    """:meth:`LoadEstimator.explained` in one call: G_f over Y(k)'s 12 channels (row-major),
+    phi = -G_f Y, explained = phi pi. Returns False (phi and explained zero) when G_f's state is
+    not finite."""
+    n = pi.shape[0]
+    u = np.empty(state.shape[1])
+    for i in range(load_force.shape[0]):
+        for j in range(n):
+            u[i * n + j] = load_force[i, j]
+    _filter_step(state, a_d, b_d, u)
+    finite = True
+    for i in range(phi.shape[0]):
+        total = 0.0
+        for j in range(n):
+            phi[i, j] = -gain * state[0, i * n + j]
+            finite = finite and math.isfinite(phi[i, j])
+            total += phi[i, j] * pi[j]
+        explained[i] = total
+    if not finite:
+        phi[:, :] = 0.0
+        explained[:] = 0.0
+    return finite
+
+
+class LoadEstimator:
+    """The carried load's deviation pi = [dm (kg), dh_x, dh_y, dh_z (kg m)] from the controller's
+    model, adapted online on the error of the theta regression (docs/equations.md, "Load
+    adaptation").
+
+    The model of Eq. (13) per axis gains the load's leg forces along the plan: y_af = phi_af^T
+    theta_i + psi_i^T pi, psi_i = -G_f Y_i(k), with Y(k) (3, 4) the
+    :class:`rps3.control.nominal.LoadRegressor` row at sample k (filtered by the same G_f as
+    every other channel). Per period the caller
+
+    1. takes :meth:`explained` (psi pi, N per axis) and hands it to
+       :meth:`OnlineEstimator.update` as ``y_offset``, so theta adapts on the error the load
+       leaves;
+    2. calls :meth:`adapt` with that update's prediction errors: pi follows the same error
+       (:func:`load_rls_step`), within the box of estimation.yaml ``load_adaptation`` for the
+       total load (the model's plus pi).
+
+    Parameters
+    ----------
+    cfg : EstimationConfig
+        estimation.yaml: ``filter``, ``rls`` (fading, normalisation, sign) and ``load_adaptation``.
+    dt : float
+        Sample period (s).
+    model_load_mass : float
+        The load the controller's model carries beyond the empty board (kg).
+    model_load_first_moment : array_like, shape (3,)
+        Its first moment about O_B, board frame (kg m).
+    """
+
+    def __init__(self, cfg: EstimationConfig, dt: float, model_load_mass: float,
+                 model_load_first_moment):
+        la, rls = cfg.load_adaptation, cfg.rls
+        self.cfg = cfg
+        h = np.asarray(model_load_first_moment, float)
+        # the box is for the total load; the model's own load (pi = 0) always lies in it
+        self.pi_min = np.minimum(np.concatenate([[-model_load_mass],
+                                                 np.asarray(la.first_moment_min) - h]), 0.0)
+        self.pi_max = np.maximum(np.concatenate([[la.mass_max - model_load_mass],
+                                                 np.asarray(la.first_moment_max) - h]), 0.0)
+        self._inv_sqrt_bound = 1.0 / np.sqrt(np.array(la.covariance_bound, float))
+        self._rate_bound = np.array(la.rate_bound, float)
+        self._constants = (rls.fading_factor, rls.normalisation,
+                           1.0 if rls.adaptation_sign == "corrected" else -1.0)
+        self._filter = FilterGf(cfg.filter, dt, 3 * len(LOAD_PARAMETERS))
+        self.phi = np.zeros((AXES, len(LOAD_PARAMETERS)))
+        self._explained = np.zeros(AXES)
+        self.flags = np.zeros(2, dtype=np.bool_)        # rate bound active, projection active
+        self.reset()
+
+    def reset(self, pi=None) -> None:
+        """Restart with the initial covariance; G_f restarts at the next sample.
+
+        Parameters
+        ----------
+        pi : array_like, shape (4,), optional
+            Where to restart (kg, kg m), clipped to the box; None: 0, the model's load (a
+            restarted node resumes from its last estimate).
+        """
+        self.pi = np.zeros(len(LOAD_PARAMETERS)) if pi is None else np.clip(
+            np.asarray(pi, float), self.pi_min, self.pi_max)
+        self.psi = np.diag(np.array(self.cfg.load_adaptation.initial_covariance, float))
+        self._started = False
+
+    def explained(self, load_force) -> np.ndarray:
+        """Filter sample k's load regressor and return psi pi (3,) N, the part of y_af the load
+        estimate explains (the estimator's own buffer).
+
+        Parameters
+        ----------
+        load_force : ndarray, shape (3, 4)
+            Y(k): leg forces per unit of pi (N/kg, N/(kg m)).
+        """
+        gf = self._filter
+        if not self._started:
+            gf.reset(np.ravel(load_force))      # as OnlineEstimator: at rest with the first sample
+            self._started = True
+        if not _load_regression(gf.state, gf.a_d, gf.b_d, gf.gain, load_force, self.pi, self.phi,
+                                self._explained):
+            self._started = False               # absurd input overflowed G_f: restart it
+        return self._explained
+
+    def adapt(self, eps, dt: float) -> None:
+        """Adapt pi on this period's prediction errors eps (3,) N (:attr:`OnlineEstimator.prediction_error_view`).
+
+        Parameters
+        ----------
+        eps : ndarray, shape (3,)
+            y_hat - y per axis (N), with the load's part included.
+        dt : float
+            The period (s).
+        """
+        sat, proj = load_rls_step(self.pi, self.psi, self.phi, eps, dt, *self._constants,
+                                  self._inv_sqrt_bound, self._rate_bound, self.pi_min, self.pi_max)
+        self.flags[0], self.flags[1] = sat, proj
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """pi (4,): [dm kg, dh_x, dh_y, dh_z kg m] (a copy)."""
+        return self.pi.copy()
+
+    def health(self) -> dict:
+        """Diagnostics: the estimate per parameter (``load_mass`` kg, ``load_first_moment_*``
+        kg m) and whether its rate bound or the box is active."""
+        out = {f"load_{name}": float(v) for name, v in zip(LOAD_PARAMETERS, self.pi)}
+        out["load_rate_limited"] = bool(self.flags[0])
+        out["load_projection_active"] = bool(self.flags[1])
+        return out

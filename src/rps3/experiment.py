@@ -75,6 +75,7 @@ class TrackingRecord:
     pressure_b_measured: np.ndarray
     theta: np.ndarray | None = None  # (N,3,3) estimates [b, A_f, theta_3] per axis
     theta_b: np.ndarray | None = None
+    load: np.ndarray | None = None   # (N,4) load deviation [kg, kg m x3] (when the load is adapted)
     wall_time: float = 0.0
 
     @property
@@ -89,7 +90,7 @@ class TrackingRecord:
                               sub(self.posture), sub(self.rod_desired), sub(self.rod_measured),
                               sub(self.voltage), sub(self.load_pressure),
                               sub(self.pressure_a_measured), sub(self.pressure_b_measured),
-                              sub(self.theta), sub(self.theta_b), self.wall_time)
+                              sub(self.theta), sub(self.theta_b), sub(self.load), self.wall_time)
 
 
 @dataclass
@@ -177,6 +178,7 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
     keep_theta = record_theta and estimator is not None
     rec_theta = np.empty((n, 3, 3)) if keep_theta else None
     rec_theta_b = np.empty((n, 3)) if keep_theta else None
+    rec_load = np.empty((n, 4)) if keep_theta and estimator.load is not None else None
     report_every = max(1, n // 20)
 
     def observe(k, measurement):
@@ -193,6 +195,8 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
         if keep_theta:
             rec_theta[k] = estimate.theta
             rec_theta_b[k] = estimate.theta_b
+            if rec_load is not None:
+                rec_load[k] = estimate.load
         if progress is not None and k % report_every == 0:
             progress(k / n)
 
@@ -201,7 +205,7 @@ def run_tracking(name: str, settings: Settings, trajectory: JointTrajectory, loa
     wall = _time.perf_counter() - t_start
     return TrackingRecord(name, trajectory.time.copy(), trajectory.posture, rec_posture,
                           trajectory.position, rec_rod, rec_u, rec_pl, rec_pa, rec_pb, rec_theta,
-                          rec_theta_b, wall)
+                          rec_theta_b, rec_load, wall)
 
 
 def analyse(record: TrackingRecord, peak_to_peak, platform: PlatformConfig,

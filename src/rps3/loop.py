@@ -31,7 +31,7 @@ import numpy as np
 from .control.nominal import H_P, RigidBodyModel
 from .control.pid import JointPID
 from .control.valve_model import estimator_inputs
-from .estimation import OnlineEstimator
+from .estimation import LoadEstimator, OnlineEstimator
 from .plant import Measurement, Plant
 from .velocity import RodVelocityObserver
 
@@ -43,9 +43,11 @@ ADAPTIVE = ("ARC", "ARCPI")
 @dataclass(frozen=True)
 class Estimate:
     """The online estimate in force: theta (3, 3), rows per axis [b N s/m, A_f N, theta_3 N]
-    (Eq. 11), and theta_b (3,) bar/s (Eq. 12)."""
+    (Eq. 11), theta_b (3,) bar/s (Eq. 12), and the load's deviation from the controller's model
+    pi (4,) [kg, kg m, kg m, kg m] (rps3.estimation.LoadEstimator; None: not adapted)."""
     theta: np.ndarray
     theta_b: np.ndarray
+    load: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,9 @@ def build_controller(name: str, settings, body: RigidBodyModel):
         ctl = SmcController(settings.control, platform, geom, body, settings.rigid_body,
                             integral=(name == "SMC-integral"))
     elif name in ADAPTIVE:
-        ctl = ArcController(settings.control, platform, geom, body, settings.rigid_body)
+        adaptation = settings.estimation.load_adaptation
+        ctl = ArcController(settings.control, platform, geom, body, settings.rigid_body,
+                            adaptation.inertia_per_mass if adaptation.adapts(name) else None)
     else:
         raise ValueError(f"controller {name!r}: unknown (known: {', '.join(CONTROLLERS)})")
     ctl.name = name
@@ -179,12 +183,16 @@ class ControllerStep:
                               (measurement.pressure_a - self.k_area * measurement.pressure_b) / H_P)
         else:
             xdot_hat = self.observer.update(measurement, missed)
-            theta, theta_b = ((estimate.theta, estimate.theta_b)
-                              if self.adaptive and estimate is not None else (None, None))
-            if reference is None:
-                u = self.controller.step_at(measurement, xdot_hat, traj, k, theta, theta_b, dt)
+            if self.adaptive and estimate is not None:
+                theta, theta_b, load = estimate.theta, estimate.theta_b, estimate.load
             else:
-                u = self.controller.step(measurement, xdot_hat, reference, theta, theta_b, dt)
+                theta = theta_b = load = None
+            if reference is None:
+                u = self.controller.step_at(measurement, xdot_hat, traj, k, theta, theta_b, dt,
+                                            load)
+            else:
+                u = self.controller.step(measurement, xdot_hat, reference, theta, theta_b, dt,
+                                         load)
         return np.array(u, dtype=float, copy=True)
 
     def warm_up(self) -> None:
@@ -194,7 +202,11 @@ class ControllerStep:
         if self.controller is None:
             return
         m = _any_valid_measurement(self.settings, self.trajectory.position[0])
-        estimate = (Estimate(self.controller.initial_theta, np.zeros(3)) if self.adaptive else None)
+        load = (np.zeros(4) if self.adaptive
+                and self.controller.reference_model.load_regressor(self.trajectory) is not None
+                else None)
+        estimate = (Estimate(self.controller.initial_theta, np.zeros(3), load) if self.adaptive
+                    else None)
         warm = copy.deepcopy(self)
         warm.update(0, m, estimate, first=True)
         plan = self.trajectory.reference(0)          # and a reference off the plan (a rejoin)
@@ -203,7 +215,8 @@ class ControllerStep:
 
 class EstimatorStep:
     """The online estimator's side of the loop (ARC, ARCPI): folds in sample k with u(k-1)
-    (Eqs. 13-21), with a velocity observer of its own (the same one the controller holds)."""
+    (Eqs. 13-21), with a velocity observer of its own (the same one the controller holds), and
+    the carried load beside theta when estimation.yaml ``load_adaptation`` is on."""
 
     def __init__(self, name: str, settings, trajectory, identified: Identified | None = None):
         if name not in ADAPTIVE:
@@ -226,6 +239,14 @@ class EstimatorStep:
         self.model = controller.model
         self.static = (dynamics.static_force if settings.rigid_body
                        else np.zeros((len(trajectory), 3)))
+        # the load beside theta (docs/equations.md, "Load adaptation"), as the model's deviation
+        self.load_regressor = controller.reference_model.load_regressor(trajectory)
+        self.load: LoadEstimator | None = None
+        if self.load_regressor is not None:
+            board = RigidBodyModel.from_config(platform.board)
+            body = controller.reference_model.body
+            self.load = LoadEstimator(settings.estimation, self.dt, body.mass - board.mass,
+                                      body.first_moment - board.first_moment)
         self.u_applied = np.full(3, platform.valve.null_voltage)
         self.p_l, self.q_l, self.f_p = np.zeros(3), np.zeros(3), np.zeros(3)
         self.last_k: int | None = None
@@ -233,7 +254,8 @@ class EstimatorStep:
     @property
     def estimate(self) -> Estimate:
         """The estimate in force (copies)."""
-        return Estimate(self.estimator.theta.copy(), self.estimator.theta_b.copy())
+        return Estimate(self.estimator.theta.copy(), self.estimator.theta_b.copy(),
+                        None if self.load is None else self.load.estimate)
 
     def update(self, k: int, measurement: Measurement, u_previous=None,
                first: bool = False) -> Estimate:
@@ -265,8 +287,11 @@ class EstimatorStep:
                          self.p_l, self.q_l, self.f_p)
         # G_f is discretised for one period: a skipped sample costs the regressor one period of
         # filtering, not a wrong velocity
+        explained = None if self.load is None else self.load.explained(self.load_regressor.force[k])
         self.estimator.update_validated(measurement.rod_position, velocity, self.p_l, self.q_l,
-                                        self.f_p, self.dt)
+                                        self.f_p, self.dt, explained)
+        if self.load is not None:
+            self.load.adapt(self.estimator.prediction_error_view, self.dt)
         return self.estimate
 
     def warm_up(self) -> None:

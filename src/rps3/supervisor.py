@@ -80,10 +80,18 @@ class Verdict:
         return "; ".join(self.causes.values())
 
 
-def outside_bounds(theta, theta_b, bounds) -> str:
-    """Why an estimate lies outside B_theta (Eq. 12: every genuine estimate is projected into
-    it), naming the first value and its bounds; '' when inside. ``theta`` (3, 3) rows [b, A_f,
-    theta_3], ``theta_b`` (3,), ``bounds`` a rps3.config.estimation.BoundsConfig."""
+def outside_bounds(theta, theta_b, load, estimation) -> str:
+    """Why an estimate lies outside its bounds (Eq. 12: every genuine estimate is projected into
+    B_theta; the load deviation into the box of ``load_adaptation``, so it is never further from
+    any model than the box is wide), naming the first value and its bounds; '' when inside.
+    ``theta`` (3, 3) rows [b, A_f, theta_3], ``theta_b`` (3,), ``load`` (4,) kg, kg m,
+    ``estimation`` a rps3.config.estimation.EstimationConfig."""
+    bounds, box = estimation.bounds, estimation.load_adaptation
+    widths = [box.mass_max] + [hi - lo for lo, hi in zip(box.first_moment_min, box.first_moment_max)]
+    for name, value, width in zip(("load_mass", "load_first_moment_x", "load_first_moment_y",
+                                   "load_first_moment_z"), load, widths):
+        if not abs(float(value)) <= width:
+            return f"estimates: {name} = {float(value):.6g} outside [-{width:g}, {width:g}]"
     columns = (("b", bounds.viscous_min, bounds.viscous_max), ("A_f", bounds.coulomb_min, bounds.coulomb_max),
                ("theta3", bounds.load_min, bounds.load_max))
     for axis in range(3):

@@ -539,18 +539,21 @@ def _record(episode, stamps, streams, platform, every_sample: bool = True):
     dt = platform.simulation.control_period
     k_area = platform.cylinder.annulus_area / platform.cylinder.bore_area
     time = np.array([episode.index_of(s) for s in stamps]) * dt
-    theta = theta_b = None
+    theta = theta_b = load = None
     if episode.controller in ("ARC", "ARCPI"):
         est = [streams[c.ESTIMATES.name].get(s) for s in stamps]
         if all(e is not None for e in est) or not every_sample:
-            est = [e if e is not None else (np.full((3, 3), np.nan), np.full(3, np.nan)) for e in est]
+            lost = (np.full((3, 3), np.nan), np.full(3, np.nan), np.full(len(c.LOAD_NAMES), np.nan))
+            est = [e if e is not None else lost for e in est]
             theta = np.array([e[0] for e in est])
             theta_b = np.array([e[1] for e in est])
+            load = np.array([e[2] for e in est])
     return TrackingRecord(
         episode.controller, time, np.array([d["posture"] for d in desired]),
         np.array([t["posture"] for t in truth]), np.array([d["position"] for d in desired]), rods,
         voltage, np.array([t["pressure_a"] - k_area * t["pressure_b"] for t in truth]),
-        np.array([p[0] for p in pressures]), np.array([p[1] for p in pressures]), theta, theta_b)
+        np.array([p[0] for p in pressures]), np.array([p[1] for p in pressures]), theta, theta_b,
+        load)
 
 
 def _identification(documents, episode):

@@ -2,7 +2,8 @@
 (Sec. 3.2, Eqs. 22-33, 50-51).
 
 Sections: ``filter`` (G_f of Eq. 14), ``rls`` (the adaptation law of Eqs. 16-21), ``bounds`` (the
-set B_theta of Eq. 12 for theta_a and theta_b) and ``identification``. ``estimation.yaml`` says
+set B_theta of Eq. 12 for theta_a and theta_b), ``load_adaptation`` (the carried load's mass and
+first moment, adapted online beside theta: rps3.estimation.LoadEstimator) and ``identification``. ``estimation.yaml`` says
 where each number comes from (Table 1, Sec. 3.4, or a documented choice where the paper is silent).
 
 Units: theta_a = [b, A_f, theta_3] is in N s/m, N, N (SI). theta_b and the pressure quantities of
@@ -180,6 +181,95 @@ class BoundsConfig:
 
 
 @dataclass(frozen=True)
+class LoadAdaptationConfig:
+    """The load's mass and first moment, adapted online beside theta (rps3.estimation.LoadEstimator).
+
+    The estimate is the deviation pi = [dm, dh_x, dh_y, dh_z] of the carried load from the one the
+    controller's rigid-body model holds (an occupant nobody told it about); the box below bounds the
+    *total* load (the model's load plus pi), so the projection keeps it physical whatever the model.
+
+    Attributes
+    ----------
+    initial_covariance : tuple of float
+        Psi_pi(0)_jj for [m, h_x, h_y, h_z] (> 0).
+    covariance_bound : tuple of float
+        rho_M per parameter: Psi_pi <= diag(rho_M) (> 0).
+    rate_bound : tuple of float
+        the largest rate per parameter, kg/s and kg m/s (1/s; > 0).
+    mass_max : float
+        heaviest load the board may carry, beyond the empty board (kg; > 0).
+    first_moment_min, first_moment_max : tuple of float
+        the load's first moment m c in the board frame about O_B (kg*m).
+    inertia_per_mass : tuple of float
+        the diagonal inertia about O_B that each kg of load brings (m^2; >= 0): a seated person's
+        radii of gyration and a centre of mass above the board (the inertia then follows the mass).
+    controllers : str
+        Who adapts the load (with the rigid-body model): ``none`` (theta only, the paper's
+        estimator), ``ARCPI``, or ``both``. ARC stays the paper's baseline by default: with the
+        load adapted it reaches ARCPI's steady state (docs/benchmarks.md, "Load adaptation"), and
+        the initialisation then shows only in the transient.
+    """
+    initial_covariance: tuple[float, ...] = quantity(unit="1", lo=0.0, lo_open=True,
+                                                     doc="Psi_pi(0)_jj for [m, h_x, h_y, h_z]")
+    covariance_bound: tuple[float, ...] = quantity(unit="1", lo=0.0, lo_open=True,
+                                                   doc="rho_M per parameter: Psi_pi <= diag(rho_M)")
+    rate_bound: tuple[float, ...] = quantity(unit="1/s", lo=0.0, lo_open=True,
+                                             doc="the largest rate per parameter, kg/s and kg m/s")
+    mass_max: float = quantity(unit="kg", lo=0.0, lo_open=True,
+                               doc="heaviest load the board may carry, beyond the empty board")
+    first_moment_min: tuple[float, ...] = quantity(unit="kg*m", doc="the load's m c, lower corner")
+    first_moment_max: tuple[float, ...] = quantity(unit="kg*m", doc="the load's m c, upper corner")
+    inertia_per_mass: tuple[float, ...] = quantity(unit="m^2", lo=0.0,
+                                                   doc="diagonal inertia about O_B per kg of load")
+    controllers: str = choice("ARCPI", ("none", "ARCPI", "both"),
+                              doc="who adapts the load: none (the paper's estimator), ARCPI, or "
+                                  "both ARC and ARCPI")
+
+    def adapts(self, controller: str) -> bool:
+        """Whether ``controller`` adapts the load.
+
+        Parameters
+        ----------
+        controller : str
+            A controller's name (PID, SMC, ARC, ARCPI, ...).
+
+        Returns
+        -------
+        bool
+            True for the adaptive controllers ``controllers`` names.
+        """
+        return self.controllers == "both" and controller in ("ARC", "ARCPI") or \
+            self.controllers == controller == "ARCPI"
+
+    def validate(self, where: str) -> None:
+        """Cross-field checks that the per-field ranges cannot express.
+
+        Parameters
+        ----------
+        where : str
+            Dotted path of this section in its file, for the error message.
+
+        Raises
+        ------
+        ConfigError
+            Naming the field and the limit.
+        """
+        for name, size in (("initial_covariance", 4), ("covariance_bound", 4), ("rate_bound", 4),
+                           ("first_moment_min", 3), ("first_moment_max", 3),
+                           ("inertia_per_mass", 3)):
+            if len(getattr(self, name)) != size:
+                raise ConfigError(f"{where}.{name}: expected {size} values")
+        for j, (psi0, rho) in enumerate(zip(self.initial_covariance, self.covariance_bound)):
+            if psi0 > rho:
+                raise ConfigError(f"{where}.initial_covariance[{j}] = {psi0:g}: must be <= "
+                                  f"covariance_bound[{j}] = {rho:g}")
+        for j, (lo, hi) in enumerate(zip(self.first_moment_min, self.first_moment_max)):
+            if not lo < hi:
+                raise ConfigError(f"{where}.first_moment_min[{j}] = {lo:g}: must be < "
+                                  f"first_moment_max[{j}] = {hi:g}")
+
+
+@dataclass(frozen=True)
 class IdentificationConfig:
     """Sec. 3.2 / 4: least squares on excitation data, and its refusal limits.
 
@@ -251,12 +341,15 @@ class EstimationConfig:
         estimation.yaml ``rls``.
     bounds : BoundsConfig
         estimation.yaml ``bounds``.
+    load_adaptation : LoadAdaptationConfig
+        estimation.yaml ``load_adaptation``.
     identification : IdentificationConfig
         estimation.yaml ``identification``.
     """
     filter: FilterConfig
     rls: RlsConfig
     bounds: BoundsConfig
+    load_adaptation: LoadAdaptationConfig
     identification: IdentificationConfig
 
 

@@ -49,6 +49,20 @@ bounds:
   pressure_min: -20.0
   pressure_max: 20.0
 
+load_adaptation:
+  # The carried load (seat + occupant) is what a platform in service never tells its controller
+  # exactly; its mass and first moment set the posture-dependent gravity moments and the inertia
+  # that theta_3's constant cannot follow (docs/equations.md, "Load adaptation"). Adapted as the
+  # deviation from the controller's model, with Eqs. 16-21's law on the same filtered data.
+  controllers: ARCPI           # none | ARCPI | both (ARC too: it then reaches ARCPI's steady state)
+  initial_covariance: [1000.0, 100.0, 100.0, 100.0]   # [m, h_x, h_y, h_z] (choice)
+  covariance_bound: [1000.0, 100.0, 100.0, 100.0]
+  rate_bound: [50.0, 20.0, 20.0, 20.0]   # kg/s, kg m/s per s: a 50 kg step in about 1 s
+  mass_max: "150 kg"                     # seat + heavy adult
+  first_moment_min: [-15.0, -15.0, 0.0]  # kg m: 150 kg at 0.1 m either side, never below the board
+  first_moment_max: [15.0, 15.0, 60.0]   # ... and at most 0.4 m above it
+  inertia_per_mass: [0.125, 0.125, 0.08] # m^2: radii of gyration 0.20/0.20/0.15 m, CoM 0.25 m up
+
 identification:
   # Zero-phase Gaussian smoothing of rod positions AND pressures, with the rod velocity and
   # acceleration taken as the exact derivatives of the smoothed signal (derivative-of-Gaussian

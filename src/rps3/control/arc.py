@@ -47,9 +47,10 @@ Eq. 47) -> voltage (Eqs. 48-49, nominal map with its linear band), clipped to th
 
 Tuning (control.yaml): Table 1 except H_2 = 80 (docs/equations.md, Table 1: H_2 = 200 limit-cycles
 against a 100 Hz valve; on the 3-RPS plant 100 still burst with the poorest model, control.yaml).
-ARCPI differs from ARC only by its starting point: the estimator's theta_0 and the rigid-body model
+ARCPI differs from ARC by its starting point: the estimator's theta_0 and the rigid-body model
 (M_e, gravity) come from identification; ARC starts from theta_hat(0) = [100, 20, 10] (Sec. 3.4) and
-knows only the empty board.
+knows only the empty board. By default ARCPI also adapts the carried load (``with_load``;
+docs/equations.md, "Load adaptation"), which estimation.yaml can extend to ARC.
 """
 from __future__ import annotations
 
@@ -61,8 +62,9 @@ import numpy as np
 from ..config.control import ControlConfig
 from ..config.platform import PlatformConfig
 from ..kinematics import KinematicsError, PlatformGeometry
-from .nominal import (H_P, P_AA, P_K, OnlineReferenceDynamics, ReferenceDynamics, RigidBodyModel,
-                      load_pressure_rate_terms)
+from ._reference_kernel import _inv3
+from .nominal import (H_P, P_AA, P_K, LoadRegressor, OnlineReferenceDynamics, ReferenceDynamics,
+                      RigidBodyModel, load_pressure_rate_terms)
 from .valve_model import invert_flow, pack_model
 
 # Gains vector layout.
@@ -80,6 +82,42 @@ def _project(value, rate, bound):
     if abs(value) >= bound and value * rate > 0.0:
         return 0.0
     return rate
+
+
+@numba.njit(cache=True)
+def with_load(ff, ff_dot, mass_inv, load_force, load_rate, load_mass, load, ff_out, ff_dot_out):
+    """The model terms with the load estimate added (docs/equations.md, "Load adaptation").
+
+    Parameters
+    ----------
+    ff, ff_dot : ndarray, shape (3,)
+        F_ff (N) and dF_ff/dt (N/s) of the model's load.
+    mass_inv : ndarray, shape (3, 3)
+        The model's M_e^-1 (1/kg).
+    load_force, load_rate : ndarray, shape (3, 4)
+        The load regressor Y(k) and its rate (N and N/s per unit of pi).
+    load_mass : ndarray, shape (4, 3, 3)
+        The mass matrix per unit of pi at home.
+    load : ndarray, shape (4,)
+        pi: [dm kg, dh_x, dh_y, dh_z kg m].
+    ff_out, ff_dot_out : ndarray, shape (3,)
+        Receive F_ff + Y pi and dF_ff/dt + Y' pi.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        (M_e + sum_j pi_j M_j)^-1 (1/kg).
+    """
+    corrected = _inv3(mass_inv)
+    for i in range(3):
+        f, r = ff[i], ff_dot[i]
+        for j in range(load.shape[0]):
+            f += load_force[i, j] * load[j]
+            r += load_rate[i, j] * load[j]
+            for c in range(3):
+                corrected[i, c] += load[j] * load_mass[j, i, c]
+        ff_out[i], ff_dot_out[i] = f, r
+    return _inv3(corrected)
 
 
 @numba.njit(cache=True)
@@ -226,12 +264,19 @@ class ReferenceModelCache:
         The posture-dependent model (True) or the paper's constant diagonal M_e (False).
     feedback_body : RigidBodyModel, optional
         The body whose mass matrix is the feedback gain; default ``body``.
+    load_inertia_per_mass : array_like, shape (3,), optional
+        The load adaptation's inertia per kg (m^2); None: no load regressor (the load is not
+        adapted).
     """
 
     def __init__(self, platform: PlatformConfig, geometry: PlatformGeometry, body: RigidBodyModel,
-                 rigid_body: bool, feedback_body: RigidBodyModel | None = None):
+                 rigid_body: bool, feedback_body: RigidBodyModel | None = None,
+                 load_inertia_per_mass=None):
         self.platform, self.geometry, self.body, self.rigid_body = platform, geometry, body, rigid_body
         self.feedback_body = feedback_body
+        self.load_inertia_per_mass = load_inertia_per_mass if rigid_body else None
+        self._load_source = None
+        self._load: LoadRegressor | None = None
         self._source = None
         self.dynamics: ReferenceDynamics | None = None
         self._online: OnlineReferenceDynamics | None = None
@@ -283,6 +328,29 @@ class ReferenceModelCache:
             self._source = source
         return self.dynamics
 
+    def load_regressor(self, source) -> LoadRegressor | None:
+        """The load regressor along ``source`` (built on first use), or None when this model does
+        not adapt the load (the paper's model, or a controller estimation.yaml ``load_adaptation``
+        leaves out).
+
+        Parameters
+        ----------
+        source : JointTrajectory
+            The trajectory.
+
+        Returns
+        -------
+        LoadRegressor or None
+            The leg forces per unit of load deviation along it.
+        """
+        if self.load_inertia_per_mass is None:
+            return None
+        if source is not self._load_source:
+            self._load = LoadRegressor(self.geometry, self.platform.simulation.gravity, source,
+                                       self.load_inertia_per_mass)
+            self._load_source = source
+        return self._load
+
     def prepare(self, trajectory) -> ReferenceDynamics:
         """Build the model along ``trajectory`` now, before the 1 kHz loop needs it.
 
@@ -296,6 +364,7 @@ class ReferenceModelCache:
         ReferenceDynamics
             The model along it.
         """
+        self.load_regressor(trajectory)
         return self.for_trajectory(trajectory)
 
     @property
@@ -421,21 +490,26 @@ class ArcController:
         The rigid-body model the controller believes in; default the empty board.
     rigid_body : bool
         The posture-dependent model (True) or the paper's constant diagonal M_e (False).
+    load_inertia_per_mass : array_like, shape (3,), optional
+        The load adaptation's inertia per kg (estimation.yaml ``load_adaptation``); None: the
+        controller takes no load estimate (the paper's ARC).
     """
 
     name = "ARC"
 
     def __init__(self, control_cfg: ControlConfig, platform_cfg: PlatformConfig,
                  geometry: PlatformGeometry, body: RigidBodyModel | None = None,
-                 rigid_body: bool = True):
+                 rigid_body: bool = True, load_inertia_per_mass=None):
         self.cfg = control_cfg.arc
         self.platform = platform_cfg
         self.model = pack_model(platform_cfg, control_cfg.valve_map)
         self.gains = _gains(self.cfg)
         body = body if body is not None else RigidBodyModel.board_only(platform_cfg)
         self.reference_model = ReferenceModelCache(platform_cfg, geometry, body, rigid_body,
-                                                   feedback_body_for(control_cfg, platform_cfg))
+                                                   feedback_body_for(control_cfg, platform_cfg),
+                                                   load_inertia_per_mass)
         self.state = np.zeros(15)
+        self._ff, self._ff_dot = np.zeros(3), np.zeros(3)
         self.u = np.full(3, platform_cfg.valve.null_voltage)
         self.terms = np.zeros((len(TERM_NAMES), 3))
         self._bumpless = False
@@ -468,7 +542,8 @@ class ArcController:
         self.u[:] = self.platform.valve.null_voltage
         self._bumpless = bool(bumpless)
 
-    def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float) -> np.ndarray:
+    def step(self, measurement, xdot_hat, ref, theta_a, theta_b, dt: float,
+             load=None) -> np.ndarray:
         """Valve voltages (3,) for measurement(k), the reference ``ref`` and the estimate of step
         k-1. ``ref`` is the plan's desired(k) or any other reference, e.g. the rejoin blend after a
         hold (supervisor.RejoinReference): F_ff, its rate and M_e are then evaluated for ``ref``
@@ -489,6 +564,10 @@ class ArcController:
             The estimate of theta_b (bar/s).
         dt : float
             Control period (s).
+        load : ndarray, shape (4,), optional
+            The load estimate pi (rps3.estimation.LoadEstimator); applied through the plan's load
+            regressor at ``ref.index`` (a blend off the plan lasts tens of ms; the load does not
+            change in that time).
 
         Returns
         -------
@@ -496,11 +575,14 @@ class ArcController:
             Valve voltages (V), within the rails (a view of the controller's buffer).
         """
         ff, ff_dot, mass, mass_inv = self.reference_model.feedforward(ref)
+        source = ref.source
+        if load is not None and source is not None and 0 <= ref.index < len(source):
+            ff, ff_dot, mass_inv = self._with_load(source, ref.index, ff, ff_dot, mass_inv, load)
         return self._step(measurement, xdot_hat, ref.position, ref.velocity, ref.acceleration,
                           ff, ff_dot, mass, mass_inv, theta_a, theta_b, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a, theta_b,
-                dt: float) -> np.ndarray:
+                dt: float, load=None) -> np.ndarray:
         """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop).
 
         Parameters
@@ -519,6 +601,8 @@ class ArcController:
             The estimate of theta_b (bar/s).
         dt : float
             Control period (s).
+        load : ndarray, shape (4,), optional
+            The load estimate pi (rps3.estimation.LoadEstimator), None: the model's load.
 
         Returns
         -------
@@ -526,9 +610,20 @@ class ArcController:
             Valve voltages (V), within the rails.
         """
         dyn = self.reference_model.for_trajectory(trajectory)
+        ff, ff_dot, mass_inv = dyn.force[k], dyn.force_rate[k], dyn.mass_inverse[k]
+        if load is not None:
+            ff, ff_dot, mass_inv = self._with_load(trajectory, k, ff, ff_dot, mass_inv, load)
         return self._step(measurement, xdot_hat, trajectory.position[k], trajectory.velocity[k],
-                          trajectory.acceleration[k], dyn.force[k], dyn.force_rate[k],
-                          dyn.feedback_mass[k], dyn.mass_inverse[k], theta_a, theta_b, dt)
+                          trajectory.acceleration[k], ff, ff_dot, dyn.feedback_mass[k], mass_inv,
+                          theta_a, theta_b, dt)
+
+    def _with_load(self, trajectory, k, ff, ff_dot, mass_inv, load):
+        regressor = self.reference_model.load_regressor(trajectory)
+        if regressor is None:
+            return ff, ff_dot, mass_inv
+        inverse = with_load(ff, ff_dot, mass_inv, regressor.force[k], regressor.force_rate[k],
+                            regressor.home_mass, np.asarray(load, float), self._ff, self._ff_dot)
+        return self._ff, self._ff_dot, inverse
 
     def _step(self, measurement, xdot_hat, xd, xd1, xd2, ff, ff_dot, mass, mass_inv, theta_a,
               theta_b, dt):

@@ -509,8 +509,6 @@ class ReferenceDynamics:
                  feedback_body: RigidBodyModel | None = None):
         from scipy.interpolate import CubicSpline
 
-        from ..trajectory import batch_twist_jacobian
-
         n = len(trajectory)
         t = trajectory.time
         home_mass, _, _ = joint_space_dynamics(geom, body, gravity, np.zeros(3), np.zeros(3),
@@ -531,11 +529,7 @@ class ReferenceDynamics:
                                                      np.zeros(3), np.zeros(3), rod_mass=rod_mass)
                 self.feedback_mass = np.broadcast_to(np.diag(np.diag(fb_home)), (n, 3, 3)).copy()
             return
-        grid = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
-        q_grid = trajectory.posture[grid]
-        twist = np.einsum("nij,nj->ni", batch_twist_jacobian(geom, q_grid),
-                          trajectory.posture_dot[grid])
-        twist_dot = CubicSpline(t[grid], twist, axis=0)(t[grid], 1)
+        grid, q_grid, twist_dot = _plan_grid(geom, trajectory, stride)
         masses, forces, statics = batch_joint_space_dynamics(
             geom, body, gravity, q_grid, trajectory.posture_dot[grid], twist_dot,
             rod_mass=rod_mass, rod_acceleration=trajectory.acceleration[grid])
@@ -557,6 +551,89 @@ class ReferenceDynamics:
     def equivalent_mass(self) -> np.ndarray:
         """The paper's M_e = diag(m_i) (the diagonal of M_e at home), kg: for the estimator."""
         return np.diag(self.home_mass).copy()
+
+
+def _plan_grid(geom: PlatformGeometry, trajectory, stride: int):
+    """The coarse grid the plan's model is evaluated on (every ``stride`` samples and the last):
+    (indices, postures (G, 3), twist rates (G, 6) from a spline of the twist along the grid)."""
+    from scipy.interpolate import CubicSpline
+
+    from ..trajectory import batch_twist_jacobian
+
+    n = len(trajectory)
+    grid = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
+    q_grid = trajectory.posture[grid]
+    twist = np.einsum("nij,nj->ni", batch_twist_jacobian(geom, q_grid),
+                      trajectory.posture_dot[grid])
+    twist_dot = CubicSpline(trajectory.time[grid], twist, axis=0)(trajectory.time[grid], 1)
+    return grid, q_grid, twist_dot
+
+
+def load_basis(inertia_per_mass) -> tuple[RigidBodyModel, ...]:
+    """The four bodies whose dynamics are the columns of the load regressor.
+
+    A kilogram of load at O_B with ``inertia_per_mass`` about it, and a unit first moment along
+    x, y, z (kg m, no mass). The rigid-body dynamics are linear in (m, m c, I), so a load
+    deviation pi = [dm, dh_x, dh_y, dh_z] adds sum_j pi_j times column j.
+
+    Parameters
+    ----------
+    inertia_per_mass : array_like, shape (3,)
+        Diagonal inertia about O_B per kg of load (m^2).
+
+    Returns
+    -------
+    tuple of RigidBodyModel
+        The four basis bodies, in the order of pi.
+    """
+    unit_mass = RigidBodyModel(1.0, np.zeros(3), _inertia_vector(np.diag(inertia_per_mass)))
+    moments = tuple(RigidBodyModel(0.0, np.eye(3)[j], np.zeros(6)) for j in range(3))
+    return (unit_mass,) + moments
+
+
+class LoadRegressor:
+    """How the leg forces along one plan change with the carried load (docs/equations.md, "Load
+    adaptation").
+
+    For every sample k of a :class:`rps3.trajectory.JointTrajectory`: ``force[k]`` (3, 4), the leg
+    forces per unit of pi = [dm, dh_x, dh_y, dh_z] (inertia, velocity products, gravity: a load's
+    weight is most of what it asks of the legs, and its mass carries it at once where theta_3's
+    rate bound would take seconds per 10 N); ``force_rate[k]`` its time
+    derivative; and ``home_mass`` (4, 3, 3), the joint-space mass matrix per unit at home, for the
+    model acceleration (the tilts are a few degrees: the mass matrix's posture dependence is a
+    second-order correction to a correction). Splined from a coarse grid as
+    :class:`ReferenceDynamics`.
+
+    Parameters
+    ----------
+    geom : PlatformGeometry
+        Geometry of the platform.
+    gravity : float
+        |g| (m/s^2).
+    trajectory : JointTrajectory
+        The desired trajectory.
+    inertia_per_mass : array_like, shape (3,)
+        Diagonal inertia about O_B per kg of load (m^2).
+    stride : int
+        Samples between the evaluated grid points.
+    """
+
+    def __init__(self, geom: PlatformGeometry, gravity: float, trajectory, inertia_per_mass,
+                 stride: int = 20):
+        from scipy.interpolate import CubicSpline
+
+        t = trajectory.time
+        grid, q_grid, twist_dot = _plan_grid(geom, trajectory, stride)
+        zeros = np.zeros(3)
+        forces, home_mass = [], []
+        for body in load_basis(inertia_per_mass):
+            home_mass.append(joint_space_dynamics(geom, body, gravity, zeros, zeros, zeros)[0])
+            forces.append(batch_joint_space_dynamics(geom, body, gravity, q_grid,
+                                                     trajectory.posture_dot[grid], twist_dot)[1])
+        spline = CubicSpline(t[grid], np.stack(forces, axis=-1), axis=0)
+        self.force = np.ascontiguousarray(spline(t))
+        self.force_rate = np.ascontiguousarray(spline(t, 1))
+        self.home_mass = np.array(home_mass)
 
 
 @dataclass(frozen=True)

@@ -187,7 +187,8 @@ class SmcController:
         self.terms[:] = 0.0
         self.u[:] = self.platform.valve.null_voltage
 
-    def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3) -> np.ndarray:
+    def step(self, measurement, xdot_hat, ref, theta_a=None, theta_b=None, dt: float = 1e-3,
+             load=None) -> np.ndarray:
         """Valve voltages for measurement(k) and the reference ``ref``: the plan's desired(k) or
         any other (the rejoin blend), whose model terms are then evaluated for ``ref`` itself
         (arc.ReferenceModelCache.feedforward).
@@ -200,7 +201,7 @@ class SmcController:
             Estimated rod velocities (m/s).
         ref : JointReference
             desired(k) of the plan, or another reference (the rejoin blend).
-        theta_a, theta_b : optional
+        theta_a, theta_b, load : optional
             Ignored (the interface is ARC's).
         dt : float
             Control period (s).
@@ -215,7 +216,7 @@ class SmcController:
                           ff, ff_dot, mass, mass_inv, dt)
 
     def step_at(self, measurement, xdot_hat, trajectory, k: int, theta_a=None, theta_b=None,
-                dt: float = 1e-3) -> np.ndarray:
+                dt: float = 1e-3, load=None) -> np.ndarray:
         """:meth:`step` with desired(k) read from ``trajectory`` directly (the in-process loop).
 
         Parameters
@@ -228,7 +229,7 @@ class SmcController:
             The plan.
         k : int
             Sample index in ``trajectory``.
-        theta_a, theta_b : optional
+        theta_a, theta_b, load : optional
             Ignored (the interface is ARC's).
         dt : float
             Control period (s).
