@@ -135,3 +135,4 @@ def test_arc_told_nothing_learns_the_seat_load_and_tracks_with_it():
     rms = {who: np.sqrt(np.mean((r.posture - r.posture_desired)[window] ** 2, axis=0))
            for who, r in runs.items()}
     assert np.all(rms["both"][:2] < rms["none"][:2] / 3.0), rms
+
