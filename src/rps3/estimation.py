@@ -415,6 +415,15 @@ def covariance_step(psi, phi, psi_phi, norm, fading, dt, inv_sqrt_bound):
     for a in range(n):
         for b in range(n):
             psi[a, b] -= shrink * psi_phi[a] * psi_phi[b]
+    return _symmetrised_fading(psi, fading, dt, inv_sqrt_bound)
+
+
+@njit(cache=True)
+def _symmetrised_fading(psi, fading, dt, inv_sqrt_bound):
+    """Eq. (20)'s fading part after its information part, in place: Psi made exactly symmetric,
+    then multiplied by (1 + alpha dt) unless that would leave Psi <= diag(rho_M). Returns whether
+    the bound suppressed the fading."""
+    n = psi.shape[0]
     for a in range(n):
         for b in range(a + 1, n):
             mean = 0.5 * (psi[a, b] + psi[b, a])
@@ -942,14 +951,7 @@ def load_rls_step(pi, psi, phi, eps, dt, fading, normalisation, sign, inv_sqrt_b
             for a in range(n):
                 for b in range(n):
                     psi[a, b] -= shrink * psi_phi[a] * psi_phi[b]
-        for a in range(n):
-            for b in range(a + 1, n):
-                mean = 0.5 * (psi[a, b] + psi[b, a])
-                psi[a, b] = mean
-                psi[b, a] = mean
-        grown = psi * (1.0 + fading * dt)
-        if scaled_max_eigenvalue(grown, inv_sqrt_bound) <= 1.0:
-            psi[:, :] = grown
+        _symmetrised_fading(psi, fading, dt, inv_sqrt_bound)
     return saturating, projecting
 
 
