@@ -58,6 +58,42 @@ def test_a_value_outside_the_range_is_refused_naming_the_field():
         load_graph_config(overrides={"recorder_middleware_niceness": 25})
 
 
+RECEIVERS = r"""
+import os, rclpy
+from rps3.scheduling import real_time_receive_threads
+rclpy.init()
+node = rclpy.create_node("receivers")
+report = real_time_receive_threads(45)
+for tid in sorted(os.listdir("/proc/self/task")):
+    name = open(f"/proc/self/task/{tid}/comm").read().strip()
+    print(name, os.sched_getscheduler(int(tid)) == os.SCHED_FIFO, os.sched_getparam(int(tid)).sched_priority)
+print("report", repr(report))
+"""
+
+
+def test_only_the_middleware_receive_threads_go_under_fifo():
+    """The controller's and the plant's message delivery (docs/real-time.md, "Priorities"): every
+    Fast DDS receive thread of the process runs under SCHED_FIFO at the given priority, and no
+    other thread does (the main thread, the middleware's event and watchdog threads stay
+    time-shared: FIFO threads that spin in a wait starve a 2-core machine)."""
+    pytest.importorskip("rclpy")
+    from rps3.scheduling import RECEIVE_THREAD, real_time_receive_threads
+    out = subprocess.run([sys.executable, "-c", RECEIVERS], capture_output=True, text=True, check=True,
+                         env={**__import__("os").environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}).stdout
+    *threads, report = out.strip().splitlines()
+    if "refused" in report:
+        pytest.skip(f"SCHED_FIFO needs CAP_SYS_NICE here: {report}")
+    assert report == "report ''"
+    threads = [line.rsplit(" ", 2) for line in threads]
+    receivers = [(fifo, prio) for name, fifo, prio in threads if RECEIVE_THREAD.fullmatch(name)]
+    assert receivers and all(r == ("True", "45") for r in receivers), threads
+    assert all(fifo == "False" for name, fifo, _ in threads if not RECEIVE_THREAD.fullmatch(name)), threads
+    assert {name for name, _, _ in threads} & {"dds.shm.wdog", "dds.ev.0"}, threads
+    for bad in (0, 100, 1.5, True):
+        with pytest.raises(ValueError, match="priority"):
+            real_time_receive_threads(bad)
+
+
 def test_the_packaged_graph_config_orders_the_critical_chain_first():
     nice = load_graph_config().niceness
     assert nice.plant <= nice.controller < nice.estimator <= nice.recorder <= nice.sequencer

@@ -73,7 +73,7 @@ DESIRED_PER_STEP = 5
 
 class ControllerNode(EpisodeNode):
     def __init__(self):
-        super().__init__(c.CONTROLLER_NODE.node_name, callback_priority=40)
+        super().__init__(c.CONTROLLER_NODE.node_name, callback_priority=40, receive_priority=45)
         self.desired: dict[int, dict] = {}
         self.estimates: dict[int, tuple] = {}
         self.core: ControllerStep | None = None

@@ -101,7 +101,12 @@ class PlantNode(ros.GraphNode):
             "rest of the process). The thread sleeps every period, so it cannot starve a core; at "
             "nice -10 alone it still lost a fifth of its deadlines to other processes on 2 busy cores",
             0, 99, integer=True))
+        self.declare_parameter("receive_priority", 45, ros.describe(
+            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of this process's middleware "
+            "receive threads, which deliver the commands the loop takes at each deadline "
+            "(rps3.scheduling.real_time_receive_threads)", 0, 99, integer=True))
         self.loop_priority = self.get_parameter("loop_priority").value
+        self.receive_priority = self.get_parameter("receive_priority").value
         self.expected = self.get_parameter("expected_subscribers").value
         self.timing_log = self.get_parameter("timing_log").value
         self.clock_every = self.get_parameter("clock_every").value
@@ -563,12 +568,13 @@ class PlantNode(ros.GraphNode):
             self.start_idle(episode.end_ns + period)
 
     def real_time_priority(self) -> None:
-        if self.loop_priority:
-            from rps3.scheduling import real_time_thread
-            refused = real_time_thread(self.loop_priority)
+        from rps3.scheduling import real_time_receive_threads, real_time_thread
+        for parameter, priority, apply in (("loop_priority", self.loop_priority, real_time_thread),
+                                           ("receive_priority", self.receive_priority,
+                                            real_time_receive_threads)):
+            refused = apply(priority) if priority else ""
             if refused:
-                self.log_throttled("warning", f"loop_priority {self.loop_priority}: {refused}; the "
-                                   f"loop stays time-shared", 60.0)
+                self.log_throttled("warning", f"{parameter} {priority}: {refused}; time-shared", 60.0)
 
     def start_idle(self, from_ns: int) -> None:
         self.idle_until = None

@@ -12,13 +12,15 @@ SCHED_FIFO, what ros2_control uses for its control thread, is not for whole proc
 two nodes of this graph (controller, estimator) spun at full CPU in the middleware's waits (their
 time-shared helper threads never ran), which starves a 2-core machine. Nice values keep the
 ordering without that failure mode; :func:`real_time_thread` puts single threads that sleep every
-period (the plant's loop, the controller's callbacks) under FIFO.
+period (the plant's loop, the controller's callbacks) under FIFO, and
+:func:`real_time_receive_threads` the middleware threads that hand those threads their messages.
 
 No ROS here; the nodes call :func:`apply_niceness` once their middleware threads exist.
 """
 from __future__ import annotations
 
 import os
+import re
 
 NICE_MIN, NICE_MAX = -20, 19
 
@@ -93,3 +95,33 @@ def real_time_thread(priority: int) -> str:
         return f"refused by the OS ({getattr(exc, 'strerror', None) or exc})"
     return ""
 
+
+
+# Fast DDS's receive threads, one per transport port: each moves an arriving message from the port
+# (shared memory, or UDP on loopback) into its reader's history, then sleeps on the port again.
+RECEIVE_THREAD = re.compile(r"dds\.(shm|udp)\.\d+")
+
+
+def real_time_receive_threads(priority: int) -> str:
+    """Put this process's middleware receive threads (:data:`RECEIVE_THREAD`, which exist once the
+    node does) under SCHED_FIFO at ``priority`` (1-99). A FIFO callback thread is only as prompt as
+    the time-shared thread that delivers its message: at nice -10 on two busy cores the controller's
+    shared-memory receive thread went without the CPU for 20-100 ms at a time, and its samples
+    reached the controller that late, in order (docs/real-time.md, "Priorities"). The receive
+    threads block on their port between messages, so they cannot starve a core. Returns '' or why
+    the OS refused."""
+    if isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99:
+        raise ValueError(f"priority = {priority!r}: must be an integer in 1..99")
+    found = 0
+    for tid in _threads():
+        try:
+            with open(f"/proc/self/task/{tid}/comm") as f:
+                if not RECEIVE_THREAD.fullmatch(f.read().strip()):
+                    continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            found += 1
+        except (ProcessLookupError, FileNotFoundError):      # a thread that ended meanwhile
+            pass
+        except (OSError, AttributeError) as exc:
+            return f"refused by the OS ({getattr(exc, 'strerror', None) or exc})"
+    return "" if found else "no middleware receive thread found (not Fast DDS?)"
