@@ -614,15 +614,23 @@ class PlantNode(ros.GraphNode):
                 stamp += period
 
     def step_missed_samples(self, deadline: int, episode: c.Episode) -> int:
-        """Step every sample whose deadline passed a period ago or more, or whose stamp the idle
-        stream already published (a late take), unpublished (caller holds the lock); the deadline
-        of the sample to publish now."""
-        while ((time.monotonic_ns() - deadline >= c.CONTROL_PERIOD_NS
-                or episode.stamp_ns(self.k) <= self.idle_last_stamp) and self.k < episode.samples - 2):
+        """Step, unpublished, every sample whose deadline had passed a period ago or more when the
+        loop got here, or whose stamp the idle stream already published (a late take); the caller
+        holds the lock. Returns the deadline of the sample to publish now.
+
+        Deadlines that pass while it steps are not chased: the host here slows a core tenfold
+        for 10-20 ms at a time (one period of the physics then costs about 1 ms, docs/real-time.md,
+        "Host stalls"), and a loop that caught up before publishing again went 20-30 ms without a
+        sample, past every watchdog; stepping what was due and publishing keeps the samples coming,
+        a few ms behind their deadlines, until the core is back."""
+        due = (time.monotonic_ns() - deadline) // c.CONTROL_PERIOD_NS
+        while ((due > 0 or episode.stamp_ns(self.k) <= self.idle_last_stamp)
+               and self.k < episode.samples - 2):
             self.step_plant()
             self.k += 1
             self.timing["missed"] += 1
             deadline += c.CONTROL_PERIOD_NS
+            due -= 1
         return deadline
 
     def close(self) -> None:
