@@ -7,6 +7,12 @@ flows, friction and rigid body all work as they do under a controller. Two figur
 
 * ``kernel``: the numba RK4 integration alone (10 substeps, 3 cylinders + rigid body);
 * ``Plant.step``: what a node pays per control period (input check, kernel, sensors, Measurement).
+
+Then the same step paced at 1 kHz (a sleep to each absolute deadline, as the real-time plant loop
+runs it): its CPU on a core that idles between periods, and how often the host slows that core
+(steps over SLOW_US of CPU, and the longest run of consecutive ones). Back to back those are
+absent; paced, this VM slows a core about tenfold for 10-20 ms at a time (docs/real-time.md,
+"Host stalls"), a floor no code of the loop can remove.
 """
 from __future__ import annotations
 
@@ -18,6 +24,7 @@ import numpy as np
 
 TARGET_US = 50.0      # issue 2: 20x real time
 LIMIT_US = 200.0      # above this the 1 kHz graph cannot run in real time
+SLOW_US = 500.0       # a paced step this costly took half the period: the host slowed the core
 
 
 def register(subparsers) -> None:
@@ -28,6 +35,8 @@ def register(subparsers) -> None:
     parser.add_argument("--duration", type=float, default=40.0,
                         help="simulated seconds for the real-time factor (default 40)")
     parser.add_argument("--load", default="50kg", help="seat load (default 50kg)")
+    parser.add_argument("--paced-seconds", type=float, default=10.0,
+                        help="seconds of steps paced at 1 kHz (default 10; 0 = skip)")
     parser.set_defaults(func=run)
 
 
@@ -97,4 +106,32 @@ def run(args) -> int:
     print(f"{simulated:.0f} s simulation with the command sines computed in Python: "
           f"CPU {cpu:.2f} s -> real-time factor {simulated / cpu:.1f}x (CPU), "
           f"{simulated / wall:.1f}x (wall)")
+    if args.paced_seconds > 0:
+        paced = _paced_steps(plant, null, int(args.paced_seconds * 1000))
+        slow = paced > SLOW_US
+        runs = np.diff(np.flatnonzero(np.diff(np.concatenate([[0], slow.astype(int), [0]]))))[::2]
+        print(f"paced at 1 kHz (a sleep to each deadline) over {paced.size} steps: CPU median "
+              f"{np.median(paced):.1f} us, 99th percentile {np.percentile(paced, 99):.1f} us; "
+              f"{int(slow.sum())} steps over {SLOW_US:.0f} us ({100 * slow.mean():.2f} %), the "
+              f"longest run of them {int(runs.max()) if runs.size else 0} consecutive steps")
     return 0
+
+
+def _paced_steps(plant, null: np.ndarray, steps: int) -> np.ndarray:
+    """CPU us of each of ``steps`` plant steps taken at 1 kHz, each after a sleep to its deadline."""
+    plant.reset()
+    out = np.empty(steps)
+    period = 1_000_000
+    deadline = time.monotonic_ns() + period
+    for k in range(steps):
+        now = time.monotonic_ns()
+        if now < deadline:
+            time.sleep((deadline - now) * 1e-9)
+        deadline += period
+        u = _command(null, plant.time)
+        t0 = time.thread_time_ns()
+        plant.step(u)
+        out[k] = (time.thread_time_ns() - t0) / 1e3
+        if abs(plant.ground_truth().posture[2]) > 0.06 and k % 1000 == 0:
+            plant.reset()
+    return out
