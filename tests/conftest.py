@@ -15,3 +15,17 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="rps3-test-roslog-"
 # a node started without command_key_file makes its key under ROS_HOME (rps3.authentication):
 # the tests' keys stay out of the user's ~/.ros
 os.environ.setdefault("ROS_HOME", tempfile.mkdtemp(prefix="rps3-test-roshome-"))
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _test_process_stays_time_shared():
+    """A test that leaves the test process's main thread under SCHED_FIFO (a real-time loop run
+    in process) would hand it to every process later tests start, each then real time whatever
+    its node asks: such a test fails, and the thread goes back to time sharing."""
+    yield
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        pytest.fail("the test left the test process's main thread under a real-time scheduling policy")

@@ -1,6 +1,7 @@
 """The real-time plant node's loop on the wall clock, in process (no graph): each sample is
 published at its stamp, so that a controller, which answers only samples younger than the command
 timeout, can answer it."""
+import threading
 import time
 from dataclasses import replace
 
@@ -14,6 +15,15 @@ from rps3_msgs_py import cdr, contract as c  # noqa: E402
 from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
 
 SECONDS = 1.0
+
+
+def _on_a_thread_of_its_own(loop) -> None:
+    """Run the loop as the node does, on a thread of its own: it puts its thread under SCHED_FIFO,
+    and the test process's main thread under it would hand that to every process a later test
+    starts."""
+    thread = threading.Thread(target=loop)
+    thread.start()
+    thread.join()
 LATE_MS = 200
 
 
@@ -37,7 +47,7 @@ def _run_plant(late_ms: int):
         deliver(String(data=planned.to_json()))       # the plant built and warmed up, then:
         start_ns = (time.time_ns() // c.CONTROL_PERIOD_NS - late_ms) * c.CONTROL_PERIOD_NS
         node.episode = episode = replace(planned, start_ns=start_ns)
-        node.real_time_loop()
+        _on_a_thread_of_its_own(node.real_time_loop)
         node.close()                                  # the idle stream it went back to, stopped
         node.destroy_node()
     finally:
@@ -90,7 +100,7 @@ def test_the_plant_publishes_from_start_up_and_hands_over_to_each_episode():
         deliver = next(s for s in node.subscriptions
                        if s.topic_name == node.resolve_topic_name(c.EPISODE.name)).callback
         deliver(String(data=episode.to_json()))
-        node.real_time_loop()                        # the episode, then the idle stream again
+        _on_a_thread_of_its_own(node.real_time_loop)     # the episode, then the idle stream again
         time.sleep(0.3)
         after = [s for s in sent if s[1] > episode.end_ns]
         node.close()
