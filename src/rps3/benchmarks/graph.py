@@ -7,10 +7,11 @@ cycle the plant could not even publish counts as missed), CPU per node, and the 
 recorder lost. In the same run, a bare 1 kHz Python loop (same absolute-deadline sleep and the
 same nice value as the plant, no ROS) in its own process gives the floor this machine allows: the share of its cycles
 that woke within 1 ms of their deadline. Then the real-time messaging floor
-(rps3.benchmarks.messaging_floor.real_time_floor): the same loop publishing the contract's
-measurement to a controller process that answers at once, with the graph's other readers
-beside, against a bare loop of its own run: what separate Python processes can do before any
-node computes anything.
+(rps3.benchmarks.messaging_floor.real_time_floor): a process per node that takes and sends that
+node's messages the way the node does and computes nothing, against a bare loop of its own run:
+what separate Python processes can do before any node computes anything. Each node's CPU per
+sample is printed beside its floor's and its core computation in process, with its target (floor
++ 2 x core).
 
 Lockstep (the full graph with recorder): real-time factor (simulated s per wall s while running)
 and whether the tracking tables equal the in-process runner's (rps3.experiment) for the same seed;
@@ -76,7 +77,8 @@ def cpu_per_sample(marks, episode: int = 0) -> tuple[dict[str, tuple[float, floa
     return per, samples
 
 
-def print_cpu_per_sample(marks, real_time: bool, episode: int = 0, core: dict | None = None) -> float | None:
+def print_cpu_per_sample(marks, real_time: bool, episode: int = 0, core: dict | None = None,
+                         floor: dict | None = None) -> tuple[float | None, dict]:
     """The CPU budget: what every node costs per sample and what the machine's cores allow at that
     cost whatever the scheduling: lockstep, a real-time factor of at most cores x 1 ms / total CPU
     per sample; real time (one sample per wall ms), the share of the cores the graph needs (returned).
@@ -94,15 +96,28 @@ def print_cpu_per_sample(marks, real_time: bool, episode: int = 0, core: dict | 
     if core:
         print("    their core computation in process (rps3.loop steps): "
               + ", ".join(f"{label} {us:.0f}" for label, us in core.items()))
+    ratios = {}
+    if floor:
+        print("    against each node's floor (a process taking and sending its messages the same way, "
+              "computing nothing) and its target (floor + 2 x core):")
+        for label in (label for label in per if label in floor):
+            spent, least, computed = sum(per[label]), sum(floor[label]), (core or {}).get(label, 0.0)
+            ratios[label] = spent / (least + 2 * computed)
+            print(f"      {label:10s} {spent:5.0f} us: floor {floor[label][0]:.0f}+{floor[label][1]:.0f}, core "
+                  f"{computed:.0f}, above the floor {spent - least:5.0f}; {ratios[label]:.2f} x its target "
+                  f"{least + 2 * computed:.0f}")
+        least = sum(sum(v) for v in floor.values())
+        print(f"    the floor's graph {least:.0f} us per sample: {100 * least / (cores * 1000.0):.0f} % of {cores} cores")
     if real_time:
         print(f"    all nodes {total:.0f} us per sample: {100 * total / (cores * 1000.0):.0f} % of "
               f"{cores} cores at 1 kHz")
-        return total / (cores * 1000.0)
+        return total / (cores * 1000.0), ratios
     else:
         busiest = max(per, key=lambda label: per[label][0])
         print(f"    all nodes {total:.0f} us per sample: {cores} cores allow at most "
               f"{cores * 1000.0 / total:.2f} x real time, and one process's main thread (one core; "
               f"{busiest} {per[busiest][0]:.0f} us) at most {1000.0 / per[busiest][0]:.2f} x")
+        return None, ratios
 
 
 def core_costs(repeats: int = 2000) -> dict:
@@ -171,8 +186,12 @@ def main(args) -> int:
                     f"same run {_spread(to_bare)}")
             if floors:
                 line += f"; / messaging floor {_spread([s / fl for s, fl in zip(share, floors)])}"
-            line += f"; CPU {_spread([f['cpu_share'] for f in runs], 100, '% of 2 cores')}"
+            line += f"; CPU {_spread([f['cpu_share'] for f in runs if f['cpu_share']], 100, '% of 2 cores')}"
             print(line)
+            ratios = [f["node_ratios"] for f in runs if f.get("node_ratios")]
+            if ratios:
+                print("    each node's CPU / its target (floor + 2 x core): " + ", ".join(
+                    f"{label} {_spread([r[label] for r in ratios if label in r])}" for label in ratios[0]))
     if args.skip != "lockstep":
         for layout in args.layouts:
             lockstep(args, layout, root / layout, log, reference=layout == args.layouts[0])
@@ -248,16 +267,18 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
         from .messaging_floor import real_time_floor
         floor = real_time_floor(seconds=seconds)
         figures["floor"] = floor["round_trip_share"]
+        args.floor_cpu = floor["cpu_per_sample"]
         print(f"  messaging floor: {100 * floor['round_trip_share']:6.2f} % of {floor['cycles']} cycles answered within "
-              f"1 ms by a controller process that computes nothing ({floor['passive_readers']} passive reader "
-              f"processes; round trip p50 {floor['round_trip_p50_us']:.0f} us, p99 {floor['round_trip_p99_us']:.0f} us), "
+              f"1 ms by a controller process that computes nothing, beside a process per node doing that node's "
+              f"messaging (round trip p50 {floor['round_trip_p50_us']:.0f} us, p99 {floor['round_trip_p99_us']:.0f} us), "
               f"bare loop {100 * floor['bare_loop_share']:.2f} % in the same run: misses "
               f"{100 * (floor['bare_loop_share'] - floor['round_trip_share']):.2f} % beyond it before any node's work")
     wall = outcome["wall_seconds"]
     print("  CPU per node (s of CPU per s of run, startup included): "
           + ", ".join(f"{n} {v / wall:.2f}" for n, v in outcome["cpu_seconds"].items()))
-    figures["cpu_share"] = print_cpu_per_sample(outcome["cpu_marks"], real_time=True,
-                                                core=getattr(args, "core", None))
+    figures["cpu_share"], figures["node_ratios"] = print_cpu_per_sample(
+        outcome["cpu_marks"], real_time=True, core=getattr(args, "core", None),
+        floor=getattr(args, "floor_cpu", None) if layout == "separate" else None)
     print(f"  recorder lost: {lost_states} joint_states samples the plant published, "
           f"{lost_commands} commands the plant received (target 0)")
     return figures
