@@ -232,6 +232,9 @@ class ControllerNode(EpisodeNode):
         episode, core = self.episode, self.core
         if core is None:
             return
+        lockstep = self.clock_mode == "lockstep"
+        if not lockstep and self.rods.keys().isdisjoint(self.pressures):
+            return          # real time: no complete measurement (the other half is on its way)
         if self.polled and not self.deferring:
             self.deferring = True
             try:
@@ -240,7 +243,6 @@ class ControllerNode(EpisodeNode):
                         handler(raw)
             finally:
                 self.deferring = False
-        lockstep = self.clock_mode == "lockstep"
         if lockstep and not self.joined and not self.join(episode):
             return
         while self.k < episode.samples:
@@ -467,13 +469,16 @@ class ControllerNode(EpisodeNode):
         return out
 
     def matches_plan(self, want: dict) -> bool:
+        """desired(k) as the trajectory node sent it is this controller's plan at sample k."""
         k = want["time_from_start_ns"] // c.CONTROL_PERIOD_NS
-        traj = self.trajectory
-        if k != self.k or not (np.array_equal(want["position"], traj.position[k])
-                               and np.array_equal(want["velocity"], traj.velocity[k])):
-            self.reject(ValueError(f"desired at sample {self.k} differs from the controller's plan"))
-            return False
-        return True
+        if k == self.k:
+            position, velocity = want["position"], want["velocity"]
+            plan_position, plan_velocity = self.trajectory.position[k], self.trajectory.velocity[k]
+            if (position.shape == plan_position.shape and velocity.shape == plan_velocity.shape
+                    and (position == plan_position).all() and (velocity == plan_velocity).all()):
+                return True
+        self.reject(ValueError(f"desired at sample {self.k} differs from the controller's plan"))
+        return False
 
 
 def main(args=None) -> int:
