@@ -181,12 +181,15 @@ def _strings(texts) -> bytes:
     return bytes(out)
 
 
+_ZEROS = tuple(bytes(n) for n in range(8))
+
+
 def _append_doubles(out: bytearray, values) -> None:
-    out += _padding(len(out), 4)
+    out += _ZEROS[-(len(out) - 4) % 4]
     n = len(values)
     out += _U32.pack(n)
     if n:
-        out += _padding(len(out), 8)
+        out += _ZEROS[-(len(out) - 4) % 8]
         out += np.ascontiguousarray(values, dtype="<f8").tobytes()
 
 

@@ -133,7 +133,10 @@ _GROUND_TRUTH_ATTRIBUTES = _whole_attributes(c.GROUND_TRUTH_FIELDS)
 
 def ground_truth_vector(truth) -> np.ndarray:
     """A GroundTruth-like object (attributes) -> the ``position`` vector of ground_truth."""
-    out = np.concatenate([np.ravel(getattr(truth, attr)) for attr in _GROUND_TRUTH_ATTRIBUTES])
+    parts = [getattr(truth, attr) for attr in _GROUND_TRUTH_ATTRIBUTES]
+    # the plant publishes this every period: np.ravel only where a part is not a flat array
+    out = np.concatenate([part if type(part) is np.ndarray and part.ndim == 1 else np.ravel(part)
+                          for part in parts])
     if out.size != len(c.GROUND_TRUTH_FIELDS):
         raise ValueError(f"ground truth: {out.size} values for {len(c.GROUND_TRUTH_FIELDS)} fields "
                          "(an attribute has the wrong length)")
