@@ -168,3 +168,12 @@ def test_cdr_encoders_write_what_rclpy_reads_as_the_filled_message():
         raw = ros.encode_desired(ros.desired_encoder(), stamp, k, traj.reference(k))
         assert deserialize_message(raw, JointTrajectory) == ros.fill_desired(ros.desired_message(), stamp, k,
                                                                               traj.reference(k))
+    # a whole plan encoded at once is, sample by sample, the single encoder's bytes; an episode
+    # longer than its plan holds the plan's last sample, as JointTrajectory.reference clamps
+    for start in (0, stamp // c.CONTROL_PERIOD_NS * c.CONTROL_PERIOD_NS):
+        episode = c.Episode(0, "tracking", "ARC", "50kg", 0, traj.time.size + 50, start)
+        plan = ros.encode_plan(ros.desired_encoder(), episode, traj)
+        assert plan.shape[0] == episode.samples
+        for k in range(episode.samples):
+            assert plan[k].tobytes() == ros.encode_desired(ros.desired_encoder(), episode.stamp_ns(k), k,
+                                                           traj.reference(k)), k

@@ -72,6 +72,7 @@ class TrajectoryNode(ros.GraphNode):
             raise
         self.plan_health = plan_health(self.trajectory, self.settings)
         self.episode = episode
+        self.encoded = ros.encode_plan(self.encoder, episode, self.trajectory)
         # (Re)started mid-episode in lockstep: the plant's latched status may have come before the
         # episode (and, with the loop stalled for want of desired samples, no other will follow),
         # so the window starts where the plant stands, not at sample 0.
@@ -100,9 +101,7 @@ class TrajectoryNode(ros.GraphNode):
         episode = self.episode
         k = min(k, episode.samples - 1)
         while self.next_k <= k:
-            j = self.next_k
-            self.pub.publish(ros.encode_desired(self.encoder, episode.stamp_ns(j), j,
-                                                self.trajectory.reference(j)))
+            self.pub.publish(self.encoded[self.next_k].tobytes())
             self.next_k += 1
             self.published += 1
 

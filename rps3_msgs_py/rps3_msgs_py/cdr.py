@@ -245,3 +245,35 @@ class JointTrajectoryEncoder:
         out += _padding(len(out), 4)
         out += _STAMP.pack(*divmod(int(time_from_start_ns), 1_000_000_000))
         return bytes(out)
+
+    def encode_all(self, stamps_ns, positions, velocities, accelerations, effort,
+                   times_from_start_ns) -> np.ndarray:
+        """:meth:`encode` of N points at once: row i of the (N, message bytes) uint8 array is
+        ``encode(stamps_ns[i], positions[i], ..., times_from_start_ns[i])``. The four arrays are
+        (N, n) with one n: every message then has one layout, and the fields are written as
+        columns (the trajectory node encodes a whole plan at an episode's start, not a sample per
+        publish)."""
+        arrays = [np.ascontiguousarray(a, dtype="<f8") for a in (positions, velocities, accelerations, effort)]
+        rows, n = arrays[0].shape
+        if any(a.shape != (rows, n) for a in arrays):
+            raise ValueError(f"encode_all: positions, velocities, accelerations and effort must share "
+                             f"one shape (N, n); got {[a.shape for a in arrays]}")
+        template = np.frombuffer(self.encode(0, *(a[0] if rows else np.zeros(n) for a in arrays), 0), np.uint8)
+        out = np.tile(template, (rows, 1))
+
+        def put(offset: int, values: np.ndarray) -> None:
+            out[:, offset:offset + values.shape[1] * values.itemsize] = values.view(np.uint8).reshape(rows, -1)
+
+        def stamps(offset: int, ns) -> None:
+            sec, nsec = np.divmod(np.asarray(ns, dtype=np.int64), 1_000_000_000)
+            put(offset, np.stack([sec.astype("<i4"), nsec.astype("<u4").view("<i4")], axis=1))
+        stamps(4, stamps_ns)
+        length = 12 + len(self._prefix)            # after the header, the stamp and the prefix
+        for values in arrays:                       # as _append_doubles lays them out
+            length += -(length - 4) % 4 + 4
+            length += -(length - 4) % 8
+            put(length, values)
+            length += 8 * n
+        length += -(length - 4) % 4
+        stamps(length, times_from_start_ns)
+        return out

@@ -76,6 +76,20 @@ def estimate_payload(theta, theta_b, load=None) -> np.ndarray:
                            np.zeros(len(c.LOAD_NAMES)) if load is None else np.ravel(load)])
 
 
+def encode_plan(encoder: cdr.JointTrajectoryEncoder, episode: c.Episode, trajectory) -> np.ndarray:
+    """desired(k) of every sample of ``episode`` from its plan (a rps3.trajectory.JointTrajectory,
+    clamped to its ends as JointTrajectory.reference is), row k of a (samples, bytes) uint8 array:
+    what :func:`encode_desired` gives for each sample, encoded at once."""
+    k = np.arange(episode.samples)
+    row = np.clip(k, 0, trajectory.time.size - 1)
+    t = trajectory
+    return encoder.encode_all(episode.start_ns + k * c.CONTROL_PERIOD_NS,
+                              np.hstack([t.position[row], t.posture[row]]),
+                              np.hstack([t.velocity[row], t.posture_dot[row]]),
+                              np.hstack([t.acceleration[row], t.posture_ddot[row]]),
+                              np.hstack([t.jerk[row], t.posture_dddot[row]]), k * c.CONTROL_PERIOD_NS)
+
+
 def desired_payload(ref) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The desired-trajectory stream's point: rods then posture, for the positions, velocities,
     accelerations and (jerk) effort fields (contract.DESIRED_NAMES); ``ref`` a
