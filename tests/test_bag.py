@@ -177,3 +177,6 @@ def test_cdr_encoders_write_what_rclpy_reads_as_the_filled_message():
         for k in range(episode.samples):
             assert plan[k].tobytes() == ros.encode_desired(ros.desired_encoder(), episode.stamp_ns(k), k,
                                                            traj.reference(k)), k
+        block = ros.encode_plan(ros.desired_encoder(), episode, traj, 100, 300)
+        assert block.tobytes() == plan[100:400].tobytes()
+        assert ros.encode_plan(ros.desired_encoder(), episode, traj, episode.samples - 10, 300).shape[0] == 10

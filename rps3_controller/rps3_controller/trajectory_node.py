@@ -28,6 +28,10 @@ from rps3_msgs_py import ros
 from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 
 
+PLAN_BLOCK = 2000      # desired samples encoded at once (about 0.7 MB; an episode's whole plan
+#                        could be hours of samples)
+
+
 class TrajectoryNode(ros.GraphNode):
     def __init__(self):
         super().__init__(c.TRAJECTORY_NODE.node_name)
@@ -72,7 +76,7 @@ class TrajectoryNode(ros.GraphNode):
             raise
         self.plan_health = plan_health(self.trajectory, self.settings)
         self.episode = episode
-        self.encoded = ros.encode_plan(self.encoder, episode, self.trajectory)
+        self.block = (0, ())             # (first sample, its encoded rows): none yet
         # (Re)started mid-episode in lockstep: the plant's latched status may have come before the
         # episode (and, with the loop stalled for want of desired samples, no other will follow),
         # so the window starts where the plant stands, not at sample 0.
@@ -101,7 +105,11 @@ class TrajectoryNode(ros.GraphNode):
         episode = self.episode
         k = min(k, episode.samples - 1)
         while self.next_k <= k:
-            self.pub.publish(self.encoded[self.next_k].tobytes())
+            first, rows = self.block
+            if not first <= self.next_k < first + len(rows):     # the plan encoded a block at a time
+                self.block = first, rows = self.next_k, ros.encode_plan(self.encoder, episode, self.trajectory,
+                                                                        self.next_k, PLAN_BLOCK)
+            self.pub.publish(rows[self.next_k - first].tobytes())
             self.next_k += 1
             self.published += 1
 

@@ -76,11 +76,14 @@ def estimate_payload(theta, theta_b, load=None) -> np.ndarray:
                            np.zeros(len(c.LOAD_NAMES)) if load is None else np.ravel(load)])
 
 
-def encode_plan(encoder: cdr.JointTrajectoryEncoder, episode: c.Episode, trajectory) -> np.ndarray:
-    """desired(k) of every sample of ``episode`` from its plan (a rps3.trajectory.JointTrajectory,
-    clamped to its ends as JointTrajectory.reference is), row k of a (samples, bytes) uint8 array:
-    what :func:`encode_desired` gives for each sample, encoded at once."""
-    k = np.arange(episode.samples)
+def encode_plan(encoder: cdr.JointTrajectoryEncoder, episode: c.Episode, trajectory, first: int = 0,
+                count: int | None = None) -> np.ndarray:
+    """desired(k) of samples ``first`` .. ``first + count - 1`` of ``episode`` (default: all from
+    ``first``) from its plan (a rps3.trajectory.JointTrajectory, clamped to its ends as
+    JointTrajectory.reference is), row k - first of a (count, bytes) uint8 array: what
+    :func:`encode_desired` gives for each sample, encoded at once."""
+    last = episode.samples if count is None else min(first + count, episode.samples)
+    k = np.arange(first, last)
     row = np.clip(k, 0, trajectory.time.size - 1)
     t = trajectory
     return encoder.encode_all(episode.start_ns + k * c.CONTROL_PERIOD_NS,

@@ -28,6 +28,24 @@ from pathlib import Path
 
 WARMUP = 200
 
+class MeasurementHalves:
+    """measurement(k) comes as two messages under one stamp (joint_states, pressures): what a
+    controller stand-in needs to answer each complete sample once, and to forget a half whose
+    other half was lost (best effort)."""
+    __slots__ = ("waiting",)
+
+    def __init__(self):
+        self.waiting: set[int] = set()
+
+    def complete(self, stamp: int) -> bool:
+        """True when ``stamp``'s other half already came (then every older half is dropped)."""
+        if stamp not in self.waiting:
+            self.waiting.add(stamp)
+            return False
+        self.waiting = {s for s in self.waiting if s > stamp}
+        return True
+
+
 BARE_LOOP = r"""
 import sys, time, numpy as np
 from rps3.scheduling import apply_niceness
@@ -89,16 +107,13 @@ if role == "plant":
     node.create_subscription(JointState, c.VALVE_VOLTAGES.name, on_command, qos, raw=True)
 elif role == "controller":
     pub_u = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, qos)
-    halves = {}
+    from rps3.benchmarks.messaging_floor import MeasurementHalves
+    halves = MeasurementHalves()
     def on_sample(raw):
         stamp = cdr.stamp_ns(raw)
-        if halves.pop(stamp, None) is None:    # the other half of measurement(k) is still to come
-            halves[stamp] = True
-            return
-        ros.set_stamp(command.header, stamp)
-        pub_u.publish(serialize_message(command))
-        for old in [s for s in halves if s < stamp]:       # real time: a lost half never comes
-            del halves[old]
+        if halves.complete(stamp):
+            ros.set_stamp(command.header, stamp)
+            pub_u.publish(serialize_message(command))
     for name in (c.JOINT_STATES.name, c.PRESSURES.name):
         node.create_subscription(JointState, name, on_sample, qos, raw=True)
 elif role == "publisher":                   # publish() cost, back to back and paced at 1 kHz
@@ -217,17 +232,13 @@ if role == "plant":                 # the real-time loop: commands taken at each
 elif role == "controller":          # woken by the measurement; desired and estimates taken when it acts
     pub = publisher(c.VALVE_VOLTAGES)
     take_desired, take_estimates = batch(c.DESIRED), batch(c.ESTIMATES)
-    halves = {}
+    from rps3.benchmarks.messaging_floor import MeasurementHalves
+    halves = MeasurementHalves()
     def on_sample(raw):
-        stamp = cdr.stamp_ns(raw)
-        if halves.pop(stamp, None) is None:    # the other half of measurement(k) is still to come
-            halves[stamp] = True
-            return
-        take_desired(5)
-        take_estimates()
-        pub.publish(valves.encode(stamp, effort=np.full(3, 5.0), frame_id=SEALED))
-        for old in [s for s in halves if s < stamp]:       # a lost half never comes
-            del halves[old]
+        if halves.complete(cdr.stamp_ns(raw)):
+            take_desired(5)
+            take_estimates()
+            pub.publish(valves.encode(cdr.stamp_ns(raw), effort=np.full(3, 5.0), frame_id=SEALED))
     event(c.JOINT_STATES, on_sample)
     event(c.PRESSURES, on_sample)
     real_time_thread(40)            # the controller node's priorities: callbacks 40, receive threads 45
