@@ -251,7 +251,7 @@ class JointTrajectoryEncoder:
         """:meth:`encode` of N points at once: row i of the (N, message bytes) uint8 array is
         ``encode(stamps_ns[i], positions[i], ..., times_from_start_ns[i])``. The four arrays are
         (N, n) with one n: every message then has one layout, and the fields are written as
-        columns (the trajectory node encodes a whole plan at an episode's start, not a sample per
+        columns (the trajectory node encodes its plan a block at a time, not a sample per
         publish)."""
         arrays = [np.ascontiguousarray(a, dtype="<f8") for a in (positions, velocities, accelerations, effort)]
         rows, n = arrays[0].shape
