@@ -263,7 +263,7 @@ class _JoiningController:
 def test_a_restarted_controller_answers_only_the_sample_the_plant_waits_for():
     """No graph: the join protocol against a replay burst as the DDS histories deliver it. The
     plant waits at sample 2500; the burst pauses at 2450 (all four streams caught up there), so
-    the controller answers 2450 (it cannot know better) and then nothing while only 2451 follows
+    the controller answers 2450 (it cannot know better) once it has heard the plant's gate, and then nothing while only 2451 follows
     unacknowledged; once 2452 shows 2450 was a replay, it joins again at the newest sample only
     when the slowest stream reaches it (no answer to anything between), under a new epoch; it
     takes the next sample only once the plant acknowledged that epoch. A replay that ends one
@@ -272,6 +272,8 @@ def test_a_restarted_controller_answers_only_the_sample_the_plant_waits_for():
     try:
         harness.status(2400)
         harness.burst(2450)
+        assert harness.sent == [], "answered before hearing the plant's gate, which acknowledges the answer"
+        harness.acknowledge(1, 2400)               # the predecessor's epoch, latched, heard last
         assert [k for k, _ in harness.sent] == [2450], harness.sent
         first_epoch = harness.sent[0][1]
         harness.burst(2451)

@@ -44,7 +44,9 @@ A replay burst can pause just after a sample (no marker ends it), so that answer
 replayed sample, which the plant ignores: then the sample after next arrives without the
 acknowledgement (the plant cannot have stepped twice on one command), or the next one and nothing
 more for ``join_ack_timeout``, and the controller joins again at the newest sample under a new
-epoch. At sample 0 of a fresh run the same rule answers sample 0 at once: its numbers are those of
+epoch. It answers only once it has heard the plant's latched ``valve_gate``: a restarted process
+matches its readers one by one, and an acknowledgement on a reader matched later than the timeout
+would look like a replay, so it would join again at every sample until it matched. At sample 0 of a fresh run the same rule answers sample 0 at once: its numbers are those of
 the in-process runner.
 """
 from __future__ import annotations
@@ -201,8 +203,8 @@ class ControllerNode(EpisodeNode):
                                       f"{status.message}", 1.0)
             if status.reason != GATE_ESTOP and guard.acting:
                 guard.request_reinitialisation(f"plant/driver holds null ({status.reason}: {status.message})")
-        if self.join_stamp is not None:
-            self.advance()                        # the acknowledgement may come after the next sample
+        if self.clock_mode == "lockstep" and not self.joined:
+            self.advance()                        # heard last, or acknowledging after the next sample
 
     def on_status(self, msg: String) -> None:
         try:
@@ -377,6 +379,8 @@ class ControllerNode(EpisodeNode):
         if (newest is None or status is None or status["episode"] != episode.index
                 or episode.stamp_ns(status["k"]) > newest):
             return False                          # the newest sample, or the plant's progress, still to come
+        if self.plant_gate is None:
+            return False                          # the gate (latched) acknowledges the answer: heard first
         if newest not in self.rods or newest not in self.pressures or newest not in self.desired:
             return False
         estimate = self.estimates.get(newest - period) if self.core.adaptive else None
