@@ -118,6 +118,7 @@ class ControllerNode(EpisodeNode):
         self.join_stamp = None                    # lockstep: the sample answered to join, not yet acknowledged
         self.join_epoch = None
         self.join_sent = 0.0                      # monotonic s of that answer
+        self.join_overdue = False                 # its acknowledgement overdue, as the join timer judged
         self.newest_seen = None                   # lockstep, joining: the newest sample the plant published
         self.plant_status: dict | None = None     # the plant's latest episode_status
         self.declare_parameter("join_ack_timeout", 1.0, ros.describe(
@@ -218,7 +219,11 @@ class ControllerNode(EpisodeNode):
             self.advance()
 
     def on_join_timer(self) -> None:
+        """The acknowledgement's timeout is judged here only: a timer's event is queued behind every
+        message that arrived before it, so one judged while a replay backlog is still being taken
+        would miss an acknowledgement that sits in the queue."""
         if self.join_stamp is not None:
+            self.join_overdue = time.monotonic() - self.join_sent >= self.join_ack_timeout
             self.advance()
 
     def plant_hold_reason(self) -> str:
@@ -368,8 +373,7 @@ class ControllerNode(EpisodeNode):
                 if self.k > 1:
                     self.get_logger().info(f"joined the loop at sample {self.k - 1} (epoch {self.join_epoch})")
                 return True
-            waiting = time.monotonic() - self.join_sent < self.join_ack_timeout
-            if newest == self.join_stamp or (newest == self.join_stamp + period and waiting):
+            if newest == self.join_stamp or (newest == self.join_stamp + period and not self.join_overdue):
                 return False
             self.get_logger().warning(
                 f"sample {episode.index_of(self.join_stamp)} was a replay (the plant did not take its "
@@ -392,6 +396,7 @@ class ControllerNode(EpisodeNode):
         if decision is None:
             return False
         self.join_stamp, self.join_epoch, self.join_sent = newest, decision.epoch, time.monotonic()
+        self.join_overdue = False
         self.k += 1
         return False
 
