@@ -19,7 +19,7 @@ from rps3.control.nominal import (OnlineReferenceDynamics, ReferenceDynamics, Ri
                                   joint_space_dynamics)
 from rps3.experiment import Settings, geometry_of, run_identification, trajectory_for
 from rps3.kinematics import inverse_kinematics, twist_jacobian, velocity_jacobian
-from rps3.loop import ControllerStep, EstimatorStep, Identified
+from rps3.loop import ControllerStep, EstimatorStep, Identified, SupervisedControllerStep
 from rps3.plant import Plant
 from rps3.supervisor import RejoinReference
 
@@ -143,7 +143,7 @@ def test_rods_without_a_posture_fall_back_to_the_plans_model(model, settings):
     assert np.array_equal(ff[0], cache.for_trajectory(traj).force[k])
 
 
-# ---- closed loop: ARCPI through the controller node's per-step code ------------------------------
+# ---- closed loop: ARCPI behind the controller node's safety layer ------------------------------
 
 HOLD = (4.0, 4.5)          # s: valves at null for 0.5 s while the plan moves on (the rods fall behind)
 SETTLE = 0.2               # s after the rejoin: ARCPI's position loop (K_x = 45 1/s, tau 22 ms) x 9
@@ -160,11 +160,13 @@ def arcpi(settings):
 
 def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, duration: float = 6.5,
                      hold: bool = True, rods_velocity: bool = False, controller: str = "ARCPI"):
-    """ARCPI tracks, holds null over HOLD (as the controller node does on a watchdog or fault),
-    re-initialises and resumes, with or without the rejoin blend. ``hold=False``: no hold, the
-    controller re-initialises at the end of HOLD while the rods move with the plan (a lockstep
-    controller restarted while simulated time stood still); ``rods_velocity``: the observer and the
-    blend start at the rods' velocity (rps3.velocity.RodHistory, as the controller node), not at rest."""
+    """ARCPI tracks behind the controller node's safety layer (rps3.loop.SupervisedControllerStep),
+    the plant/driver holds null over HOLD (an e-stop, say), and the controller re-initialises and
+    resumes with the rejoin blend; ``rejoin_after_hold=False``: the bare ControllerStep, resumed
+    on the plan's x_d (what the blend removes). ``hold=False``: no hold, the controller restarts at
+    the end of HOLD while the rods move with the plan (a lockstep controller restarted while
+    simulated time stood still); ``rods_velocity``: the observer and the blend start at the rods'
+    velocity (rps3.velocity.RodHistory, as the controller node), not at rest."""
     c = pytest.importorskip("rps3_msgs_py.contract")
     safety = load_safety_config()
     platform = settings.platform
@@ -173,10 +175,10 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     n = len(traj)
     episode = c.Episode(0, "tracking", controller, scenario.load, scenario.seed, n, 0)
     core = ControllerStep(controller, settings, traj, identified)
+    supervised = SupervisedControllerStep(core, safety)
     estimator = EstimatorStep(controller, settings, traj, identified)
     plant = Plant(platform, scenario.load, seed=scenario.seed)
     measurement = plant.reset(traj.posture[0])
-    rejoin = RejoinReference(safety.resume.rejoin_time, safety.resume.motion_time)
     null = np.full(3, platform.valve.null_voltage)
     estimate = estimator.estimate
     u_previous = None
@@ -186,21 +188,20 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
     from rps3.velocity import RodHistory, rod_motion_along
     history = RodHistory(int(round(safety.resume.motion_window / dt)), c.CONTROL_PERIOD_NS)
     voltage, rods, followed = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+    epochs = np.empty(n, dtype=np.int64)
     for k in range(n):
-        history.add(episode.stamp_ns(k), measurement.rod_position)
-        reference = None
-        if k0 <= k < k1:
-            u = null.copy()
+        stamp = episode.stamp_ns(k)
+        history.add(stamp, measurement.rod_position)
+        motion = (lambda: rod_motion_along(history, stamp, episode.index_of, traj)) if rods_velocity else None
+        if rejoin_after_hold:
+            if k == k1 and not hold:         # a new process: a new step object, epochs counting on
+                supervised = SupervisedControllerStep(core, safety, initial_epoch=supervised.guard.epoch)
+            command = supervised.update(k, measurement, estimate, hold="e-stop" if k0 <= k < k1 else "",
+                                        trajectory_time=k * dt, estimate_time=(k - 1) * dt, rod_motion=motion)
+            u, reference, epochs[k] = np.array(command.voltages), command.reference, command.decision.epoch
         else:
-            velocity = acceleration = None
-            if k == k1 and rods_velocity:
-                velocity, acceleration = rod_motion_along(history, episode.stamp_ns(k), episode.index_of, traj)
-            if k == k1 and rejoin_after_hold:
-                rejoin.start(k * dt, traj.reference(k), measurement.rod_position, velocity, acceleration)
-            if rejoin.active:
-                reference = rejoin.apply(traj.reference(k), k * dt)
-            u = core.update(k, measurement, estimate, first=(k == k1), reference=reference,
-                            velocity=velocity)
+            reference = None
+            u = null.copy() if k0 <= k < k1 else core.update(k, measurement, estimate, first=(k == k1))
         followed[k] = traj.position[k] if reference is None else reference.position
         estimate = estimator.update(k, measurement, u_previous)
         voltage[k], rods[k] = u, measurement.rod_position
@@ -208,7 +209,7 @@ def _hold_and_resume(settings, scenario, identified, rejoin_after_hold: bool, du
         if k < n - 1:
             measurement = plant.step(u)
     return {"traj": traj, "u": voltage, "rods": rods, "followed": followed, "k0": k0, "k1": k1,
-            "rejoin": int(round(safety.resume.rejoin_time / dt)), "null": null,
+            "epochs": epochs, "rejoin": int(round(safety.resume.rejoin_time / dt)), "null": null,
             "rails": (platform.valve.voltage_min, platform.valve.voltage_max),
             "off_plan": core.controller.reference_model.off_plan_samples}
 
@@ -236,6 +237,10 @@ def test_resume_with_the_rejoin_has_no_jump_and_rejoins_the_plan(resumes):
     offset = np.abs(run["rods"][k1] - run["traj"].position[k1]).max()
     assert offset > 10 * error_before          # the hold put the rods far off the plan
     assert run["off_plan"] == n_rejoin         # the model followed the blend, sample by sample
+    k0, epochs = run["k0"], run["epochs"]
+    assert (run["u"][k0:k1] == run["null"]).all(), "the valves not at null while the plant held"
+    assert set(epochs[:k1]) == {epochs[0]} and set(epochs[k1:]) == {epochs[0] + 1}, \
+        "not one new epoch at the resume"
     after = slice(k1, k1 + 50)
     lo, hi = run["rails"]
     u = run["u"][after]

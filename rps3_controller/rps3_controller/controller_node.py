@@ -64,7 +64,8 @@ from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
 from rps3_msgs_py.run import live_cueing
 
-from rps3.loop import ControllerStep, Estimate, Identified
+from rps3.loop import ControllerStep, Estimate, Identified, SupervisedControllerStep
+from rps3.velocity import RodHistory, rod_motion_along
 from rps3.supervisor import LATCHING
 from .nodes_common import EpisodeNode
 
@@ -80,15 +81,12 @@ class ControllerNode(EpisodeNode):
         self.estimates: dict[int, tuple] = {}
         self.core: ControllerStep | None = None
         self.k = 0
-        self.first = True
         self.last_estimate = None
         self.too_old = 0                          # real time: samples that came too late to answer
 
-        from rps3.velocity import RodHistory
         # from the first sample on: a restart's replay can come before its episode is configured
         self.rod_history = RodHistory(max(round(self.safety.resume.motion_window / self.dt), 3),
                                       c.CONTROL_PERIOD_NS)
-        self.null_voltage = [self.settings.platform.valve.null_voltage] * 3
         self.next_epoch = time.time_ns()          # a restarted process counts on from above
         self.guard = None
         self.monitor = None
@@ -154,14 +152,9 @@ class ControllerNode(EpisodeNode):
     def start_over(self) -> None:
         """Guard, monitor and rejoin as at an episode's start: the next step re-initialises the
         controller under a new epoch."""
-        from rps3.supervisor import ControllerGuard, MeasurementMonitor, RejoinReference
-        inputs = ("state", "trajectory") + (("estimate",) if self.core.adaptive else ())
-        self.guard = ControllerGuard(self.safety.watchdog, self.null_voltage, inputs,
-                                     initial_epoch=self.next_epoch)
+        self.supervised = SupervisedControllerStep(self.core, self.safety, initial_epoch=self.next_epoch)
+        self.guard, self.monitor = self.supervised.guard, self.supervised.monitor
         self.holds_logged = self.latches_logged = 0
-        self.monitor = MeasurementMonitor(self.safety, self.settings.platform)   # sample times restart
-        self.rejoin = RejoinReference(self.safety.resume.rejoin_time, self.safety.resume.motion_time)
-        self.first = True
         self.last_estimate = None
         self.join_stamp = None
 
@@ -291,55 +284,33 @@ class ControllerNode(EpisodeNode):
         """Step ``self.k`` (sample ``stamp``, its inputs at hand): the guard's decision, with the
         command (or null) published; None when desired(k) differs from the plan (refused).
         ``judge``: check the rods against the reference (the tracking-error limit)."""
-        episode, core = self.episode, self.core
         if estimate is not None:
             self.last_estimate = estimate
         if want is not None and not self.live and not self.matches_plan(want):
             self.desired.pop(stamp)
             return None
         measurement = self.measurement(stamp, self.k)
-        theta, theta_b, load = estimate if estimate is not None else (None, None, None)
         now = stamp * 1e-9
-        plan = self.live_reference(want) if self.live else None        # None: the plan's desired(k)
-        if self.rejoin.active:
-            reference = self.rejoin.apply(plan if plan is not None else self.trajectory.reference(self.k), now)
-        else:
-            reference = plan
-        plant_hold = self.plant_hold_reason()
-        desired_rod = None       # unobservable while held (the valves, not the controller, decide)
-        if episode.phase == "tracking" and judge and self.guard.answering(now) and not plant_hold:
-            desired_rod = self.trajectory.position[self.k] if reference is None else reference.position
-        verdict = self.monitor.check(measurement, desired_rod)
+        desired_now = stamp in self.desired if self.live else want is not None
+        newest_desired, newest_estimate = self.newest_desired, self.newest_estimate
+        command = self.supervised.update(
+            self.k, measurement, None if estimate is None else Estimate(*estimate),
+            reference=self.live_reference(want) if self.live else None,
+            judge=judge and self.episode.phase == "tracking", hold=self.plant_hold_reason(),
+            trajectory_time=now if desired_now else None if newest_desired is None else newest_desired * 1e-9,
+            estimate_time=None if newest_estimate is None
+            else min(newest_estimate, stamp - c.CONTROL_PERIOD_NS) * 1e-9,
+            rod_motion=lambda: rod_motion_along(self.rod_history, stamp, self.episode.index_of, self.trajectory))
         latches = sum(self.monitor.trips[cause] for cause in LATCHING)
         if latches != self.latches_logged:      # latched until an operator's reset: always said
             self.latches_logged = latches
             self.get_logger().error(f"latched at sample {self.k}: {self.monitor.reason_text()}")
-        hold = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
-                else verdict.reason if verdict.safe else "")
-        if plant_hold:
-            hold = f"{hold}; {plant_hold}" if hold else plant_hold
-        decision = self.guarded(stamp, stamp in self.desired if self.live else want is not None, hold)
+        decision = command.decision
         if not decision.act and self.guard.holds != self.holds_logged:     # it began holding null
             self.holds_logged = self.guard.holds
             self.log_throttled("warning", f"holding null from sample {self.k}: {self.guard.reason}", 1.0)
-        u = None
-        if decision.act:
-            velocity = None
-            if decision.reinitialise and self.k > 0:
-                # after a hold (or joining mid-episode): start where the rods are, as they move
-                from rps3.velocity import rod_motion_along
-                motion = rod_motion_along(self.rod_history, stamp, episode.index_of, self.trajectory)
-                velocity, acceleration = motion if motion is not None else (None, None)
-                plan = plan if plan is not None else self.trajectory.reference(self.k)
-                self.rejoin.start(now, plan, measurement.rod_position, velocity, acceleration)
-                reference = self.rejoin.apply(plan, now)
-            first = self.first or decision.reinitialise
-            u = core.update(self.k, measurement, None if theta is None else Estimate(theta, theta_b, load),
-                            first=first, reference=reference,
-                          velocity=velocity)
-            self.first = False
         self.next_epoch = decision.epoch + 1
-        self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, self.guard.command(decision, u),
+        self.pub_u.publish(ros.encode_valve_voltages(self.u_encoder, stamp, command.voltages,
                                                      decision.epoch, self.key))
         self.last_want = want if self.live else None
         self.desired.pop(stamp, None)
@@ -445,22 +416,6 @@ class ControllerNode(EpisodeNode):
         before = [s for s in self.rods if s < stamp and s in self.pressures]
         if before and max(before) * 1e-9 > dog.last_feed:
             self.guard.feed("state", max(before) * 1e-9)
-
-    def guarded(self, stamp: int, desired_now: bool, hold_reason: str = ""):
-        """The guard's decision for the step at ``stamp``: the state is judged on the gap since the
-        last step (updated before it is fed), estimate and trajectory on the newest samples held."""
-        now = stamp * 1e-9
-        guard = self.guard
-        if "trajectory" in guard.dogs and (desired_now or self.newest_desired is not None):
-            guard.feed("trajectory", now if desired_now else self.newest_desired * 1e-9)
-        if "estimate" in guard.dogs and self.newest_estimate is not None:
-            guard.feed("estimate", min(self.newest_estimate, stamp - c.CONTROL_PERIOD_NS) * 1e-9)
-        if guard.dogs["state"].last_feed is None:
-            guard.feed("state", now)
-        decision = guard.update(now, hold_reason)
-        if not hold_reason.startswith("measurement rejected"):
-            guard.feed("state", now)
-        return decision
 
     def diagnostic_values(self) -> dict:
         out = {"sample": self.k}

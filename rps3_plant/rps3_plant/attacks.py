@@ -136,9 +136,12 @@ class Garbage:
         self.sent = 0
         self.node = node
 
-    def close(self) -> None:
+    def close(self, destroy=None) -> None:
+        """Destroy the publishers, with ``destroy`` (default: the node's destroy_publisher; from
+        another thread than the node's executor, rps3_plant.estop.Client.destroy_publisher)."""
+        destroy = destroy or self.node.destroy_publisher
         for publisher in self.publishers.values():
-            self.node.destroy_publisher(publisher)
+            destroy(publisher)
         self.publishers = {}
 
     def round(self) -> None:
@@ -267,7 +270,7 @@ def attack(client: _Client, key, diagnostics_period: float, seconds: float = 1.5
     while time.monotonic() < end:
         garbage.round()
         time.sleep(0.02)
-    garbage.close()
+    garbage.close(client.destroy_publisher)
     _settle(diagnostics_period)
     results.append(AttackResult("garbage on every topic", garbage.sent, per_node_refusals() - before))
 
@@ -355,8 +358,8 @@ def attack(client: _Client, key, diagnostics_period: float, seconds: float = 1.5
                                 reached=0 if still else tried, notes=notes))
 
     # a second writer on valve_voltages: from a plant that says OK (or WARN) until it says ERROR
-    node.destroy_publisher(writer)
-    node.destroy_publisher(gate_writer)
+    client.destroy_publisher(writer)
+    client.destroy_publisher(gate_writer)
     # the graph forgets a destroyed writer late on a loaded machine (seen: 16 s)
     calm = _wait(lambda: client.counter(plant, "valves.writers") == 1 and client.levels.get(plant, 2) < 2, 60)
     second = node.create_publisher(JointState, c.VALVE_VOLTAGES.name, ros.topic_qos(c.VALVE_VOLTAGES, "real_time"))
@@ -365,7 +368,7 @@ def attack(client: _Client, key, diagnostics_period: float, seconds: float = 1.5
     detection = (f"{time.monotonic() - appeared:.2f} s (diagnostics every {diagnostics_period:g} s)" if found
                  else "not timed: the plant was not OK before" if not calm else "not within 10 diagnostics periods")
     results.append(AttackResult("a second writer on valve_voltages", 1, 1 if found else 0, detection=detection))
-    node.destroy_publisher(second)
+    client.destroy_publisher(second)
     return results
 
 

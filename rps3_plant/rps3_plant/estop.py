@@ -102,6 +102,19 @@ class Client:
         except ExternalShutdownException:
             pass
 
+    def destroy_publisher(self, publisher, timeout: float = 5.0) -> None:
+        """Destroy one of this node's publishers on the spinning thread. Destroyed from another
+        thread while the executor builds its wait set, rclpy raises InvalidHandle there and the
+        spin ends: the tool then hears nothing more."""
+        done = threading.Event()
+
+        def destroy():
+            self.node.destroy_publisher(publisher)
+            done.set()
+        self.executor.create_task(destroy)
+        if not done.wait(timeout):
+            raise EstopError(f"a publisher of {self.node.get_name()} was not destroyed within {timeout:g} s")
+
     def name(self, relative: str) -> str:
         return self.node.resolve_topic_name(relative)
 

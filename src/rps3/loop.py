@@ -33,6 +33,7 @@ from .control.pid import JointPID
 from .control.valve_model import estimator_inputs
 from .estimation import LoadEstimator, OnlineEstimator
 from .plant import Measurement, Plant
+from .supervisor import ControllerGuard, GuardDecision, MeasurementMonitor, RejoinReference
 from .velocity import RodVelocityObserver
 
 CONTROLLERS = ("PID", "SMC", "SMC-integral", "ARC", "ARCPI")
@@ -300,6 +301,104 @@ class EstimatorStep:
         warm = copy.deepcopy(self)
         warm.update(0, m, first=True)
         warm.update(1, m)
+
+
+@dataclass(frozen=True)
+class SupervisedCommand:
+    """What the supervised controller sends for one sample: ``voltages`` (3,) V (the null voltage
+    while it holds) under the guard's ``decision`` (its epoch goes with the command);
+    ``reference`` the reference it followed (None: the plan's desired(k))."""
+    voltages: list[float]
+    decision: GuardDecision
+    reference: object = None
+
+
+class SupervisedControllerStep:
+    """A :class:`ControllerStep` behind the controller's own safety layer, one call per sample.
+
+    The measurement monitor judges measurement(k) (malformed, saturated or frozen sensors, the
+    pressure envelope, the tracking error); the input watchdogs (state, trajectory and, for ARC and
+    ARCPI, the estimate) decide whether the controller acts or holds the null voltage; the first
+    step after a hold (or at joining) re-initialises the controller under a new epoch, with the
+    rejoin blend starting from where the rods are and how they move. Every harness that closes
+    the loop with the safety layer (the controller node, in lockstep and in real time) calls this.
+    """
+
+    def __init__(self, step: ControllerStep, safety, initial_epoch: int = 0):
+        platform = step.settings.platform
+        self.step, self.safety = step, safety
+        self.dt = step.dt
+        self.null_voltage = [platform.valve.null_voltage] * 3
+        inputs = ("state", "trajectory") + (("estimate",) if step.adaptive else ())
+        self.guard = ControllerGuard(safety.watchdog, self.null_voltage, inputs, initial_epoch=initial_epoch)
+        self.monitor = MeasurementMonitor(safety, platform)
+        self.rejoin = RejoinReference(safety.resume.rejoin_time, safety.resume.motion_time)
+        self.first = True
+
+    def update(self, k: int, measurement: Measurement, estimate: Estimate | None, *,
+               reference=None, judge: bool = True, hold: str = "", trajectory_time: float | None = None,
+               estimate_time: float | None = None, rod_motion: Callable[[], tuple | None] | None = None,
+               ) -> SupervisedCommand:
+        """u(k), or the null voltage while holding.
+
+        Parameters
+        ----------
+        k : int
+            Sample index in the episode; the sample time is ``measurement.time`` (s).
+        measurement : Measurement
+            measurement(k), not yet judged.
+        estimate : Estimate or None
+            The estimate in force (ARC, ARCPI).
+        reference : rps3.trajectory.JointReference or None
+            The reference to follow (live telemetry); None follows the plan's desired(k).
+        judge : bool
+            Check the rods against the reference (the tracking-error limit): a tracking episode.
+        hold : str
+            Why something outside this step holds the loop ('' for nothing): the plant/driver
+            holding null for an e-stop.
+        trajectory_time, estimate_time : float or None
+            Sample time (s) of the newest desired sample and of the newest estimate held: the
+            watchdogs judge their age (None: none yet).
+        rod_motion : callable or None
+            Returns the rods' (velocity, acceleration) (3,) m/s, m/s^2 at this sample, or None
+            (at rest); asked only when a re-initialisation after sample 0 needs it.
+        """
+        now = measurement.time
+        guard, rejoin = self.guard, self.rejoin
+        plan = reference if reference is not None else None
+        if rejoin.active:
+            reference = rejoin.apply(reference if reference is not None else self.step.trajectory.reference(k), now)
+        desired_rod = None       # unobservable while held (the valves, not the controller, decide)
+        if judge and guard.answering(now) and not hold:
+            desired_rod = self.step.trajectory.position[k] if reference is None else reference.position
+        verdict = self.monitor.check(measurement, desired_rod)
+        reasons = (f"measurement rejected: {verdict.rejection}" if not verdict.accepted
+                   else verdict.reason if verdict.safe else "")
+        if hold:
+            reasons = f"{reasons}; {hold}" if reasons else hold
+        if trajectory_time is not None:
+            guard.feed("trajectory", trajectory_time)
+        if estimate_time is not None and "estimate" in guard.dogs:
+            guard.feed("estimate", estimate_time)
+        if guard.dogs["state"].last_feed is None:
+            guard.feed("state", now)
+        decision = guard.update(now, reasons)
+        if verdict.accepted:
+            guard.feed("state", now)      # the state is judged on the gap since the last step
+        u = None
+        if decision.act:
+            velocity = None
+            if decision.reinitialise and k > 0:
+                # after a hold (or joining mid-episode): start where the rods are, as they move
+                motion = rod_motion() if rod_motion is not None else None
+                velocity, acceleration = motion if motion is not None else (None, None)
+                start = plan if plan is not None else self.step.trajectory.reference(k)
+                rejoin.start(now, start, measurement.rod_position, velocity, acceleration)
+                reference = rejoin.apply(start, now)
+            u = self.step.update(k, measurement, estimate, first=self.first or decision.reinitialise,
+                                 reference=reference, velocity=velocity)
+            self.first = False
+        return SupervisedCommand(guard.command(decision, u), decision, reference)
 
 
 def _any_valid_measurement(settings, rods) -> Measurement:
