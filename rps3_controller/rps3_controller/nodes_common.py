@@ -344,8 +344,8 @@ class EpisodeNode(ros.GraphNode):
 
     # ---- samples -----------------------------------------------------------------------------
     def store(self, raw: bytes, view, decode, buffer: dict, fast=None, measured: bool = False) -> int | None:
-        """Decode one raw 1 kHz sample into ``buffer`` under its stamp and return the stamp; a
-        malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
+        """Decode one raw 1 kHz sample into ``buffer`` (kept in stamp order) under its stamp and
+        return the stamp; a malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
         reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
         recognise goes through ``view`` and ``decode``. ``measured``: a measurement, or a command
         computed from one, which cannot be published before its sample time; in real time one
@@ -367,8 +367,14 @@ class EpisodeNode(ros.GraphNode):
         episode = self.episode
         if measured and self.clock_mode == "real_time" and (episode is None or episode.index_of(got[0]) is None):
             return None        # the driver's stream outside the episode in force (its idle samples)
-        buffer[got[0]] = got[1]
-        return got[0]
+        stamp = got[0]
+        out_of_order = buffer and stamp < next(reversed(buffer)) and stamp not in buffer
+        buffer[stamp] = got[1]
+        if out_of_order:                 # rare (a restarted writer, a reordering): keep stamp order
+            ordered = sorted(buffer.items())
+            buffer.clear()
+            buffer.update(ordered)
+        return stamp
 
     def stamp_refusal(self, stamp: int, measured: bool = False) -> str:
         """Why a sample stamped ``stamp`` (ns) cannot be one of the episode in force ('' if it can):
@@ -444,6 +450,12 @@ class EpisodeNode(ros.GraphNode):
 
     @staticmethod
     def prune(buffer: dict, below: int) -> None:
-        """Drop entries stamped before ``below`` (replays, or samples skipped in real time)."""
-        for key in [k for k in buffer if k < below]:
-            del buffer[key]
+        """Drop entries stamped before ``below`` (replays, or samples skipped in real time). The
+        buffers are in stamp order (``store``), so this pops from the front: the controller's
+        desired buffer holds hundreds of samples published ahead, and scanning them all every
+        step cost it 10-20 % of its callbacks."""
+        while buffer:
+            first = next(iter(buffer))
+            if first >= below:
+                return
+            del buffer[first]
