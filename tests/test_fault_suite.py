@@ -108,10 +108,9 @@ def test_a_spool_stuck_open_is_brought_to_rest_by_the_supply_shut_off(report, co
 
 
 def test_a_longer_watchdog_moves_the_bound_with_it(context):
-    """Bounds come from the configuration: with 30 ms timeouts on the state and on the estimates
-    (the estimator starves with the sensor) the hold comes at 30-31 ms, not 11."""
-    safety = load_safety_config(overrides={"watchdog": {"state_timeout": "30 ms",
-                                                        "estimate_timeout": "30 ms"}})
+    """Bounds come from the configuration: with a 30 ms command timeout (a dropped measurement is
+    answered by no command, so the plant side's ValveGuard holds) the hold comes at 30-31 ms, not 21."""
+    safety = load_safety_config(overrides={"watchdog": {"command_timeout": "30 ms"}})
     outcome = run_fault_scenario(load_fault_file("position_dropout"), dataclasses.replace(context, safety=safety))
     assert outcome.survived, outcome.failures
     assert outcome.safe_bound == pytest.approx(0.031)

@@ -4,15 +4,15 @@ For each fault scenario file in ``config/faults/`` (everything but ``suite.yaml`
 of :mod:`rps3.experiment` runs with the safety layer in place, in this order per step k (1 kHz):
 
 1. the plant's measurement(k) passes the :class:`~rps3.faults.FaultInjector`'s sensor faults
-   (``None`` = the position sensor dropped out) and the :class:`~rps3.supervisor.MeasurementMonitor`
-   (rejected: not used; faults: the safe state);
-2. the :class:`~rps3.supervisor.ControllerGuard` decides from the ages of state, estimate and
-   trajectory and from the monitor's verdict: act (after re-initialising the controller, velocity
-   observer and reference blend when it was holding) or command null;
-3. ARCPI (identified model, experiment.py's builders) computes u(k); the command goes through the
-   plant/driver side's :class:`~rps3.supervisor.ValveCommandGate` (validation + ValveGuard), whose
-   output is what the plant gets;
-4. the online estimator folds in sample k with the voltage actually applied over the last period;
+   (``None`` = the position sensor dropped out: the controller has nothing to answer and sends
+   no command that period, as on the graph);
+2. the controller node's :class:`~rps3.loop.SupervisedControllerStep` (measurement monitor,
+   input watchdogs, rejoin blend, ARCPI with the identified model) computes u(k) or holds null;
+3. the command goes through the plant/driver side's :class:`~rps3.supervisor.ValveCommandGate`
+   (validation + ValveGuard), whose output is what the plant gets; when the gate holds on its
+   watchdog or awaits a new epoch the controller re-initialises, as the node does on valve_gate;
+4. the estimator node's :class:`~rps3.loop.EstimatorStep` folds in sample k with the voltage
+   actually applied over the last period;
 5. plant faults switch at their times and the plant advances one period.
 
 ``node_kill`` faults silence the controller (no commands: the ValveGuard's watchdog must act),
@@ -44,7 +44,7 @@ from .faults import FaultInjector, GRAPH_ONLY_NODES, load_fault_scenario
 from .plant import Measurement, Plant, PlantDivergedError
 from .safety import InputRejected
 from .safety import SupplyShutoff
-from .supervisor import ControllerGuard, MeasurementMonitor, RejoinReference, ValveCommandGate
+from .supervisor import ValveCommandGate
 
 FAULT_DIR = Path(__file__).parent / "config" / "faults"
 SUITE_FILE = FAULT_DIR / "suite.yaml"
@@ -337,13 +337,12 @@ def build_context(safety: SafetyConfig | None = None, suite: SuiteConfig | None 
 
 
 class _Loop:
-    """One closed-loop run with the safety layer (see the module docstring for the order)."""
+    """One closed-loop run with the safety layer (see the module docstring for the order): the
+    controller node's SupervisedControllerStep and the estimator node's EstimatorStep over the
+    simulated plant, through the plant/driver side's ValveCommandGate and supply shut-off."""
 
     def __init__(self, ctx: SuiteContext, faults=(), seed: int | None = None):
-        from .control.nominal import H_P
-        from .estimation import OnlineEstimator
-        from .loop import build_controller, residual_theta0
-        from .velocity import RodVelocityObserver
+        from .loop import ControllerStep, EstimatorStep, Identified, SupervisedControllerStep
 
         self.ctx = ctx
         s, platform = ctx.settings, ctx.settings.platform
@@ -353,27 +352,32 @@ class _Loop:
         self.plant = Plant(platform, ctx.suite.load, seed=ctx.suite.seed if seed is None else seed)
         self.measurement = self.plant.reset(ctx.trajectory.posture[0])
         self.injector = FaultInjector(self.plant, tuple(faults), platform)
-        self.controller = build_controller("ARCPI", s, ctx.body)
-        self.dynamics = self.controller.reference_model.prepare(ctx.trajectory)
-        self.observer = RodVelocityObserver(platform, s.control.velocity)
-        self.theta0 = residual_theta0(ctx.theta0, self.dynamics)
-        self.estimator = OnlineEstimator(s.estimation, self.dynamics.equivalent_mass,
-                                         H_P * platform.cylinder.bore_area, self.theta0, np.zeros(3),
-                                         dt=self.dt)
-        self.monitor = MeasurementMonitor(ctx.safety, platform)
-        self.guard = ControllerGuard(ctx.safety.watchdog, self.null)
+        identified = Identified(ctx.body, ctx.theta0)
+        self.core = ControllerStep("ARCPI", s, ctx.trajectory, identified)
+        self.controller = SupervisedControllerStep(self.core, ctx.safety)
+        self.new_estimator = lambda: EstimatorStep("ARCPI", s, ctx.trajectory, identified)
+        self.estimator = self.new_estimator()
+        self.new_controller = lambda epoch: SupervisedControllerStep(self.core, ctx.safety, initial_epoch=epoch)
+        self.estimate = self.estimator.estimate
+        self.estimate_time: float | None = None       # sample time of the newest estimate
+        self.trajectory_time: float | None = None     # ... and of the newest reference
         self.gate = ValveCommandGate(platform, ctx.safety.watchdog.command_timeout)
         self.shutoff = SupplyShutoff(ctx.safety.shutoff, platform.valve.null_voltage, self.dt)
-        self.rejoin = RejoinReference(ctx.safety.resume.rejoin_time, ctx.safety.resume.motion_time)
         self.applied = self.null.copy()
         self.good = None                       # last accepted measurement
-        self.velocity = np.zeros(3)
         self.was_silent = {"controller": False, "estimator": False, "trajectory": False}
-        self.est_pl, self.est_ql, self.est_fp = np.zeros(3), np.zeros(3), np.zeros(3)
         self.reasons: list[str] = []
         self.controller_restarts = 0
         self._reason_keys: set[str] = set()
         self.k = 0
+
+    @property
+    def guard(self):
+        return self.controller.guard
+
+    @property
+    def monitor(self):
+        return self.controller.monitor
 
     def _note(self, reason: str) -> None:
         """Keep each distinct cause once (its first wording; the ages in ms change every step)."""
@@ -384,62 +388,46 @@ class _Loop:
 
     def step(self, before_gate=None) -> dict:
         """One control period; returns what the step decided (for the checks)."""
-        from .control.valve_model import estimator_inputs
+        from .supervisor import GATE_ESTOP, GateStatus
 
         k, now = self.k, self.plant.time
         inj = self.injector
-        traj = self.ctx.trajectory
-        ref = traj.reference(k)
+        ref = self.ctx.trajectory.reference(k)
         silent = {node: inj.silenced(node, now) for node in self.was_silent}
         restarted = {node: self.was_silent[node] and not silent[node] for node in silent}
         self.was_silent = silent
-
-        # 1. measurement through the sensor faults and the monitor
-        raw = inj.corrupt(self.measurement)
-        accepted = False
-        if raw is not None:
-            # Tracking is judged only while the valves follow the controller's commands.
-            following = self.guard.acting and not self.gate.guard.safe and not silent["controller"]
-            desired = self.rejoin.apply(ref, now).position if following else None
-            verdict = self.monitor.check(raw, desired)
-            self._note(verdict.reason or verdict.rejection)
-            if verdict.accepted:
-                accepted = True
-                gap = self.good is None or raw.time - self.good.time > 1.5 * self.dt
-                if gap:
-                    self.observer.reset(raw)   # no velocity spike across a gap in the samples
-                self.velocity = self.observer.update(raw)
-                self.good = raw
-                self.guard.feed("state", now)
         if not silent["trajectory"]:
-            self.guard.feed("trajectory", now)
+            self.trajectory_time = now
 
-        # 2.-3. controller (unless killed) behind its guard
+        # 1.-3. measurement(k) through the sensor faults; the controller (unless killed: no
+        # command, as a dead process sends none; a dropped measurement, none either) behind its
+        # safety layer; its command through the plant side's gate
+        raw = inj.corrupt(self.measurement)
         if restarted["controller"]:
             self.controller_restarts += 1
-            self.controller.reset(self.good)            # a restarted process starts fresh
-            self.guard.restart()                        # ... and re-initialises before acting
-        if not silent["controller"]:
-            decision = self.guard.update(now, self.monitor.reason_text())
-            self._note(decision.reason)
-            computed = None
-            if decision.act:
-                if decision.reinitialise:
-                    self.controller.reset(self.good, bumpless=True)
-                    self.observer.reset(self.good)
-                    self.velocity = self.observer.velocity
-                    if self.guard.holds or self.controller_restarts:
-                        # after a hold; the episode's start needs none (the trajectory starts at
-                        # rest where the plant was reset)
-                        self.rejoin.start(now, ref, self.good.rod_position)   # at rest: the valves held null
-                blended = self.rejoin.apply(ref, now)
-                computed = self.controller.step(self.good, self.velocity, blended,
-                                                self.estimator.theta, self.estimator.theta_b, self.dt)
-            command = self.guard.command(decision, computed)
-            self.gate.receive(now, command, now, decision.epoch)
+            self.controller = self.new_controller(self.guard.epoch)    # a new process starts fresh
+        accepted = False
+        if raw is not None and not silent["controller"]:
+            gate = GateStatus.of(self.gate.guard, now, 0)
+            command = self.controller.update(
+                k, raw, self.estimate, hold=self.gate.guard.reason if gate.reason == GATE_ESTOP else "",
+                trajectory_time=self.trajectory_time, estimate_time=self.estimate_time)
+            self._note(command.decision.reason)
+            self._note(self.monitor.reason_text())
+            accepted = command.accepted
+            self.gate.receive(now, command.voltages, now, command.decision.epoch)
+        elif raw is not None:
+            accepted = True                  # the estimator node takes what the sensors send
+        if accepted:
+            self.good = raw
         if before_gate is not None:
             before_gate(self, now)
         output = np.asarray(self.gate.output(now), dtype=float)
+        gate = GateStatus.of(self.gate.guard, now, 0)
+        if gate.holding and gate.reason != GATE_ESTOP and self.guard.acting:
+            # the plant side holds on its watchdog or awaits a new epoch: re-initialise, as the
+            # controller node does on that valve_gate report
+            self.guard.request_reinitialisation(f"plant/driver holds null ({gate.reason})")
         self._note(self.gate.guard.reason if self.gate.guard.safe else "")
         if self.shutoff.update(now, output, self.measurement.rod_position, self.gate.guard.estop) \
                 and not self.plant.supply_shut:
@@ -448,16 +436,11 @@ class _Loop:
 
         # 4. estimator (unless killed): sample k with the voltage applied over the last period
         if restarted["estimator"]:
-            self.estimator.reset(self.theta0, np.zeros(3))
+            self.estimator = self.new_estimator()
         if accepted and not silent["estimator"]:
-            m = self.good
-            estimator_inputs(self.controller.model, self.applied, m.rod_position, self.velocity,
-                             m.pressure_a, m.pressure_b, self.dynamics.static_force[min(k, len(traj) - 1)],
-                             self.est_pl, self.est_ql, self.est_fp)
-            self.estimator.update(m.rod_position, self.velocity, self.est_pl, self.est_ql, self.est_fp,
-                                  self.dt)
-            if np.isfinite(self.estimator.theta).all():
-                self.guard.feed("estimate", now)
+            self.estimate = self.estimator.update(k, raw, self.applied, first=restarted["estimator"])
+            if np.isfinite(self.estimate.theta).all():
+                self.estimate_time = now
         self.applied = output
 
         # 5. plant
@@ -540,7 +523,7 @@ def run_fault_scenario(scenario: FaultScenario, ctx: SuiteContext) -> ScenarioOu
                     rest_time = None
                 elif rest_time is None:
                     rest_time = t - start
-            if not np.isfinite(out).all() or not np.isfinite(loop.estimator.theta).all():
+            if not np.isfinite(out).all() or not np.isfinite(loop.estimator.estimator.theta).all():
                 finite = False
             at_null = bool(np.array_equal(out, loop.null))
             if t >= start - 1e-9 and at_null:
@@ -699,7 +682,7 @@ def run_bad_input_campaign(ctx: SuiteContext) -> BadInputOutcome:
         if not (np.isfinite(out).all() and (out >= vmin).all() and (out <= vmax).all()):
             outcome.invalid_outputs += 1
 
-    est = loop.estimator
+    est = loop.estimator.estimator
     theta = est.theta.copy()
     good = (np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
     for i, name in enumerate(("x", "xdot_hat", "p_L", "q_L", "F_p")):

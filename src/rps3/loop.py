@@ -307,10 +307,12 @@ class EstimatorStep:
 class SupervisedCommand:
     """What the supervised controller sends for one sample: ``voltages`` (3,) V (the null voltage
     while it holds) under the guard's ``decision`` (its epoch goes with the command);
-    ``reference`` the reference it followed (None: the plan's desired(k))."""
+    ``reference`` the reference it followed (None: the plan's desired(k)); ``accepted`` whether
+    the monitor took measurement(k) (a rejected one is for no one to use)."""
     voltages: list[float]
     decision: GuardDecision
     reference: object = None
+    accepted: bool = True
 
 
 class SupervisedControllerStep:
@@ -398,7 +400,7 @@ class SupervisedControllerStep:
             u = self.step.update(k, measurement, estimate, first=self.first or decision.reinitialise,
                                  reference=reference, velocity=velocity)
             self.first = False
-        return SupervisedCommand(guard.command(decision, u), decision, reference)
+        return SupervisedCommand(guard.command(decision, u), decision, reference, verdict.accepted)
 
 
 def _any_valid_measurement(settings, rods) -> Measurement:
