@@ -109,7 +109,7 @@ def test_a_malformed_gate_status_is_refused_naming_the_field(text, field):
 
 def test_plant_faults_refuse_what_the_plant_cannot_do():
     from rps3.config.schema import ConfigError
-    from rps3.supervisor import load_plant_faults
+    from rps3.fault_suite import load_plant_faults
     assert [f.kind for f in load_plant_faults("supply_drop", lockstep=True)] == ["supply_drop"]
     assert [f.kind for f in load_plant_faults("position_dropout", lockstep=False)] == ["position_dropout"]
     with pytest.raises(ConfigError, match="position_dropout.*lockstep"):

@@ -126,7 +126,7 @@ class PlantNode(ros.GraphNode):
         self.shutoff = SupplyShutoff(safety.shutoff, self.null_voltage,
                                      self.settings.platform.simulation.control_period)
         self.key = ros.declare_command_key(self)          # a command is applied only sealed with it
-        from rps3.supervisor import load_plant_faults
+        from rps3.fault_suite import load_plant_faults
         fault_scenario = self.get_parameter("fault_scenario").value
         self.faults = load_plant_faults(fault_scenario, self.clock_mode == "lockstep") if fault_scenario else ()
         self.injector = None

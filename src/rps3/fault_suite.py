@@ -273,6 +273,26 @@ def load_fault_file(name_or_path: str | Path) -> FaultScenario:
     return FaultScenario(name, str(data.get("description", "")), duration, faults, expect)
 
 
+def load_plant_faults(name_or_path: str, lockstep: bool) -> tuple:
+    """The plant faults of a fault scenario (packaged name or YAML path, the in-process suite's
+    format: load_fault_file) for the graph's plant node (issue 5).
+
+    The plant applies plant and sensor faults through the same seam as the suite
+    (:class:`rps3.faults.FaultInjector`). Refused, naming the entry: ``node_kill`` (on the graph
+    the launcher kills processes, not the plant) and, in lockstep, ``position_dropout`` (a lockstep
+    graph waits for every sample: the controller would wait for the missing one for ever).
+    """
+    scenario = load_fault_file(name_or_path)
+    for i, fault in enumerate(scenario.faults):
+        where = f"fault_scenario {scenario.name}: faults[{i}].kind = {fault.kind!r}"
+        if fault.kind == "node_kill":
+            raise ConfigError(f"{where}: the plant cannot kill a node (on the graph that is the launcher's job)")
+        if lockstep and fault.kind == "position_dropout":
+            raise ConfigError(f"{where}: a lockstep graph waits for every sample and would stall; "
+                              f"use clock_mode real_time")
+    return scenario.faults
+
+
 def resolve_bound(terms, safety: SafetyConfig, period: float, where: str = "bound",
                   computed: dict | None = None) -> float:
     """Sum of ``terms``: ``period``, ``watchdog.<field>``, ``monitor.<field>``, ``resume.<field>``,

@@ -28,8 +28,7 @@ starts at rest where the rods stopped and blends onto the trajectory), and the /
 summaries :func:`valve_guard_health`, :func:`rejection_health`, :func:`estimator_health`,
 :class:`LoopTiming`.
 :class:`GateStatus` is what the plant/driver tells the controller about its gate (so that the
-controller re-initialises when the gate waits for a new epoch), :func:`load_plant_faults` the
-fault scenario a graph's plant node applies.
+controller re-initialises when the gate waits for a new epoch).
 
 Faults clear when their condition has been absent for ``recovery_time``, except the tracking
 error, which cannot be observed while the valves are held at null and therefore latches until
@@ -594,29 +593,6 @@ class GateStatus:
             if not key.verify_text(seal, json.dumps(data, sort_keys=True)):
                 raise InputRejected("valve_gate.seal", "does not match: not from a holder of the run's key")
         return cls(data["state"], data["reason"], data["epoch"], data["stamp_ns"], str(data.get("message", "")))
-
-
-def load_plant_faults(name_or_path: str, lockstep: bool) -> tuple:
-    """The plant faults of a fault scenario (packaged name or YAML path, the in-process suite's
-    format: rps3.fault_suite.load_fault_file) for the graph's plant node (issue 5).
-
-    The plant applies plant and sensor faults through the same seam as the suite
-    (:class:`rps3.faults.FaultInjector`). Refused, naming the entry: ``node_kill`` (on the graph
-    the launcher kills processes, not the plant) and, in lockstep, ``position_dropout`` (a lockstep
-    graph waits for every sample: the controller would wait for the missing one for ever).
-    """
-    from .config.schema import ConfigError
-    from .fault_suite import load_fault_file
-
-    scenario = load_fault_file(name_or_path)
-    for i, fault in enumerate(scenario.faults):
-        where = f"fault_scenario {scenario.name}: faults[{i}].kind = {fault.kind!r}"
-        if fault.kind == "node_kill":
-            raise ConfigError(f"{where}: the plant cannot kill a node (on the graph that is the launcher's job)")
-        if lockstep and fault.kind == "position_dropout":
-            raise ConfigError(f"{where}: a lockstep graph waits for every sample and would stall; "
-                              f"use clock_mode real_time")
-    return scenario.faults
 
 
 def rejection_health(log: RejectionLog, what: str = "messages") -> dict:

@@ -118,7 +118,7 @@ def main(args) -> int:
         scenario = scenario_of(options)          # refuse bad configuration before any process starts
         settings_of(options).platform.load(scenario.load)
         if fault_scenario:
-            from ..supervisor import load_plant_faults
+            from ..fault_suite import load_plant_faults
             load_plant_faults(fault_scenario, options.clock_mode == "lockstep")
             fault_scenario = str(Path(fault_scenario).resolve()) if Path(fault_scenario).suffix else fault_scenario
     except ValueError as exc:
