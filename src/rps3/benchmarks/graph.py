@@ -121,27 +121,47 @@ def print_cpu_per_sample(marks, real_time: bool, episode: int = 0, core: dict | 
 
 
 def core_costs(repeats: int = 2000) -> dict:
-    """{node: us per sample} of each node's core computation, in this process: the controller's
-    and the estimator's step of the one loop (ARC) and the plant's step (one 1 ms period)."""
+    """{node: us per sample} of each node's core computation, in this process: what the
+    controller node calls per sample (rps3.loop.SupervisedControllerStep: monitor, watchdogs and
+    the ARC step) over a recorded closed loop, the estimator's step of the one loop and the
+    plant's step (one 1 ms period); beside them the control law alone (ControllerStep), which no
+    node's target uses."""
     import timeit
+    from ..config.safety import load_safety_config
     from ..config.scenario import load_scenario
     from ..experiment import Settings, trajectory_for
-    from ..loop import ControllerStep, EstimatorStep
+    from ..loop import ControllerStep, EstimatorStep, SupervisedControllerStep
     from ..plant import Plant
     settings = Settings.default()
+    safety = load_safety_config()
     trajectory = trajectory_for(settings, load_scenario("compound").trajectory, 3.0)
     controller = ControllerStep("ARC", settings, trajectory)
     estimator = EstimatorStep("ARC", settings, trajectory)
     plant = Plant(settings.platform, "50kg")
     m = plant.reset(trajectory.posture[0])
-    u = controller.update(0, m, estimator.estimate)
-    estimate = estimator.update(0, m)
+    measurements, estimates, u = [], [], None
+    for k in range(repeats):                 # a closed loop to replay: the monitor judges real samples
+        estimate = estimator.update(k, m, u) if k else estimator.estimate
+        u = controller.update(k, m, estimate)
+        measurements.append(m)
+        estimates.append(estimate)
+        m = plant.step(u)
+    dt = settings.platform.simulation.control_period
+
+    def supervised() -> float:
+        step = SupervisedControllerStep(ControllerStep("ARC", settings, trajectory), safety)
+        started = time.thread_time()
+        for k, (sample, estimate) in enumerate(zip(measurements, estimates)):
+            step.update(k, sample, estimate, trajectory_time=sample.time, estimate_time=sample.time - dt)
+        return (time.thread_time() - started) / repeats
     k = iter(range(1, 10 ** 9))
-    steps = {"controller": lambda: controller.update(1000, m, estimate),
-             "estimator": lambda: estimator.update(next(k) % 2000 + 1, m, u),
-             "plant": lambda: plant.step(u)}
-    return {name: 1e6 * min(timeit.repeat(fn, number=repeats, repeat=3)) / repeats
-            for name, fn in steps.items()}
+    steps = {"estimator": lambda: estimator.update(next(k) % 2000 + 1, m, u),
+             "plant": lambda: plant.step(u),
+             "control law": lambda: controller.update(1000, m, estimate)}
+    costs = {"controller": 1e6 * min(supervised() for _ in range(3))}
+    costs.update({name: 1e6 * min(timeit.repeat(fn, number=repeats, repeat=3)) / repeats
+                  for name, fn in steps.items()})
+    return costs
 
 
 def _spread(values, scale: float = 1.0, unit: str = "") -> str:
