@@ -326,3 +326,35 @@ def test_an_estimate_outside_b_theta_is_named_with_its_bounds():
     assert outside_bounds(inside, np.zeros(3), heavy, estimation).startswith("estimates: load_mass = ")
     assert outside_bounds(inside, np.zeros(3), np.array([-box.mass_max, 0.0, 0.0, 0.0]),
                           estimation) == ""
+
+
+def test_a_real_time_step_after_skipped_samples_judges_the_newest_one_received():
+    """The supervised step (rps3.loop.SupervisedControllerStep) 1.5 state timeouts after its last
+    step: when samples came in between (the controller was late and skipped them to act on the
+    newest) it acts at once under the same epoch; when none came (the sensor stream stopped) it
+    holds null on the state watchdog and re-initialises under a new epoch at the next sample."""
+    from rps3.experiment import Settings, trajectory_for
+    from rps3.config.scenario import load_scenario
+    from rps3.loop import ControllerStep, SupervisedControllerStep
+    settings, safety = Settings.default(), load_safety_config()
+    dt = settings.platform.simulation.control_period
+    late_k = 9 + int(round(1.5 * safety.watchdog.state_timeout / dt))
+    trajectory = trajectory_for(settings, load_scenario("compound").trajectory, 1.0)
+    m = Plant(settings.platform, "50kg", seed=1).reset(trajectory.posture[0])
+
+    def step_at(step, k, **kwargs):
+        return step.update(k, dataclasses.replace(m, time=k * dt), None, trajectory_time=k * dt, **kwargs)
+    outcomes = {}
+    for skipped in (True, False):
+        step = SupervisedControllerStep(ControllerStep("PID", settings, trajectory), safety)
+        for k in range(10):
+            first = step_at(step, k)
+        assert first.decision.act
+        late = step_at(step, late_k, received_before=(late_k - 1) * dt if skipped else None)
+        outcomes[skipped] = (first.decision.epoch, late, step_at(step, late_k + 1))
+    epoch, late, after = outcomes[True]
+    assert late.decision.act and late.decision.epoch == epoch and after.decision.epoch == epoch
+    epoch, late, after = outcomes[False]
+    assert not late.decision.act and "state" in late.decision.reason
+    assert late.voltages == [settings.platform.valve.null_voltage] * 3
+    assert after.decision.act and after.decision.reinitialise and after.decision.epoch == epoch + 1

@@ -254,7 +254,6 @@ class ControllerNode(EpisodeNode):
                 self.k, stamp = sample
                 if self.too_old_to_answer(stamp):
                     return
-                self.received_since_last_step(stamp)
             if stamp not in self.rods or stamp not in self.pressures:
                 return
             want = self.desired.get(stamp)
@@ -293,8 +292,11 @@ class ControllerNode(EpisodeNode):
         now = stamp * 1e-9
         desired_now = stamp in self.desired if self.live else want is not None
         newest_desired, newest_estimate = self.newest_desired, self.newest_estimate
+        skipped = ([s for s in self.rods if s < stamp and s in self.pressures]
+                   if self.clock_mode == "real_time" else ())
         command = self.supervised.update(
             self.k, measurement, None if estimate is None else Estimate(*estimate),
+            received_before=max(skipped) * 1e-9 if skipped else None,
             reference=self.live_reference(want) if self.live else None,
             judge=judge and self.episode.phase == "tracking", hold=self.plant_hold_reason(),
             trajectory_time=now if desired_now else None if newest_desired is None else newest_desired * 1e-9,
@@ -403,19 +405,6 @@ class ControllerNode(EpisodeNode):
         for buffer in (self.rods, self.pressures):
             self.prune(buffer, stamp + 1)
         return True
-
-    def received_since_last_step(self, stamp: int) -> None:
-        """Real time: the samples this controller skipped to act on the newest (it was late) came,
-        so the state input was fresh: the state watchdog judges the newest sample received
-        before this one, not the gap since the last step. A controller that fell behind for a
-        few periods then acts at once on the newest sample (integrating over the gap) instead of
-        holding null and re-initialising, which cost the rods mm each time."""
-        dog = self.guard.dogs["state"] if self.guard is not None else None
-        if dog is None or dog.last_feed is None:
-            return
-        before = [s for s in self.rods if s < stamp and s in self.pressures]
-        if before and max(before) * 1e-9 > dog.last_feed:
-            self.guard.feed("state", max(before) * 1e-9)
 
     def diagnostic_values(self) -> dict:
         out = {"sample": self.k}

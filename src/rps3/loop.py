@@ -339,8 +339,8 @@ class SupervisedControllerStep:
 
     def update(self, k: int, measurement: Measurement, estimate: Estimate | None, *,
                reference=None, judge: bool = True, hold: str = "", trajectory_time: float | None = None,
-               estimate_time: float | None = None, rod_motion: Callable[[], tuple | None] | None = None,
-               ) -> SupervisedCommand:
+               estimate_time: float | None = None, received_before: float | None = None,
+               rod_motion: Callable[[], tuple | None] | None = None) -> SupervisedCommand:
         """u(k), or the null voltage while holding.
 
         Parameters
@@ -361,13 +361,24 @@ class SupervisedControllerStep:
         trajectory_time, estimate_time : float or None
             Sample time (s) of the newest desired sample and of the newest estimate held: the
             watchdogs judge their age (None: none yet).
+        received_before : float or None
+            Real time: sample time (s) of the newest complete measurement that came after the last
+            step and before this one (this step skipped it to act on the newest). The state was
+            fresh then: the state watchdog judges that sample, not the gap since the last step,
+            so a controller that fell behind for a few periods acts at once on the newest sample
+            (integrating over the gap) instead of holding null and re-initialising, which cost
+            the rods millimetres each time.
         rod_motion : callable or None
             Returns the rods' (velocity, acceleration) (3,) m/s, m/s^2 at this sample, or None
             (at rest); asked only when a re-initialisation after sample 0 needs it.
         """
         now = measurement.time
         guard, rejoin = self.guard, self.rejoin
-        plan = reference if reference is not None else None
+        state = guard.dogs["state"]
+        if received_before is not None and state.last_feed is not None \
+                and received_before > state.last_feed:
+            guard.feed("state", received_before)
+        plan = reference
         if rejoin.active:
             reference = rejoin.apply(reference if reference is not None else self.step.trajectory.reference(k), now)
         desired_rod = None       # unobservable while held (the valves, not the controller, decide)
@@ -382,7 +393,7 @@ class SupervisedControllerStep:
             guard.feed("trajectory", trajectory_time)
         if estimate_time is not None and "estimate" in guard.dogs:
             guard.feed("estimate", estimate_time)
-        if guard.dogs["state"].last_feed is None:
+        if state.last_feed is None:
             guard.feed("state", now)
         decision = guard.update(now, reasons)
         if verdict.accepted:
