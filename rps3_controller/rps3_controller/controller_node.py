@@ -119,7 +119,9 @@ class ControllerNode(EpisodeNode):
         self.join_overdue = False                 # its acknowledgement overdue, as the join timer judged
         self.newest_seen = None                   # lockstep, joining: the newest sample the plant published
         self.plant_status: dict | None = None     # the plant's latest episode_status
-        self.declare_parameter("join_ack_timeout", 1.0, ros.describe(
+        # The acknowledgement reached a restarted controller 1.0-1.4 s after the plant took its
+        # answer in loaded CI runs: a shorter wait joined again at a sample the plant had taken.
+        self.declare_parameter("join_ack_timeout", 5.0, ros.describe(
             "lockstep join: wall s to wait for the plant's valve_gate to acknowledge the first "
             "answer once the next sample is there; then that answer went to a replayed sample "
             "and the controller joins again at the newest one", 0.05, 60.0))
@@ -289,19 +291,23 @@ class ControllerNode(EpisodeNode):
             self.desired.pop(stamp)
             return None
         measurement = self.measurement(stamp, self.k)
-        now = stamp * 1e-9
+        start = self.episode.start_ns
+
+        def sample_time(s: int) -> float:       # on measurement.time's clock (0 at sample 0)
+            return (s - start) * 1e-9
         desired_now = stamp in self.desired if self.live else want is not None
         newest_desired, newest_estimate = self.newest_desired, self.newest_estimate
         skipped = ([s for s in self.rods if s < stamp and s in self.pressures]
                    if self.clock_mode == "real_time" else ())
         command = self.supervised.update(
             self.k, measurement, None if estimate is None else Estimate(*estimate),
-            received_before=max(skipped) * 1e-9 if skipped else None,
+            received_before=sample_time(max(skipped)) if skipped else None,
             reference=self.live_reference(want) if self.live else None,
             judge=judge and self.episode.phase == "tracking", hold=self.plant_hold_reason(),
-            trajectory_time=now if desired_now else None if newest_desired is None else newest_desired * 1e-9,
+            trajectory_time=measurement.time if desired_now
+            else None if newest_desired is None else sample_time(newest_desired),
             estimate_time=None if newest_estimate is None
-            else min(newest_estimate, stamp - c.CONTROL_PERIOD_NS) * 1e-9,
+            else sample_time(min(newest_estimate, stamp - c.CONTROL_PERIOD_NS)),
             rod_motion=lambda: rod_motion_along(self.rod_history, stamp, self.episode.index_of, self.trajectory))
         latches = sum(self.monitor.trips[cause] for cause in LATCHING)
         if latches != self.latches_logged:      # latched until an operator's reset: always said
@@ -415,9 +421,7 @@ class ControllerNode(EpisodeNode):
             out["samples_too_old"] = self.too_old
             out["live_references_held"] = self.references_held
         if self.guard is not None:
-            episode = self.episode
-            now = episode.stamp_ns(self.k) * 1e-9 if episode is not None else 0.0
-            out.update({f"guard.{k}": v for k, v in self.guard.health(now).items()})
+            out.update({f"guard.{k}": v for k, v in self.guard.health(self.k * self.dt).items()})
             out.update({f"monitor.{k}": v for k, v in self.monitor.health().items()})
         return out
 

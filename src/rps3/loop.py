@@ -359,8 +359,9 @@ class SupervisedControllerStep:
             Why something outside this step holds the loop ('' for nothing): the plant/driver
             holding null for an e-stop.
         trajectory_time, estimate_time : float or None
-            Sample time (s) of the newest desired sample and of the newest estimate held: the
-            watchdogs judge their age (None: none yet).
+            Sample time (s, on ``measurement.time``'s clock, as every time here) of the newest
+            desired sample and of the newest estimate held: the watchdogs judge their age (None:
+            none yet).
         received_before : float or None
             Real time: sample time (s) of the newest complete measurement that came after the last
             step and before this one (this step skipped it to act on the newest). The state was
