@@ -46,8 +46,9 @@ acknowledgement (the plant cannot have stepped twice on one command), or the nex
 more for ``join_ack_timeout``, and the controller joins again at the newest sample under a new
 epoch. It answers only once it has heard the plant's latched ``valve_gate``: a restarted process
 matches its readers one by one, and an acknowledgement on a reader matched later than the timeout
-would look like a replay, so it would join again at every sample until it matched. At sample 0 of a fresh run the same rule answers sample 0 at once: its numbers are those of
-the in-process runner.
+would look like a replay, so it would join again at every sample until it matched. At sample 0
+of a fresh run the same rule answers sample 0 at once: its numbers are those of the in-process
+runner.
 """
 from __future__ import annotations
 
@@ -119,8 +120,9 @@ class ControllerNode(EpisodeNode):
         self.join_overdue = False                 # its acknowledgement overdue, as the join timer judged
         self.newest_seen = None                   # lockstep, joining: the newest sample the plant published
         self.plant_status: dict | None = None     # the plant's latest episode_status
-        # The acknowledgement reached a restarted controller 1.0-1.4 s after the plant took its
-        # answer in loaded CI runs: a shorter wait joined again at a sample the plant had taken.
+        # On a loaded 2-core machine the acknowledgement reaches a restarted controller up to
+        # about 1.4 s after the plant took its answer: a shorter wait joins again at a sample the
+        # plant took (one needless epoch change and re-initialisation).
         self.declare_parameter("join_ack_timeout", 5.0, ros.describe(
             "lockstep join: wall s to wait for the plant's valve_gate to acknowledge the first "
             "answer once the next sample is there; then that answer went to a replayed sample "
@@ -308,7 +310,8 @@ class ControllerNode(EpisodeNode):
             else None if newest_desired is None else sample_time(newest_desired),
             estimate_time=None if newest_estimate is None
             else sample_time(min(newest_estimate, stamp - c.CONTROL_PERIOD_NS)),
-            rod_motion=lambda: rod_motion_along(self.rod_history, stamp, self.episode.index_of, self.trajectory))
+            rod_motion=lambda: rod_motion_along(self.rod_history, stamp, self.episode.index_of,
+                                                self.trajectory))
         latches = sum(self.monitor.trips[cause] for cause in LATCHING)
         if latches != self.latches_logged:      # latched until an operator's reset: always said
             self.latches_logged = latches

@@ -345,11 +345,12 @@ class EpisodeNode(ros.GraphNode):
     # ---- samples -----------------------------------------------------------------------------
     def store(self, raw: bytes, view, decode, buffer: dict, fast=None, measured: bool = False) -> int | None:
         """Decode one raw 1 kHz sample into ``buffer`` (kept in stamp order) under its stamp and
-        return the stamp; a malformed sample is refused (counted, logged) and gives None. ``fast``: the stream's fast
-        reader (default: FAST_READERS' for ``view`` and ``decode``, if any); what it does not
-        recognise goes through ``view`` and ``decode``. ``measured``: a measurement, or a command
-        computed from one, which cannot be published before its sample time; in real time one
-        outside the episode in force (the driver publishes from start-up) is not kept."""
+        return the stamp; a malformed sample is refused (counted, logged) and gives None.
+        ``fast``: the stream's fast reader (default: FAST_READERS' for ``view`` and ``decode``, if
+        any); what it does not recognise goes through ``view`` and ``decode``. ``measured``: a
+        measurement, or a command computed from one, which cannot be published before its sample
+        time; in real time one outside the episode in force (the driver publishes from start-up)
+        is not kept."""
         try:
             if fast is None:
                 fast = FAST_READERS.get((view, decode))

@@ -374,10 +374,11 @@ class _Loop:
         self.injector = FaultInjector(self.plant, tuple(faults), platform)
         identified = Identified(ctx.body, ctx.theta0)
         self.core = ControllerStep("ARCPI", s, ctx.trajectory, identified)
-        self.controller = SupervisedControllerStep(self.core, ctx.safety)
+        # a restarted process starts fresh: new step objects (the controller's epochs counting on)
+        self.new_controller = lambda epoch: SupervisedControllerStep(self.core, ctx.safety,
+                                                                     initial_epoch=epoch)
         self.new_estimator = lambda: EstimatorStep("ARCPI", s, ctx.trajectory, identified)
-        self.estimator = self.new_estimator()
-        self.new_controller = lambda epoch: SupervisedControllerStep(self.core, ctx.safety, initial_epoch=epoch)
+        self.controller, self.estimator = self.new_controller(0), self.new_estimator()
         self.estimate = self.estimator.estimate
         self.estimate_time: float | None = None       # sample time of the newest estimate
         self.trajectory_time: float | None = None     # ... and of the newest reference
@@ -425,7 +426,7 @@ class _Loop:
         raw = inj.corrupt(self.measurement)
         if restarted["controller"]:
             self.controller_restarts += 1
-            self.controller = self.new_controller(self.guard.epoch)    # a new process starts fresh
+            self.controller = self.new_controller(self.guard.epoch)
         accepted = False
         if raw is not None and not silent["controller"]:
             gate = GateStatus.of(self.gate.guard, now, 0)

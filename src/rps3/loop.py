@@ -381,7 +381,7 @@ class SupervisedControllerStep:
             guard.feed("state", received_before)
         plan = reference
         if rejoin.active:
-            reference = rejoin.apply(reference if reference is not None else self.step.trajectory.reference(k), now)
+            reference = rejoin.apply(plan if plan is not None else self.step.trajectory.reference(k), now)
         desired_rod = None       # unobservable while held (the valves, not the controller, decide)
         if judge and guard.answering(now) and not hold:
             desired_rod = self.step.trajectory.position[k] if reference is None else reference.position
