@@ -323,16 +323,18 @@ class SupervisedControllerStep:
     ARCPI, the estimate) decide whether the controller acts or holds the null voltage; the first
     step after a hold (or at joining) re-initialises the controller under a new epoch, with the
     rejoin blend starting from where the rods are and how they move. Every harness that closes
-    the loop with the safety layer (the controller node, in lockstep and in real time) calls this.
+    the loop with the safety layer calls this: the controller node, in lockstep and in real time,
+    and the fault suite (rps3.fault_suite). ``safety``: rps3.config.safety.SafetyConfig;
+    ``initial_epoch``: the epoch before the first command's (a new process passes one above its
+    predecessor's: rps3.supervisor.ControllerGuard).
     """
 
     def __init__(self, step: ControllerStep, safety, initial_epoch: int = 0):
         platform = step.settings.platform
-        self.step, self.safety = step, safety
-        self.dt = step.dt
-        self.null_voltage = [platform.valve.null_voltage] * 3
+        self.step = step
+        null_voltage = [platform.valve.null_voltage] * 3
         inputs = ("state", "trajectory") + (("estimate",) if step.adaptive else ())
-        self.guard = ControllerGuard(safety.watchdog, self.null_voltage, inputs, initial_epoch=initial_epoch)
+        self.guard = ControllerGuard(safety.watchdog, null_voltage, inputs, initial_epoch=initial_epoch)
         self.monitor = MeasurementMonitor(safety, platform)
         self.rejoin = RejoinReference(safety.resume.rejoin_time, safety.resume.motion_time)
         self.first = True
