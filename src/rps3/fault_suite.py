@@ -429,9 +429,9 @@ class _Loop:
             self.controller = self.new_controller(self.guard.epoch)
         accepted = False
         if raw is not None and not silent["controller"]:
-            gate = GateStatus.of(self.gate.guard, now, 0)
+            valves = self.gate.guard            # held for an e-stop: the controller holds too
             command = self.controller.update(
-                k, raw, self.estimate, hold=self.gate.guard.reason if gate.reason == GATE_ESTOP else "",
+                k, raw, self.estimate, hold=valves.reason if valves.safe and valves.estop else "",
                 trajectory_time=self.trajectory_time, estimate_time=self.estimate_time)
             self._note(command.decision.reason)
             self._note(self.monitor.reason_text())
