@@ -128,13 +128,11 @@ def _let_the_plant_publish(logs: Path, seconds: float, timeout: float = 120.0) -
           timeout, f"{seconds} s of samples published by the plant")
 
 
-# A process restarted after a SIGKILL can stay deaf to some of the graph's other processes: seen
-# here, a restarted recorder whose new segment held only the plant's topics (the sequencer's,
-# controller's and estimator's writers never reached it, run_config included) for the whole
-# 120 s, while every topic had its publisher. Fast DDS reports the same of its shared-memory
-# transport after a restart (eProsima/Fast-DDS#5053, #5469), and rmw_fastrtps sets the transports
-# itself with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (FASTDDS_BUILTIN_TRANSPORTS and a default XML
-# profile left the shared-memory ports in /dev/shm).
+# A process restarted after a SIGKILL could stay deaf to some of the graph's other processes: a
+# restarted recorder whose new segment held only the plant's topics for 120 s, while every topic
+# had its publisher. That came of Fast DDS's shared-memory ports, which the graph no longer takes
+# user data on (rps3_msgs_py.contract.use_graph_transport); a restart that is deaf all the same is
+# recorded as such and named, not judged.
 MIDDLEWARE_DEAF = ("connected (every input has its publisher) yet nothing of {what} came in {timeout:g} s: "
                    "the middleware deaf after a SIGKILL (eProsima/Fast-DDS#5053)")
 
@@ -409,11 +407,10 @@ def _held_by_the_controller(r: KillRun, kill: Kill, stream: Stream, last_stamp: 
     during = ((commands.stamps > last_stamp + int((timeout + 0.005) * 1e9))
               & (commands.log_ns < back - 50_000_000))
     if np.count_nonzero(during) < 100:
-        # A SIGKILLed reader can stall a writer's publish: Fast DDS checks the dead reader's
-        # shared-memory port for up to 1 s (healthy_check_timeout_ms) each time it re-opens it.
-        # Seen in CI: the controller published nothing for 2 s after the estimator's kill (the
-        # plant refused its next command as 2120 ms old); the valves were at null by the plant's
-        # watchdog meanwhile (_time_to_safe), but what the controller sends cannot be judged.
+        # A controller that published nothing for a second of the outage (a host stall; with
+        # Fast DDS's shared-memory ports, seen for 2 s after the estimator's kill): the valves were
+        # at null by the plant's watchdog meanwhile (_time_to_safe), but what the controller sends
+        # cannot be judged.
         after = np.sort(commands.log_ns[(commands.log_ns > kill.killed_ns) & (commands.log_ns < back)])
         silent = np.diff(np.concatenate([[kill.killed_ns], after, [back]])).max() * 1e-9
         if silent >= 1.0:
@@ -691,9 +688,8 @@ def test_after_each_of_ten_controller_deaths_the_valves_are_at_null_within_the_w
     freeze after the dead controller's last command, until its successor's first acting command (or
     the next death), is at the null voltage; a recorded counter-example fails at once. A death is
     judged when the bag shows the controller acting in the 0.5 s before it and holds at least 100
-    samples of the outage after the bound; at least DEATHS must be (the middleware can leave a
-    restarted controller's writer deaf to the recorder, Fast-DDS#5053: its commands never reach the
-    bag). The run's stop (SIGINT to every process) leaves the spools at null too: the plant's last
+    samples of the outage after the bound; at least DEATHS must be (a loaded host can keep a
+    restarted controller from acting for the 2 s it is given). The run's stop (SIGINT to every process) leaves the spools at null too: the plant's last
     recorded sample."""
     r = deaths_run
     commands, truth = r.streams[c.VALVE_VOLTAGES.name], r.streams[c.GROUND_TRUTH.name]

@@ -96,7 +96,9 @@ Layouts (all standard common_interfaces types, so every ROS tool reads the strea
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 CONTROL_PERIOD_NS = 1_000_000          # the graph's sample period (1 kHz); platform.yaml agrees
 
@@ -325,6 +327,27 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
     if clock_mode == "lockstep":
         return RECORDER_LOCKSTEP if recorder else LOCKSTEP
     return RECORDER_REAL_TIME if recorder else REAL_TIME
+
+
+# ---- Transport ----------------------------------------------------------------------------------
+# Every process of the graph takes its user data over UDP on loopback (the Fast DDS profile below).
+# rmw_fastrtps adds the shared-memory transport under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and
+# a SIGKILLed process leaves its shared-memory ports behind: a peer's first write to the restarted
+# process's port then waits out a 1 s health check per port inside publish() (in one CI run the
+# real-time plant's loop stood 1.0-2.3 s after 7 of 13 controller kills), and a peer that kept the
+# dead port open can write into it for good (restarted controllers whose commands never reached
+# the recorder).
+# Measured with a bare 1 kHz publisher, docs/real-time.md, "Restarts and late joiners".
+PROFILES_FILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+TRANSPORT_PROFILE = Path(__file__).with_name("loopback_transport.xml")
+
+
+def use_graph_transport(env: dict | None = None) -> dict:
+    """Point Fast DDS at :data:`TRANSPORT_PROFILE` in ``env`` (default: this process's environment,
+    before rclpy.init), unless a profile file is already set there: a user's own profile wins."""
+    env = os.environ if env is None else env
+    env.setdefault(PROFILES_FILE_VARIABLE, str(TRANSPORT_PROFILE))
+    return env
 
 
 def clock_remap(namespace: str) -> list[str]:

@@ -427,10 +427,12 @@ def run_nodes(factories: list[Callable], args=None) -> NoReturn:
 
     stop = StopRequest()
     faulthandler.enable()       # SIGABRT (rps3.launcher's last word to a hung node): every stack
+    c.use_graph_transport()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list = []
     code = 0
     profiler = None
+    executor = None
     try:
         executor = EventsExecutor()
         for factory in factories:
@@ -504,6 +506,11 @@ def run_nodes(factories: list[Callable], args=None) -> NoReturn:
         for node in nodes:
             failed = _close(node, acked_by)
             code = code or failed
+        if executor is not None:
+            # an EventsExecutor that is not shut down keeps the context's participant alive past
+            # rclpy's shutdown, and with it the Fast DDS shared-memory segment (0.5 MB of /dev/shm
+            # per process and run: os._exit below runs no destructor)
+            executor.shutdown()
         try:
             rclpy.try_shutdown()
         except RuntimeError as exc:     # the context was shut down meanwhile (a race in rclpy)

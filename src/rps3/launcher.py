@@ -132,8 +132,9 @@ class ManagedProcess:
 
 def node_environment(log_dir: Path, extra_env: dict | None = None) -> dict:
     """The environment of a process of the graph: discovery on this host unless the caller said
-    otherwise, its own ROS_LOG_DIR, unbuffered output, this installation on AMENT_PREFIX_PATH."""
-    env = dict(os.environ)
+    otherwise, the graph's transport (contract.use_graph_transport), its own ROS_LOG_DIR, unbuffered
+    output, this installation on AMENT_PREFIX_PATH."""
+    env = c.use_graph_transport(dict(os.environ))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["ROS_LOG_DIR"] = str(log_dir)
     env["PYTHONUNBUFFERED"] = "1"
