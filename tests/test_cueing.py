@@ -676,7 +676,9 @@ class _CueingNodeHarness:
         self.rclpy, self.cdr, self.c = rclpy, cdr, c
         rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}", "-p", f"source:={source}",
                          "-p", f"clock_mode:={clock_mode}", "-p", "lead:=100",
-                         "-p", f"identification_duration:={seconds}"])
+                         "-p", f"identification_duration:={seconds}",
+                         # in process: the test's thread stays time-shared (conftest)
+                         "-p", "callback_priority:=0", "-p", "receive_priority:=0"])
         from rps3_controller.cueing_node import CueingNode
         self.node = CueingNode()
         options = RunOptions(duration=seconds, clock_mode=clock_mode, identification_duration=seconds)

@@ -42,6 +42,10 @@ from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
 # an older reference than their own; three ahead, 34-52 % (rps3 bench cueing, docs/benchmarks.md),
 # and a packet reaches the valves no later.
 LIVE_LEAD = 3
+# live: SCHED_FIFO priorities, below the controller's callbacks (40) and beside every receive thread
+# of the 1 kHz path (45); about 40 us of work per sample (rps3.cueing_input.LiveCueing.step)
+LIVE_CALLBACK_PRIORITY = 35
+LIVE_RECEIVE_PRIORITY = 45
 
 
 class CueingNode(ros.GraphNode):
@@ -72,6 +76,10 @@ class CueingNode(ros.GraphNode):
         if kind == "udp" and self.clock_mode == "lockstep":
             raise ValueError(f"parameter source = {source!r}: live telemetry needs clock_mode real_time")
         self.live = LiveCueing(self.cfg, self.geom, self.dt, *where) if kind == "udp" else None
+        # live, each sample's reference waits on this node's wake-up: it is on the 1 kHz path, as
+        # the controller is (docs/real-time.md, "Priorities")
+        self.declare_priorities(LIVE_CALLBACK_PRIORITY if self.live else 0,
+                                LIVE_RECEIVE_PRIORITY if self.live else 0)
         self.telemetry = None if self.live else load_telemetry(source, self.cfg.gravity)
         self.get_logger().info(f"cueing from {source}" + ("" if self.live else
                                                           f": {len(self.telemetry[0])} samples"))

@@ -217,24 +217,7 @@ class EpisodeNode(ros.GraphNode):
     def __init__(self, name: str, batched: bool = False, callback_priority: int = 0,
                  receive_priority: int = 0):
         super().__init__(name)
-        self.declare_parameter("callback_priority", callback_priority, ros.describe(
-            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of the thread that runs this "
-            "node's callbacks, below the plant loop's 50 (rps3.scheduling.real_time_thread): it "
-            "sleeps between samples or batches, and time-shared at nice -10 the controller went "
-            "without the CPU for the watchdog's 20 ms dozens of times a minute on 2 busy cores",
-            0, 99, integer=True))
-        self.declare_parameter("receive_priority", receive_priority, ros.describe(
-            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of this process's middleware "
-            "receive threads, which deliver the samples to the callbacks "
-            "(rps3.scheduling.real_time_receive_threads)", 0, 99, integer=True))
-        if self.clock_mode != "lockstep":
-            from rps3.scheduling import real_time_receive_threads, real_time_thread
-            for parameter, apply in (("callback_priority", real_time_thread),
-                                     ("receive_priority", real_time_receive_threads)):
-                priority = self.get_parameter(parameter).value
-                refused = apply(priority) if priority else ""
-                if refused:
-                    self.get_logger().warning(f"{parameter} {priority}: {refused}; time-shared")
+        self.declare_priorities(callback_priority, receive_priority)
         self.settings = settings_of(self.options, self.configuration)
         self.scenario = scenario_of(self.options)
         self.dt = self.settings.platform.simulation.control_period

@@ -712,6 +712,31 @@ class GraphNode(rclpy.node.Node):
             self.expect_publishers(self.resolve_topic_name(c.CLOCK.name))
         self._connect_timer = self.create_timer(CONNECT_POLL, self.check_connected, clock=steady_clock())
 
+    def declare_priorities(self, callback_priority: int, receive_priority: int) -> None:
+        """Parameters ``callback_priority`` and ``receive_priority`` (their defaults given); in real
+        time, applied to the calling thread (the one that will spin this node's callbacks) and to
+        the process's middleware receive threads. For a node on the 1 kHz path: one whose
+        callbacks wait on the samples and whose work per sample is small."""
+        self.declare_parameter("callback_priority", callback_priority, describe(
+            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of the thread that runs this "
+            "node's callbacks, below the plant loop's 50 (rps3.scheduling.real_time_thread): it "
+            "sleeps between samples or batches, and time-shared at nice -10 the controller went "
+            "without the CPU for the watchdog's 20 ms dozens of times a minute on 2 busy cores",
+            0, 99, integer=True))
+        self.declare_parameter("receive_priority", receive_priority, describe(
+            "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of this process's middleware "
+            "receive threads, which deliver the samples to the callbacks "
+            "(rps3.scheduling.real_time_receive_threads)", 0, 99, integer=True))
+        if self.clock_mode == "lockstep":
+            return
+        from rps3.scheduling import real_time_receive_threads, real_time_thread
+        for parameter, apply in (("callback_priority", real_time_thread),
+                                 ("receive_priority", real_time_receive_threads)):
+            priority = self.get_parameter(parameter).value
+            refused = apply(priority) if priority else ""
+            if refused:
+                self.get_logger().warning(f"{parameter} {priority}: {refused}; time-shared")
+
     def expect_publishers(self, topic_name: str, count: int = 1, reader=None) -> None:
         """Count ``topic_name`` (absolute) among the inputs this node waits for, with at least
         ``count`` publishers; ``reader``: this node's subscription on it, whose matched writers
