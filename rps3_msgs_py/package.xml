@@ -3,7 +3,7 @@
 <package format="3">
   <name>rps3_msgs_py</name>
   <version>0.1.0</version>
-  <description>The rps3 graph contract (topics, types, QoS, converters) and the MCAP bag recorder</description>
+  <description>The rps3 graph contract: topics, types, QoS, converters</description>
   <maintainer email="rps3@example.invalid">rps3</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>

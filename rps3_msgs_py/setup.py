@@ -1,7 +1,7 @@
 """ament_python package rps3_msgs_py (pip-installable; `pip install --no-deps --no-build-isolation .`).
 
-The ament index marker, package.xml and the lib/rps3_msgs_py/<exe> launchers are data_files, so a
-non-editable install puts them where a Jazzy `ros2 run rps3_msgs_py <exe>` looks (AMENT_PREFIX_PATH).
+The ament index marker and package.xml are data_files, so a non-editable install puts them where
+Jazzy's ament index looks (AMENT_PREFIX_PATH).
 """
 from setuptools import setup
 
@@ -15,18 +15,11 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml", "README.md"]),
-        ("lib/" + package_name, ["bin/recorder", "bin/container"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="rps3",
     maintainer_email="rps3@example.invalid",
-    description="The rps3 graph contract (topics, types, QoS, converters) and the MCAP bag recorder",
+    description="The rps3 graph contract: topics, types, QoS, converters, the transport profile",
     license="Apache-2.0",
-    entry_points={
-        "console_scripts": [
-            "rps3-recorder = rps3_msgs_py.recorder_node:main",
-            "rps3-container = rps3_msgs_py.container:main",
-        ],
-    },
 )

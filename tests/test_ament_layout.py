@@ -1,4 +1,4 @@
-"""The four ROS packages are installed where a Jazzy ``ros2 run PACKAGE EXECUTABLE`` finds them.
+"""The five ROS packages are installed where a Jazzy ``ros2 run PACKAGE EXECUTABLE`` finds them.
 
 Checks the layout of the non-editable install that scripts/bootstrap performs (ament index
 marker, share/<pkg>/package.xml, lib/<pkg>/<exe> executables, console scripts) through
@@ -15,7 +15,8 @@ import pytest
 ament = pytest.importorskip("ament_index_python.packages")
 from rps3_msgs_py import contract as c  # noqa: E402
 
-PACKAGES = sorted({spec.package for spec in c.GRAPH_NODES})
+# the nodes' packages and the contract's, which has no executable
+PACKAGES = sorted({spec.package for spec in c.GRAPH_NODES} | {"rps3_msgs_py"})
 
 
 @pytest.fixture(autouse=True)
@@ -25,8 +26,8 @@ def ament_prefix(monkeypatch):
         monkeypatch.setenv("AMENT_PREFIX_PATH", os.pathsep.join([sys.prefix] + paths))
 
 
-def test_the_graph_is_four_packages():
-    assert PACKAGES == ["rps3_controller", "rps3_identification", "rps3_msgs_py", "rps3_plant"]
+def test_the_graph_is_five_packages():
+    assert PACKAGES == ["rps3_controller", "rps3_graph", "rps3_identification", "rps3_msgs_py", "rps3_plant"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -54,7 +55,7 @@ def test_every_node_has_a_ros2_run_executable_and_a_console_script(spec):
 
 
 def _container(tmp_path, *args):
-    exe = Path(ament.get_package_prefix("rps3_msgs_py")) / "lib" / "rps3_msgs_py" / "container"
+    exe = Path(ament.get_package_prefix("rps3_graph")) / "lib" / "rps3_graph" / "container"
     env = dict(os.environ, ROS_LOG_DIR=str(tmp_path), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=60)
 
@@ -74,8 +75,8 @@ def test_container_builds_its_nodes_with_the_process_ros_arguments(tmp_path):
 
 
 def test_ros2_run_style_launch_reaches_the_node(tmp_path):
-    """lib/rps3_msgs_py/recorder runs the node, which refuses a missing bag_path by name."""
-    exe = Path(ament.get_package_prefix("rps3_msgs_py")) / "lib" / "rps3_msgs_py" / "recorder"
+    """lib/rps3_graph/recorder runs the node, which refuses a missing bag_path by name."""
+    exe = Path(ament.get_package_prefix("rps3_graph")) / "lib" / "rps3_graph" / "recorder"
     env = dict(os.environ, ROS_LOG_DIR=str(tmp_path), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     done = subprocess.run([str(exe), "--ros-args"], env=env, capture_output=True,
                           text=True, timeout=60)

@@ -91,7 +91,7 @@ def test_run_configuration_survives_a_sigkilled_writer_and_only_dead_segments_ar
 
 def _launcher(tmp_path, platforms=()):
     from rps3.launcher import GraphLauncher
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     return GraphLauncher(RunOptions(), [], tmp_path / "run", list(platforms), progress=lambda _: None)
 
 
@@ -134,7 +134,7 @@ def test_a_process_that_does_not_come_up_in_time_ends_the_run_naming_it(tmp_path
     from rps3.config.graph import load_graph_config
     from rps3.launcher import GraphLauncher, LaunchError
     from rps3_msgs_py import contract as c
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     launcher = GraphLauncher(RunOptions(), [], tmp_path / "run", [], progress=lambda _: None,
                              graph_config=replace(load_graph_config(), startup_timeout=1.0))
     (tmp_path / "run").mkdir()
@@ -164,7 +164,7 @@ def test_a_process_that_does_not_connect_is_restarted_then_the_run_ends_naming_w
     from rps3.config.graph import load_graph_config
     from rps3.launcher import GraphLauncher, LaunchError
     from rps3_msgs_py import contract as c
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     said = []
     launcher = GraphLauncher(RunOptions(), [], tmp_path / "run", [], progress=said.append,
                              graph_config=replace(load_graph_config(), connect_timeout=1.0, connect_attempts=2))

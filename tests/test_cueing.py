@@ -672,7 +672,7 @@ class _CueingNodeHarness:
     def __init__(self, source, clock_mode="lockstep", seconds=2.0, controllers=("ARC",)):
         rclpy = pytest.importorskip("rclpy")
         from rps3_msgs_py import cdr, contract as c
-        from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of
+        from rps3_graph.run import RunOptions, episodes, scenario_of, settings_of
         self.rclpy, self.cdr, self.c = rclpy, cdr, c
         rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}", "-p", f"source:={source}",
                          "-p", f"clock_mode:={clock_mode}", "-p", "lead:=100",
@@ -732,7 +732,7 @@ def test_cueing_node_publishes_the_cued_reference_in_lockstep(tmp_path):
 
 def test_cueing_node_gives_identification_the_scenario_excitation(tmp_path):
     from std_msgs.msg import String
-    from rps3_msgs_py.run import trajectory_of
+    from rps3_graph.run import trajectory_of
     n = 100
     path = write_csv(tmp_path / "still.csv", np.arange(n) * 0.01, np.zeros((n, 3)), np.zeros((n, 3)),
                      np.zeros((n, 3)))

@@ -13,7 +13,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from rps3_msgs_py import cdr, contract as c, ros  # noqa: E402
-from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
+from rps3_graph.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
 
 SECONDS = 1.0
 
@@ -183,7 +183,7 @@ def test_a_restart_with_a_bad_checkpoint_starts_afresh_and_runs_on(tmp_path):
             np.testing.assert_array_equal(got[stamp], afresh[stamp])
 
 
-# ---- fault injection: a lost input (rps3_msgs_py.ros.GraphNode, fault_lost_input) ----------------
+# ---- fault injection: a lost input (rps3_graph.node.GraphNode, fault_lost_input) ----------------
 def test_a_lost_input_drops_its_messages_once_per_run_and_a_bad_one_is_refused(tmp_path, monkeypatch):
     """fault_lost_input = 'joint_states@0': from sample time 0 of its episode on the node gets no
     rod sample (no estimate of a sample, only the initial one), and leaves its mark in ROS_LOG_DIR,

@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 ament = pytest.importorskip("ament_index_python.packages")
 from rps3_msgs_py import contract as c  # noqa: E402
-from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
+from rps3_graph.run import RunOptions, scenario_of, settings_of  # noqa: E402
 
 DURATION = 3.0
 IDENTIFICATION = 10.0        # s of excitation: enough rows for the least squares, short for a test

@@ -14,7 +14,7 @@ import pytest
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 pytest.importorskip("rclpy")
-from rps3_msgs_py.run import RunOptions, scenario_of, settings_of  # noqa: E402
+from rps3_graph.run import RunOptions, scenario_of, settings_of  # noqa: E402
 
 DURATION = 12.0          # s of the sample drive (its braking); Eq. 52's window is the last 10 s
 

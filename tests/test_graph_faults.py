@@ -155,8 +155,8 @@ class Run:
         self.u = np.array([commands[k][0] for k in range(n)])
         self.epoch = np.array([commands[k][1] for k in range(n)])
         self.truth = np.array([truth[k] for k in range(n)])
-        # the rods' plan, as every node derives it from the run's configuration (rps3_msgs_py.run)
-        from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
+        # the rods' plan, as every node derives it from the run's configuration (rps3_graph.run)
+        from rps3_graph.run import RunOptions, scenario_of, settings_of, trajectory_of
         options = RunOptions(**config["options"])
         self.plan = trajectory_of(episode, scenario_of(options), settings_of(options))
         self.desired = self.plan.position
@@ -176,7 +176,7 @@ def _graph_run(tmp_path, namespace, duration=DURATION, plant_parameters=None, du
     """One lockstep run of the whole graph under ``controller`` (ARCPI: after identification
     under PID); ``during(launcher)`` runs while it goes."""
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     run = tmp_path / "run"
     options = RunOptions(duration=duration, identification_duration=IDENTIFICATION if controller == "ARCPI" else 0.0)
     launcher = GraphLauncher(options, [controller], run,
@@ -451,7 +451,7 @@ def test_a_data_path_lost_mid_run_is_named_and_the_deaf_node_restarted(tmp_path)
     from dataclasses import replace
     from rps3.config.graph import load_graph_config
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     namespace, run = "deaf", tmp_path / "run"
     launcher = GraphLauncher(RunOptions(duration=DURATION), ["PID"], run, [Platform(namespace, run / "bag")],
                              node_parameters={c.CONTROLLER_NODE.node_name: {

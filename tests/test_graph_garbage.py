@@ -53,7 +53,7 @@ def hostile_run(tmp_path_factory):
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     run = tmp_path_factory.mktemp("garbage") / "run"
     launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=SECONDS), ["PID"], run,
                              [Platform("", run / "bag")], progress=lambda _: None)

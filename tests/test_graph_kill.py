@@ -246,7 +246,7 @@ def kill_run(tmp_path_factory) -> KillRun:
     from rps3.config.platform import load_platform_config
     from rps3.config.safety import load_safety_config
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
+    from rps3_graph.run import RunOptions, scenario_of, settings_of, trajectory_of
 
     base = tmp_path_factory.mktemp("kill")
     run = base / "run"
@@ -655,7 +655,7 @@ def deaths_run(tmp_path_factory) -> DeathsRun:
     from rps3.config.platform import load_platform_config
     from rps3.config.safety import load_safety_config
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
 
     base = tmp_path_factory.mktemp("deaths")
     run = base / "run"

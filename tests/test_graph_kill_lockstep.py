@@ -63,7 +63,7 @@ def _wait(condition, timeout, what):
 def run(tmp_path_factory):
     from rps3.bag import read_messages, custom_data
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of, trajectory_of
+    from rps3_graph.run import RunOptions, scenario_of, settings_of, trajectory_of
     root = tmp_path_factory.mktemp("lockkill") / "run"
     launcher = GraphLauncher(RunOptions(duration=SECONDS), ["ARC"], root, [Platform(NS, root / "bag")],
                              node_parameters={c.SEQUENCER_NODE.node_name: {"progress_every": 0.002}},
@@ -201,7 +201,7 @@ class _JoiningController:
         import rclpy
         from rps3.experiment import trajectory_for
         from rps3_msgs_py import ros
-        from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+        from rps3_graph.run import RunOptions, scenario_of, settings_of
         rclpy.init(args=["--ros-args", "-p", f"duration:={seconds}"])
         from rps3_controller.controller_node import ControllerNode
         self.node = ControllerNode()

@@ -13,7 +13,7 @@ import pytest
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 pytest.importorskip("ament_index_python.packages")
-from rps3_msgs_py.run import RunOptions  # noqa: E402
+from rps3_graph.run import RunOptions  # noqa: E402
 
 TRACKING = 12.0              # s: Eq. 52's last-10-s window fits
 IDENTIFICATION = 14.0

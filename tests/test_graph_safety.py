@@ -158,7 +158,7 @@ def _settled(samples, target, tolerance=0.05):
 def test_an_unwritable_bag_directory_is_refused_before_any_node_starts(tmp_path):
     from rps3.bag import BagError
     from rps3.launcher import Platform, run_graph
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     blocker = tmp_path / "not_a_directory"
     blocker.write_text("a file where the bag's parent directory should be")
     run = tmp_path / "run"

@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 rclpy = pytest.importorskip("rclpy")
 from rps3_msgs_py import contract as c  # noqa: E402
-from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
+from rps3_graph.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
 
 from graph_waits import node_beside_test, wait_until  # noqa: E402
 

@@ -139,7 +139,7 @@ def test_episode_grid_and_json():
 
 
 def test_schedule_follows_the_in_process_protocol():
-    from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of
+    from rps3_graph.run import RunOptions, episodes, scenario_of, settings_of
     options = RunOptions(duration=3.0, identification_duration=6.0)
     settings, scenario = settings_of(options), scenario_of(options)
     plan = episodes(scenario, settings, ["ARC", "ARCPI"])

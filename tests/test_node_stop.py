@@ -1,4 +1,4 @@
-"""How a node process ends (rps3_msgs_py.ros.run_nodes, one node or a container of several).
+"""How a node process ends (rps3_graph.process.run_nodes, one node or a container of several).
 
 Asked to stop (SIGINT, SIGTERM), a node finishes the callback it is in, closes and exits 0: the
 recorder once took a SIGINT in the middle of writing a message, and close() then wrote the half
@@ -19,7 +19,7 @@ from graph_waits import wait_until
 NODE = textwrap.dedent("""
     import sys, time
     import rclpy.node, rclpy.task
-    from rps3_msgs_py import ros
+    from rps3_graph.process import run_node, run_nodes
 
     class SlowNode(rclpy.node.Node):
         def __init__(self):
@@ -35,7 +35,7 @@ NODE = textwrap.dedent("""
         def close(self):
             print("closed", flush=True)
 
-    sys.exit(ros.run(SlowNode))
+    sys.exit(run_node(SlowNode))
 """)
 
 
@@ -63,7 +63,7 @@ def test_a_signal_lands_between_callbacks(tmp_path, sig):
 SEVERAL = textwrap.dedent("""
     import sys
     import rclpy.node, rclpy.task
-    from rps3_msgs_py import ros
+    from rps3_graph.process import run_node, run_nodes
 
     class TimedNode(rclpy.node.Node):
         def __init__(self, name, finish_after, code):
@@ -83,7 +83,7 @@ SEVERAL = textwrap.dedent("""
             print(self.get_name(), "closed after", self.ticks, "ticks", flush=True)
 
     code = int(sys.argv[1])
-    sys.exit(ros.run_nodes([lambda: TimedNode("finishes_test_node", 4, code),
+    sys.exit(run_nodes([lambda: TimedNode("finishes_test_node", 4, code),
                             lambda: TimedNode("goes_on_test_node", 0, 0)]))
 """)
 
@@ -133,7 +133,7 @@ def test_a_node_done_with_another_code_ends_its_process_with_that_code(tmp_path)
 GC_NODE = textwrap.dedent("""
     import gc, sys
     import numpy, scipy.linalg, rclpy.node, rclpy.task
-    from rps3_msgs_py import ros
+    from rps3_graph.process import run_node, run_nodes
 
     class GcNode(rclpy.node.Node):
         def __init__(self):
@@ -150,7 +150,7 @@ GC_NODE = textwrap.dedent("""
         def close(self):
             pass
 
-    sys.exit(ros.run(GcNode))
+    sys.exit(run_node(GcNode))
 """)
 
 

@@ -12,7 +12,7 @@ rclpy = pytest.importorskip("rclpy")
 from std_msgs.msg import String  # noqa: E402
 
 from rps3_msgs_py import cdr, contract as c  # noqa: E402
-from rps3_msgs_py.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
+from rps3_graph.run import RunOptions, episodes, scenario_of, settings_of  # noqa: E402
 
 SECONDS = 1.0
 

@@ -18,6 +18,7 @@ import sys, time
 import rclpy
 from sensor_msgs.msg import JointState
 from rps3_msgs_py import contract as c, ros
+from rps3_graph.process import run_node
 rclpy.init()
 node = rclpy.create_node(sys.argv[1])
 qos = ros.topic_qos(c.JOINT_STATES, "real_time")
@@ -39,6 +40,7 @@ else:
 BRIEF_NODE = r"""
 import rclpy.node, rclpy.task
 from rps3_msgs_py import ros
+from rps3_graph.process import run_node
 class Brief(rclpy.node.Node):
     def __init__(self):
         super().__init__("brief")
@@ -46,7 +48,7 @@ class Brief(rclpy.node.Node):
         self.create_timer(0.5, lambda: self.done.done() or self.done.set_result(0))
     def close(self):
         pass
-ros.run(Brief)
+run_node(Brief)
 """
 
 
@@ -102,7 +104,7 @@ def test_the_same_processes_on_fast_dds_defaults_do_open_shared_memory_ports(tmp
 
 
 def test_a_node_process_that_ends_leaves_no_shared_memory_segment(tmp_path, monkeypatch):
-    """rps3_msgs_py.ros.run_nodes, the way every node process ends (the node's own ``done``)."""
+    """rps3_graph.process.run_nodes, the way every node process ends (the node's own ``done``)."""
     env = _environment(tmp_path, monkeypatch)
     before = {p.name for p in SHM.glob("fastrtps_*")}
     done = subprocess.run([sys.executable, "-c", BRIEF_NODE], env=env, capture_output=True, text=True,

@@ -63,7 +63,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
-from rps3_msgs_py.run import live_cueing
+from rps3_graph.node import declare_command_key, describe, steady_clock
+from rps3_graph.process import run_node
+from rps3_graph.run import live_cueing
 
 from rps3.loop import ControllerStep, Estimate, Identified, SupervisedControllerStep
 from rps3.velocity import RodHistory, rod_motion_along
@@ -95,7 +97,7 @@ class ControllerNode(EpisodeNode):
         self.newest_estimate = None
         self.references_held = 0                  # live telemetry: commands on an older reference
         self.pub_u = self.publisher(c.VALVE_VOLTAGES, JointState)
-        self.key = ros.declare_command_key(self)          # every command sealed with it
+        self.key = declare_command_key(self)          # every command sealed with it
         self.u_encoder = ros.state_encoder(c.VALVE_NAMES)
         # Real time: only the measurement wakes the controller; desired (published ahead) and
         # the estimates are taken when it acts, the newest of each held (one wake-up per sample).
@@ -123,7 +125,7 @@ class ControllerNode(EpisodeNode):
         # On a loaded 2-core machine the acknowledgement reaches a restarted controller up to
         # about 1.4 s after the plant took its answer: a shorter wait joins again at a sample the
         # plant took (one needless epoch change and re-initialisation).
-        self.declare_parameter("join_ack_timeout", 5.0, ros.describe(
+        self.declare_parameter("join_ack_timeout", 5.0, describe(
             "lockstep join: wall s to wait for the plant's valve_gate to acknowledge the first "
             "answer once the next sample is there; then that answer went to a replayed sample "
             "and the controller joins again at the newest one", 0.05, 60.0))
@@ -131,7 +133,7 @@ class ControllerNode(EpisodeNode):
         if self.clock_mode == "lockstep":
             self.subscription(c.EPISODE_STATUS, String, self.on_status)
             self.join_timer = self.create_timer(min(0.1, self.join_ack_timeout / 2), self.on_join_timer,
-                                                clock=ros.steady_clock())
+                                                clock=steady_clock())
 
     def configure(self, episode: c.Episode) -> None:
         self.core = ControllerStep(episode.controller, self.settings, self.trajectory,
@@ -442,7 +444,7 @@ class ControllerNode(EpisodeNode):
 
 
 def main(args=None) -> int:
-    return ros.run(ControllerNode, args)
+    return run_node(ControllerNode, args)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,9 @@ from trajectory_msgs.msg import JointTrajectory
 from rps3.cueing_input import euler_to_quaternion
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import ros
-from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+from rps3_graph.node import GraphNode, describe
+from rps3_graph.process import run_node
+from rps3_graph.run import scenario_of, settings_of, trajectory_of
 
 
 # Live: measurement(k) makes desired(k + LIVE_LEAD). This node's wake-ups on a busy 2-core host
@@ -48,7 +50,7 @@ LIVE_CALLBACK_PRIORITY = 35
 LIVE_RECEIVE_PRIORITY = 45
 
 
-class CueingNode(ros.GraphNode):
+class CueingNode(GraphNode):
     def __init__(self):
         super().__init__(c.TRAJECTORY_NODE.node_name)
         from rps3.config.cueing import check_against_platform, load_cueing_config
@@ -56,11 +58,11 @@ class CueingNode(ros.GraphNode):
         from rps3.kinematics import PlatformGeometry
         self.settings = settings_of(self.options)
         self.scenario = scenario_of(self.options)
-        self.declare_parameter("source", "", ros.describe(
+        self.declare_parameter("source", "", describe(
             "telemetry: a .csv file, a bag directory with sensor_msgs/Imu, or udp:PORT (real time); "
             "'' = the run's cueing parameter"))
-        self.declare_parameter("cueing_config", "", ros.describe("cueing.yaml ('' = the packaged one)"))
-        self.declare_parameter("lead", 1000, ros.describe(
+        self.declare_parameter("cueing_config", "", describe("cueing.yaml ('' = the packaged one)"))
+        self.declare_parameter("lead", 1000, describe(
             "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
             c.LOCKSTEP.depth // 2, integer=True))
         self.lead = self.get_parameter("lead").value
@@ -224,7 +226,7 @@ class CueingNode(ros.GraphNode):
 
 
 def main(args=None) -> int:
-    return ros.run(CueingNode, args)
+    return run_node(CueingNode, args)
 
 
 if __name__ == "__main__":

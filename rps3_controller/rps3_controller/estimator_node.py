@@ -37,6 +37,8 @@ from sensor_msgs.msg import JointState
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
+from rps3_graph.node import describe
+from rps3_graph.process import run_node
 from rps3.loop import ADAPTIVE, EstimatorStep, Identified
 from .nodes_common import EpisodeNode, command_reader
 
@@ -108,9 +110,9 @@ class EstimatorNode(EpisodeNode):
         self.null_voltage = np.full(3, valve.null_voltage)
         safety = self.configuration["safety"]
         self.command_timeout_ns = int(round(safety.watchdog.command_timeout * 1e9))
-        self.declare_parameter("checkpoint_file", "", ros.describe(
+        self.declare_parameter("checkpoint_file", "", describe(
             "file the estimate in force is kept in, and a restart resumes from ('' = none)"))
-        self.declare_parameter("checkpoint_every", 100, ros.describe(
+        self.declare_parameter("checkpoint_every", 100, describe(
             "samples between two checkpoints", 1, 100000, integer=True))
         path = self.get_parameter("checkpoint_file").value
         self.checkpoint_file = Path(path) if path else None
@@ -300,7 +302,7 @@ class EstimatorNode(EpisodeNode):
 
 
 def main(args=None) -> int:
-    return ros.run(EstimatorNode, args)
+    return run_node(EstimatorNode, args)
 
 
 if __name__ == "__main__":

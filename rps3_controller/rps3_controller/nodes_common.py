@@ -21,8 +21,10 @@ from sensor_msgs.msg import JointState
 
 from rps3.loop import measurement_at
 from rps3_msgs_py import cdr, contract as c
-from rps3_msgs_py import convert, ros
-from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+from rps3_msgs_py import convert
+from rps3_graph.node import GraphNode, describe, steady_clock
+from rps3_graph.process import freeze_objects
+from rps3_graph.run import scenario_of, settings_of, trajectory_of
 
 
 _U32 = struct.Struct("<I")
@@ -209,7 +211,7 @@ FAST_READERS = {
 }
 
 
-class EpisodeNode(ros.GraphNode):
+class EpisodeNode(GraphNode):
     """Follows ``episode`` (and ``initial_parameters`` for ARCPI) and collects measurement(k) =
     joint_states(k) + pressures(k) by stamp. Subclasses implement :meth:`configure` and
     :meth:`advance` (called whenever new samples may complete a step)."""
@@ -236,16 +238,16 @@ class EpisodeNode(ros.GraphNode):
         self.subscription(c.INITIAL_PARAMETERS, JointState, self.on_initial_parameters)
         # 1 kHz streams arrive raw and are read straight from the CDR buffer (rps3_msgs_py.cdr).
         # A node off the critical path (``batched``) takes them in real time in batches, every
-        # ``take_period``, and advances once per batch (ros.GraphNode.batch_subscription).
+        # ``take_period``, and advances once per batch (GraphNode.batch_subscription).
         self.batches: list[tuple[object, object]] = []     # (BatchSubscription, handler)
         self.deferring = False
         if batched and self.clock_mode != "lockstep":
-            self.declare_parameter("take_period", 0.01, ros.describe(
+            self.declare_parameter("take_period", 0.01, describe(
                 "real time: seconds (steady clock) between two takes of the 1 kHz inputs", 0.001, 0.2))
             self.batched_input(c.JOINT_STATES, JointState, self.on_rods)
             self.batched_input(c.PRESSURES, JointState, self.on_pressures)
             self.create_timer(self.get_parameter("take_period").value, self.take_batches,
-                              clock=ros.steady_clock())
+                              clock=steady_clock())
         else:
             self.subscription(c.JOINT_STATES, JointState, self.on_rods, raw=True)
             self.subscription(c.PRESSURES, JointState, self.on_pressures, raw=True)
@@ -308,7 +310,7 @@ class EpisodeNode(ros.GraphNode):
         self.configure(episode)
         if self.clock_mode != "lockstep":
             self.warm_up()
-            ros.freeze_objects()
+            freeze_objects()
         self.took_episode(episode.index)
         self.advance()
 

@@ -27,7 +27,7 @@ restarts ``<restart>``: the reader, or the writer when the reader is the plant (
 new path, and the plant keeps the platform's state).
 
 Progress goes to stdout as ``PROGRESS <episode> <k> <samples>`` lines (the launcher shows them).
-The schedule itself (:func:`rps3_msgs_py.run.episodes`) is the same one the in-process runner follows.
+The schedule itself (:func:`rps3_graph.run.episodes`) is the same one the in-process runner follows.
 /diagnostics (beside the base report): the current episode (index, phase, controller), its progress
 and what the sequencer waits for (``waiting_for``: graph, start, episode_status, identify_service,
 initial_parameters, nothing once done); ``protocol.level`` WARN while the identify service is not
@@ -46,7 +46,9 @@ from std_srvs.srv import Trigger
 
 from rps3_msgs_py import contract as c
 from rps3_msgs_py import ros
-from rps3_msgs_py.run import episodes, scenario_of, settings_of
+from rps3_graph.node import GraphNode, describe, steady_clock
+from rps3_graph.process import run_node
+from rps3_graph.run import episodes, scenario_of, settings_of
 
 # Real time: an episode starts this long after its announcement (system clock), time for every
 # node to configure itself from it (the controller's reference model, warm kernels: ~0.5 s here).
@@ -59,12 +61,12 @@ CONTROLLERS = ("PID", "SMC", "ARC", "ARCPI")
 DEAF_CONFIRM = 2.0
 
 
-class SequencerNode(ros.GraphNode):
+class SequencerNode(GraphNode):
     def __init__(self):
         super().__init__(c.SEQUENCER_NODE.node_name)
-        self.declare_parameter("controllers", ["ARCPI"], ros.describe(
+        self.declare_parameter("controllers", ["ARCPI"], describe(
             "tracking episodes, in order (PID SMC ARC ARCPI); ARCPI adds the identification first"))
-        self.declare_parameter("progress_every", 0.05, ros.describe(
+        self.declare_parameter("progress_every", 0.05, describe(
             "progress line every this fraction of an episode", 0.001, 1.0))
         controllers = list(self.get_parameter("controllers").value)
         for name in controllers:
@@ -72,18 +74,18 @@ class SequencerNode(ros.GraphNode):
                 raise ValueError(f"parameter controllers: {name!r} unknown (known: {', '.join(CONTROLLERS)})")
         self.progress_every = self.get_parameter("progress_every").value
         self.declare_parameter("expected_nodes", [s.node_name for s in c.GRAPH_NODES if s is not c.SEQUENCER_NODE],
-                               ros.describe("nodes of this platform that must say they are connected "
+                               describe("nodes of this platform that must say they are connected "
                                             "(node_status) before the first episode ([] = none)"))
         self.expected_nodes = [str(n) for n in self.get_parameter("expected_nodes").value if str(n)]
-        self.declare_parameter("takeup_timeout", 30.0, ros.describe(
+        self.declare_parameter("takeup_timeout", 30.0, describe(
             "s (steady clock) after an episode's announcement by which each follower must have taken "
             "it up (else: LAGGING on stdout)", 1.0, 3600.0))
         self.takeup_timeout = self.get_parameter("takeup_timeout").value
-        self.declare_parameter("stall_timeout", 120.0, ros.describe(
+        self.declare_parameter("stall_timeout", 120.0, describe(
             "lockstep: s (steady clock) a running episode may stand at one sample before the "
             "sequencer names the stall (STALLED on stdout)", 1.0, 3600.0))
         self.stall_timeout = self.get_parameter("stall_timeout").value
-        self.declare_parameter("deaf_timeout", 10.0, ros.describe(
+        self.declare_parameter("deaf_timeout", 10.0, describe(
             "lockstep: s (steady clock) a running episode may stand at one sample before the "
             "sequencer looks for a node that stopped receiving (DEAF on stdout)", 1.0, 3600.0))
         self.deaf_timeout = self.get_parameter("deaf_timeout").value
@@ -125,14 +127,14 @@ class SequencerNode(ros.GraphNode):
         self.failure = ""
         self.finished = False
         # (on the steady clock: under lockstep, sim time stands still until the first episode runs)
-        self.tick = self.create_timer(0.05, self.on_tick, clock=ros.steady_clock())
+        self.tick = self.create_timer(0.05, self.on_tick, clock=steady_clock())
         self.config = {"options": self.options.ros_parameters(), "controllers": controllers,
                        "episodes": [json.loads(e.to_json()) for e in self.schedule],
                        "namespace": self.get_namespace()}
 
     def on_tick(self) -> None:
         if self.done.done():
-            return                  # finished: maybe destroyed already (ros.run_nodes)
+            return                  # finished: maybe destroyed already (rps3_graph.process.run_nodes)
         if self.current < 0:
             if not self.graph_connected():
                 return
@@ -381,7 +383,7 @@ class SequencerNode(ros.GraphNode):
 
 
 def main(args=None) -> int:
-    return ros.run(SequencerNode, args)
+    return run_node(SequencerNode, args)
 
 
 if __name__ == "__main__":

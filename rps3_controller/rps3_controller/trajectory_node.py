@@ -25,14 +25,16 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rps3_msgs_py import contract as c
 from rps3_msgs_py import ros
-from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+from rps3_graph.node import GraphNode, describe
+from rps3_graph.process import run_node
+from rps3_graph.run import scenario_of, settings_of, trajectory_of
 
 
 PLAN_BLOCK = 2000      # desired samples encoded at once (about 0.7 MB; an episode's whole plan
 #                        could be hours of samples)
 
 
-class TrajectoryNode(ros.GraphNode):
+class TrajectoryNode(GraphNode):
     def __init__(self):
         super().__init__(c.TRAJECTORY_NODE.node_name)
         self.settings = settings_of(self.options, self.configuration)
@@ -42,7 +44,7 @@ class TrajectoryNode(ros.GraphNode):
         self.last_status: dict | None = None      # the plant's newest episode_status
         self.pub = self.publisher(c.DESIRED, JointTrajectory)
         self.encoder = ros.desired_encoder()
-        self.declare_parameter("lead", 1000, ros.describe(
+        self.declare_parameter("lead", 1000, describe(
             "lockstep: samples published ahead of the loop (< the stream's QoS depth)", 1,
             c.LOCKSTEP.depth // 2, integer=True))
         self.lead = self.get_parameter("lead").value
@@ -56,7 +58,7 @@ class TrajectoryNode(ros.GraphNode):
         self.min_lead: int | None = None     # lockstep: fewest samples published ahead at a top-up
         self.subscription(c.EPISODE, String, self.on_episode)
         if self.clock_mode != "lockstep":
-            self.declare_parameter("real_time_lead", 300, ros.describe(
+            self.declare_parameter("real_time_lead", 300, describe(
                 "real time: samples published ahead of the plant's progress (episode_status, every "
                 "100 samples); below the controller's desired reader history (2000)", 150, 1500,
                 integer=True))
@@ -141,7 +143,7 @@ def plan_health(trajectory, settings) -> dict:
 
 
 def main(args=None) -> int:
-    return ros.run(TrajectoryNode, args)
+    return run_node(TrajectoryNode, args)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ publishes ``initial_parameters`` (theta_0 and the rigid-body model; latched, so 
 it) and ``identification_report`` (JSON). A second request while a solve runs is refused.
 
 The 1 kHz readers (``joint_states``, ``pressures``) are taken in batches every ``take_period``
-(rps3_msgs_py.ros.GraphNode.batch_subscription) and exist only while the node may need them, since
+(rps3_graph.node.GraphNode.batch_subscription) and exist only while the node may need them, since
 each costs this process and every publisher a reception per sample:
 
 * from start-up until the first episode announced is not an identification one: the plant starts
@@ -49,21 +49,23 @@ from std_srvs.srv import Trigger
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
-from rps3_msgs_py.run import scenario_of, settings_of, trajectory_of
+from rps3_graph.node import GraphNode, describe, steady_clock
+from rps3_graph.process import run_node
+from rps3_graph.run import scenario_of, settings_of, trajectory_of
 
 
 IDLE, COLLECTING, SOLVING, DONE, FAILED = "idle", "collecting", "solving", "done", "failed"
 STREAMS = (c.JOINT_STATES.name, c.PRESSURES.name)
 
 
-class IdentificationNode(ros.GraphNode):
+class IdentificationNode(GraphNode):
     def __init__(self):
         super().__init__(c.IDENTIFICATION_NODE.node_name)
-        self.declare_parameter("solve_timeout", 120.0, ros.describe(
+        self.declare_parameter("solve_timeout", 120.0, describe(
             "longest wait (wall s) for the end of the episode's collection before a solve gives up",
             1.0, 3600.0))
         self.solve_timeout = self.get_parameter("solve_timeout").value
-        self.declare_parameter("keep_listening", False, ros.describe(
+        self.declare_parameter("keep_listening", False, describe(
             "keep the 1 kHz subscriptions for the whole run (by default they exist only until the "
             "first episode is announced and during an identification episode: each costs a "
             "reception per sample here and in the publisher)"))
@@ -96,9 +98,9 @@ class IdentificationNode(ros.GraphNode):
         self.subscription(c.EPISODE, String, self.on_episode)
         self.sample_subscriptions: list = []      # (BatchSubscription, collect)
         self.listen()                 # a run that begins with identification waits for this reader
-        self.declare_parameter("take_period", 0.01, ros.describe(
+        self.declare_parameter("take_period", 0.01, describe(
             "seconds (steady clock) between two takes of the queued samples", 0.001, 0.2))
-        self.create_timer(self.get_parameter("take_period").value, self.take, clock=ros.steady_clock())
+        self.create_timer(self.get_parameter("take_period").value, self.take, clock=steady_clock())
         self.create_service(Trigger, c.IDENTIFY_SERVICE, self.on_identify)
 
     # ---- the stream readers (created and destroyed from executor callbacks only) -------------
@@ -311,7 +313,7 @@ class IdentificationNode(ros.GraphNode):
 
 
 def main(args=None) -> int:
-    return ros.run(IdentificationNode, args)
+    return run_node(IdentificationNode, args)
 
 
 if __name__ == "__main__":

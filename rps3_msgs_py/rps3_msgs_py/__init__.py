@@ -1,5 +1,5 @@
 """rps3_msgs_py: the contract of the rps3 ROS 2 graph (see :mod:`rps3_msgs_py.contract`).
 
-``contract`` and ``convert`` import no rclpy (bag analysis uses them); ``ros`` builds rclpy QoS
-profiles and messages from the contract; ``recorder_node`` is the bag recorder.
+``contract``, ``convert`` and ``cdr`` import no rclpy (bag analysis uses them); ``ros`` builds
+rclpy QoS profiles and messages from the contract.
 """

@@ -248,7 +248,7 @@ EPOCH_PREFIX = "epoch:"
 SEAL_PREFIX = ";seal:"
 
 # A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
-# parent is no longer that process, every node in it stops as on SIGINT (ros.StopRequest).
+# parent is no longer that process, every node in it stops as on SIGINT (rps3_graph.process.StopRequest).
 SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
 
 
@@ -508,11 +508,11 @@ SEQUENCER_NODE = NodeSpec("rps3_controller", "sequencer", "rps3_controller.seque
 IDENTIFICATION_NODE = NodeSpec("rps3_identification", "identification",
                                "rps3_identification.identification_node", "identification",
                                "IdentificationNode")
-RECORDER_NODE = NodeSpec("rps3_msgs_py", "recorder", "rps3_msgs_py.recorder_node", "recorder", "RecorderNode")
+RECORDER_NODE = NodeSpec("rps3_graph", "recorder", "rps3_graph.recorder_node", "recorder", "RecorderNode")
 # the trajectory node's stand-in for live telemetry (rps3_controller.cueing_node): same name, same stream
 CUEING_NODE = NodeSpec("rps3_controller", "cueing", "rps3_controller.cueing_node", "trajectory", "CueingNode")
 # several graph nodes in one process (ROS 2 composition): ``container --nodes plant,controller ...``
-CONTAINER = ExecutableSpec("rps3_msgs_py", "container", "rps3_msgs_py.container")
+CONTAINER = ExecutableSpec("rps3_graph", "container", "rps3_graph.container")
 
 
 def joint_states_subscribers(clock_mode: str) -> tuple[NodeSpec, ...]:

@@ -411,7 +411,7 @@ def run_attacks(run_dir: Path, duration: float = 60.0, progress=print) -> list[A
     return the results (the command classes' ``reached`` from the bag, for the whole run)."""
     from rps3.authentication import CommandKey
     from rps3.launcher import GraphLauncher, Platform
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     run_dir = Path(run_dir)
     platform = Platform("", run_dir / "bag")
     launcher = GraphLauncher(RunOptions(clock_mode="real_time", duration=duration), ["PID"], run_dir,

@@ -62,7 +62,9 @@ from std_srvs.srv import SetBool
 
 from rps3_msgs_py import cdr, contract as c
 from rps3_msgs_py import convert, ros
-from rps3_msgs_py.run import settings_of
+from rps3_graph.node import GraphNode, declare_command_key, describe
+from rps3_graph.process import freeze_objects, run_node
+from rps3_graph.run import settings_of
 
 
 REAL_TIME_SUMMARY = "plant: real time:"      # the launcher repeats this line of the log
@@ -75,33 +77,33 @@ OWN_CLOCK = ("use_sim_time = true: the plant owns the clock (/clock in lockstep,
              "real time) and cannot run on a clock it publishes itself")
 
 
-class PlantNode(ros.GraphNode):
+class PlantNode(GraphNode):
     def __init__(self):
         super().__init__(c.PLANT_NODE.node_name)
-        self.declare_parameter("expected_subscribers", 0, ros.describe(
+        self.declare_parameter("expected_subscribers", 0, describe(
             "subscriptions on joint_states to wait for before the run's first sample, the identification "
             "node's among them (one fewer when the first episode is not an identification one: that "
             "node reads identification episodes only)", 0, 64, integer=True))
-        self.declare_parameter("clock_every", 10, ros.describe(
+        self.declare_parameter("clock_every", 10, describe(
             "publish /clock (lockstep) every this many samples: sim time for timers and logs; the "
             "1 kHz streams carry their exact sample time in their stamps", 1, 1000, integer=True))
-        self.declare_parameter("status_every", 100, ros.describe(
+        self.declare_parameter("status_every", 100, describe(
             "episode_status every this many samples (settable at run time; rclpy refuses a value "
             "outside the range). The trajectory node tops desired up on each episode_status and "
             f"runs dry after its lead: above {STATUS_EVERY_MAX} the controller would wait for "
             "desired and the loop stall (lockstep) or hold (real time)",
             1, STATUS_EVERY_MAX, integer=True, read_only=False))
-        self.declare_parameter("timing_log", "", ros.describe(
+        self.declare_parameter("timing_log", "", describe(
             "path of an .npz with per-sample wall times (publish, command arrival); '' = none"))
-        self.declare_parameter("fault_scenario", "", ros.describe(
+        self.declare_parameter("fault_scenario", "", describe(
             "fault scenario applied in each tracking episode: a packaged name (rps3 faults, "
             "src/rps3/config/faults/) or a YAML path in that format; '' = none"))
-        self.declare_parameter("loop_priority", 50, ros.describe(
+        self.declare_parameter("loop_priority", 50, describe(
             "real time: SCHED_FIFO priority of the 1 kHz loop thread (1-99; 0 = time-shared like the "
             "rest of the process). The thread sleeps every period, so it cannot starve a core; at "
             "nice -10 alone it still lost a fifth of its deadlines to other processes on 2 busy cores",
             0, 99, integer=True))
-        self.declare_parameter("receive_priority", 45, ros.describe(
+        self.declare_parameter("receive_priority", 45, describe(
             "real time: SCHED_FIFO priority (1-99; 0 = time-shared) of this process's middleware "
             "receive threads, which deliver the commands the loop takes at each deadline "
             "(rps3.scheduling.real_time_receive_threads)", 0, 99, integer=True))
@@ -125,7 +127,7 @@ class PlantNode(ros.GraphNode):
         from rps3.safety import SupplyShutoff
         self.shutoff = SupplyShutoff(safety.shutoff, self.null_voltage,
                                      self.settings.platform.simulation.control_period)
-        self.key = ros.declare_command_key(self)          # a command is applied only sealed with it
+        self.key = declare_command_key(self)          # a command is applied only sealed with it
         from rps3.fault_suite import load_plant_faults
         fault_scenario = self.get_parameter("fault_scenario").value
         self.faults = load_plant_faults(fault_scenario, self.clock_mode == "lockstep") if fault_scenario else ()
@@ -191,7 +193,7 @@ class PlantNode(ros.GraphNode):
         self.idle_last_stamp = -1
         if self.clock_mode != "lockstep":
             from rps3.plant import Plant
-            from rps3_msgs_py.run import scenario_of
+            from rps3_graph.run import scenario_of
             scenario = scenario_of(self.options)
             self.standing = Plant(self.settings.platform, scenario.load, seed=scenario.seed)
             self.standing.reset(np.zeros(3))     # before the first episode: at home, at rest
@@ -210,7 +212,7 @@ class PlantNode(ros.GraphNode):
         measurement = plant.reset(np.asarray(episode.initial_posture, float))   # an unknown load
         plant.warm_up()
         if self.clock_mode != "lockstep":
-            ros.freeze_objects()
+            freeze_objects()
         with self.lock:
             self.episode = episode
             self.idle_until = episode.start_ns          # real time: the idle stream ends before sample 0
@@ -665,7 +667,7 @@ def _jsonable(value):
 
 
 def main(args=None) -> int:
-    return ros.run(PlantNode, args)
+    return run_node(PlantNode, args)
 
 
 if __name__ == "__main__":

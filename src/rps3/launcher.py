@@ -10,7 +10,7 @@ AMENT_PREFIX_PATH), in its own session / process group, with
 * stdout/stderr in ``<run>/logs/<namespace>/<node>.log``, written by the node itself (the
   launcher follows the file for the sequencer's and recorder's status lines),
 * the launcher's pid in ``RPS3_SUPERVISOR_PID``: a node whose launcher is gone (SIGKILLed, say)
-  stops itself as on SIGINT instead of running on as an orphan (rps3_msgs_py.ros.StopRequest),
+  stops itself as on SIGINT instead of running on as an orphan (rps3_graph.process.StopRequest),
 * the nice value of its process from ``rps3/config/graph.yaml`` (parameter ``niceness``, applied
   by the node itself: rps3.scheduling),
 * for the plant and the controller, ``<run>/state/<namespace>/command.key``, the key that seals
@@ -29,7 +29,7 @@ Faults (issue 5): :meth:`GraphLauncher.kill` SIGKILLs one node's process group m
 :meth:`GraphLauncher.restart` starts the same executable with the same arguments and environment
 again (log ``<node>.restart<n>.log``), in place of the dead entry, so :meth:`GraphLauncher.shutdown`
 stops it like any other. A restarted recorder finds its bag directory taken and records into the
-next segment beside it (``<bag>.1``, ``<bag>.2``...; rps3_msgs_py.recorder_node).
+next segment beside it (``<bag>.1``, ``<bag>.2``...; rps3_graph.recorder_node).
 """
 from __future__ import annotations
 
@@ -47,12 +47,12 @@ from pathlib import Path
 import yaml
 
 from rps3_msgs_py import contract as c
-from rps3_msgs_py.run import RunOptions, live_cueing, scenario_of
+from rps3_graph.run import RunOptions, live_cueing, scenario_of
 
 GRACE_SIGINT = 5.0
 GRACE_SIGTERM = 3.0
 # A node that outlived SIGINT and SIGTERM is stuck: SIGABRT makes its faulthandler (enabled by
-# rps3_msgs_py.ros.run_nodes) write every thread's stack into its log before it dies, so the
+# rps3_graph.process.run_nodes) write every thread's stack into its log before it dies, so the
 # log says where it hung; SIGKILL follows for whatever still runs.
 GRACE_SIGABRT = 1.0
 
@@ -493,7 +493,7 @@ class GraphLauncher:
         """Stop every process at once; returns {label: exit code}. Nothing recorded is lost: the
         plant stops publishing within a tenth of a second, and the recorder writes what is still
         queued for it until its 1 kHz streams fall idle before it closes its bag
-        (rps3_msgs_py.recorder_node)."""
+        (rps3_graph.recorder_node)."""
         return _stop_all(self.processes)
 
 
@@ -592,7 +592,7 @@ def run_graph(options: RunOptions, controllers, run_dir: Path, platforms: list[P
               timeout: float | None = None, node_parameters: dict | None = None, progress=None,
               graph_config=None, extra_env: dict | None = None) -> dict:
     """Start, supervise and stop the graph; Ctrl-C and SIGTERM end it cleanly. Returns exit codes."""
-    from rps3_msgs_py.recorder_node import MIN_FREE_MB
+    from rps3_graph.recorder_node import MIN_FREE_MB
 
     from .bag_repair import check_writable
     for platform in platforms:     # a full disk or an unwritable directory: say so before any node starts

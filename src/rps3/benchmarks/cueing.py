@@ -59,7 +59,7 @@ def last_report(bag: Path, node: str) -> dict[str, str]:
 
 def run_once(seconds: float, controller: str, run_dir: Path) -> dict:
     """One real-time run fed live telemetry; the cueing node's and the controller's last reports."""
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
 
     from ..commands.launch import real_time_summary
     from ..config.cueing import load_cueing_config

@@ -23,7 +23,7 @@ back to back and after a 1 ms sleep (what a 1 kHz node pays per message on this 
 
 Both measured for each process layout (``--layouts``, rps3.config.graph.LAYOUTS), one after the
 other in the same run: ``separate``, every node its own process (the contract's graph);
-``composed``, every node in one container process (rps3_msgs_py.container); ``plant-apart``, the
+``composed``, every node in one container process (rps3_graph.container); ``plant-apart``, the
 plant alone and the rest in one container. The nice values come from the graph configuration; its
 ``containers`` are replaced by the layout's.
 """
@@ -177,7 +177,7 @@ def _pct(values, q) -> float:
 
 def main(args) -> int:
     from ..launcher import Platform, run_graph
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     from ..config.graph import load_graph_config
     args.graph = load_graph_config(args.graph_config)
     # A graph of its own: another graph in the same DDS domain (a test, a second bench) would
@@ -223,7 +223,7 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
     """The real-time figures of one layout; the real-time messaging floor only with
     ``reference`` (the first layout measured)."""
     from ..launcher import Platform, run_graph
-    from rps3_msgs_py.run import RunOptions
+    from rps3_graph.run import RunOptions
     from rps3_msgs_py import contract as c
     from ..bag import read_messages
     run = root / "real_time"
@@ -259,7 +259,7 @@ def real_time(args, layout: str, root: Path, log, reference: bool) -> None:
     recorded = {}
     for topic, _, msg in read_messages(run / "bag", {"/joint_states", "/valve_voltages"}):
         recorded.setdefault(topic, set()).add(c.stamp_to_ns(msg.header.stamp))
-    from rps3_msgs_py.run import RunOptions  # noqa: F401  (the episode grid below)
+    from rps3_graph.run import RunOptions  # noqa: F401  (the episode grid below)
     config = json.loads(json.dumps(__import__("rps3.bag", fromlist=["custom_data"]).custom_data(run / "bag")["rps3_run"]))
     episode = c.Episode.from_json(json.dumps(config["episodes"][0]))
     published = {episode.stamp_ns(int(i)) for i in k}
@@ -314,7 +314,7 @@ def lockstep(args, layout: str, root: Path, log, reference: bool) -> None:
     from ..commands.analyze import analyze_bag
     from ..experiment import run_controller
     from ..launcher import Platform, run_graph
-    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    from rps3_graph.run import RunOptions, scenario_of, settings_of
     run = root / "lockstep"
     seconds = max(args.lockstep_seconds, 10.0)
     options = RunOptions(duration=seconds)

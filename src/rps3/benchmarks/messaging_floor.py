@@ -72,6 +72,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from rps3_msgs_py import cdr, contract as c, ros
+from rps3_graph.node import BATCH_DEPTH, steady_clock
 
 role, cycles, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 from rps3.scheduling import apply_niceness
@@ -163,6 +164,7 @@ from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from rps3_msgs_py import cdr, contract as c, ros
+from rps3_graph.node import BATCH_DEPTH, steady_clock
 from rps3.scheduling import apply_niceness, real_time_receive_threads, real_time_thread
 
 role, seconds, niceness = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
@@ -180,7 +182,7 @@ def batch(topic):
     spec = c.qos_for(topic, "real_time")
     sub = batch_node.create_subscription(types.get(topic.name, JointState), topic.name, lambda raw: None,
                                          ros.qos_profile(c.QosSpec(spec.reliability, spec.durability,
-                                                                   max(spec.depth, ros.BATCH_DEPTH))), raw=True)
+                                                                   max(spec.depth, BATCH_DEPTH))), raw=True)
     def take(limit=None):
         out = []
         with sub.handle:
@@ -192,7 +194,7 @@ def batch(topic):
         return out
     return take
 def steady_timer(period, callback):
-    node.create_timer(period, callback, clock=ros.steady_clock())
+    node.create_timer(period, callback, clock=steady_clock())
 state = ros.state_encoder
 rods, pressures, truth = state(c.ROD_NAMES), state(c.PRESSURE_NAMES), state(c.GROUND_TRUTH_NAMES)
 estimates, valves, desired = state(c.ESTIMATE_NAMES), state(c.VALVE_NAMES), ros.desired_encoder()

@@ -373,7 +373,7 @@ def _single_writer(topic: str, by_stamp: dict, left_out: LeftOut) -> dict:
 def analyze_bag(path: Path, namespace: str | None = None):
     """(ExperimentResult, bag statistics) of an rps3 run recorded in ``path``."""
     from rps3_msgs_py import contract as c
-    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    from rps3_graph.run import RunOptions, scenario_of, settings_of
     from ..experiment import ExperimentResult, analyse
 
     data, config = load_streams(Path(path), namespace)
@@ -454,7 +454,7 @@ def _cueing(options, settings, records: dict, episodes, streams: dict, left_out)
     from ..cueing_quality import cueing_quality, perceived_channels
     from ..kinematics import PlatformGeometry
     cfg = load_cueing_config()
-    live = options.cueing.startswith("udp:")        # rps3_msgs_py.run.live_cueing
+    live = options.cueing.startswith("udp:")        # rps3_graph.run.live_cueing
     if not live:
         try:
             telemetry, _ = load_telemetry(options.cueing, cfg.gravity)

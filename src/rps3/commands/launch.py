@@ -11,7 +11,7 @@ Ctrl-C or a node that dies stops every process (SIGINT, then SIGTERM, SIGABRT an
 group) and still leaves a readable bag.
 
 Processes: every node its own process (the default), or ``--layout composed``: every node of a
-platform in one container process (rps3_msgs_py.container; same topics, bag and tables; in
+platform in one container process (rps3_graph.container; same topics, bag and tables; in
 lockstep about 3x faster on a 2-core VM, docs/benchmarks.md; a crash takes the whole
 container), or ``--layout plant-apart``: the plant alone, the rest in one container. In real
 time a process per node does best here (docs/real-time.md). Any other grouping: ``containers`` in ``--graph-config``.
@@ -97,7 +97,7 @@ def platforms_of(args, run_dir: Path):
 
 def main(args) -> int:
     from rps3_msgs_py import contract as c
-    from rps3_msgs_py.run import RunOptions, scenario_of, settings_of
+    from rps3_graph.run import RunOptions, scenario_of, settings_of
     from ..config.graph import load_graph_config
     from ..launcher import LaunchError, run_graph
 

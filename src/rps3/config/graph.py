@@ -88,7 +88,7 @@ class GraphConfig:
         lockstep episode standing at one sample -> a deaf reader is restarted (s; [1, 3600]).
     """
     niceness: NicenessConfig
-    # Nodes that share one process (a container, rps3_msgs_py.container), per platform; every
+    # Nodes that share one process (a container, rps3_graph.container), per platform; every
     # node not listed runs in a process of its own. Default: none shared.
     containers: tuple[tuple[str, ...], ...] = ()
     # Nice value of the recorder's middleware (receive) threads; its Python thread has

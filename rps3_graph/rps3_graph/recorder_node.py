@@ -1,7 +1,7 @@
 """Recorder node: every topic of the contract into a rosbag2 MCAP bag directory (rps3.bag).
 
 Reads raw (CDR bytes, no deserialisation on the 1 kHz path), in batches every ``take_period``
-(rps3_msgs_py.ros.GraphNode.batch_subscription: one wake-up per batch, not per message) from
+(rps3_graph.node.GraphNode.batch_subscription: one wake-up per batch, not per message) from
 reader histories deeper than the graph's own, writes each message with its receive time, embeds the run's
 configuration (the latched ``run_config``) in metadata.yaml's custom_data, and closes the bag
 (index, summary, metadata.yaml) when the node stops (SIGINT/SIGTERM or the end of the run). Asked
@@ -36,9 +36,11 @@ from std_msgs.msg import String
 
 from rps3.bag import BagWriter, qos_profile_dict
 
-from . import contract as c
+from rps3_msgs_py import contract as c
 from .run import RunOptions
-from . import cdr, ros
+from rps3_msgs_py import cdr, ros
+from rps3_graph.node import GraphNode, describe, steady_clock
+from .process import run_node
 
 
 MIN_FREE_MB = 50.0          # a 60 s run of one platform records ~20 MB
@@ -51,16 +53,16 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
-class RecorderNode(ros.GraphNode):
+class RecorderNode(GraphNode):
     def __init__(self):
         super().__init__(c.RECORDER_NODE.node_name)
-        self.declare_parameter("bag_path", "", ros.describe(
+        self.declare_parameter("bag_path", "", describe(
             "bag directory to create (taken: a restart, recorded into the next segment <bag>.<n>)"))
-        self.declare_parameter("chunk_size", 1 << 20, ros.describe(
+        self.declare_parameter("chunk_size", 1 << 20, describe(
             "MCAP chunk size in bytes (a killed writer loses at most one chunk)", 4096, 1 << 26, integer=True))
-        self.declare_parameter("min_free_mb", MIN_FREE_MB, ros.describe(
+        self.declare_parameter("min_free_mb", MIN_FREE_MB, describe(
             "free space the bag's disk must have at start (MB)", 0.0, 1e6))
-        self.declare_parameter("flush_period", 0.5, ros.describe(
+        self.declare_parameter("flush_period", 0.5, describe(
             "seconds (steady clock) between forced chunk flushes: what a SIGKILL may lose", 0.05, 10.0))
         path = self.get_parameter("bag_path").value
         if not path:
@@ -78,12 +80,12 @@ class RecorderNode(ros.GraphNode):
                                       f"recording into segment {segment}, {target}")
         self.flushes = 0
         self.flush_timer = self.create_timer(self.get_parameter("flush_period").value, self.flush,
-                                             clock=ros.steady_clock())
+                                             clock=steady_clock())
         self.final_stamp = None
         self.last_write = time.monotonic()
-        self.stop_seen = None           # when a stop was first asked (rps3_msgs_py.ros.StopRequest)
+        self.stop_seen = None           # when a stop was first asked (rps3_graph.process.StopRequest)
         self.rods_topic = self.resolve_topic_name(c.JOINT_STATES.name)
-        self.declare_parameter("take_period", 0.01, ros.describe(
+        self.declare_parameter("take_period", 0.01, describe(
             "seconds (steady clock) between two takes of what every reader holds: one wake-up per "
             "take instead of one per message; its reader histories hold 2 s (real time) or 10 s "
             "(lockstep) of each stream", 0.001, 0.5))
@@ -96,7 +98,7 @@ class RecorderNode(ros.GraphNode):
                                   [qos_profile_dict(spec.reliability, spec.durability, spec.depth)])
             self.readers.append((topic, reader))
         self.take_timer = self.create_timer(self.get_parameter("take_period").value, self.take,
-                                            clock=ros.steady_clock())
+                                            clock=steady_clock())
         self.get_logger().info(f"recording {len(c.TOPICS)} topics to {target}")
 
     def take(self) -> None:
@@ -139,7 +141,7 @@ class RecorderNode(ros.GraphNode):
     def ready_to_stop(self) -> bool:
         """Asked to stop, the recorder first writes what is still queued for it: it stops once the
         plant's writers are gone (they wait for every reader's acknowledgement before they go:
-        rps3_msgs_py.ros._close) and no 1 kHz stream message has come for DRAIN_IDLE s since
+        rps3_graph.process._close) and no 1 kHz stream message has come for DRAIN_IDLE s since
         (/diagnostics at about 1 Hz per node would never fall idle), or DRAIN_LIMIT s after the
         request whatever comes (a plant that goes on, or was killed)."""
         now = time.monotonic()
@@ -165,7 +167,7 @@ class RecorderNode(ros.GraphNode):
 
 
 def main(args=None) -> int:
-    return ros.run(RecorderNode, args)
+    return run_node(RecorderNode, args)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """Container: several graph nodes in one process, on one EventsExecutor (ROS 2 composition).
 
-``ros2 run rps3_msgs_py container --nodes plant,trajectory,controller --ros-args ...`` builds the
+``ros2 run rps3_graph container --nodes plant,trajectory,controller --ros-args ...`` builds the
 named nodes (rps3_msgs_py.contract.GRAPH_NODES) in this process with the process's ROS arguments
 (one parameters file, namespace and remappings for all of them) and spins them together
-(rps3_msgs_py.ros.run_nodes). They exchange the same topics as separate processes do; Fast DDS
+(rps3_graph.process.run_nodes). They exchange the same topics as separate processes do; Fast DDS
 hands a message between two of them inside the process, without the shared-memory transport,
 its receive thread or a wake-up of another process, which on this 2-core VM is most of what a
 lockstep step costs (README, "Graph timing"). What composition gives up: a node that crashes,
@@ -18,8 +18,8 @@ import argparse
 import importlib
 import sys
 
-from . import contract as c
-from . import ros
+from rps3_msgs_py import contract as c
+from .process import run_nodes
 
 
 def node_factories(names: list[str]) -> list:
@@ -48,7 +48,7 @@ def main(args=None) -> int:
     except ValueError as exc:
         print(f"container: {exc}", file=sys.stderr)
         return 2
-    return ros.run_nodes(factories, ["container"] + ros_args)
+    return run_nodes(factories, ["container"] + ros_args)
 
 
 if __name__ == "__main__":

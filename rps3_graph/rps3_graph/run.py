@@ -1,7 +1,7 @@
 """The run every node of one platform shares: configuration -> scenario, settings, episodes.
 
 ROS-free (the launcher and the analysis use it too). Every node receives the same common
-parameters (:func:`rps3_msgs_py.ros.declare_common`) and derives from them, deterministically, the
+parameters (:func:`rps3_graph.node.declare_common`) and derives from them, deterministically, the
 same scenario, settings and trajectories, so that the graph reproduces the in-process runner of
 :mod:`rps3.experiment` sample for sample.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from . import contract as c
+from rps3_msgs_py import contract as c
 
 FIRST_EPISODE_NS = 1_000_000_000    # sim time 0 means "no clock yet" to ROS; start at 1 s
 EPISODE_GAP_NS = 1_000_000_000
@@ -67,7 +67,7 @@ def scenario_of(options: RunOptions):
 
 def settings_of(options: RunOptions, configuration: dict | None = None):
     """The run's Settings: the platform from ``options``; control, estimation and pid from
-    ``configuration`` (a node's declared parameters, rps3_msgs_py.ros.declare_configuration) or
+    ``configuration`` (a node's declared parameters, rps3_graph.node.declare_configuration) or
     the packaged YAML files."""
     from rps3.config.control import load_control_config
     from rps3.config.estimation import load_estimation_config
