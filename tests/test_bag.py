@@ -1,5 +1,4 @@
 """The bag format: what the recorder writes opens in rosbags and mcap with the same content."""
-import json
 
 import numpy as np
 import pytest

@@ -11,7 +11,6 @@ import json
 import math
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -188,7 +187,7 @@ def test_info_verifies_an_intact_bag_and_counts_from_the_file(clean_run):
     assert all(chunk.readable for chunk in check.scans[0].chunks) and len(check.scans[0].chunks) > 50
     code, out, err = rps3("bag", "info", clean_run)
     assert code == 0, err
-    assert "verified:  intact" in out and f"/valve_voltages" in out and str(SAMPLES) in out
+    assert "verified:  intact" in out and "/valve_voltages" in out and str(SAMPLES) in out
 
 
 def test_one_flipped_bit_names_the_chunk_its_offset_topics_counts_and_time_range(clean_run, tmp_path):

@@ -1,6 +1,5 @@
 """Recording that survives: a bag whose writer died is read to its last complete record, repaired,
 and opened by both mcap and rosbags; a corrupt range gives a clear error plus the readable part."""
-import os
 import signal
 import subprocess
 import sys

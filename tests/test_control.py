@@ -13,7 +13,7 @@ from rps3.control.nominal import (RigidBodyModel, chamber_temperature, flow_coef
 from rps3.control.valve_model import (NominalValve, area_of_voltage, invert_flow, nominal_flow,
                                       voltage_of_area)
 from rps3.kinematics import PlatformGeometry
-from rps3.plant import Plant, PlantModel
+from rps3.plant import PlantModel
 from rps3.velocity import RodVelocityObserver
 
 

@@ -1,7 +1,6 @@
 """The in-process runner: determinism, the tables.json interface, identification, the paper's ordering."""
 import json
 
-import numpy as np
 import pytest
 
 from rps3.commands.experiment import format_tables, tables_json

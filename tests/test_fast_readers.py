@@ -7,7 +7,6 @@ the middleware delivers), then corrupted: non-finite values, wrong names and len
 range, every truncation, random byte flips.
 """
 import math
-import struct
 
 import numpy as np
 import pytest

@@ -1,5 +1,4 @@
 """Faults injected from a scenario change the plant's physics or its sensors as stated."""
-import numpy as np
 import pytest
 
 from rps3.config import ConfigError, load_platform_config

@@ -13,7 +13,6 @@ Lockstep: every time is sample time, so the VM's stalls delay a run but change n
 ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only.
 """
 import json
-import math
 import threading
 import time
 

@@ -121,6 +121,6 @@ def test_the_platform_tracks_and_the_tables_leave_the_garbage_out(hostile_run):
     for axis in ("roll", "pitch", "heave"):
         assert errors[axis]["e_rms_rel"] < 0.25, (axis, errors[axis])
         assert np.isfinite(errors[axis]["e_F"])
-    print(f"\nPID e_rms (% of amplitude): "
+    print("\nPID e_rms (% of amplitude): "
           + " / ".join(f"{errors[a]['e_rms_rel'] * 100:.2f}" for a in ("roll", "pitch", "heave"))
           + f"; analysis left out: {stats}")

@@ -7,7 +7,6 @@ Short episodes and a generous tracking bound: the timing targets belong to ``rps
 Starts ROS 2 processes in the test session's own DDS domain (tests/conftest.py), loopback only."""
 import json
 
-import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
@@ -143,7 +142,6 @@ def test_a_stalled_controller_holds_then_rejoins_within_100_ms_and_tracks_on(rea
     time the plant's watchdog holds null; once the controller runs again it is back under a new
     epoch within 100 ms, the rods' distance from the plan after the stall (the stall's, not the
     controller's) does not trip the tracking latch (the protocol test judges the tracking)."""
-    from rps3.commands.analyze import analyze_bag
     from rps3.supervisor import GATE_PASSING, GATE_WATCHDOG
     run, outcome, started, resumed = real_time_run
     assert not outcome["failed"], outcome["failed"]

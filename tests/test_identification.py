@@ -306,7 +306,7 @@ def test_result_serialises(synthetic_result):
 
 
 def test_pressure_force_includes_the_rod_side_atmosphere():
-    cyl, p_atm = PLATFORM.cylinder, PLATFORM.air.atmospheric_pressure
+    p_atm = PLATFORM.air.atmospheric_pressure
     force = pressure_leg_force(np.full(3, p_atm), np.full(3, p_atm), PLATFORM)
     np.testing.assert_allclose(force, 0.0, atol=1e-9)      # vented cylinder: no force
 

@@ -2,7 +2,6 @@
 untold occupant, the statistics, and the same campaign on local processes and on a Dask cluster."""
 import json
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest

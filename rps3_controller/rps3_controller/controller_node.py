@@ -355,7 +355,8 @@ class ControllerNode(EpisodeNode):
                 self.joined = True
                 self.join_stamp = None
                 if self.k > 1:
-                    self.get_logger().info(f"joined the loop at sample {self.k - 1} (epoch {self.join_epoch})")
+                    self.get_logger().info(f"joined the loop at sample {self.k - 1} (epoch {self.join_epoch}; "
+                                           f"acknowledged {time.monotonic() - self.join_sent:.3f} s after the answer)")
                 return True
             if newest == self.join_stamp or (newest == self.join_stamp + period and not self.join_overdue):
                 return False

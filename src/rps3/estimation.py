@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from .config.estimation import BoundsConfig, EstimationConfig, FilterConfig
+from .config.estimation import EstimationConfig, FilterConfig
 
 PASCAL_PER_BAR = 1e5
 """H_p of Eq. (6): converts Pa to bar, so p_L is in bar and Abar_a = H_p A_a in N/bar."""

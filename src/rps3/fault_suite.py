@@ -42,7 +42,6 @@ from .config.scenario import load_scenario
 from .config.schema import ConfigError, _to_si, quantity, load_section, read_yaml
 from .faults import FaultInjector, GRAPH_ONLY_NODES, load_fault_scenario
 from .plant import Measurement, Plant, PlantDivergedError
-from .safety import InputRejected
 from .safety import SupplyShutoff
 from .supervisor import ValveCommandGate
 

@@ -46,7 +46,7 @@ from scipy.ndimage import convolve1d, maximum_filter1d, minimum_filter1d
 
 from .config.estimation import EstimationConfig, IdentificationConfig, load_estimation_config
 from .config.platform import PlatformConfig
-from .kinematics import (PlatformGeometry, forward_kinematics, leg_directions, platform_pose,
+from .kinematics import (PlatformGeometry, forward_kinematics, platform_pose,
                          twist_jacobian, velocity_jacobian)
 
 PARAMETER_NAMES = ("m", "mc_x", "mc_y", "mc_z", "I11", "I12", "I13", "I22", "I23", "I33",

@@ -176,8 +176,6 @@ def _pct(values, q) -> float:
 
 
 def main(args) -> int:
-    from ..launcher import Platform, run_graph
-    from rps3_graph.run import RunOptions
     from ..config.graph import load_graph_config
     args.graph = load_graph_config(args.graph_config)
     # A graph of its own: another graph in the same DDS domain (a test, a second bench) would

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .schema import ConfigError, choice, load_section, quantity, read_yaml
+from .schema import ConfigError, load_section, quantity, read_yaml
 
 DEFAULT_CONTROL_YAML = Path(__file__).with_name("control.yaml")
 
