@@ -55,6 +55,10 @@ FREEZE = 0.2                   # s: the VM stalls up to ~195 ms, once per bound
 SPOOL_SETTLING = 0.05          # s: a 100 Hz second-order spool from anywhere to within 0.05 V
 DEAD_FOR = 1.0                 # s between a kill and its restart
 TRACK_AFTER = 5.0              # s of samples the plant publishes after a restarted node is up, before the next kill
+# s of samples before the first kill: ARC starts uninitialised and adapts through the compound
+# sine's first seconds (in process, the worst rod's median error per 1.5 s is 3-5 mm up to 9 s and
+# about 1 mm from 13 s on), and recovery is judged against tracking that had settled
+FIRST_KILL_AFTER = 20.0
 REJOIN_MARGIN = 0.5            # s after the rejoin blend before tracking is judged
 JUDGED_FOR = 1.5               # s of tracking judged after a restart
 # s before a kill over which the graph must have tracked steadily (every JUDGED_FOR stretch of it
@@ -261,7 +265,7 @@ def kill_run(tmp_path_factory) -> KillRun:
         launcher.start()
         _wait(lambda: launcher.supervise() or _log_has(logs / "sequencer.log", f"{c.Status.PROGRESS} 0 "), 120,
               "run started")                # (supervised, as launcher.wait() would: start-up, connection)
-        _let_the_plant_publish(logs, TRACK_AFTER)
+        _let_the_plant_publish(logs, FIRST_KILL_AFTER)
         for node in KILL_ORDER[:-1]:
             kills[node] = _kill_and_restart(launcher, logs, node, "episode 0")
             _let_the_plant_publish(logs, TRACK_AFTER)
