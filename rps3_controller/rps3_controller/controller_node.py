@@ -122,9 +122,10 @@ class ControllerNode(EpisodeNode):
         self.join_overdue = False                 # its acknowledgement overdue, as the join timer judged
         self.newest_seen = None                   # lockstep, joining: the newest sample the plant published
         self.plant_status: dict | None = None     # the plant's latest episode_status
-        # On a loaded 2-core machine the acknowledgement reaches a restarted controller up to
-        # about 1.4 s after the plant took its answer: a shorter wait joins again at a sample the
-        # plant took (one needless epoch change and re-initialisation).
+        # The acknowledgement comes within a few ms (the log says how long), but a loaded host
+        # stalls a process for hundreds of ms: a wait shorter than such a stall joins again at a
+        # sample the plant took (one needless epoch change and re-initialisation). Simulated time
+        # stands still meanwhile, so a long wait costs only wall time at a restart.
         self.declare_parameter("join_ack_timeout", 5.0, describe(
             "lockstep join: wall s to wait for the plant's valve_gate to acknowledge the first "
             "answer once the next sample is there; then that answer went to a replayed sample "
