@@ -248,7 +248,8 @@ EPOCH_PREFIX = "epoch:"
 SEAL_PREFIX = ";seal:"
 
 # A process started by a supervisor (rps3.launcher) finds the supervisor's pid here; once its
-# parent is no longer that process, every node in it stops as on SIGINT (rps3_graph.process.StopRequest).
+# parent is no longer that process, every node in it stops as on SIGINT
+# (rps3_graph.process.StopRequest).
 SUPERVISOR_PID_ENV = "RPS3_SUPERVISOR_PID"
 
 
@@ -336,8 +337,7 @@ def qos_for(topic: Topic, clock_mode: str, recorder: bool = False) -> QosSpec:
 # process's port then waits out a 1 s health check per port inside publish() (in one CI run the
 # real-time plant's loop stood 1.0-2.3 s after 7 of 13 controller kills), and a peer that kept the
 # dead port open can write into it for good (restarted controllers whose commands never reached
-# the recorder).
-# Measured with a bare 1 kHz publisher, docs/real-time.md, "Restarts and late joiners".
+# the recorder). docs/real-time.md, "Restarts and late joiners".
 PROFILES_FILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
 TRANSPORT_PROFILE = Path(__file__).with_name("loopback_transport.xml")
 
